@@ -1,0 +1,63 @@
+//! The controller a scenario selects, for the shipped dimensions (n = 3, m = 1, l = 1).
+
+use ctc_shared::scenario::{Method, Scenario};
+use ctc_shared::system::{AnyModel, Servo, L, M, N};
+use ctc_shared::Vector;
+
+use crate::backward_euler::BackwardEuler;
+use crate::command::{Command, Controller, StepError};
+use crate::one_step::OneStepMlm;
+use crate::two_step::TwoStepMlm;
+
+pub type SystemBackwardEuler = BackwardEuler<AnyModel, Servo, N, M, L, { 2 * N + L + M }>;
+pub type SystemTwoStep = TwoStepMlm<AnyModel, Servo, N, M, L, { N + M }, { N - L }>;
+pub type SystemOneStep = OneStepMlm<AnyModel, Servo, N, M, L, { N + M + L }>;
+
+/// One of the three controllers, built from a scenario. Everything it needs
+/// per step is allocated here, once.
+pub enum AnyController {
+    BackwardEuler(SystemBackwardEuler),
+    TwoStep(SystemTwoStep),
+    OneStep(SystemOneStep),
+}
+
+impl AnyController {
+    pub fn new(scenario: &Scenario) -> Self {
+        let (model, servo) = (scenario.model(), scenario.servo());
+        let c = &scenario.controller;
+        match c.method {
+            Method::BackwardEuler => AnyController::BackwardEuler(BackwardEuler::new(
+                model, servo, c.kp, c.kd, scenario.h, c.newton,
+            )),
+            Method::TwoStepMlm => {
+                AnyController::TwoStep(TwoStepMlm::new(model, servo, c.kp, c.kd, c.rank_tolerance))
+            }
+            Method::OneStepMlm => AnyController::OneStep(OneStepMlm::new(
+                model,
+                servo,
+                c.kp,
+                c.kd,
+                c.singular_condition,
+            )),
+        }
+    }
+}
+
+impl Controller<N, L> for AnyController {
+    #[inline]
+    fn step(&mut self, q: &Vector<N>, qd: &Vector<N>, t: f64) -> Result<Command<L>, StepError> {
+        match self {
+            AnyController::BackwardEuler(c) => c.step(q, qd, t),
+            AnyController::TwoStep(c) => c.step(q, qd, t),
+            AnyController::OneStep(c) => c.step(q, qd, t),
+        }
+    }
+
+    fn reset(&mut self) {
+        match self {
+            AnyController::BackwardEuler(c) => c.reset(),
+            AnyController::TwoStep(c) => c.reset(),
+            AnyController::OneStep(c) => c.reset(),
+        }
+    }
+}

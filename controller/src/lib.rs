@@ -1,0 +1,13 @@
+//! The three computed torque controllers of the paper behind one step API.
+//! Plain library code: no I/O, no IPC; every workspace is allocated at
+//! construction, so `Controller::step` does not allocate.
+
+pub mod any;
+pub mod backward_euler;
+pub mod command;
+pub mod one_step;
+pub mod solve;
+pub mod two_step;
+
+pub use any::AnyController;
+pub use command::{Command, Controller, Diagnostics, StepError};

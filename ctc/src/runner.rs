@@ -1,0 +1,103 @@
+//! The in-process reference runner: plant and controller stepped alternately
+//! in one thread, no IPC. The two-process loop must reproduce it bit for bit.
+
+use ctc_controller::{AnyController, Controller, StepError};
+use ctc_plant::Simulator;
+use ctc_shared::scenario::{Letter, Scenario};
+use ctc_shared::{ServoConstraint, Vector};
+
+use crate::classify::{classify, Ending, TAIL_FRACTION};
+use crate::trace::{Row, Trace};
+
+/// Beyond this |q| (m) or |q'| (m/s) the run counts as diverged.
+pub const DIVERGENCE_BOUND: f64 = 1e6;
+
+#[derive(Clone, Debug)]
+pub struct RunReport {
+    pub letter: Letter,
+    pub ending: Ending,
+    /// Control periods completed.
+    pub steps: usize,
+    pub final_sigma: f64,
+    pub tail_max_sigma: f64,
+    /// Largest plant constraint drift seen.
+    pub max_drift: f64,
+    /// Largest Newton iteration count of a step.
+    pub max_iterations: u32,
+    pub trace: Trace,
+}
+
+/// Runs a scenario to its horizon (or to the first failed step).
+pub fn run(scenario: &Scenario) -> RunReport {
+    let mut plant = Simulator::new(scenario);
+    let mut controller = AnyController::new(scenario);
+    let servo = scenario.servo();
+    let steps = scenario.steps();
+    let mut trace = Trace::with_capacity(steps + 1);
+    let tail_start = scenario.horizon * (1.0 - TAIL_FRACTION);
+    let mut tail_max_sigma = 0.0_f64;
+    let mut max_drift = 0.0_f64;
+    let mut max_iterations = 0;
+    let mut ending = Ending::Completed;
+    let mut completed = 0;
+
+    for i in 0..=steps {
+        let m = plant.measure();
+        let sigma = servo.sigma(&m.q, m.t)[0];
+        max_drift = max_drift.max(plant.constraint_drift());
+        if m.t >= tail_start - 1e-12 {
+            tail_max_sigma = tail_max_sigma.max(sigma.abs());
+        }
+        let mut row = Row {
+            t: m.t,
+            q: m.q,
+            qd: m.qd,
+            sigma,
+            u: Vector::repeat(f64::NAN),
+            iterations: 0,
+            residual: f64::NAN,
+            condition: f64::NAN,
+        };
+        let diverged = !(m.q.amax() <= DIVERGENCE_BOUND && m.qd.amax() <= DIVERGENCE_BOUND);
+        if diverged {
+            trace.rows.push(row);
+            ending = Ending::Failed { t: m.t };
+            break;
+        }
+        if i == steps {
+            trace.rows.push(row);
+            break;
+        }
+        match controller.step(&m.q, &m.qd, m.t) {
+            Ok(command) => {
+                row.u = command.u;
+                row.iterations = command.diagnostics.iterations;
+                row.residual = command.diagnostics.residual;
+                row.condition = command.diagnostics.condition;
+                max_iterations = max_iterations.max(command.diagnostics.iterations);
+                trace.rows.push(row);
+                plant.advance(&command.u);
+                completed += 1;
+            }
+            Err(error) => {
+                trace.rows.push(row);
+                ending = match error {
+                    StepError::Singular { condition } => Ending::Singular { t: m.t, condition },
+                    _ => Ending::Failed { t: m.t },
+                };
+                break;
+            }
+        }
+    }
+    let final_sigma = trace.rows.last().map_or(f64::NAN, |r| r.sigma);
+    RunReport {
+        letter: classify(ending, tail_max_sigma),
+        ending,
+        steps: completed,
+        final_sigma,
+        tail_max_sigma,
+        max_drift,
+        max_iterations,
+        trace,
+    }
+}

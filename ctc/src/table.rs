@@ -1,0 +1,93 @@
+//! The paper's Tables 1 and 2, computed and printed beside the paper's letters.
+
+use std::fmt::Write;
+
+use ctc_shared::benchmark::{ChainCoordinates, ChainTask};
+use ctc_shared::scenario::{Cell, Letter, Method, Scenario, TableSpec};
+
+/// One computed cell.
+#[derive(Clone, Debug)]
+pub struct CellResult {
+    pub cell: Cell,
+    pub got: Letter,
+    /// Short explanation (final |sigma|, where it stopped).
+    pub detail: String,
+}
+
+impl CellResult {
+    pub fn matches(&self) -> bool {
+        self.got == self.cell.expected
+    }
+}
+
+/// Runs every cell of the tables with `run_cell` (in-process or through the processes).
+pub fn evaluate<E>(
+    spec: &TableSpec,
+    mut run_cell: impl FnMut(&Scenario) -> Result<(Letter, String), E>,
+) -> Result<Vec<CellResult>, E> {
+    spec.cells
+        .iter()
+        .map(|cell| {
+            let scenario = spec.base.with_cell(cell.coordinates, cell.task, cell.method);
+            let (got, detail) = run_cell(&scenario)?;
+            Ok(CellResult {
+                cell: *cell,
+                got,
+                detail,
+            })
+        })
+        .collect()
+}
+
+fn task_label(t: ChainTask) -> &'static str {
+    match t {
+        ChainTask::Collocated => "Collocated",
+        ChainTask::NonCollocated1 => "Non-collocated, type 1",
+        ChainTask::NonCollocated2 => "Non-collocated, type 2",
+        ChainTask::General => "General",
+    }
+}
+
+/// The two tables, each cell as "got (paper)", mismatches marked with `!`.
+pub fn format(results: &[CellResult]) -> String {
+    let mut out = String::new();
+    for (number, coordinates, title) in [
+        (1, ChainCoordinates::Absolute, "absolute coordinates"),
+        (2, ChainCoordinates::Relative, "relative coordinates"),
+    ] {
+        let _ = writeln!(out, "Tab. {number}. {title}: computed (paper)");
+        let _ = write!(out, "  {:<24}", "");
+        for m in Method::ALL {
+            let _ = write!(out, "{:>13}", m.label());
+        }
+        let _ = writeln!(out);
+        for task in ChainTask::ALL {
+            let _ = write!(out, "  {:<24}", task_label(task));
+            for method in Method::ALL {
+                let cell = results.iter().find(|r| {
+                    r.cell.coordinates == coordinates && r.cell.task == task && r.cell.method == method
+                });
+                let text = match cell {
+                    Some(r) => format!(
+                        "{} ({}){}",
+                        r.got,
+                        r.cell.expected,
+                        if r.matches() { " " } else { "!" }
+                    ),
+                    None => "-".to_string(),
+                };
+                let _ = write!(out, "{text:>13}");
+            }
+            let _ = writeln!(out);
+        }
+        let _ = writeln!(out);
+    }
+    let mismatches = results.iter().filter(|r| !r.matches()).count();
+    let _ = writeln!(
+        out,
+        "{} of {} cells match the paper",
+        results.len() - mismatches,
+        results.len()
+    );
+    out
+}

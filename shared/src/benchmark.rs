@@ -1,0 +1,173 @@
+//! The paper's benchmark (section 4, SPEC §3): three blocks on a vertical line,
+//! force F on m1, spring k and damper d between m1 and m2, rigid rod l23
+//! between m2 and m3, gravity along -z.
+
+use serde::{Deserialize, Serialize};
+
+use crate::linalg::{Matrix, Vector};
+use crate::linear::LinearModel;
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChainParameters {
+    pub m1: f64,
+    pub m2: f64,
+    pub m3: f64,
+    pub k: f64,
+    pub d: f64,
+    pub l23: f64,
+    pub g: f64,
+}
+
+impl ChainParameters {
+    /// The canonical values of SPEC §3.
+    pub const CANONICAL: ChainParameters = ChainParameters {
+        m1: 1.0,
+        m2: 1.0,
+        m3: 1.0,
+        k: 100.0,
+        d: 10.0,
+        l23: 0.5,
+        g: 9.81,
+    };
+}
+
+/// The descriptor coordinate sets of the benchmark.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ChainCoordinates {
+    /// q = [z1, z2, z3] (paper 25-33).
+    Absolute,
+    /// q = [z1, z2 - z1, z3 - z2] (paper 34-41).
+    Relative,
+}
+
+/// The benchmark tasks (paper 58-64).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ChainTask {
+    Collocated,
+    NonCollocated1,
+    NonCollocated2,
+    General,
+}
+
+impl ChainTask {
+    pub const ALL: [ChainTask; 4] = [
+        ChainTask::Collocated,
+        ChainTask::NonCollocated1,
+        ChainTask::NonCollocated2,
+        ChainTask::General,
+    ];
+
+    /// (row S of sigma = S q - w zd, weight w) in the given coordinates.
+    pub fn servo_row(self, coordinates: ChainCoordinates) -> (Matrix<1, 3>, f64) {
+        use ChainCoordinates::*;
+        use ChainTask::*;
+        let (s, w) = match (coordinates, self) {
+            (_, Collocated) => ([1.0, 0.0, 0.0], 1.0),
+            (Absolute, NonCollocated1) => ([0.0, 1.0, 0.0], 1.0),
+            (Relative, NonCollocated1) => ([1.0, 1.0, 0.0], 1.0),
+            (Absolute, NonCollocated2) => ([0.0, 0.0, 1.0], 1.0),
+            (Relative, NonCollocated2) => ([1.0, 1.0, 1.0], 1.0),
+            (Absolute, General) => ([1.0, 1.0, 0.0], 2.0),
+            (Relative, General) => ([2.0, 1.0, 0.0], 2.0),
+        };
+        (Matrix::<1, 3>::from_row_slice(&s), w)
+    }
+}
+
+impl ChainCoordinates {
+    /// Descriptor coordinates from absolute positions [z1, z2, z3].
+    pub fn from_absolute(self, z: &Vector<3>) -> Vector<3> {
+        match self {
+            ChainCoordinates::Absolute => *z,
+            ChainCoordinates::Relative => Vector::<3>::new(z[0], z[1] - z[0], z[2] - z[1]),
+        }
+    }
+
+    /// Absolute positions [z1, z2, z3] from descriptor coordinates.
+    pub fn to_absolute(self, q: &Vector<3>) -> Vector<3> {
+        match self {
+            ChainCoordinates::Absolute => *q,
+            ChainCoordinates::Relative => Vector::<3>::new(q[0], q[0] + q[1], q[0] + q[1] + q[2]),
+        }
+    }
+
+    /// The model matrices in these coordinates.
+    pub fn model(self, p: &ChainParameters) -> LinearModel<3, 1, 1> {
+        let (k, d, g) = (p.k, p.d, p.g);
+        let input = Matrix::<3, 1>::new(1.0, 0.0, 0.0);
+        match self {
+            ChainCoordinates::Absolute => LinearModel {
+                mass: Matrix::<3, 3>::from_diagonal(&Vector::<3>::new(p.m1, p.m2, p.m3)),
+                stiffness: Matrix::<3, 3>::new(k, -k, 0.0, -k, k, 0.0, 0.0, 0.0, 0.0),
+                damping: Matrix::<3, 3>::new(d, -d, 0.0, -d, d, 0.0, 0.0, 0.0, 0.0),
+                applied: Vector::<3>::new(-p.m1 * g, -p.m2 * g, -p.m3 * g),
+                input,
+                constraint_matrix: Matrix::<1, 3>::new(0.0, 1.0, -1.0),
+                constraint_offset: Vector::<1>::new(-p.l23),
+            },
+            ChainCoordinates::Relative => {
+                let m23 = p.m2 + p.m3;
+                let m123 = p.m1 + m23;
+                let m3 = p.m3;
+                LinearModel {
+                    mass: Matrix::<3, 3>::new(m123, m23, m3, m23, m23, m3, m3, m3, m3),
+                    stiffness: Matrix::<3, 3>::new(0.0, 0.0, 0.0, 0.0, k, 0.0, 0.0, 0.0, 0.0),
+                    damping: Matrix::<3, 3>::new(0.0, 0.0, 0.0, 0.0, d, 0.0, 0.0, 0.0, 0.0),
+                    applied: Vector::<3>::new(-m123 * g, -m23 * g, -m3 * g),
+                    input,
+                    constraint_matrix: Matrix::<1, 3>::new(0.0, 0.0, 1.0),
+                    constraint_offset: Vector::<1>::new(p.l23),
+                }
+            }
+        }
+    }
+}
+
+/// Absolute positions at rest with the spring at its static deflection and z1 = 0.
+pub fn rest_configuration(p: &ChainParameters) -> Vector<3> {
+    let z2 = -(p.m2 + p.m3) * p.g / p.k;
+    Vector::<3>::new(0.0, z2, z2 - p.l23)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Model;
+
+    /// Both coordinate sets describe the same physics: the relative model is
+    /// the absolute one under q_abs = T q_rel (M_rel = T^T M T, and so on).
+    #[test]
+    fn relative_model_is_the_transformed_absolute_model() {
+        let p = ChainParameters::CANONICAL;
+        let abs = ChainCoordinates::Absolute.model(&p);
+        let rel = ChainCoordinates::Relative.model(&p);
+        let t = Matrix::<3, 3>::new(1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 1.0, 1.0, 1.0);
+        assert!((t.transpose() * abs.mass * t - rel.mass).norm() < 1e-12);
+        assert!((t.transpose() * abs.stiffness * t - rel.stiffness).norm() < 1e-12);
+        assert!((t.transpose() * abs.damping * t - rel.damping).norm() < 1e-12);
+        assert!((t.transpose() * abs.applied - rel.applied).norm() < 1e-12);
+        assert!((t.transpose() * abs.input - rel.input).norm() < 1e-12);
+        let q = Vector::<3>::new(0.3, -0.4, -0.9);
+        let z = ChainCoordinates::Relative.to_absolute(&q);
+        assert!((abs.constraint(&z) - rel.constraint(&q)).norm() < 1e-12);
+        assert!((ChainCoordinates::Relative.from_absolute(&z) - q).norm() < 1e-15);
+    }
+
+    #[test]
+    fn rest_configuration_is_static_under_total_weight() {
+        let p = ChainParameters::CANONICAL;
+        let m = ChainCoordinates::Absolute.model(&p);
+        let z = rest_configuration(&p);
+        assert!(m.constraint(&z).norm() < 1e-15);
+        // With F = (m1+m2+m3) g and lambda = m3 g (rod tension) all forces balance.
+        let u = Vector::<1>::new((p.m1 + p.m2 + p.m3) * p.g);
+        let lambda = Vector::<1>::new(p.m3 * p.g);
+        let residual = m.applied_forces(&z) + m.input * u
+            - m.coupling_forces(&z, &Vector::zeros())
+            - m.constraint_matrix.transpose() * lambda;
+        assert!(residual.norm() < 1e-12, "{residual}");
+    }
+}

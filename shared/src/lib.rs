@@ -1,0 +1,17 @@
+//! What the plant and the controller share: the models of the paper and of
+//! the crane, servo constraints and trajectories, and scenarios.
+//! Plain library code: no I/O in the math, nothing allocates in a model evaluation.
+
+pub mod benchmark;
+pub mod crane;
+pub mod linalg;
+pub mod linear;
+pub mod model;
+pub mod scenario;
+pub mod servo;
+pub mod system;
+pub mod trajectory;
+
+pub use linalg::{Matrix, Vector};
+pub use model::Model;
+pub use servo::ServoConstraint;

@@ -1,0 +1,102 @@
+//! The scenario file as written: every field optional, unknown fields refused.
+//! `super::validate` turns it into a checked `Scenario`.
+
+use serde::Deserialize;
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawScenario {
+    pub name: Option<String>,
+    pub model: Option<RawModel>,
+    pub task: Option<RawTask>,
+    pub trajectory: Option<RawTrajectory>,
+    pub controller: Option<RawController>,
+    pub timing: Option<RawTiming>,
+    pub initial: Option<RawInitial>,
+    pub plant: Option<RawPlant>,
+    #[serde(rename = "loop")]
+    pub control_loop: Option<RawLoop>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawModel {
+    pub kind: Option<String>,
+    pub coordinates: Option<String>,
+    // chain
+    pub m1: Option<f64>,
+    pub m2: Option<f64>,
+    pub m3: Option<f64>,
+    pub k: Option<f64>,
+    pub d: Option<f64>,
+    pub l23: Option<f64>,
+    // crane
+    pub mc: Option<f64>,
+    pub mp: Option<f64>,
+    pub length: Option<f64>,
+    // both
+    pub g: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawTask {
+    pub kind: Option<String>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawTrajectory {
+    pub kind: Option<String>,
+    pub from: Option<f64>,
+    pub to: Option<f64>,
+    pub start: Option<f64>,
+    pub duration: Option<f64>,
+    pub offset: Option<f64>,
+    pub amplitude: Option<f64>,
+    pub frequency: Option<f64>,
+    pub value: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawController {
+    pub method: Option<String>,
+    pub kp: Option<f64>,
+    pub kd: Option<f64>,
+    pub newton_tolerance: Option<f64>,
+    pub newton_max_iterations: Option<i64>,
+    pub svd_fallback_condition: Option<f64>,
+    pub rank_tolerance: Option<f64>,
+    pub singular_condition: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawTiming {
+    pub h: Option<f64>,
+    pub horizon: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawInitial {
+    pub sigma: Option<f64>,
+    pub q: Option<Vec<f64>>,
+    pub qd: Option<Vec<f64>>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawPlant {
+    pub substeps: Option<i64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawLoop {
+    pub mode: Option<String>,
+    pub late_command: Option<String>,
+    pub safe_command: Option<String>,
+    pub actuator_limit: Option<f64>,
+}

@@ -1,0 +1,117 @@
+//! The paper's Tables 1 and 2: a base scenario and the expected letters.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use super::{Method, Scenario, ScenarioError};
+use crate::benchmark::{ChainCoordinates, ChainTask};
+
+/// The paper's classification of one run (SPEC §3).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Letter {
+    /// Completes and max |sigma| over the last 20 % of the horizon is below 1e-3 m.
+    A,
+    /// Completes with sigma not driven to zero, or diverges.
+    B,
+    /// A controller step reported a singular system.
+    C,
+}
+
+impl std::fmt::Display for Letter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let s = match self {
+            Letter::A => "A",
+            Letter::B => "B",
+            Letter::C => "C",
+        };
+        f.write_str(s)
+    }
+}
+
+/// One cell of the tables.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Cell {
+    pub coordinates: ChainCoordinates,
+    pub task: ChainTask,
+    pub method: Method,
+    pub expected: Letter,
+}
+
+#[derive(Clone, Debug)]
+pub struct TableSpec {
+    pub base: Scenario,
+    /// All 24 cells: absolute then relative, tasks in the paper's order, methods BE, 2-step, 1-step.
+    pub cells: Vec<Cell>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTable {
+    base: String,
+    expected: BTreeMap<String, BTreeMap<String, String>>,
+}
+
+impl TableSpec {
+    pub fn load(path: impl AsRef<Path>) -> Result<TableSpec, ScenarioError> {
+        let path = path.as_ref();
+        let file = path.to_path_buf();
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+            file: file.clone(),
+            source,
+        })?;
+        let raw: RawTable = toml::from_str(&text).map_err(|e| ScenarioError::Parse {
+            file: file.clone(),
+            message: e.to_string(),
+        })?;
+        let base_path: PathBuf = path.parent().unwrap_or(Path::new(".")).join(&raw.base);
+        let base = Scenario::load(&base_path)?;
+        let mut cells = Vec::with_capacity(24);
+        for (coordinates, ckey) in [
+            (ChainCoordinates::Absolute, "absolute"),
+            (ChainCoordinates::Relative, "relative"),
+        ] {
+            let rows = raw.expected.get(ckey).ok_or_else(|| ScenarioError::Missing {
+                file: file.clone(),
+                field: format!("expected.{ckey}"),
+                reason: "the letters of this coordinate set".into(),
+            })?;
+            for task in ChainTask::ALL {
+                let tkey = super::task_key(task);
+                let field = format!("expected.{ckey}.{tkey}");
+                let letters = rows.get(tkey).ok_or_else(|| ScenarioError::Missing {
+                    file: file.clone(),
+                    field: field.clone(),
+                    reason: "three letters for BE, 2-step MLM, 1-step MLM".into(),
+                })?;
+                let parsed: Vec<Letter> = letters
+                    .chars()
+                    .filter_map(|c| match c {
+                        'A' => Some(Letter::A),
+                        'B' => Some(Letter::B),
+                        'C' => Some(Letter::C),
+                        _ => None,
+                    })
+                    .collect();
+                if parsed.len() != 3 || letters.chars().count() != 3 {
+                    return Err(ScenarioError::Invalid {
+                        file: file.clone(),
+                        field,
+                        value: format!("\"{letters}\""),
+                        reason: "expected three letters from A, B, C".into(),
+                    });
+                }
+                for (method, expected) in Method::ALL.into_iter().zip(parsed) {
+                    cells.push(Cell {
+                        coordinates,
+                        task,
+                        method,
+                        expected,
+                    });
+                }
+            }
+        }
+        Ok(TableSpec { base, cells })
+    }
+}
