@@ -6,6 +6,7 @@ pub mod any;
 pub mod backward_euler;
 pub mod command;
 pub mod one_step;
+pub mod serve;
 pub mod solve;
 pub mod two_step;
 

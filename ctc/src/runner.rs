@@ -6,8 +6,8 @@ use ctc_plant::Simulator;
 use ctc_shared::scenario::{Letter, Scenario};
 use ctc_shared::{ServoConstraint, Vector};
 
-use crate::classify::{classify, Ending, TAIL_FRACTION};
-use crate::trace::{Row, Trace};
+use ctc_shared::classify::{classify, Ending, TAIL_FRACTION};
+use ctc_shared::trace::{Row, Trace};
 
 /// Beyond this |q| (m) or |q'| (m/s) the run counts as diverged.
 pub const DIVERGENCE_BOUND: f64 = 1e6;

@@ -8,3 +8,5 @@ pub mod physics;
 pub mod simulator;
 
 pub use simulator::{Measurement, Simulator};
+pub mod driver;
+pub mod serve;

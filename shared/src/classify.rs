@@ -1,6 +1,6 @@
 //! The paper's letters for one run (SPEC §3).
 
-use ctc_shared::scenario::Letter;
+use crate::scenario::Letter;
 
 /// |sigma| below this over the last 20 % of the horizon counts as driven to zero (m).
 pub const SIGMA_TOLERANCE: f64 = 1e-3;

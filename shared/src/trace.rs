@@ -3,8 +3,8 @@
 use std::io::Write;
 use std::path::Path;
 
-use ctc_shared::system::{L, N};
-use ctc_shared::Vector;
+use crate::system::{L, N};
+use crate::Vector;
 
 /// What happened at one control period.
 #[derive(Clone, Copy, Debug, PartialEq)]

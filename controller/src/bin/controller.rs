@@ -1,0 +1,130 @@
+//! The controller process: one of the three controllers on one end of a loop.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::{Parser, ValueEnum};
+use ctc_controller::serve::{ControllerLoop, Exit};
+use ctc_controller::AnyController;
+use ctc_shared::rt;
+use ctc_shared::scenario::Scenario;
+use ctc_shared::transport::{LinkBuilder, LoopIdentity, Wait};
+
+#[derive(Clone, Copy, ValueEnum)]
+enum WaitArg {
+    Spin,
+    Event,
+}
+
+#[derive(Parser)]
+#[command(version, about = "The controller of a computed torque control loop")]
+struct Args {
+    /// Scenario file.
+    scenario: PathBuf,
+    /// Loop name (service names derive from it); default: the scenario's name.
+    #[arg(long)]
+    loop_name: Option<String>,
+    #[arg(long, value_enum, default_value = "event")]
+    wait: WaitArg,
+    /// Pin to this core.
+    #[arg(long)]
+    core: Option<usize>,
+    /// SCHED_FIFO priority (with mlockall).
+    #[arg(long)]
+    rt_priority: Option<i32>,
+    /// How long to wait for the plant to connect (s).
+    #[arg(long, default_value_t = 10.0)]
+    connect_timeout: f64,
+    /// Exit non-zero when no state arrives for this long (s).
+    #[arg(long, default_value_t = 2.0)]
+    state_timeout: f64,
+    /// Write the histograms as .hgrm files into this folder.
+    #[arg(long)]
+    hgrm_dir: Option<PathBuf>,
+    /// Write the report as TOML (for the launcher).
+    #[arg(long)]
+    report: Option<PathBuf>,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    rt::install_stop_handler();
+    let scenario = match Scenario::load(&args.scenario) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("controller: error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let loop_name = args.loop_name.clone().unwrap_or_else(|| scenario.name.clone());
+    let wait = match args.wait {
+        WaitArg::Spin => Wait::Spin,
+        WaitArg::Event => Wait::Event,
+    };
+    rt::apply_process_settings("controller", args.core, args.rt_priority);
+    let link = match LinkBuilder::new(&loop_name, LoopIdentity::of(&scenario))
+        .wait(wait)
+        .controller()
+    {
+        Ok(link) => link,
+        Err(e) => {
+            eprintln!("controller: error: {e}");
+            return ExitCode::from(3);
+        }
+    };
+    if !link.wait_for_peer(Duration::from_secs_f64(args.connect_timeout)) {
+        eprintln!(
+            "controller: error: no plant connected to loop `{loop_name}` within {} s",
+            args.connect_timeout
+        );
+        return ExitCode::from(4);
+    }
+    let mut control_loop = ControllerLoop::new(
+        AnyController::new(&scenario),
+        &link,
+        Duration::from_secs_f64(args.state_timeout),
+    );
+    let exit = control_loop.run();
+    let report = control_loop.report();
+    print!("{report}");
+    let mut ok = true;
+    if let Some(dir) = &args.hgrm_dir {
+        for (histogram, file) in [
+            (&control_loop.compute, "controller_compute.hgrm"),
+            (&control_loop.wake_up, "controller_wake_up.hgrm"),
+        ] {
+            let path = dir.join(file);
+            if let Err(e) = histogram.write_hgrm(&path) {
+                eprintln!("controller: error: {}: {e}", path.display());
+                ok = false;
+            }
+        }
+    }
+    if let Some(path) = &args.report {
+        let text = toml::to_string(&report).unwrap_or_default();
+        if let Err(e) = std::fs::write(path, text) {
+            eprintln!("controller: error: {}: {e}", path.display());
+            ok = false;
+        }
+    }
+    match exit {
+        Ok(Exit::Finished) if ok => ExitCode::SUCCESS,
+        Ok(Exit::Finished) => ExitCode::FAILURE,
+        Ok(Exit::Stopped) => {
+            eprintln!("controller: stopped by signal");
+            ExitCode::SUCCESS
+        }
+        Ok(Exit::PlantSilent) => {
+            eprintln!(
+                "controller: error: no state from the plant for {} s: the plant is gone; publishing nothing more",
+                args.state_timeout
+            );
+            ExitCode::from(5)
+        }
+        Err(e) => {
+            eprintln!("controller: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,168 @@
+//! The controller process loop: receive a state, step the controller,
+//! publish the command that answers it. Nothing here allocates per cycle
+//! beyond what the transport does (see BENCHMARKS.md).
+
+use ctc_shared::latency::{Latency, LatencySummary};
+use ctc_shared::rt::{monotonic_ns, stop_requested};
+use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample, MAX_N};
+use ctc_shared::system::{L, N};
+use ctc_shared::transport::{from_array, to_array, ControllerLink, SendError};
+use ctc_shared::Vector;
+
+use crate::command::{Controller, StepError};
+
+/// Why the controller loop ended.
+#[derive(Debug, PartialEq, Eq)]
+pub enum Exit {
+    /// The plant said the run is over.
+    Finished,
+    /// SIGINT or SIGTERM.
+    Stopped,
+    /// No state arrived for the timeout: the plant is gone.
+    PlantSilent,
+}
+
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct ControllerReport {
+    pub cycles: u64,
+    pub rejected_inputs: u64,
+    pub failed_steps: u64,
+    pub compute: LatencySummary,
+    pub wake_up: LatencySummary,
+}
+
+pub struct ControllerLoop<'a, C: Controller<N, L>> {
+    controller: C,
+    link: &'a ControllerLink,
+    /// Exit when no state arrives for this long (ns).
+    state_timeout_ns: u64,
+    pub compute: Latency,
+    pub wake_up: Latency,
+    cycles: u64,
+    rejected: u64,
+    failed: u64,
+}
+
+impl<'a, C: Controller<N, L>> ControllerLoop<'a, C> {
+    pub fn new(controller: C, link: &'a ControllerLink, state_timeout: std::time::Duration) -> Self {
+        ControllerLoop {
+            controller,
+            link,
+            state_timeout_ns: state_timeout.as_nanos() as u64,
+            compute: Latency::new("controller compute"),
+            wake_up: Latency::new("controller wake-up"),
+            cycles: 0,
+            rejected: 0,
+            failed: 0,
+        }
+    }
+
+    /// Serves states until the plant finishes, goes silent, or a signal arrives.
+    pub fn run(&mut self) -> Result<Exit, SendError> {
+        loop {
+            let Some(state) = self
+                .link
+                .receive_until(monotonic_ns() + self.state_timeout_ns)
+            else {
+                return Ok(if stop_requested() {
+                    Exit::Stopped
+                } else {
+                    Exit::PlantSilent
+                });
+            };
+            if state.status == PlantStatus::Finished as u32 {
+                return Ok(Exit::Finished);
+            }
+            self.wake_up
+                .record(monotonic_ns().saturating_sub(state.sent_ns));
+            self.serve(&state)?;
+            if stop_requested() {
+                return Ok(Exit::Stopped);
+            }
+        }
+    }
+
+    /// One cycle: step on the state, publish the answer.
+    #[inline]
+    pub fn serve(&mut self, state: &StateSample) -> Result<(), SendError> {
+        self.cycles += 1;
+        let input = match (
+            from_array::<N, MAX_N>(&state.q, state.n),
+            from_array::<N, MAX_N>(&state.qd, state.n),
+        ) {
+            (Some(q), Some(qd)) if state.t.is_finite() => Some((q, qd)),
+            _ => None,
+        };
+        let start = monotonic_ns();
+        let result = match input {
+            Some((q, qd)) => self.controller.step(&q, &qd, state.t),
+            None => Err(StepError::NonFiniteInput),
+        };
+        let compute_ns = monotonic_ns() - start;
+        self.compute.record(compute_ns);
+        let seq = state.seq;
+        match result {
+            Ok(command) => self.link.send(CommandSample::EMPTY, |c| {
+                c.seq = seq;
+                c.compute_ns = compute_ns;
+                c.l = L as u32;
+                c.status = CommandStatus::Ok as u32;
+                c.iterations = command.diagnostics.iterations;
+                c.rank = command.diagnostics.rank;
+                c.residual = command.diagnostics.residual;
+                c.condition = command.diagnostics.condition;
+                c.u = to_array(&command.u);
+            }),
+            Err(error) => {
+                let (status, condition, iterations, residual) = match error {
+                    StepError::Singular { condition } => {
+                        (CommandStatus::Singular, condition, 0, f64::NAN)
+                    }
+                    StepError::NotConverged {
+                        iterations,
+                        residual,
+                    } => (CommandStatus::NotConverged, f64::NAN, iterations, residual),
+                    StepError::NonFiniteInput => (CommandStatus::RejectedInput, f64::NAN, 0, f64::NAN),
+                    StepError::NonFiniteOutput => (CommandStatus::SolverFailure, f64::NAN, 0, f64::NAN),
+                };
+                if status == CommandStatus::RejectedInput {
+                    self.rejected += 1;
+                } else {
+                    self.failed += 1;
+                }
+                // No force: l = 0 and u zeroed.
+                self.link.send(CommandSample::EMPTY, |c| {
+                    c.seq = seq;
+                    c.compute_ns = compute_ns;
+                    c.status = status as u32;
+                    c.iterations = iterations;
+                    c.residual = residual;
+                    c.condition = condition;
+                    c.u = to_array::<L, { ctc_shared::sample::MAX_L }>(&Vector::zeros());
+                })
+            }
+        }
+    }
+
+    pub fn report(&self) -> ControllerReport {
+        ControllerReport {
+            cycles: self.cycles,
+            rejected_inputs: self.rejected,
+            failed_steps: self.failed,
+            compute: self.compute.summary(),
+            wake_up: self.wake_up.summary(),
+        }
+    }
+}
+
+impl std::fmt::Display for ControllerReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "controller: {} cycles, {} rejected inputs, {} failed steps",
+            self.cycles, self.rejected_inputs, self.failed_steps
+        )?;
+        writeln!(f, "  {}", self.compute)?;
+        writeln!(f, "  {}", self.wake_up)
+    }
+}

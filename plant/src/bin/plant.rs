@@ -1,0 +1,161 @@
+//! The plant process: the simulator (or any `PlantDriver`) on one end of a loop.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::{Parser, ValueEnum};
+use ctc_plant::driver::SimulatedPlant;
+use ctc_plant::serve::{PlantLoop, PlantOptions};
+use ctc_plant::Simulator;
+use ctc_shared::rt;
+use ctc_shared::scenario::{LoopMode, Scenario};
+use ctc_shared::transport::{LinkBuilder, LoopIdentity, Wait};
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Mode {
+    Lockstep,
+    Realtime,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum WaitArg {
+    Spin,
+    Event,
+}
+
+#[derive(Parser)]
+#[command(version, about = "The plant of a computed torque control loop")]
+struct Args {
+    /// Scenario file.
+    scenario: PathBuf,
+    /// Loop name (service names derive from it); default: the scenario's name.
+    #[arg(long)]
+    loop_name: Option<String>,
+    /// Timing mode; default: the scenario's loop.mode.
+    #[arg(long, value_enum)]
+    mode: Option<Mode>,
+    #[arg(long, value_enum, default_value = "event")]
+    wait: WaitArg,
+    /// Pin to this core.
+    #[arg(long)]
+    core: Option<usize>,
+    /// SCHED_FIFO priority (with mlockall).
+    #[arg(long)]
+    rt_priority: Option<i32>,
+    /// How long to wait for the controller to connect (s).
+    #[arg(long, default_value_t = 10.0)]
+    connect_timeout: f64,
+    /// Lockstep: how long to wait for one command (s).
+    #[arg(long, default_value_t = 5.0)]
+    command_timeout: f64,
+    /// Write the trajectory as CSV.
+    #[arg(long)]
+    csv: Option<PathBuf>,
+    /// Write the histograms as .hgrm files into this folder.
+    #[arg(long)]
+    hgrm_dir: Option<PathBuf>,
+    /// Write the report as TOML (for the launcher).
+    #[arg(long)]
+    report: Option<PathBuf>,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    rt::install_stop_handler();
+    let scenario = match Scenario::load(&args.scenario) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("plant: error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let loop_name = args.loop_name.clone().unwrap_or_else(|| scenario.name.clone());
+    let wait = match args.wait {
+        WaitArg::Spin => Wait::Spin,
+        WaitArg::Event => Wait::Event,
+    };
+    let mode = match args.mode {
+        Some(Mode::Lockstep) => LoopMode::Lockstep,
+        Some(Mode::Realtime) => LoopMode::Realtime,
+        None => scenario.control_loop.mode,
+    };
+    rt::apply_process_settings("plant", args.core, args.rt_priority);
+
+    let link = match LinkBuilder::new(&loop_name, LoopIdentity::of(&scenario))
+        .wait(wait)
+        .plant()
+    {
+        Ok(link) => link,
+        Err(e) => {
+            eprintln!("plant: error: {e}");
+            return ExitCode::from(3);
+        }
+    };
+    if !link.wait_for_peer(Duration::from_secs_f64(args.connect_timeout)) {
+        eprintln!(
+            "plant: error: no controller connected to loop `{loop_name}` within {} s",
+            args.connect_timeout
+        );
+        return ExitCode::from(4);
+    }
+    let options = PlantOptions {
+        mode,
+        command_timeout: Duration::from_secs_f64(args.command_timeout),
+    };
+    let mut plant_loop = PlantLoop::new(
+        &scenario,
+        SimulatedPlant(Simulator::new(&scenario)),
+        &link,
+        options,
+    );
+    let result = plant_loop.run();
+    // Whatever happened, what was recorded is written.
+    let mut ok = true;
+    if let Some(csv) = &args.csv {
+        if let Err(e) = plant_loop.trace.write_csv(csv) {
+            eprintln!("plant: error: {}: {e}", csv.display());
+            ok = false;
+        }
+    }
+    if let Some(dir) = &args.hgrm_dir {
+        let files = [
+            (&plant_loop.round_trip, "plant_round_trip.hgrm"),
+            (&plant_loop.tick_jitter, "plant_tick_jitter.hgrm"),
+        ];
+        for (histogram, file) in files {
+            if histogram.count() == 0 {
+                continue;
+            }
+            let path = dir.join(file);
+            if let Err(e) = histogram.write_hgrm(&path) {
+                eprintln!("plant: error: {}: {e}", path.display());
+                ok = false;
+            }
+        }
+    }
+    match result {
+        Ok(report) => {
+            print!("{report}");
+            if let Some(path) = &args.report {
+                let text = toml::to_string(&report).unwrap_or_default();
+                if let Err(e) = std::fs::write(path, text) {
+                    eprintln!("plant: error: {}: {e}", path.display());
+                    ok = false;
+                }
+            }
+            if rt::stop_requested() {
+                eprintln!("plant: stopped by signal");
+            }
+            if ok {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+        Err(e) => {
+            eprintln!("plant: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,358 @@
+//! The plant process loop around a `PlantDriver`: publish the state, take the
+//! command that answers it, apply it. Two timing modes (see `LoopMode`).
+
+use std::time::Duration;
+
+use ctc_shared::classify::{classify, Ending, TAIL_FRACTION};
+use ctc_shared::latency::{Latency, LatencySummary};
+use ctc_shared::rt::{monotonic_ns, sleep_until_ns, stop_requested};
+use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample, MAX_L};
+use ctc_shared::scenario::{Letter, LoopMode, SafeCommand, Scenario};
+use ctc_shared::system::L;
+use ctc_shared::trace::{Row, Trace};
+use ctc_shared::transport::{from_array, to_array, PlantLink, SendError};
+use ctc_shared::{ServoConstraint, Vector};
+
+use crate::driver::PlantDriver;
+
+/// Beyond this |q| (m) or |q'| (m/s) the run counts as diverged (as in the in-process runner).
+pub const DIVERGENCE_BOUND: f64 = 1e6;
+/// Realtime: a command must arrive within this fraction of the period.
+pub const DEADLINE_FRACTION: f64 = 0.8;
+
+#[derive(Clone, Copy, Debug)]
+pub struct PlantOptions {
+    pub mode: LoopMode,
+    /// Lockstep: how long to wait for the answer to one state before giving up.
+    pub command_timeout: Duration,
+}
+
+/// What the plant saw over one run.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct PlantReport {
+    pub scenario: String,
+    pub mode: String,
+    pub letter: String,
+    pub ending: String,
+    pub steps: u64,
+    pub final_sigma: f64,
+    pub tail_max_sigma: f64,
+    pub max_drift: f64,
+    /// Realtime: periods without a timely command.
+    pub deadline_misses: u64,
+    /// Realtime: commands that answered the previous state, after its deadline.
+    pub late_commands: u64,
+    /// Commands for older states (realtime) or duplicated / out-of-order ones (lockstep).
+    pub stale_commands: u64,
+    /// Commands refused by the plant (non-finite or beyond the actuator limit).
+    pub rejected_commands: u64,
+    /// Commands whose status was not ok.
+    pub failed_commands: u64,
+    /// Periods in which the safe command was applied.
+    pub safe_applied: u64,
+    pub round_trip: LatencySummary,
+    pub tick_jitter: Option<LatencySummary>,
+}
+
+/// Why the plant loop stopped before doing its job.
+#[derive(Debug, thiserror::Error)]
+pub enum PlantError {
+    #[error(transparent)]
+    Send(#[from] SendError),
+}
+
+/// Runs the plant side of one loop to the scenario's horizon.
+pub struct PlantLoop<'a, D: PlantDriver> {
+    scenario: &'a Scenario,
+    driver: D,
+    link: &'a PlantLink,
+    options: PlantOptions,
+    pub trace: Trace,
+    pub round_trip: Latency,
+    pub tick_jitter: Latency,
+    counters: Counters,
+    last_u: Vector<L>,
+    gravity_u: Vector<L>,
+}
+
+#[derive(Default, Clone, Copy)]
+struct Counters {
+    deadline_misses: u64,
+    late: u64,
+    stale: u64,
+    rejected: u64,
+    failed: u64,
+    safe_applied: u64,
+    singular_seen: Option<(f64, f64)>,
+}
+
+impl<'a, D: PlantDriver> PlantLoop<'a, D> {
+    pub fn new(scenario: &'a Scenario, driver: D, link: &'a PlantLink, options: PlantOptions) -> Self {
+        PlantLoop {
+            scenario,
+            driver,
+            link,
+            options,
+            trace: Trace::with_capacity(scenario.steps() + 1),
+            round_trip: Latency::new("plant round trip"),
+            tick_jitter: Latency::new("plant tick jitter"),
+            counters: Counters::default(),
+            last_u: Vector::zeros(),
+            gravity_u: scenario.gravity_compensation(),
+        }
+    }
+
+    /// Runs to the horizon, a failure, or a stop request; then tells the controller to finish.
+    pub fn run(&mut self) -> Result<PlantReport, PlantError> {
+        let servo = self.scenario.servo();
+        let steps = self.scenario.steps();
+        let h = self.scenario.h;
+        let period_ns = (h * 1e9).round() as u64;
+        let tail_start = self.scenario.horizon * (1.0 - TAIL_FRACTION);
+        let mut tail_max_sigma = 0.0_f64;
+        let mut max_drift = 0.0_f64;
+        let mut ending = Ending::Completed;
+        let mut completed = 0u64;
+        let start_ns = monotonic_ns() + 2_000_000;
+        let mut seq = 0u64;
+
+        while seq <= steps as u64 {
+            if stop_requested() {
+                ending = Ending::Failed { t: seq as f64 * h };
+                break;
+            }
+            let tick_ns = start_ns + seq * period_ns;
+            if self.options.mode == LoopMode::Realtime {
+                sleep_until_ns(tick_ns);
+                self.tick_jitter.record(monotonic_ns().saturating_sub(tick_ns));
+            }
+            let m = self.driver.read_state();
+            let sigma = servo.sigma(&m.q, m.t)[0];
+            max_drift = max_drift.max(self.driver.constraint_drift());
+            if m.t >= tail_start - 1e-12 {
+                tail_max_sigma = tail_max_sigma.max(sigma.abs());
+            }
+            let mut row = Row {
+                t: m.t,
+                q: m.q,
+                qd: m.qd,
+                sigma,
+                u: Vector::repeat(f64::NAN),
+                iterations: 0,
+                residual: f64::NAN,
+                condition: f64::NAN,
+            };
+            let last = seq == steps as u64;
+            let diverged = !(m.q.amax() <= DIVERGENCE_BOUND && m.qd.amax() <= DIVERGENCE_BOUND);
+            if last || diverged {
+                self.trace.rows.push(row);
+                if diverged {
+                    ending = Ending::Failed { t: m.t };
+                }
+                break;
+            }
+            let sent_ns = monotonic_ns();
+            self.link.send(StateSample::EMPTY, |s| {
+                s.seq = seq;
+                s.t = m.t;
+                s.sent_ns = sent_ns;
+                s.n = m.q.len() as u32;
+                s.q = to_array(&m.q);
+                s.qd = to_array(&m.qd);
+            })?;
+
+            let answer = match self.options.mode {
+                LoopMode::Lockstep => self.await_lockstep(seq, sent_ns),
+                LoopMode::Realtime => {
+                    let deadline = tick_ns + (period_ns as f64 * DEADLINE_FRACTION) as u64;
+                    self.await_realtime(seq, sent_ns, deadline)
+                }
+            };
+            let u = match answer {
+                Some(command) => {
+                    match self.usable(&command) {
+                        Ok(u) => {
+                            row.iterations = command.iterations;
+                            row.residual = command.residual;
+                            row.condition = command.condition;
+                            u
+                        }
+                        Err(stop) => {
+                            if self.options.mode == LoopMode::Lockstep {
+                                // Lockstep mirrors the in-process runner: a failed step ends the run.
+                                self.trace.rows.push(row);
+                                ending = stop.unwrap_or(Ending::Failed { t: m.t });
+                                break;
+                            }
+                            self.safe(self.scenario.control_loop.safe_command)
+                        }
+                    }
+                }
+                None if self.options.mode == LoopMode::Lockstep => {
+                    eprintln!(
+                        "plant: no command for state {seq} within {:?}; stopping",
+                        self.options.command_timeout
+                    );
+                    self.trace.rows.push(row);
+                    ending = Ending::Failed { t: m.t };
+                    break;
+                }
+                None => {
+                    self.counters.deadline_misses += 1;
+                    self.safe(self.scenario.control_loop.late_command)
+                }
+            };
+            row.u = u;
+            self.trace.rows.push(row);
+            self.driver.apply_command(&u);
+            self.last_u = u;
+            completed += 1;
+            seq += 1;
+        }
+        self.finish(seq)?;
+        if let (Some((t, condition)), Ending::Completed) = (self.counters.singular_seen, ending) {
+            ending = Ending::Singular { t, condition };
+        }
+        let c = self.counters;
+        let letter: Letter = classify(ending, tail_max_sigma);
+        Ok(PlantReport {
+            scenario: self.scenario.name.clone(),
+            mode: match self.options.mode {
+                LoopMode::Lockstep => "lockstep".into(),
+                LoopMode::Realtime => "realtime".into(),
+            },
+            letter: letter.to_string(),
+            ending: describe(ending),
+            steps: completed,
+            final_sigma: self.trace.rows.last().map_or(f64::NAN, |r| r.sigma),
+            tail_max_sigma,
+            max_drift,
+            deadline_misses: c.deadline_misses,
+            late_commands: c.late,
+            stale_commands: c.stale,
+            rejected_commands: c.rejected,
+            failed_commands: c.failed,
+            safe_applied: c.safe_applied,
+            round_trip: self.round_trip.summary(),
+            tick_jitter: (self.options.mode == LoopMode::Realtime).then(|| self.tick_jitter.summary()),
+        })
+    }
+
+    /// Lockstep: the command answering `seq`; duplicates and out-of-order ones are counted, never applied.
+    fn await_lockstep(&mut self, seq: u64, sent_ns: u64) -> Option<CommandSample> {
+        let deadline = sent_ns + self.options.command_timeout.as_nanos() as u64;
+        while let Some(command) = self.link.receive_until(deadline) {
+            if command.seq == seq {
+                self.round_trip.record(monotonic_ns() - sent_ns);
+                return Some(command);
+            }
+            self.counters.stale += 1;
+        }
+        None
+    }
+
+    /// Realtime: the command answering `seq` if it arrives before `deadline`.
+    fn await_realtime(&mut self, seq: u64, sent_ns: u64, deadline: u64) -> Option<CommandSample> {
+        while let Some(command) = self.link.receive_until(deadline) {
+            if command.seq == seq {
+                self.round_trip.record(monotonic_ns() - sent_ns);
+                return Some(command);
+            }
+            if command.seq + 1 == seq {
+                self.counters.late += 1;
+            } else {
+                self.counters.stale += 1;
+            }
+        }
+        None
+    }
+
+    /// The force a command carries, if the plant accepts it. Err carries how a
+    /// lockstep run ends on it.
+    fn usable(&mut self, command: &CommandSample) -> Result<Vector<L>, Option<Ending>> {
+        let t = command.seq as f64 * self.scenario.h;
+        match CommandStatus::from_code(command.status) {
+            Some(CommandStatus::Ok) => {}
+            Some(CommandStatus::Singular) => {
+                self.counters.failed += 1;
+                self.counters.singular_seen.get_or_insert((t, command.condition));
+                return Err(Some(Ending::Singular {
+                    t,
+                    condition: command.condition,
+                }));
+            }
+            _ => {
+                self.counters.failed += 1;
+                return Err(Some(Ending::Failed { t }));
+            }
+        }
+        let limit = self.scenario.control_loop.actuator_limit;
+        match from_array::<L, MAX_L>(&command.u, command.l) {
+            Some(u) if u.iter().all(|x| x.is_finite() && x.abs() <= limit) => Ok(u),
+            _ => {
+                self.counters.rejected += 1;
+                Err(None)
+            }
+        }
+    }
+
+    fn safe(&mut self, which: SafeCommand) -> Vector<L> {
+        self.counters.safe_applied += 1;
+        match which {
+            SafeCommand::HoldLast => self.last_u,
+            SafeCommand::Zero => Vector::zeros(),
+            SafeCommand::Gravity => self.gravity_u,
+        }
+    }
+
+    /// Tells the controller the run is over.
+    fn finish(&self, seq: u64) -> Result<(), SendError> {
+        self.link.send(StateSample::EMPTY, |s| {
+            s.seq = seq;
+            s.status = PlantStatus::Finished as u32;
+            s.sent_ns = monotonic_ns();
+        })
+    }
+}
+
+pub fn describe(ending: Ending) -> String {
+    match ending {
+        Ending::Completed => "completed".into(),
+        Ending::Singular { t, condition } => {
+            format!("singular system at t = {t:.3} s (condition {condition:.1e})")
+        }
+        Ending::Failed { t } => format!("stopped at t = {t:.3} s"),
+    }
+}
+
+impl std::fmt::Display for PlantReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "plant: {} ({}): letter {}, {}, {} steps",
+            self.scenario, self.mode, self.letter, self.ending, self.steps
+        )?;
+        writeln!(
+            f,
+            "  final |sigma| {:.3e} m, tail max |sigma| {:.3e} m, max constraint drift {:.1e}",
+            self.final_sigma.abs(),
+            self.tail_max_sigma,
+            self.max_drift
+        )?;
+        writeln!(
+            f,
+            "  deadline misses {}, late {}, stale {}, rejected {}, failed {}, safe command applied {}",
+            self.deadline_misses,
+            self.late_commands,
+            self.stale_commands,
+            self.rejected_commands,
+            self.failed_commands,
+            self.safe_applied
+        )?;
+        writeln!(f, "  {}", self.round_trip)?;
+        if let Some(j) = &self.tick_jitter {
+            writeln!(f, "  {j}")?;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,106 @@
+//! Process-level real-time set-up and time: core pinning, SCHED_FIFO with
+//! mlockall, the monotonic clock, absolute sleeps, and a stop flag for
+//! SIGINT/SIGTERM.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// CLOCK_MONOTONIC in nanoseconds.
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes into the timespec we own.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns` (no drift).
+pub fn sleep_until_ns(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: plain syscall with a timespec we own.
+        let rc = unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                std::ptr::null_mut(),
+            )
+        };
+        if rc != libc::EINTR || stop_requested() {
+            return;
+        }
+    }
+}
+
+/// Pins the calling thread to a core.
+pub fn pin_to_core(core: usize) -> Result<(), String> {
+    let cores = core_affinity::get_core_ids().ok_or("cannot list the cores")?;
+    let id = cores
+        .into_iter()
+        .find(|c| c.id == core)
+        .ok_or_else(|| format!("core {core} does not exist"))?;
+    if core_affinity::set_for_current(id) {
+        Ok(())
+    } else {
+        Err(format!("the OS refused to pin to core {core}"))
+    }
+}
+
+/// Locks memory (mlockall) and switches to SCHED_FIFO at `priority`.
+pub fn set_realtime(priority: i32) -> Result<(), String> {
+    // SAFETY: plain syscalls on the calling process.
+    unsafe {
+        if libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) != 0 {
+            return Err(format!("mlockall: {}", std::io::Error::last_os_error()));
+        }
+        let param = libc::sched_param {
+            sched_priority: priority,
+        };
+        if libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) != 0 {
+            return Err(format!(
+                "SCHED_FIFO priority {priority}: {}",
+                std::io::Error::last_os_error()
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Applies `--core` and `--rt-priority`; where the OS refuses, says so once and goes on.
+pub fn apply_process_settings(who: &str, core: Option<usize>, rt_priority: Option<i32>) {
+    if let Some(core) = core {
+        if let Err(e) = pin_to_core(core) {
+            eprintln!("{who}: warning: not pinned: {e}; continuing");
+        }
+    }
+    if let Some(p) = rt_priority {
+        if let Err(e) = set_realtime(p) {
+            eprintln!("{who}: warning: no real-time scheduling: {e}; continuing");
+        }
+    }
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::Relaxed);
+}
+
+/// Installs SIGINT and SIGTERM handlers that set the stop flag.
+pub fn install_stop_handler() {
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    unsafe {
+        libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
+        libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
+    }
+}
+
+/// True once SIGINT or SIGTERM arrived.
+pub fn stop_requested() -> bool {
+    STOP.load(Ordering::Relaxed)
+}

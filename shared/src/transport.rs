@@ -1,0 +1,372 @@
+//! The loop's transport: one state and one command publish/subscribe
+//! service per loop (iceoryx2, zero-copy), each with an event service for
+//! wake-ups, configured for a control loop: latest value only, no history,
+//! one publisher and one subscriber.
+//!
+//! The scenario identity (model, coordinates, n, m, l, h) travels as service
+//! attributes: the second side to arrive is refused when it differs.
+
+use std::fmt::Debug;
+use std::time::Duration;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+use iceoryx2::service::port_factory::PortFactory as _;
+
+use crate::rt::monotonic_ns;
+use crate::sample::{CommandSample, StateSample, MAX_L, MAX_N};
+use crate::scenario::Scenario;
+use crate::system::{L, M, N};
+
+pub type Ipc = ipc::Service;
+
+/// How a process waits for the peer's next sample.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Wait {
+    /// Busy-poll the subscriber (for pinned cores).
+    Spin,
+    /// Sleep on the iceoryx2 event until the peer notifies.
+    Event,
+}
+
+/// Which end of the loop a process is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Role {
+    Plant,
+    Controller,
+}
+
+impl Role {
+    fn key(self) -> &'static str {
+        match self {
+            Role::Plant => "plant",
+            Role::Controller => "controller",
+        }
+    }
+}
+
+/// What both ends must agree on.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LoopIdentity {
+    pub entries: Vec<(&'static str, String)>,
+}
+
+impl LoopIdentity {
+    pub fn of(scenario: &Scenario) -> Self {
+        LoopIdentity {
+            entries: vec![
+                ("model", scenario.model_kind().to_string()),
+                ("coordinates", scenario.coordinate_set().key().to_string()),
+                ("n", N.to_string()),
+                ("m", M.to_string()),
+                ("l", L.to_string()),
+                // Rust prints the shortest representation that reads back exactly.
+                ("h", format!("{}", scenario.h)),
+            ],
+        }
+    }
+
+    fn verifier(&self) -> Result<AttributeVerifier, ConnectError> {
+        let mut v = AttributeVerifier::new();
+        for (key, value) in &self.entries {
+            let k = (*key).try_into().map_err(|e| ConnectError::iceoryx("attribute key", e))?;
+            let val = value
+                .as_str()
+                .try_into()
+                .map_err(|e| ConnectError::iceoryx("attribute value", e))?;
+            v = v
+                .require(&k, &val)
+                .map_err(|e| ConnectError::iceoryx("attribute", e))?;
+        }
+        Ok(v)
+    }
+}
+
+/// Why a process could not join its loop.
+#[derive(Debug, thiserror::Error)]
+pub enum ConnectError {
+    #[error("loop `{loop_name}`: the peer runs a different scenario: {differences}")]
+    IdentityMismatch {
+        loop_name: String,
+        differences: String,
+    },
+    #[error("loop `{loop_name}` already has a {role}")]
+    AlreadyConnected { loop_name: String, role: &'static str },
+    #[error("iceoryx2: {what}: {detail}")]
+    Iceoryx { what: &'static str, detail: String },
+}
+
+impl ConnectError {
+    fn iceoryx(what: &'static str, e: impl Debug) -> Self {
+        ConnectError::Iceoryx {
+            what,
+            detail: format!("{e:?}"),
+        }
+    }
+}
+
+/// Why a sample could not be sent.
+#[derive(Debug, thiserror::Error)]
+#[error("iceoryx2 send: {0}")]
+pub struct SendError(String);
+
+/// The service names of a loop.
+pub fn service_names(loop_name: &str) -> [String; 4] {
+    [
+        format!("ctc/{loop_name}/state"),
+        format!("ctc/{loop_name}/command"),
+        format!("ctc/{loop_name}/state-ready"),
+        format!("ctc/{loop_name}/command-ready"),
+    ]
+}
+
+/// One end of a loop: publishes `Tx`, receives `Rx`.
+pub struct Link<Tx: ZeroCopySend + Debug + 'static, Rx: ZeroCopySend + Debug + 'static> {
+    publisher: Publisher<Ipc, Tx, ()>,
+    subscriber: Subscriber<Ipc, Rx, ()>,
+    notifier: Notifier<Ipc>,
+    listener: Listener<Ipc>,
+    tx_service: PortFactory<Ipc, Tx, ()>,
+    rx_service: PortFactory<Ipc, Rx, ()>,
+    wait: Wait,
+    // Dropped last: the ports above belong to it.
+    _node: Node<Ipc>,
+}
+
+pub type PlantLink = Link<StateSample, CommandSample>;
+pub type ControllerLink = Link<CommandSample, StateSample>;
+
+/// Builds a `Link` (iceoryx2 style: options first, then `connect`).
+pub struct LinkBuilder {
+    loop_name: String,
+    identity: LoopIdentity,
+    wait: Wait,
+}
+
+impl LinkBuilder {
+    pub fn new(loop_name: &str, identity: LoopIdentity) -> Self {
+        LinkBuilder {
+            loop_name: loop_name.to_string(),
+            identity,
+            wait: Wait::Event,
+        }
+    }
+
+    pub fn wait(mut self, wait: Wait) -> Self {
+        self.wait = wait;
+        self
+    }
+
+    pub fn plant(self) -> Result<PlantLink, ConnectError> {
+        let [state, command, state_ev, command_ev] = service_names(&self.loop_name);
+        self.connect(Role::Plant, &state, &command, &state_ev, &command_ev)
+    }
+
+    pub fn controller(self) -> Result<ControllerLink, ConnectError> {
+        let [state, command, state_ev, command_ev] = service_names(&self.loop_name);
+        self.connect(Role::Controller, &command, &state, &command_ev, &state_ev)
+    }
+
+    fn connect<Tx, Rx>(
+        &self,
+        role: Role,
+        tx_name: &str,
+        rx_name: &str,
+        tx_event: &str,
+        rx_event: &str,
+    ) -> Result<Link<Tx, Rx>, ConnectError>
+    where
+        Tx: ZeroCopySend + Debug + 'static,
+        Rx: ZeroCopySend + Debug + 'static,
+    {
+        set_log_level(LogLevel::Error);
+        let node_name = format!("ctc-{}-{}", role.key(), self.loop_name);
+        let node = NodeBuilder::new()
+            .name(&NodeName::new(&node_name).map_err(|e| ConnectError::iceoryx("node name", e))?)
+            // Our own SIGINT/SIGTERM handler decides when to stop (crate::rt).
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Ipc>()
+            .map_err(|e| ConnectError::iceoryx("node", e))?;
+        let tx_service = self.pubsub::<Tx>(&node, tx_name)?;
+        let rx_service = self.pubsub::<Rx>(&node, rx_name)?;
+        let taken = || ConnectError::AlreadyConnected {
+            loop_name: self.loop_name.clone(),
+            role: role.key(),
+        };
+        let publisher = tx_service.publisher_builder().create().map_err(|_| taken())?;
+        let subscriber = rx_service.subscriber_builder().create().map_err(|_| taken())?;
+        let notifier = event(&node, tx_event)?
+            .notifier_builder()
+            .create()
+            .map_err(|_| taken())?;
+        let listener = event(&node, rx_event)?
+            .listener_builder()
+            .create()
+            .map_err(|_| taken())?;
+        Ok(Link {
+            publisher,
+            subscriber,
+            notifier,
+            listener,
+            tx_service,
+            rx_service,
+            wait: self.wait,
+            _node: node,
+        })
+    }
+
+    fn pubsub<T: ZeroCopySend + Debug + 'static>(
+        &self,
+        node: &Node<Ipc>,
+        name: &str,
+    ) -> Result<PortFactory<Ipc, T, ()>, ConnectError> {
+        let service_name =
+            ServiceName::new(name).map_err(|e| ConnectError::iceoryx("service name", e))?;
+        let builder = || {
+            node.service_builder(&service_name)
+                .publish_subscribe::<T>()
+                .subscriber_max_buffer_size(1)
+                .history_size(0)
+                .enable_safe_overflow(true)
+                .max_publishers(1)
+                .max_subscribers(1)
+        };
+        match builder().open_or_create_with_attributes(&self.identity.verifier()?) {
+            Ok(service) => Ok(service),
+            Err(PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError::IncompatibleAttributes,
+            )) => {
+                let theirs = builder()
+                    .open()
+                    .map_err(|e| ConnectError::iceoryx("open service", e))?;
+                let mut differences = Vec::new();
+                for (key, ours) in &self.identity.entries {
+                    let k = (*key).try_into().map_err(|e| ConnectError::iceoryx("attribute key", e))?;
+                    let value = theirs
+                        .attributes()
+                        .key_value(&k, 0)
+                        .map(|v| v.to_string())
+                        .unwrap_or_else(|| "(none)".to_string());
+                    if &value != ours {
+                        differences.push(format!("{key} is {value} there, {ours} here"));
+                    }
+                }
+                Err(ConnectError::IdentityMismatch {
+                    loop_name: self.loop_name.clone(),
+                    differences: differences.join(", "),
+                })
+            }
+            Err(e) => Err(ConnectError::iceoryx("open or create service", e)),
+        }
+    }
+}
+
+fn event(
+    node: &Node<Ipc>,
+    name: &str,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>, ConnectError> {
+    node.service_builder(
+        &ServiceName::new(name).map_err(|e| ConnectError::iceoryx("service name", e))?,
+    )
+    .event()
+    .max_notifiers(1)
+    .max_listeners(1)
+    .open_or_create()
+    .map_err(|e| ConnectError::iceoryx("event service", e))
+}
+
+impl<Tx: ZeroCopySend + Debug + Copy + 'static, Rx: ZeroCopySend + Debug + Copy + 'static>
+    Link<Tx, Rx>
+{
+    /// True while the peer's publisher and subscriber are attached.
+    pub fn peer_connected(&self) -> bool {
+        self.tx_service.dynamic_config().number_of_subscribers() > 0
+            && self.rx_service.dynamic_config().number_of_publishers() > 0
+    }
+
+    /// Waits until the peer is attached, at most `timeout`. False on timeout or stop.
+    pub fn wait_for_peer(&self, timeout: Duration) -> bool {
+        let end = monotonic_ns() + timeout.as_nanos() as u64;
+        while !self.peer_connected() {
+            if monotonic_ns() > end || crate::rt::stop_requested() {
+                return false;
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        true
+    }
+
+    /// Loans a sample, writes it in place from `empty` and `fill`, sends it and notifies.
+    #[inline]
+    pub fn send(&self, empty: Tx, fill: impl FnOnce(&mut Tx)) -> Result<(), SendError> {
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| SendError(format!("{e:?}")))?;
+        let mut sample = sample.write_payload(empty);
+        fill(sample.payload_mut());
+        sample.send().map_err(|e| SendError(format!("{e:?}")))?;
+        if self.wait == Wait::Event {
+            self.notifier
+                .notify()
+                .map_err(|e| SendError(format!("{e:?}")))?;
+        }
+        Ok(())
+    }
+
+    /// The newest sample that arrived, if any (older ones are dropped).
+    #[inline]
+    pub fn try_receive(&self) -> Option<Rx> {
+        let mut newest = None;
+        while let Ok(Some(sample)) = self.subscriber.receive() {
+            newest = Some(*sample.payload());
+        }
+        newest
+    }
+
+    /// Waits for the next sample until the absolute CLOCK_MONOTONIC time
+    /// `deadline_ns`; returns the newest one, or None at the deadline.
+    #[inline]
+    pub fn receive_until(&self, deadline_ns: u64) -> Option<Rx> {
+        loop {
+            if let Some(sample) = self.try_receive() {
+                return Some(sample);
+            }
+            let now = monotonic_ns();
+            if now >= deadline_ns || crate::rt::stop_requested() {
+                return None;
+            }
+            if self.wait == Wait::Event {
+                // Bounded naps so that a stop request is seen promptly.
+                let nap = (deadline_ns - now).min(50_000_000);
+                let _ = self
+                    .listener
+                    .timed_wait(|_| {}, Duration::from_nanos(nap));
+            } else {
+                std::hint::spin_loop();
+            }
+        }
+    }
+}
+
+/// Copies a fixed-size vector into a sample array.
+pub fn to_array<const K: usize, const CAP: usize>(v: &crate::Vector<K>) -> [f64; CAP] {
+    let mut a = [0.0; CAP];
+    a[..K].copy_from_slice(v.as_slice());
+    a
+}
+
+/// Reads a fixed-size vector out of a sample array (None when `len` disagrees).
+pub fn from_array<const K: usize, const CAP: usize>(
+    a: &[f64; CAP],
+    len: u32,
+) -> Option<crate::Vector<K>> {
+    (len as usize == K && K <= CAP).then(|| crate::Vector::<K>::from_column_slice(&a[..K]))
+}
+
+const _: () = assert!(N <= MAX_N && L <= MAX_L);
