@@ -130,10 +130,11 @@ pub struct Link<Tx: ZeroCopySend + Debug + 'static, Rx: ZeroCopySend + Debug + '
     publisher: Publisher<Ipc, Tx, ()>,
     subscriber: Subscriber<Ipc, Rx, ()>,
     notifier: Notifier<Ipc>,
-    listener: Listener<Ipc>,
+    /// Only when waiting on events; the peer notifies only when it exists.
+    listener: Option<Listener<Ipc>>,
+    tx_event: iceoryx2::service::port_factory::event::PortFactory<Ipc>,
     tx_service: PortFactory<Ipc, Tx, ()>,
     rx_service: PortFactory<Ipc, Rx, ()>,
-    wait: Wait,
     // Dropped last: the ports above belong to it.
     _node: Node<Ipc>,
 }
@@ -200,22 +201,25 @@ impl LinkBuilder {
         };
         let publisher = tx_service.publisher_builder().create().map_err(|_| taken())?;
         let subscriber = rx_service.subscriber_builder().create().map_err(|_| taken())?;
-        let notifier = event(&node, tx_event)?
-            .notifier_builder()
-            .create()
-            .map_err(|_| taken())?;
-        let listener = event(&node, rx_event)?
-            .listener_builder()
-            .create()
-            .map_err(|_| taken())?;
+        let tx_event = event(&node, tx_event)?;
+        let notifier = tx_event.notifier_builder().create().map_err(|_| taken())?;
+        let listener = match self.wait {
+            Wait::Event => Some(
+                event(&node, rx_event)?
+                    .listener_builder()
+                    .create()
+                    .map_err(|_| taken())?,
+            ),
+            Wait::Spin => None,
+        };
         Ok(Link {
             publisher,
             subscriber,
             notifier,
             listener,
+            tx_event,
             tx_service,
             rx_service,
-            wait: self.wait,
             _node: node,
         })
     }
@@ -311,7 +315,7 @@ impl<Tx: ZeroCopySend + Debug + Copy + 'static, Rx: ZeroCopySend + Debug + Copy 
         let mut sample = sample.write_payload(empty);
         fill(sample.payload_mut());
         sample.send().map_err(|e| SendError(format!("{e:?}")))?;
-        if self.wait == Wait::Event {
+        if self.tx_event.dynamic_config().number_of_listeners() > 0 {
             self.notifier
                 .notify()
                 .map_err(|e| SendError(format!("{e:?}")))?;
@@ -341,14 +345,13 @@ impl<Tx: ZeroCopySend + Debug + Copy + 'static, Rx: ZeroCopySend + Debug + Copy 
             if now >= deadline_ns || crate::rt::stop_requested() {
                 return None;
             }
-            if self.wait == Wait::Event {
-                // Bounded naps so that a stop request is seen promptly.
-                let nap = (deadline_ns - now).min(50_000_000);
-                let _ = self
-                    .listener
-                    .timed_wait(|_| {}, Duration::from_nanos(nap));
-            } else {
-                std::hint::spin_loop();
+            match &self.listener {
+                Some(listener) => {
+                    // Bounded naps so that a stop request is seen promptly.
+                    let nap = (deadline_ns - now).min(50_000_000);
+                    let _ = listener.timed_wait(|_| {}, Duration::from_nanos(nap));
+                }
+                None => std::hint::spin_loop(),
             }
         }
     }
