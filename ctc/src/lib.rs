@@ -1,9 +1,13 @@
 //! The launcher's library: the in-process reference runner, classification,
-//! run records and the paper's tables.
+//! run records, the paper's tables, and the launcher of the two processes.
 
+pub mod document;
+pub mod launch;
 pub mod runner;
 pub mod table;
 
+pub use document::{DocumentError, ScenarioDocument};
+pub use launch::{Binaries, LaunchBuilder, LaunchError, LoopRun};
 pub use runner::{run, RunReport};
 
 pub use ctc_shared::{classify, trace};

@@ -3,7 +3,10 @@
 use std::fmt::Write;
 
 use ctc_shared::benchmark::{ChainCoordinates, ChainTask};
-use ctc_shared::scenario::{Cell, Letter, Method, Scenario, TableSpec};
+use ctc_shared::scenario::{Cell, Letter, LoopMode, Method, Scenario, TableSpec};
+
+use crate::document::ScenarioDocument;
+use crate::launch::{Binaries, LaunchBuilder, LaunchError};
 
 /// One computed cell.
 #[derive(Clone, Debug)]
@@ -37,6 +40,39 @@ pub fn evaluate<E>(
             })
         })
         .collect()
+}
+
+/// Every cell through the `plant` and `controller` processes in lockstep,
+/// one after the other, each on its own loop.
+pub fn evaluate_through_processes(
+    spec: &TableSpec,
+    binaries: &Binaries,
+) -> Result<Vec<CellResult>, LaunchError> {
+    let base = ScenarioDocument::load(&spec.base_file)?;
+    evaluate(spec, |cell| {
+        let mut document = base.clone();
+        for (key, value) in [
+            ("name", cell.name.as_str()),
+            ("model.coordinates", cell.coordinate_set().key()),
+            ("task.kind", cell.task.key()),
+            ("controller.method", cell.controller.method.key()),
+        ] {
+            document.set(key, &format!("{value:?}"))?;
+        }
+        let run = LaunchBuilder::new(binaries.clone(), document)
+            .mode(LoopMode::Lockstep)
+            .run()?;
+        let letter = run.plant.letter.parse::<Letter>().map_err(|reason| LaunchError::Report {
+            name: "plant",
+            file: spec.base_file.clone(),
+            reason,
+        })?;
+        let detail = format!(
+            "{}, tail max |sigma| {:.2e}",
+            run.plant.ending, run.plant.tail_max_sigma
+        );
+        Ok((letter, detail))
+    })
 }
 
 fn task_label(t: ChainTask) -> &'static str {

@@ -72,7 +72,16 @@ pub fn set_realtime(priority: i32) -> Result<(), String> {
 }
 
 /// Applies `--core` and `--rt-priority`; where the OS refuses, says so once and goes on.
+/// Always asks for a 1 ns timer slack: the default 50 us would be added to
+/// every absolute sleep of a 1 kHz loop.
 pub fn apply_process_settings(who: &str, core: Option<usize>, rt_priority: Option<i32>) {
+    // SAFETY: plain prctl on the calling thread.
+    if unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) } != 0 {
+        eprintln!(
+            "{who}: warning: timer slack not reduced: {}; continuing",
+            std::io::Error::last_os_error()
+        );
+    }
     if let Some(core) = core {
         if let Err(e) = pin_to_core(core) {
             eprintln!("{who}: warning: not pinned: {e}; continuing");

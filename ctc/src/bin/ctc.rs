@@ -1,11 +1,14 @@
-//! `ctc`: run scenarios and the paper's tables.
+//! `ctc`: run scenarios through the two processes, and the paper's tables.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{Parser, Subcommand, ValueEnum};
 use ctc::classify::Ending;
-use ctc_shared::scenario::{Scenario, TableSpec};
+use ctc::launch::{Binaries, LaunchBuilder};
+use ctc::ScenarioDocument;
+use ctc_shared::scenario::{Letter, LoopMode, Scenario, TableSpec};
+use ctc_shared::transport::Wait;
 
 /// Shipped scenarios, found next to the workspace when no path is given.
 const SCENARIOS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios");
@@ -17,38 +20,150 @@ struct Cli {
     command: Command,
 }
 
+#[derive(Clone, Copy, ValueEnum)]
+enum WaitArg {
+    Spin,
+    Event,
+}
+
+impl From<WaitArg> for Wait {
+    fn from(w: WaitArg) -> Wait {
+        match w {
+            WaitArg::Spin => Wait::Spin,
+            WaitArg::Event => Wait::Event,
+        }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ModeArg {
+    Lockstep,
+    Realtime,
+}
+
 #[derive(Subcommand)]
 enum Command {
-    /// Run one scenario in-process (no IPC) and print its summary.
-    Simulate {
-        /// Scenario file (default: the canonical scenario).
+    /// Run one scenario through the plant and controller processes and print one summary.
+    Run {
+        /// Scenario file (default: scenarios/canonical.toml).
         scenario: Option<PathBuf>,
+        /// Change a field first, e.g. `--set controller.kp=100` (repeatable).
+        #[arg(long = "set", value_name = "FIELD=VALUE")]
+        set: Vec<String>,
+        /// Timing mode (default: the scenario's loop.mode).
+        #[arg(long, value_enum)]
+        mode: Option<ModeArg>,
+        /// How the controller waits for states.
+        #[arg(long, value_enum, default_value = "event")]
+        wait: WaitArg,
+        /// How the plant waits for commands.
+        #[arg(long, value_enum, default_value = "event")]
+        plant_wait: WaitArg,
+        /// Loop name (default: unique, from the scenario's name).
+        #[arg(long)]
+        loop_name: Option<String>,
+        /// Pin the plant and the controller: `--cores 0,1`.
+        #[arg(long, value_delimiter = ',', num_args = 2)]
+        cores: Option<Vec<usize>>,
+        /// SCHED_FIFO priority for both processes (with mlockall).
+        #[arg(long)]
+        rt_priority: Option<i32>,
+        /// Write the trajectory as CSV.
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        /// Write the latency histograms (.hgrm) into this folder.
+        #[arg(long)]
+        hgrm_dir: Option<PathBuf>,
+    },
+    /// Run one scenario in-process (no IPC): the reference the processes must match.
+    Simulate {
+        /// Scenario file (default: scenarios/canonical.toml).
+        scenario: Option<PathBuf>,
+        #[arg(long = "set", value_name = "FIELD=VALUE")]
+        set: Vec<String>,
         /// Write the trajectory as CSV.
         #[arg(long)]
         csv: Option<PathBuf>,
     },
-    /// Compute the paper's Tables 1 and 2 and compare them with the paper's letters.
+    /// The paper's Tables 1 and 2, every cell run through the two processes in lockstep.
     Table {
         /// Table file (default: scenarios/paper_tables.toml).
         #[arg(long)]
         tables: Option<PathBuf>,
+        /// Run the cells in-process instead (no IPC).
+        #[arg(long)]
+        in_process: bool,
     },
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
-    match cli.command {
-        Command::Simulate { scenario, csv } => {
-            let path = scenario.unwrap_or_else(|| PathBuf::from(SCENARIOS).join("canonical.toml"));
-            let scenario = match Scenario::load(&path) {
-                Ok(s) => s,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
-                }
+    match Cli::parse().command {
+        Command::Run {
+            scenario,
+            set,
+            mode,
+            wait,
+            plant_wait,
+            loop_name,
+            cores,
+            rt_priority,
+            csv,
+            hgrm_dir,
+        } => {
+            let document = match document(scenario, &set) {
+                Ok(d) => d,
+                Err(code) => return code,
             };
-            let report = ctc::run(&scenario);
-            println!("{}", summary(&scenario, &report));
+            let binaries = match Binaries::locate() {
+                Ok(b) => b,
+                Err(e) => return fail(e, 2),
+            };
+            let mut launch = LaunchBuilder::new(binaries, document)
+                .controller_wait(wait.into())
+                .plant_wait(plant_wait.into());
+            if let Some(mode) = mode {
+                launch = launch.mode(match mode {
+                    ModeArg::Lockstep => LoopMode::Lockstep,
+                    ModeArg::Realtime => LoopMode::Realtime,
+                });
+            }
+            if let Some(name) = loop_name {
+                launch = launch.loop_name(name);
+            }
+            if let Some([p, c]) = cores.as_deref() {
+                launch = launch.cores(*p, *c);
+            }
+            if let Some(priority) = rt_priority {
+                launch = launch.rt_priority(priority);
+            }
+            if let Some(csv) = &csv {
+                launch = launch.csv(csv);
+            }
+            if let Some(dir) = &hgrm_dir {
+                launch = launch.hgrm_dir(dir);
+            }
+            match launch.run() {
+                Ok(run) => {
+                    print!("{run}");
+                    if let Some(csv) = csv {
+                        println!("  trajectory written to {}", csv.display());
+                    }
+                    if let Some(dir) = hgrm_dir {
+                        println!("  histograms written to {}", dir.display());
+                    }
+                    ExitCode::SUCCESS
+                }
+                Err(e) => fail(e, 1),
+            }
+        }
+        Command::Simulate { scenario, set, csv } => {
+            let document = match document(scenario, &set) {
+                Ok(d) => d,
+                Err(code) => return code,
+            };
+            let scenario = document.scenario();
+            let report = ctc::run(scenario);
+            println!("{}", summary(scenario, &report));
             if let Some(csv) = csv {
                 if let Err(e) = report.trace.write_csv(&csv) {
                     eprintln!("error: {}: cannot write CSV: {e}", csv.display());
@@ -58,20 +173,26 @@ fn main() -> ExitCode {
             }
             ExitCode::SUCCESS
         }
-        Command::Table { tables } => {
+        Command::Table { tables, in_process } => {
             let path = tables.unwrap_or_else(|| PathBuf::from(SCENARIOS).join("paper_tables.toml"));
             let spec = match TableSpec::load(&path) {
                 Ok(s) => s,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
+                Err(e) => return fail(e, 2),
+            };
+            let results = if in_process {
+                ctc::table::evaluate(&spec, |s| Ok(in_process_cell(s)))
+            } else {
+                match Binaries::locate() {
+                    Ok(binaries) => ctc::table::evaluate_through_processes(&spec, &binaries),
+                    Err(e) => Err(e),
                 }
             };
-            let results = ctc::table::evaluate(&spec, |s| {
-                let r = ctc::run(s);
-                Ok::<_, std::convert::Infallible>((r.letter, detail(&r)))
-            });
-            let Ok(results) = results;
+            let results = match results {
+                Ok(r) => r,
+                Err(e) => return fail(e, 1),
+            };
+            let how = if in_process { "in-process" } else { "two processes, lockstep" };
+            println!("({how})");
             print!("{}", ctc::table::format(&results));
             if results.iter().all(|r| r.matches()) {
                 ExitCode::SUCCESS
@@ -80,6 +201,26 @@ fn main() -> ExitCode {
             }
         }
     }
+}
+
+/// The scenario file (default: canonical) with the `--set` assignments applied.
+fn document(path: Option<PathBuf>, set: &[String]) -> Result<ScenarioDocument, ExitCode> {
+    let path = path.unwrap_or_else(|| PathBuf::from(SCENARIOS).join("canonical.toml"));
+    let mut document = ScenarioDocument::load(&path).map_err(|e| fail(e, 2))?;
+    for assignment in set {
+        document.assign(assignment).map_err(|e| fail(e, 2))?;
+    }
+    Ok(document)
+}
+
+fn fail(e: impl std::fmt::Display, code: u8) -> ExitCode {
+    eprintln!("error: {e}");
+    ExitCode::from(code)
+}
+
+fn in_process_cell(s: &Scenario) -> (Letter, String) {
+    let r = ctc::run(s);
+    (r.letter, detail(&r))
 }
 
 fn detail(r: &ctc::RunReport) -> String {
@@ -92,7 +233,7 @@ fn detail(r: &ctc::RunReport) -> String {
 
 fn summary(s: &Scenario, r: &ctc::RunReport) -> String {
     format!(
-        "{}: {} {} {} {}\n  letter {}  ({})\n  steps {}  final |sigma| {:.3e} m  max plant drift {:.1e}  max Newton iterations {}",
+        "{}: {} {} {} {} (in-process)\n  letter {}  ({})\n  steps {}  final |sigma| {:.3e} m  max plant drift {:.1e}  max Newton iterations {}",
         s.name,
         s.model_kind(),
         s.coordinate_set().key(),

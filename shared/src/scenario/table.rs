@@ -30,6 +30,18 @@ impl std::fmt::Display for Letter {
     }
 }
 
+impl std::str::FromStr for Letter {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Letter, String> {
+        match s {
+            "A" => Ok(Letter::A),
+            "B" => Ok(Letter::B),
+            "C" => Ok(Letter::C),
+            other => Err(format!("`{other}` is not one of the letters A, B, C")),
+        }
+    }
+}
+
 /// One cell of the tables.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Cell {
@@ -42,6 +54,8 @@ pub struct Cell {
 #[derive(Clone, Debug)]
 pub struct TableSpec {
     pub base: Scenario,
+    /// The base scenario's file (the processes read cells from files).
+    pub base_file: PathBuf,
     /// All 24 cells: absolute then relative, tasks in the paper's order, methods BE, 2-step, 1-step.
     pub cells: Vec<Cell>,
 }
@@ -112,6 +126,10 @@ impl TableSpec {
                 }
             }
         }
-        Ok(TableSpec { base, cells })
+        Ok(TableSpec {
+            base,
+            base_file: base_path,
+            cells,
+        })
     }
 }

@@ -1,0 +1,176 @@
+//! A scenario file as a TOML document that the launcher can change
+//! (`--set controller.kp=100`, a table cell, lockstep mode) and write out for
+//! the two processes, which both read the same file.
+
+use std::path::{Path, PathBuf};
+
+use ctc_shared::scenario::{Scenario, ScenarioError};
+
+/// Why a scenario document could not be read, changed or written.
+#[derive(Debug, thiserror::Error)]
+pub enum DocumentError {
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    #[error("`--set {assignment}`: expected `section.field=value`")]
+    Assignment { assignment: String },
+    #[error("`--set {key}`: `{section}` is not a table in {file}")]
+    NotATable {
+        file: PathBuf,
+        key: String,
+        section: String,
+    },
+    #[error("{file}: cannot write the scenario: {source}")]
+    Write {
+        file: PathBuf,
+        source: std::io::Error,
+    },
+}
+
+/// A checked scenario together with the document it came from.
+#[derive(Clone, Debug)]
+pub struct ScenarioDocument {
+    file: PathBuf,
+    table: toml::Table,
+    scenario: Scenario,
+}
+
+impl ScenarioDocument {
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, DocumentError> {
+        let file = path.as_ref().to_path_buf();
+        let scenario = Scenario::load(&file)?;
+        let text = std::fs::read_to_string(&file).map_err(|source| ScenarioError::Read {
+            file: file.clone(),
+            source,
+        })?;
+        // The loader accepted the text, so it is a TOML table.
+        let table = text
+            .parse::<toml::Table>()
+            .map_err(|e| ScenarioError::Parse {
+                file: file.clone(),
+                message: e.to_string(),
+            })?;
+        Ok(ScenarioDocument {
+            file,
+            table,
+            scenario,
+        })
+    }
+
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    pub fn file(&self) -> &Path {
+        &self.file
+    }
+
+    /// Sets `section.field` (any depth) to `value`, a TOML value (`100`,
+    /// `"gravity"`, or a bare word taken as a string), and re-checks the
+    /// scenario: a bad value is reported as the loader reports it.
+    pub fn set(&mut self, key: &str, value: &str) -> Result<(), DocumentError> {
+        let parsed = format!("v = {value}")
+            .parse::<toml::Table>()
+            .ok()
+            .and_then(|mut t| t.remove("v"))
+            .unwrap_or_else(|| toml::Value::String(value.to_string()));
+        let mut table = self.table.clone();
+        let mut parts: Vec<&str> = key.split('.').collect();
+        let Some(field) = parts.pop().filter(|f| !f.is_empty()) else {
+            return Err(DocumentError::Assignment {
+                assignment: key.to_string(),
+            });
+        };
+        let mut node = &mut table;
+        for (depth, part) in parts.iter().enumerate() {
+            let entry = node
+                .entry(part.to_string())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            node = entry
+                .as_table_mut()
+                .ok_or_else(|| DocumentError::NotATable {
+                    file: self.file.clone(),
+                    key: key.to_string(),
+                    section: parts[..=depth].join("."),
+                })?;
+        }
+        node.insert(field.to_string(), parsed);
+        self.scenario = Scenario::from_toml(&toml::to_string(&table).unwrap_or_default(), &self.file)?;
+        self.table = table;
+        Ok(())
+    }
+
+    /// Applies one `section.field=value` assignment.
+    pub fn assign(&mut self, assignment: &str) -> Result<(), DocumentError> {
+        match assignment.split_once('=') {
+            Some((key, value)) if !key.trim().is_empty() => self.set(key.trim(), value.trim()),
+            _ => Err(DocumentError::Assignment {
+                assignment: assignment.to_string(),
+            }),
+        }
+    }
+
+    /// Writes the document to `path`; the processes load it from there.
+    pub fn write(&self, path: &Path) -> Result<(), DocumentError> {
+        let text = format!(
+            "# Written by ctc from {}\n{}",
+            self.file.display(),
+            toml::to_string(&self.table).unwrap_or_default()
+        );
+        std::fs::write(path, text).map_err(|source| DocumentError::Write {
+            file: path.to_path_buf(),
+            source,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn canonical() -> ScenarioDocument {
+        ScenarioDocument::load(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/canonical.toml"))
+            .expect("canonical scenario loads")
+    }
+
+    #[test]
+    fn set_changes_the_scenario() {
+        let mut doc = canonical();
+        doc.assign("controller.kp=100").expect("valid gain");
+        doc.assign("controller.method=one-step-mlm").expect("valid method");
+        assert_eq!(doc.scenario().controller.kp, 100.0);
+        assert_eq!(doc.scenario().controller.method.key(), "one-step-mlm");
+    }
+
+    #[test]
+    fn bad_value_is_refused_and_named() {
+        let mut doc = canonical();
+        let err = doc.assign("timing.h=-1").expect_err("negative period");
+        let text = err.to_string();
+        assert!(text.contains("timing.h") && text.contains("-1"), "{text}");
+        // The document is unchanged after a refused assignment.
+        assert_eq!(doc.scenario().h, 0.001);
+    }
+
+    #[test]
+    fn malformed_assignment_is_refused() {
+        let mut doc = canonical();
+        assert!(matches!(doc.assign("kp"), Err(DocumentError::Assignment { .. })));
+        assert!(matches!(
+            doc.assign("name.x=1"),
+            Err(DocumentError::NotATable { .. })
+        ));
+    }
+
+    #[test]
+    fn written_document_loads_as_the_same_scenario() {
+        let mut doc = canonical();
+        doc.assign("loop.mode=lockstep").expect("valid mode");
+        let path = std::env::temp_dir().join(format!("ctc-doc-test-{}.toml", std::process::id()));
+        doc.write(&path).expect("temp dir is writable");
+        let back = Scenario::load(&path).expect("written scenario loads");
+        let _ = std::fs::remove_file(&path);
+        let mut expected = doc.scenario().clone();
+        expected.file = path;
+        assert_eq!(back, expected);
+    }
+}

@@ -1,0 +1,446 @@
+//! Starts the `plant` and `controller` binaries on one loop, waits for both
+//! and collects their reports: what `ctc run` and `ctc table` do.
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use ctc_controller::serve::ControllerReport;
+use ctc_plant::serve::PlantReport;
+use ctc_shared::scenario::LoopMode;
+use ctc_shared::transport::Wait;
+
+use crate::document::{DocumentError, ScenarioDocument};
+
+/// How long a process may outlive its failed peer before it is stopped.
+const PEER_GRACE: Duration = Duration::from_secs(3);
+
+/// Why a launch did not produce both reports.
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchError {
+    #[error("the `{name}` binary is not at {}: build it with `cargo build --release --workspace`", path.display())]
+    BinaryMissing { name: &'static str, path: PathBuf },
+    #[error(transparent)]
+    Document(#[from] DocumentError),
+    #[error("{}: cannot create the run folder: {source}", dir.display())]
+    RunDir { dir: PathBuf, source: std::io::Error },
+    #[error("cannot start {name}: {source}")]
+    Spawn { name: &'static str, source: std::io::Error },
+    #[error("{name} failed ({status}):\n{stderr}")]
+    Failed {
+        name: &'static str,
+        status: String,
+        stderr: String,
+    },
+    #[error("the loop did not finish within {timeout:?}; both processes were stopped")]
+    Timeout { timeout: Duration },
+    #[error("{name} wrote no readable report at {}: {reason}", file.display())]
+    Report {
+        name: &'static str,
+        file: PathBuf,
+        reason: String,
+    },
+}
+
+/// Where the `plant` and `controller` executables are.
+#[derive(Clone, Debug)]
+pub struct Binaries {
+    pub plant: PathBuf,
+    pub controller: PathBuf,
+}
+
+impl Binaries {
+    /// `$CTC_BIN_DIR` if set, else the folder of the running executable:
+    /// cargo builds all of a workspace's binaries into one folder.
+    pub fn locate() -> Result<Self, LaunchError> {
+        let dir = match std::env::var_os("CTC_BIN_DIR") {
+            Some(dir) => PathBuf::from(dir),
+            None => std::env::current_exe()
+                .ok()
+                .and_then(|exe| exe.parent().map(Path::to_path_buf))
+                .unwrap_or_default(),
+        };
+        Self::in_dir(&dir)
+    }
+
+    pub fn in_dir(dir: &Path) -> Result<Self, LaunchError> {
+        let find = |name: &'static str| {
+            let path = dir.join(name);
+            if path.is_file() {
+                Ok(path)
+            } else {
+                Err(LaunchError::BinaryMissing { name, path })
+            }
+        };
+        Ok(Binaries {
+            plant: find("plant")?,
+            controller: find("controller")?,
+        })
+    }
+}
+
+/// What both processes reported about one run.
+#[derive(Clone, Debug)]
+pub struct LoopRun {
+    pub loop_name: String,
+    pub plant: PlantReport,
+    pub controller: ControllerReport,
+    pub wall_time: Duration,
+}
+
+/// A loop name no other launch on this machine uses at the same time.
+pub fn unique_loop_name(prefix: &str) -> String {
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    format!(
+        "{prefix}-{}-{}",
+        std::process::id(),
+        NEXT.fetch_add(1, Ordering::Relaxed)
+    )
+}
+
+/// Options of one launch; `run` starts the processes.
+#[derive(Clone, Debug)]
+pub struct LaunchBuilder {
+    binaries: Binaries,
+    document: ScenarioDocument,
+    loop_name: Option<String>,
+    mode: Option<LoopMode>,
+    plant_wait: Wait,
+    controller_wait: Wait,
+    cores: Option<(usize, usize)>,
+    rt_priority: Option<i32>,
+    csv: Option<PathBuf>,
+    hgrm_dir: Option<PathBuf>,
+    timeout: Option<Duration>,
+}
+
+impl LaunchBuilder {
+    pub fn new(binaries: Binaries, document: ScenarioDocument) -> Self {
+        LaunchBuilder {
+            binaries,
+            document,
+            loop_name: None,
+            mode: None,
+            plant_wait: Wait::Event,
+            controller_wait: Wait::Event,
+            cores: None,
+            rt_priority: None,
+            csv: None,
+            hgrm_dir: None,
+            timeout: None,
+        }
+    }
+
+    /// Default: a unique name derived from the scenario's name.
+    pub fn loop_name(mut self, name: impl Into<String>) -> Self {
+        self.loop_name = Some(name.into());
+        self
+    }
+
+    /// Default: the scenario's `loop.mode`.
+    pub fn mode(mut self, mode: LoopMode) -> Self {
+        self.mode = Some(mode);
+        self
+    }
+
+    pub fn plant_wait(mut self, wait: Wait) -> Self {
+        self.plant_wait = wait;
+        self
+    }
+
+    pub fn controller_wait(mut self, wait: Wait) -> Self {
+        self.controller_wait = wait;
+        self
+    }
+
+    /// Pins the plant to the first core and the controller to the second.
+    pub fn cores(mut self, plant: usize, controller: usize) -> Self {
+        self.cores = Some((plant, controller));
+        self
+    }
+
+    pub fn rt_priority(mut self, priority: i32) -> Self {
+        self.rt_priority = Some(priority);
+        self
+    }
+
+    /// The plant writes the trajectory here.
+    pub fn csv(mut self, path: impl Into<PathBuf>) -> Self {
+        self.csv = Some(path.into());
+        self
+    }
+
+    /// Both processes write their histograms into this folder.
+    pub fn hgrm_dir(mut self, dir: impl Into<PathBuf>) -> Self {
+        self.hgrm_dir = Some(dir.into());
+        self
+    }
+
+    /// Default: a minute plus four times the horizon.
+    pub fn timeout(mut self, timeout: Duration) -> Self {
+        self.timeout = Some(timeout);
+        self
+    }
+
+    /// Starts the plant, then the controller; waits for both; returns their reports.
+    pub fn run(self) -> Result<LoopRun, LaunchError> {
+        let scenario = self.document.scenario();
+        let loop_name = self
+            .loop_name
+            .clone()
+            .unwrap_or_else(|| unique_loop_name(&scenario.name));
+        let timeout = self
+            .timeout
+            .unwrap_or(Duration::from_secs_f64(60.0 + 4.0 * scenario.horizon));
+        let dir = RunDir::create(&loop_name)?;
+        let scenario_file = dir.path.join("scenario.toml");
+        self.document.write(&scenario_file)?;
+
+        let mut plant = Command::new(&self.binaries.plant);
+        plant
+            .arg(&scenario_file)
+            .args(["--loop-name", &loop_name, "--wait", wait_arg(self.plant_wait)])
+            .arg("--report")
+            .arg(dir.path.join("plant.toml"));
+        if let Some(mode) = self.mode {
+            plant.args([
+                "--mode",
+                match mode {
+                    LoopMode::Lockstep => "lockstep",
+                    LoopMode::Realtime => "realtime",
+                },
+            ]);
+        }
+        if let Some(csv) = &self.csv {
+            plant.arg("--csv").arg(csv);
+        }
+        let mut controller = Command::new(&self.binaries.controller);
+        controller
+            .arg(&scenario_file)
+            .args(["--loop-name", &loop_name, "--wait", wait_arg(self.controller_wait)])
+            .arg("--report")
+            .arg(dir.path.join("controller.toml"));
+        for command in [&mut plant, &mut controller] {
+            if let Some(hgrm) = &self.hgrm_dir {
+                command.arg("--hgrm-dir").arg(hgrm);
+            }
+            if let Some(priority) = self.rt_priority {
+                command.args(["--rt-priority", &priority.to_string()]);
+            }
+        }
+        if let Some((p, c)) = self.cores {
+            plant.args(["--core", &p.to_string()]);
+            controller.args(["--core", &c.to_string()]);
+        }
+
+        let started = Instant::now();
+        let plant = Process::spawn("plant", plant, &dir.path)?;
+        let controller = match Process::spawn("controller", controller, &dir.path) {
+            Ok(c) => c,
+            Err(e) => {
+                plant.stop();
+                return Err(e);
+            }
+        };
+        let (plant_status, controller_status) = wait_both(&plant, &controller, timeout)?;
+        let wall_time = started.elapsed();
+        for (process, status) in [(&plant, plant_status), (&controller, controller_status)] {
+            if !status.success() {
+                return Err(LaunchError::Failed {
+                    name: process.name,
+                    status: status.to_string(),
+                    stderr: process.stderr(),
+                });
+            }
+        }
+        Ok(LoopRun {
+            loop_name,
+            plant: read_report("plant", &dir.path.join("plant.toml"))?,
+            controller: read_report("controller", &dir.path.join("controller.toml"))?,
+            wall_time,
+        })
+    }
+}
+
+fn wait_arg(wait: Wait) -> &'static str {
+    match wait {
+        Wait::Spin => "spin",
+        Wait::Event => "event",
+    }
+}
+
+fn read_report<T: serde::de::DeserializeOwned>(
+    name: &'static str,
+    file: &Path,
+) -> Result<T, LaunchError> {
+    let report = |reason: String| LaunchError::Report {
+        name,
+        file: file.to_path_buf(),
+        reason,
+    };
+    let text = std::fs::read_to_string(file).map_err(|e| report(e.to_string()))?;
+    toml::from_str(&text).map_err(|e| report(e.to_string()))
+}
+
+/// Polls both children until they exit; a failed one gives its peer
+/// `PEER_GRACE` to notice before the peer is stopped.
+fn wait_both(
+    plant: &Process,
+    controller: &Process,
+    timeout: Duration,
+) -> Result<(ExitStatus, ExitStatus), LaunchError> {
+    let started = Instant::now();
+    let mut first_failure: Option<Instant> = None;
+    loop {
+        let p = plant.try_wait();
+        let c = controller.try_wait();
+        if let (Some(p), Some(c)) = (p, c) {
+            return Ok((p, c));
+        }
+        if [p, c].iter().flatten().any(|s| !s.success()) {
+            let since = *first_failure.get_or_insert_with(Instant::now);
+            if since.elapsed() > PEER_GRACE {
+                plant.stop();
+                controller.stop();
+            }
+        }
+        if started.elapsed() > timeout {
+            plant.stop();
+            controller.stop();
+            return Err(LaunchError::Timeout { timeout });
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// One child process with its output captured in the run folder.
+struct Process {
+    name: &'static str,
+    child: std::cell::RefCell<Child>,
+    stderr_file: PathBuf,
+}
+
+impl Process {
+    fn spawn(name: &'static str, mut command: Command, dir: &Path) -> Result<Self, LaunchError> {
+        let spawn = |source| LaunchError::Spawn { name, source };
+        let stdout = File::create(dir.join(format!("{name}.out"))).map_err(spawn)?;
+        let stderr_file = dir.join(format!("{name}.err"));
+        let stderr = File::create(&stderr_file).map_err(spawn)?;
+        let child = command
+            .stdin(Stdio::null())
+            .stdout(stdout)
+            .stderr(stderr)
+            .spawn()
+            .map_err(spawn)?;
+        Ok(Process {
+            name,
+            child: std::cell::RefCell::new(child),
+            stderr_file,
+        })
+    }
+
+    fn try_wait(&self) -> Option<ExitStatus> {
+        self.child.borrow_mut().try_wait().ok().flatten()
+    }
+
+    /// SIGTERM (the processes then write what they recorded), SIGKILL after 2 s.
+    fn stop(&self) {
+        let mut child = self.child.borrow_mut();
+        if let Ok(Some(_)) = child.try_wait() {
+            return;
+        }
+        if let Ok(pid) = i32::try_from(child.id()) {
+            // SAFETY: plain kill(2) on our own child's pid.
+            unsafe { libc::kill(pid, libc::SIGTERM) };
+        }
+        let asked = Instant::now();
+        while asked.elapsed() < Duration::from_secs(2) {
+            if let Ok(Some(_)) = child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+    }
+
+    fn stderr(&self) -> String {
+        std::fs::read_to_string(&self.stderr_file).unwrap_or_default()
+    }
+}
+
+impl Drop for Process {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+/// A private folder for one launch's scenario, reports and output; removed afterwards.
+struct RunDir {
+    path: PathBuf,
+}
+
+impl RunDir {
+    fn create(loop_name: &str) -> Result<Self, LaunchError> {
+        let path = std::env::temp_dir().join(format!("ctc-{loop_name}"));
+        std::fs::create_dir_all(&path).map_err(|source| LaunchError::RunDir {
+            dir: path.clone(),
+            source,
+        })?;
+        Ok(RunDir { path })
+    }
+}
+
+impl Drop for RunDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.path);
+    }
+}
+
+impl std::fmt::Display for LoopRun {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let p = &self.plant;
+        let c = &self.controller;
+        writeln!(
+            f,
+            "{} on loop `{}` ({}), two processes, {:.2} s wall time",
+            p.scenario,
+            self.loop_name,
+            p.mode,
+            self.wall_time.as_secs_f64()
+        )?;
+        writeln!(f, "  classification {}: {}, {} steps", p.letter, p.ending, p.steps)?;
+        writeln!(
+            f,
+            "  final |sigma| {:.3e} m, tail max |sigma| {:.3e} m, max constraint drift {:.1e}",
+            p.final_sigma.abs(),
+            p.tail_max_sigma,
+            p.max_drift
+        )?;
+        writeln!(
+            f,
+            "  deadline misses {}, late {}, stale {}, rejected {}, failed {}, safe command applied {}",
+            p.deadline_misses,
+            p.late_commands,
+            p.stale_commands,
+            p.rejected_commands,
+            p.failed_commands,
+            p.safe_applied
+        )?;
+        writeln!(
+            f,
+            "  controller: {} cycles, {} rejected inputs, {} failed steps",
+            c.cycles, c.rejected_inputs, c.failed_steps
+        )?;
+        writeln!(f, "  latency (us)")?;
+        for summary in [Some(&p.round_trip), p.tick_jitter.as_ref(), Some(&c.compute), Some(&c.wake_up)]
+            .into_iter()
+            .flatten()
+        {
+            writeln!(f, "    {summary}")?;
+        }
+        Ok(())
+    }
+}
