@@ -1,1 +1,60 @@
-//! Integration tests live in tests/.
+//! Shared helpers of the integration tests: the shipped scenarios, the
+//! built binaries, unique names and temporary files.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use ctc::{Binaries, ScenarioDocument};
+
+/// A shipped scenario file, e.g. `scenario("canonical.toml")`.
+pub fn scenario(file: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../scenarios")
+        .join(file)
+}
+
+/// A shipped scenario with `section.field=value` assignments applied.
+pub fn document(file: &str, assignments: &[&str]) -> ScenarioDocument {
+    let mut doc = ScenarioDocument::load(scenario(file)).expect("shipped scenario loads");
+    for a in assignments {
+        doc.assign(a).expect("test assignment is valid");
+    }
+    doc
+}
+
+/// The `plant` and `controller` binaries of this build: cargo puts them in
+/// the target folder above the test executable's `deps/` (they are built
+/// because their packages have integration tests of their own).
+pub fn binaries() -> Binaries {
+    let exe = std::env::current_exe().expect("test executable path");
+    let dir = exe
+        .parent()
+        .and_then(|deps| deps.parent())
+        .expect("test executable lives in target/<profile>/deps");
+    Binaries::in_dir(dir).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// A name (loop name, file stem) no other test of any run uses at the same time.
+pub fn unique(tag: &str) -> String {
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    format!("{tag}-{}-{}", std::process::id(), NEXT.fetch_add(1, Ordering::Relaxed))
+}
+
+/// A fresh path in the temp folder; the file is removed when dropped.
+pub struct TempFile(pub PathBuf);
+
+impl TempFile {
+    pub fn new(tag: &str, extension: &str) -> Self {
+        TempFile(std::env::temp_dir().join(format!("{}.{extension}", unique(tag))))
+    }
+}
+
+impl Drop for TempFile {
+    fn drop(&mut self) {
+        if self.0.is_dir() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        } else {
+            let _ = std::fs::remove_file(&self.0);
+        }
+    }
+}

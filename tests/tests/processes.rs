@@ -1,0 +1,296 @@
+//! The two real processes (the built `plant` and `controller` binaries)
+//! against the in-process reference runner, in both timing modes.
+
+use std::process::Command;
+use std::time::Duration;
+
+use ctc::{LaunchBuilder, LoopRun, ScenarioDocument};
+use ctc_shared::scenario::LoopMode;
+use ctc_shared::transport::Wait;
+use ctc_tests::{binaries, document, unique, TempFile};
+
+/// Runs `doc` through the processes in lockstep and in-process, and checks
+/// that the CSV records (states, sigma, u, Newton diagnostics) are identical
+/// byte for byte.
+fn assert_lockstep_matches_in_process(doc: ScenarioDocument, wait: Wait) -> LoopRun {
+    let processes_csv = TempFile::new("lockstep-processes", "csv");
+    let reference_csv = TempFile::new("lockstep-reference", "csv");
+    let run = LaunchBuilder::new(binaries(), doc.clone())
+        .loop_name(unique("lockstep"))
+        .mode(LoopMode::Lockstep)
+        .controller_wait(wait)
+        .plant_wait(wait)
+        .csv(&processes_csv.0)
+        .run()
+        .unwrap_or_else(|e| panic!("{}: {e}", doc.scenario().name));
+    let reference = ctc::run(doc.scenario());
+    reference
+        .trace
+        .write_csv(&reference_csv.0)
+        .expect("temp dir is writable");
+    let got = std::fs::read(&processes_csv.0).expect("the plant wrote its CSV");
+    let want = std::fs::read(&reference_csv.0).expect("reference CSV");
+    assert!(
+        got == want,
+        "{}: the two-process trajectory differs from the in-process one",
+        doc.scenario().name
+    );
+    assert_eq!(run.plant.letter, reference.letter.to_string());
+    run
+}
+
+#[test]
+fn lockstep_backward_euler_is_bit_identical_to_in_process() {
+    let run = assert_lockstep_matches_in_process(
+        document("canonical.toml", &["timing.horizon=3.0"]),
+        Wait::Event,
+    );
+    assert_eq!(run.plant.steps, 3000);
+    assert_eq!(run.controller.cycles, 3000);
+}
+
+#[test]
+fn lockstep_two_step_mlm_is_bit_identical_to_in_process() {
+    assert_lockstep_matches_in_process(
+        document(
+            "canonical.toml",
+            &["timing.horizon=3.0", "controller.method=two-step-mlm"],
+        ),
+        Wait::Spin,
+    );
+}
+
+#[test]
+fn lockstep_one_step_mlm_is_bit_identical_to_in_process() {
+    assert_lockstep_matches_in_process(
+        document(
+            "canonical.toml",
+            &[
+                "timing.horizon=3.0",
+                "controller.method=one-step-mlm",
+                "task.kind=collocated",
+            ],
+        ),
+        Wait::Event,
+    );
+}
+
+#[test]
+fn lockstep_singular_one_step_mlm_ends_like_in_process() {
+    // Absolute coordinates, non-collocated: the paper's C. The plant stops
+    // on the controller's Singular status exactly where the runner does.
+    let run = assert_lockstep_matches_in_process(
+        document(
+            "canonical.toml",
+            &["model.coordinates=absolute", "controller.method=one-step-mlm"],
+        ),
+        Wait::Event,
+    );
+    assert_eq!(run.plant.letter, "C");
+    assert!(run.plant.ending.contains("singular"), "{}", run.plant.ending);
+}
+
+#[test]
+fn lockstep_crane_backward_euler_is_bit_identical_to_in_process() {
+    let run = assert_lockstep_matches_in_process(document("crane.toml", &[]), Wait::Event);
+    assert_eq!(run.plant.letter, "A");
+}
+
+#[test]
+fn two_loops_side_by_side_do_not_cross_talk() {
+    // Different scenarios on different loops at the same time: each matches
+    // its own reference, so no sample crossed over.
+    let a = std::thread::spawn(|| {
+        assert_lockstep_matches_in_process(
+            document("canonical.toml", &["timing.horizon=4.0"]),
+            Wait::Event,
+        )
+    });
+    let b = std::thread::spawn(|| {
+        assert_lockstep_matches_in_process(
+            document(
+                "canonical.toml",
+                &[
+                    "timing.horizon=4.0",
+                    "model.coordinates=absolute",
+                    "task.kind=general",
+                    "controller.method=two-step-mlm",
+                ],
+            ),
+            Wait::Event,
+        )
+    });
+    let a = a.join().expect("loop a");
+    let b = b.join().expect("loop b");
+    assert_ne!(a.loop_name, b.loop_name);
+    assert_eq!(a.plant.steps, 4000);
+    assert_eq!(b.plant.steps, 4000);
+}
+
+fn hgrm_total_count(path: &std::path::Path) -> u64 {
+    let text =
+        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let line = text
+        .lines()
+        .find(|l| l.contains("Total count"))
+        .unwrap_or_else(|| panic!("{}: no total count", path.display()));
+    line.rsplit('=')
+        .next()
+        .and_then(|n| n.trim().trim_end_matches(']').trim().parse().ok())
+        .unwrap_or_else(|| panic!("{}: bad total count line `{line}`", path.display()))
+}
+
+#[test]
+fn realtime_at_one_khz_completes_and_records_every_cycle() {
+    let hgrm = TempFile::new("realtime-hgrm", "d");
+    std::fs::create_dir_all(&hgrm.0).expect("temp dir is writable");
+    let doc = document(
+        "canonical.toml",
+        &["timing.horizon=3.0", "loop.mode=realtime"],
+    );
+    let run = LaunchBuilder::new(binaries(), doc)
+        .loop_name(unique("realtime"))
+        .hgrm_dir(&hgrm.0)
+        .run()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let p = &run.plant;
+    assert_eq!(p.mode, "realtime");
+    assert_eq!(
+        p.steps, 3000,
+        "every period was served (by a command or the safe one)"
+    );
+    // Each period either got its command in time (a round-trip sample) or
+    // counts as a deadline miss.
+    assert_eq!(p.round_trip.count + p.deadline_misses, 3000, "{p:?}");
+    assert!(p.deadline_misses <= p.safe_applied);
+    // One tick per period, plus the final measurement at the horizon.
+    let jitter = p.tick_jitter.as_ref().expect("realtime records tick jitter");
+    assert_eq!(jitter.count, 3001);
+    // The controller served every state it received, and timed each.
+    let c = &run.controller;
+    assert_eq!(c.compute.count, c.cycles);
+    assert_eq!(c.wake_up.count, c.cycles);
+    assert!(c.cycles >= p.round_trip.count && c.cycles <= 3000);
+    // The histogram files hold the same counts.
+    assert_eq!(
+        hgrm_total_count(&hgrm.0.join("plant_round_trip.hgrm")),
+        p.round_trip.count
+    );
+    assert_eq!(hgrm_total_count(&hgrm.0.join("plant_tick_jitter.hgrm")), 3001);
+    assert_eq!(
+        hgrm_total_count(&hgrm.0.join("controller_compute.hgrm")),
+        c.cycles
+    );
+    assert_eq!(
+        hgrm_total_count(&hgrm.0.join("controller_wake_up.hgrm")),
+        c.cycles
+    );
+    // Still converging after 3 s (sigma ~ 0.05 (1 + 2t) e^{-2t} = 8.7e-4 m at
+    // t = 3 s); a few held commands must not change that much.
+    assert!(p.final_sigma.abs() < 5e-3, "{p:?}");
+}
+
+/// Starts a plant with `plant_doc` and then a controller with
+/// `controller_doc` on one loop; returns the controller's exit code and stderr.
+fn connect_mismatched(
+    plant_doc: &ScenarioDocument,
+    controller_doc: &ScenarioDocument,
+) -> (Option<i32>, String) {
+    let plant_file = TempFile::new("mismatch-plant", "toml");
+    let controller_file = TempFile::new("mismatch-controller", "toml");
+    plant_doc.write(&plant_file.0).expect("temp dir is writable");
+    controller_doc
+        .write(&controller_file.0)
+        .expect("temp dir is writable");
+    let loop_name = unique("mismatch");
+    let b = binaries();
+    let mut plant = Command::new(&b.plant)
+        .arg(&plant_file.0)
+        .args(["--loop-name", &loop_name, "--connect-timeout", "3"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("plant starts");
+    std::thread::sleep(Duration::from_millis(200));
+    let out = Command::new(&b.controller)
+        .arg(&controller_file.0)
+        .args(["--loop-name", &loop_name, "--connect-timeout", "3"])
+        .output()
+        .expect("controller runs");
+    let _ = plant.kill();
+    let _ = plant.wait();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn controller_with_another_scenario_is_refused_with_what_differs() {
+    let plant = document("canonical.toml", &[]);
+    let other = document(
+        "canonical.toml",
+        &["model.coordinates=absolute", "timing.h=0.002"],
+    );
+    let (code, stderr) = connect_mismatched(&plant, &other);
+    assert_eq!(code, Some(3), "{stderr}");
+    assert!(stderr.contains("different scenario"), "{stderr}");
+    assert!(
+        stderr.contains("coordinates") && stderr.contains("h"),
+        "{stderr}"
+    );
+
+    let crane = document("crane.toml", &[]);
+    let (code, stderr) = connect_mismatched(&plant, &crane);
+    assert_eq!(code, Some(3), "{stderr}");
+    assert!(stderr.contains("model"), "{stderr}");
+}
+
+#[test]
+fn second_controller_or_plant_on_a_running_loop_is_refused() {
+    let doc = document("canonical.toml", &["timing.horizon=3.0"]);
+    let file = TempFile::new("second-controller", "toml");
+    doc.write(&file.0).expect("temp dir is writable");
+    let loop_name = unique("second");
+    let b = binaries();
+    let start = |bin: &std::path::Path| {
+        Command::new(bin)
+            .arg(&file.0)
+            .args(["--loop-name", &loop_name])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("process starts")
+    };
+    let plant = start(&b.plant);
+    let first = start(&b.controller);
+    std::thread::sleep(Duration::from_millis(500));
+    let run = |bin: &std::path::Path| {
+        Command::new(bin)
+            .arg(&file.0)
+            .args(["--loop-name", &loop_name, "--connect-timeout", "1"])
+            .output()
+            .expect("process runs")
+    };
+    let second = run(&b.controller);
+    let stderr = String::from_utf8_lossy(&second.stderr);
+    assert_eq!(second.status.code(), Some(3), "{stderr}");
+    assert!(stderr.contains("already has a controller"), "{stderr}");
+    let second_plant = run(&b.plant);
+    let stderr = String::from_utf8_lossy(&second_plant.stderr);
+    assert_eq!(second_plant.status.code(), Some(3), "{stderr}");
+    assert!(stderr.contains("already has a plant"), "{stderr}");
+    // The first pair is undisturbed and finishes its run.
+    let plant = plant.wait_with_output().expect("plant ends");
+    let first = first.wait_with_output().expect("controller ends");
+    assert!(
+        plant.status.success(),
+        "{}",
+        String::from_utf8_lossy(&plant.stderr)
+    );
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+}
