@@ -2,6 +2,7 @@
 //! publish the command that answers it. Nothing here allocates per cycle
 //! beyond what the transport does (see BENCHMARKS.md).
 
+use ctc_shared::classify::within_bounds;
 use ctc_shared::latency::{Latency, LatencySummary};
 use ctc_shared::rt::{monotonic_ns, stop_requested};
 use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample, MAX_N};
@@ -41,6 +42,8 @@ pub struct ControllerLoop<'a, C: Controller<N, L>> {
     cycles: u64,
     rejected: u64,
     failed: u64,
+    /// The sequence number of the last state served.
+    last_seq: u64,
 }
 
 impl<'a, C: Controller<N, L>> ControllerLoop<'a, C> {
@@ -54,6 +57,7 @@ impl<'a, C: Controller<N, L>> ControllerLoop<'a, C> {
             cycles: 0,
             rejected: 0,
             failed: 0,
+            last_seq: 0,
         }
     }
 
@@ -64,11 +68,11 @@ impl<'a, C: Controller<N, L>> ControllerLoop<'a, C> {
                 .link
                 .receive_until(monotonic_ns() + self.state_timeout_ns)
             else {
-                return Ok(if stop_requested() {
-                    Exit::Stopped
-                } else {
-                    Exit::PlantSilent
-                });
+                if stop_requested() {
+                    self.shut_down()?;
+                    return Ok(Exit::Stopped);
+                }
+                return Ok(Exit::PlantSilent);
             };
             if state.status == PlantStatus::Finished as u32 {
                 return Ok(Exit::Finished);
@@ -76,7 +80,9 @@ impl<'a, C: Controller<N, L>> ControllerLoop<'a, C> {
             self.wake_up
                 .record(monotonic_ns().saturating_sub(state.sent_ns));
             self.serve(&state)?;
+            self.last_seq = state.seq;
             if stop_requested() {
+                self.shut_down()?;
                 return Ok(Exit::Stopped);
             }
         }
@@ -90,7 +96,7 @@ impl<'a, C: Controller<N, L>> ControllerLoop<'a, C> {
             from_array::<N, MAX_N>(&state.q, state.n),
             from_array::<N, MAX_N>(&state.qd, state.n),
         ) {
-            (Some(q), Some(qd)) if state.t.is_finite() => Some((q, qd)),
+            (Some(q), Some(qd)) if state.t.is_finite() && within_bounds(&q, &qd) => Some((q, qd)),
             _ => None,
         };
         let start = monotonic_ns();
@@ -142,6 +148,15 @@ impl<'a, C: Controller<N, L>> ControllerLoop<'a, C> {
                 })
             }
         }
+    }
+
+    /// Tells the plant that no more commands follow (a clean stop, not a crash).
+    fn shut_down(&self) -> Result<(), SendError> {
+        let seq = self.last_seq;
+        self.link.send(CommandSample::EMPTY, |c| {
+            c.seq = seq;
+            c.status = CommandStatus::Shutdown as u32;
+        })
     }
 
     pub fn report(&self) -> ControllerReport {

@@ -421,14 +421,18 @@ impl std::fmt::Display for LoopRun {
         )?;
         writeln!(
             f,
-            "  deadline misses {}, late {}, stale {}, rejected {}, failed {}, safe command applied {}",
+            "  deadline misses {}, late {}, stale {}, out of sequence {}, rejected {}, failed {}, safe command applied {}",
             p.deadline_misses,
             p.late_commands,
             p.stale_commands,
+            p.out_of_sequence_commands,
             p.rejected_commands,
             p.failed_commands,
             p.safe_applied
         )?;
+        for outage in &p.outages {
+            writeln!(f, "  {outage}")?;
+        }
         writeln!(
             f,
             "  controller: {} cycles, {} rejected inputs, {} failed steps",

@@ -6,11 +6,8 @@ use ctc_plant::Simulator;
 use ctc_shared::scenario::{Letter, Scenario};
 use ctc_shared::{ServoConstraint, Vector};
 
-use ctc_shared::classify::{classify, Ending, TAIL_FRACTION};
+use ctc_shared::classify::{classify, within_bounds, Ending, TAIL_FRACTION};
 use ctc_shared::trace::{Row, Trace};
-
-/// Beyond this |q| (m) or |q'| (m/s) the run counts as diverged.
-pub const DIVERGENCE_BOUND: f64 = 1e6;
 
 #[derive(Clone, Debug)]
 pub struct RunReport {
@@ -58,7 +55,7 @@ pub fn run(scenario: &Scenario) -> RunReport {
             residual: f64::NAN,
             condition: f64::NAN,
         };
-        let diverged = !(m.q.amax() <= DIVERGENCE_BOUND && m.qd.amax() <= DIVERGENCE_BOUND);
+        let diverged = !within_bounds(&m.q, &m.qd);
         if diverged {
             trace.rows.push(row);
             ending = Ending::Failed { t: m.t };

@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use ctc_shared::classify::{classify, Ending, TAIL_FRACTION};
+use ctc_shared::classify::{classify, within_bounds, Ending, TAIL_FRACTION};
 use ctc_shared::latency::{Latency, LatencySummary};
 use ctc_shared::rt::{monotonic_ns, sleep_until_ns, stop_requested};
 use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample, MAX_L};
@@ -15,10 +15,14 @@ use ctc_shared::{ServoConstraint, Vector};
 
 use crate::driver::PlantDriver;
 
-/// Beyond this |q| (m) or |q'| (m/s) the run counts as diverged (as in the in-process runner).
-pub const DIVERGENCE_BOUND: f64 = 1e6;
 /// Realtime: a command must arrive within this fraction of the period.
 pub const DEADLINE_FRACTION: f64 = 0.8;
+/// Realtime: this many missed deadlines in a row are an outage: the
+/// controller is taken as gone, and the scenario's safe command replaces the
+/// late-command policy until a timely command arrives again.
+pub const OUTAGE_AFTER_MISSES: u64 = 10;
+/// Outages itemised in the report (storage reserved up front); later ones are only counted.
+pub const MAX_OUTAGES: usize = 64;
 
 #[derive(Clone, Copy, Debug)]
 pub struct PlantOptions {
@@ -42,16 +46,45 @@ pub struct PlantReport {
     pub deadline_misses: u64,
     /// Realtime: commands that answered the previous state, after its deadline.
     pub late_commands: u64,
-    /// Commands for older states (realtime) or duplicated / out-of-order ones (lockstep).
+    /// Realtime: commands for states older than the previous one.
     pub stale_commands: u64,
+    /// Lockstep: commands for another state than the one waiting (duplicated,
+    /// skipped ahead or out of order); never applied.
+    pub out_of_sequence_commands: u64,
     /// Commands refused by the plant (non-finite or beyond the actuator limit).
     pub rejected_commands: u64,
     /// Commands whose status was not ok.
     pub failed_commands: u64,
     /// Periods in which the safe command was applied.
     pub safe_applied: u64,
+    /// Realtime: periods of controller silence (`OUTAGE_AFTER_MISSES` or more missed deadlines in a row).
+    pub outages: Vec<OutageRecord>,
+    /// Outages beyond the `MAX_OUTAGES` itemised ones.
+    pub outages_not_itemised: u64,
     pub round_trip: LatencySummary,
     pub tick_jitter: Option<LatencySummary>,
+}
+
+/// One period of controller silence in a realtime run.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OutageRecord {
+    /// Plant time of the first missed deadline (s).
+    pub start_t: f64,
+    /// Plant time of the first timely command after it (s); absent when the run ended first.
+    pub end_t: Option<f64>,
+    /// Periods without a timely command.
+    pub periods: u64,
+    /// What was applied: the late-command policy for the first
+    /// `OUTAGE_AFTER_MISSES` periods, then this safe command.
+    pub safe_command: String,
+}
+
+/// An outage while it is recorded (no strings: the loop does not allocate).
+#[derive(Clone, Copy, Debug)]
+struct Outage {
+    start_t: f64,
+    end_t: Option<f64>,
+    periods: u64,
 }
 
 /// Why the plant loop stopped before doing its job.
@@ -71,6 +104,9 @@ pub struct PlantLoop<'a, D: PlantDriver> {
     pub round_trip: Latency,
     pub tick_jitter: Latency,
     counters: Counters,
+    outages: Vec<Outage>,
+    /// Missed deadlines in a row (realtime).
+    misses_in_row: u64,
     last_u: Vector<L>,
     gravity_u: Vector<L>,
 }
@@ -80,6 +116,8 @@ struct Counters {
     deadline_misses: u64,
     late: u64,
     stale: u64,
+    out_of_sequence: u64,
+    outages_not_itemised: u64,
     rejected: u64,
     failed: u64,
     safe_applied: u64,
@@ -97,6 +135,8 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
             round_trip: Latency::new("plant round trip"),
             tick_jitter: Latency::new("plant tick jitter"),
             counters: Counters::default(),
+            outages: Vec::with_capacity(MAX_OUTAGES),
+            misses_in_row: 0,
             last_u: Vector::zeros(),
             gravity_u: scenario.gravity_compensation(),
         }
@@ -143,7 +183,7 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                 condition: f64::NAN,
             };
             let last = seq == steps as u64;
-            let diverged = !(m.q.amax() <= DIVERGENCE_BOUND && m.qd.amax() <= DIVERGENCE_BOUND);
+            let diverged = !within_bounds(&m.q, &m.qd);
             if last || diverged {
                 self.trace.rows.push(row);
                 if diverged {
@@ -168,8 +208,18 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                     self.await_realtime(seq, sent_ns, deadline)
                 }
             };
+            if let Some(command) = answer.filter(|c| c.status == CommandStatus::Shutdown as u32) {
+                eprintln!(
+                    "plant: the controller shut down (answering state {}); stopping at t = {:.3} s",
+                    command.seq, m.t
+                );
+                self.trace.rows.push(row);
+                ending = Ending::Failed { t: m.t };
+                break;
+            }
             let u = match answer {
                 Some(command) => {
+                    self.controller_back(m.t);
                     match self.usable(&command) {
                         Ok(u) => {
                             row.iterations = command.iterations;
@@ -177,15 +227,13 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                             row.condition = command.condition;
                             u
                         }
-                        Err(stop) => {
-                            if self.options.mode == LoopMode::Lockstep {
-                                // Lockstep mirrors the in-process runner: a failed step ends the run.
-                                self.trace.rows.push(row);
-                                ending = stop.unwrap_or(Ending::Failed { t: m.t });
-                                break;
-                            }
-                            self.safe(self.scenario.control_loop.safe_command)
+                        Err(Some(stop)) if self.options.mode == LoopMode::Lockstep => {
+                            // Lockstep mirrors the in-process runner: a failed step ends the run.
+                            self.trace.rows.push(row);
+                            ending = stop;
+                            break;
                         }
+                        Err(_) => self.safe(self.scenario.control_loop.safe_command),
                     }
                 }
                 None if self.options.mode == LoopMode::Lockstep => {
@@ -199,7 +247,11 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                 }
                 None => {
                     self.counters.deadline_misses += 1;
-                    self.safe(self.scenario.control_loop.late_command)
+                    if self.missed(m.t) {
+                        self.safe(self.scenario.control_loop.safe_command)
+                    } else {
+                        self.safe(self.scenario.control_loop.late_command)
+                    }
                 }
             };
             row.u = u;
@@ -230,6 +282,18 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
             deadline_misses: c.deadline_misses,
             late_commands: c.late,
             stale_commands: c.stale,
+            out_of_sequence_commands: c.out_of_sequence,
+            outages: self
+                .outages
+                .iter()
+                .map(|o| OutageRecord {
+                    start_t: o.start_t,
+                    end_t: o.end_t,
+                    periods: o.periods,
+                    safe_command: self.scenario.control_loop.safe_command.key().to_string(),
+                })
+                .collect(),
+            outages_not_itemised: c.outages_not_itemised,
             rejected_commands: c.rejected,
             failed_commands: c.failed,
             safe_applied: c.safe_applied,
@@ -246,7 +310,10 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                 self.round_trip.record(monotonic_ns() - sent_ns);
                 return Some(command);
             }
-            self.counters.stale += 1;
+            if command.status == CommandStatus::Shutdown as u32 {
+                return Some(command);
+            }
+            self.counters.out_of_sequence += 1;
         }
         None
     }
@@ -256,6 +323,9 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
         while let Some(command) = self.link.receive_until(deadline) {
             if command.seq == seq {
                 self.round_trip.record(monotonic_ns() - sent_ns);
+                return Some(command);
+            }
+            if command.status == CommandStatus::Shutdown as u32 {
                 return Some(command);
             }
             if command.seq + 1 == seq {
@@ -294,6 +364,48 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                 Err(None)
             }
         }
+    }
+
+    /// Realtime: one more missed deadline at plant time `t`; true while in an outage.
+    fn missed(&mut self, t: f64) -> bool {
+        self.misses_in_row += 1;
+        if self.misses_in_row < OUTAGE_AFTER_MISSES {
+            return false;
+        }
+        if self.misses_in_row == OUTAGE_AFTER_MISSES {
+            let start_t = t - (OUTAGE_AFTER_MISSES - 1) as f64 * self.scenario.h;
+            eprintln!(
+                "plant: no command for {OUTAGE_AFTER_MISSES} periods since t = {start_t:.3} s: \
+                 the controller is taken as gone; applying the safe command ({})",
+                self.scenario.control_loop.safe_command.key()
+            );
+            if self.outages.len() < MAX_OUTAGES {
+                self.outages.push(Outage {
+                    start_t,
+                    end_t: None,
+                    periods: OUTAGE_AFTER_MISSES,
+                });
+            } else {
+                self.counters.outages_not_itemised += 1;
+            }
+        } else if let Some(o) = self.outages.last_mut().filter(|o| o.end_t.is_none()) {
+            o.periods += 1;
+        }
+        true
+    }
+
+    /// A command arrived in time at plant time `t`: an outage, if any, is over.
+    fn controller_back(&mut self, t: f64) {
+        if self.misses_in_row >= OUTAGE_AFTER_MISSES {
+            if let Some(o) = self.outages.last_mut().filter(|o| o.end_t.is_none()) {
+                o.end_t = Some(t);
+                eprintln!(
+                    "plant: a controller answers again at t = {t:.3} s after {} periods",
+                    o.periods
+                );
+            }
+        }
+        self.misses_in_row = 0;
     }
 
     fn safe(&mut self, which: SafeCommand) -> Vector<L> {
@@ -341,18 +453,40 @@ impl std::fmt::Display for PlantReport {
         )?;
         writeln!(
             f,
-            "  deadline misses {}, late {}, stale {}, rejected {}, failed {}, safe command applied {}",
+            "  deadline misses {}, late {}, stale {}, out of sequence {}, rejected {}, failed {}, safe command applied {}",
             self.deadline_misses,
             self.late_commands,
             self.stale_commands,
+            self.out_of_sequence_commands,
             self.rejected_commands,
             self.failed_commands,
             self.safe_applied
         )?;
+        for o in &self.outages {
+            writeln!(f, "  {o}")?;
+        }
+        if self.outages_not_itemised > 0 {
+            writeln!(f, "  {} more outages", self.outages_not_itemised)?;
+        }
         writeln!(f, "  {}", self.round_trip)?;
         if let Some(j) = &self.tick_jitter {
             writeln!(f, "  {j}")?;
         }
         Ok(())
+    }
+}
+
+impl std::fmt::Display for OutageRecord {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "controller outage from t = {:.3} s ", self.start_t)?;
+        match self.end_t {
+            Some(end) => write!(f, "to t = {end:.3} s")?,
+            None => write!(f, "to the end of the run")?,
+        }
+        write!(
+            f,
+            ": {} periods, safe command `{}` after the first {OUTAGE_AFTER_MISSES}",
+            self.periods, self.safe_command
+        )
     }
 }

@@ -4,6 +4,9 @@ use crate::scenario::Letter;
 
 /// |sigma| below this over the last 20 % of the horizon counts as driven to zero (m).
 pub const SIGMA_TOLERANCE: f64 = 1e-3;
+/// Beyond this |q| (m) or |q'| (m/s) a state is outside the models' range:
+/// the run counts as diverged, and a controller rejects such a state.
+pub const STATE_BOUND: f64 = 1e6;
 /// Fraction of the horizon at its end that is judged.
 pub const TAIL_FRACTION: f64 = 0.2;
 
@@ -15,6 +18,11 @@ pub enum Ending {
     Singular { t: f64, condition: f64 },
     /// A step failed otherwise, or the state left any sensible range.
     Failed { t: f64 },
+}
+
+/// True when every coordinate and velocity is finite and within `STATE_BOUND`.
+pub fn within_bounds<const N: usize>(q: &crate::Vector<N>, qd: &crate::Vector<N>) -> bool {
+    q.iter().chain(qd.iter()).all(|x| x.abs() <= STATE_BOUND)
 }
 
 /// Letter from how the run ended and max |sigma| over the tail.

@@ -30,12 +30,14 @@ pub enum CommandStatus {
     RejectedInput = 3,
     /// The solver produced a non-finite result.
     SolverFailure = 4,
+    /// The controller is stopping (SIGINT/SIGTERM): no more commands follow.
+    Shutdown = 5,
 }
 
 impl CommandStatus {
     pub fn from_code(code: u32) -> Option<Self> {
         use CommandStatus::*;
-        [Ok, Singular, NotConverged, RejectedInput, SolverFailure]
+        [Ok, Singular, NotConverged, RejectedInput, SolverFailure, Shutdown]
             .into_iter()
             .find(|s| *s as u32 == code)
     }
@@ -47,6 +49,7 @@ impl CommandStatus {
             CommandStatus::NotConverged => "not-converged",
             CommandStatus::RejectedInput => "rejected-input",
             CommandStatus::SolverFailure => "solver-failure",
+            CommandStatus::Shutdown => "shutdown",
         }
     }
 }

@@ -129,6 +129,16 @@ pub enum SafeCommand {
     Gravity,
 }
 
+impl SafeCommand {
+    pub fn key(self) -> &'static str {
+        match self {
+            SafeCommand::HoldLast => "hold-last",
+            SafeCommand::Zero => "zero",
+            SafeCommand::Gravity => "gravity",
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LoopSpec {
     pub mode: LoopMode,
