@@ -1,0 +1,554 @@
+//! Faults injected into the real processes: killed peers, stale resources,
+//! garbage samples, solver trouble, sequence errors and signals. Where a
+//! fault needs a misbehaving peer, this test process is that peer, over the
+//! same iceoryx2 services.
+
+use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use ctc::ScenarioDocument;
+use ctc_controller::{AnyController, Controller};
+use ctc_plant::serve::PlantReport;
+use ctc_shared::rt::monotonic_ns;
+use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample, MAX_L};
+use ctc_shared::transport::{
+    from_array, to_array, ControllerLink, LinkBuilder, LoopIdentity, Wait,
+};
+use ctc_shared::Vector;
+use ctc_tests::{binaries, document, unique, TempFile};
+
+/// A scenario written to a temp file, for processes started by hand.
+struct Loop {
+    name: String,
+    doc: ScenarioDocument,
+    file: TempFile,
+    report: TempFile,
+    csv: TempFile,
+}
+
+impl Loop {
+    fn new(tag: &str, assignments: &[&str]) -> Self {
+        let doc = document("canonical.toml", assignments);
+        let file = TempFile::new(tag, "toml");
+        doc.write(&file.0).expect("temp dir is writable");
+        Loop {
+            name: unique(tag),
+            doc,
+            file,
+            report: TempFile::new(tag, "report.toml"),
+            csv: TempFile::new(tag, "csv"),
+        }
+    }
+
+    fn plant(&self, extra: &[&str]) -> Child {
+        Command::new(binaries().plant)
+            .arg(&self.file.0)
+            .args(["--loop-name", &self.name])
+            .arg("--report")
+            .arg(&self.report.0)
+            .arg("--csv")
+            .arg(&self.csv.0)
+            .args(extra)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("plant starts")
+    }
+
+    fn controller(&self, extra: &[&str]) -> Child {
+        Command::new(binaries().controller)
+            .arg(&self.file.0)
+            .args(["--loop-name", &self.name])
+            .args(extra)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("controller starts")
+    }
+
+    fn plant_report(&self) -> PlantReport {
+        let text = std::fs::read_to_string(&self.report.0).expect("the plant wrote its report");
+        toml::from_str(&text).expect("plant report parses")
+    }
+
+    /// u of every row that carries a command (the last row is the final state).
+    fn applied_forces(&self) -> Vec<(f64, f64)> {
+        let text = std::fs::read_to_string(&self.csv.0).expect("the plant wrote its CSV");
+        let rows: Vec<(f64, f64)> = text
+            .lines()
+            .skip(1)
+            .map(|line| {
+                let cols: Vec<&str> = line.split(',').collect();
+                (cols[0].parse().expect("t"), cols[8].parse().expect("u0"))
+            })
+            .collect();
+        rows[..rows.len() - 1].to_vec()
+    }
+
+    fn gravity(&self) -> f64 {
+        self.doc.scenario().gravity_compensation()[0]
+    }
+
+    fn controller_link(&self) -> ControllerLink {
+        let link = LinkBuilder::new(&self.name, LoopIdentity::of(self.doc.scenario()))
+            .controller()
+            .expect("fake controller connects");
+        assert!(link.wait_for_peer(Duration::from_secs(10)), "no plant");
+        link
+    }
+}
+
+/// Waits for a child at most `limit`; kills it and fails if it takes longer.
+fn finish_within(mut child: Child, limit: Duration, what: &str) -> Output {
+    let started = Instant::now();
+    while started.elapsed() < limit {
+        if let Ok(Some(_)) = child.try_wait() {
+            return child.wait_with_output().expect("output");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let _ = child.kill();
+    let out = child.wait_with_output().expect("output");
+    panic!(
+        "{what} did not end within {limit:?}\nstdout: {}\nstderr: {}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn signal(child: &Child, name: &str) {
+    let status = Command::new("kill")
+        .args([&format!("-{name}"), &child.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(status.success());
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// Serves states as a controller that answers with `answer(state)`; each
+/// entry of the returned list is sent after a short pause, in order.
+fn fake_controller(
+    link: &ControllerLink,
+    mut answer: impl FnMut(&StateSample) -> Vec<(u64, f64)>,
+) -> u64 {
+    let mut served = 0;
+    while let Some(state) = link.receive_until(monotonic_ns() + 5_000_000_000) {
+        if state.status == PlantStatus::Finished as u32 {
+            break;
+        }
+        for (i, (seq, u)) in answer(&state).into_iter().enumerate() {
+            if i > 0 {
+                std::thread::sleep(Duration::from_micros(300));
+            }
+            link.send(CommandSample::EMPTY, |c| {
+                c.seq = seq;
+                c.l = 1;
+                c.status = CommandStatus::Ok as u32;
+                c.u = to_array::<1, MAX_L>(&Vector::<1>::new(u));
+            })
+            .expect("fake controller sends");
+        }
+        served += 1;
+    }
+    served
+}
+
+#[test]
+fn killed_controller_gets_safe_command_and_a_new_one_takes_over() {
+    let lp = Loop::new("outage", &["timing.horizon=6.0", "loop.mode=realtime"]);
+    let plant = lp.plant(&[]);
+    let first = lp.controller(&[]);
+    std::thread::sleep(Duration::from_millis(1500));
+    let mut first = first;
+    first.kill().expect("SIGKILL the controller");
+    let _ = first.wait();
+    std::thread::sleep(Duration::from_millis(1000));
+    let second = lp.controller(&[]);
+    let plant = finish_within(plant, Duration::from_secs(20), "plant");
+    let second = finish_within(second, Duration::from_secs(5), "second controller");
+    assert!(plant.status.success(), "{}", stderr(&plant));
+    assert!(second.status.success(), "{}", stderr(&second));
+    assert!(
+        stderr(&plant).contains("taken as gone"),
+        "{}",
+        stderr(&plant)
+    );
+
+    let report = lp.plant_report();
+    assert_eq!(
+        report.steps, 6000,
+        "the plant kept its period through the outage"
+    );
+    // The kill is the longest outage (a loaded machine may add short ones).
+    let outage = report
+        .outages
+        .iter()
+        .max_by_key(|o| o.periods)
+        .expect("the outage is reported");
+    // Killed about 1.5 s after the plant's start (which includes connecting).
+    assert!(outage.start_t > 0.5 && outage.start_t < 2.6, "{outage:?}");
+    let end = outage
+        .end_t
+        .expect("the second controller ended the outage");
+    assert!(end - outage.start_t > 0.5, "{outage:?}");
+    assert!(outage.periods >= 500, "{outage:?}");
+    assert_eq!(outage.safe_command, "gravity");
+    assert!(report.safe_applied >= outage.periods);
+
+    // During the outage, after the first periods of the late-command policy,
+    // the plant applied exactly the static gravity-compensating force.
+    let h = lp.doc.scenario().h;
+    let from = outage.start_t + (ctc_plant::serve::OUTAGE_AFTER_MISSES as f64 + 0.5) * h;
+    let during: Vec<f64> = lp
+        .applied_forces()
+        .into_iter()
+        .filter(|(t, _)| *t > from && *t < end - 0.5 * h)
+        .map(|(_, u)| u)
+        .collect();
+    assert!(during.len() > 400);
+    assert!(during.iter().all(|u| *u == lp.gravity()), "{during:?}");
+    // The new controller drives sigma back towards zero: about 3.5 s of
+    // (1 + 2t) e^{-2t} decay from the outage's error (< 0.2 m) leaves < 2e-3 m.
+    assert!(report.final_sigma.abs() < 5e-3, "{report:?}");
+}
+
+#[test]
+fn killed_plant_makes_the_controller_exit_with_a_message() {
+    let lp = Loop::new("plant-dies", &["timing.horizon=20.0", "loop.mode=realtime"]);
+    let mut plant = lp.plant(&[]);
+    let controller = lp.controller(&["--state-timeout", "0.5"]);
+    std::thread::sleep(Duration::from_millis(1000));
+    plant.kill().expect("SIGKILL the plant");
+    let _ = plant.wait();
+    let killed = Instant::now();
+    let out = finish_within(controller, Duration::from_secs(5), "controller");
+    assert!(killed.elapsed() < Duration::from_secs(3));
+    assert_eq!(out.status.code(), Some(5), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("the plant is gone"),
+        "{}",
+        stderr(&out)
+    );
+}
+
+#[test]
+fn processes_killed_with_sigkill_leave_nothing_that_blocks_the_next_start() {
+    let lp = Loop::new("stale", &["timing.horizon=20.0", "loop.mode=realtime"]);
+    let mut plant = lp.plant(&[]);
+    let mut controller = lp.controller(&[]);
+    std::thread::sleep(Duration::from_millis(800));
+    plant.kill().expect("SIGKILL");
+    controller.kill().expect("SIGKILL");
+    let _ = plant.wait();
+    let _ = controller.wait();
+    // Same loop name, same services: iceoryx2 removes the dead nodes' ports.
+    let run = ctc::LaunchBuilder::new(
+        binaries(),
+        document("canonical.toml", &["timing.horizon=1.0"]),
+    )
+    .loop_name(&lp.name)
+    .mode(ctc_shared::scenario::LoopMode::Lockstep)
+    .run()
+    .unwrap_or_else(|e| panic!("restart on the same loop: {e}"));
+    assert_eq!(run.plant.steps, 1000);
+}
+
+#[test]
+fn controller_rejects_bad_states_and_sends_no_force() {
+    let lp = Loop::new("bad-states", &[]);
+    let controller = lp.controller(&[]);
+    let link = LinkBuilder::new(&lp.name, LoopIdentity::of(lp.doc.scenario()))
+        .wait(Wait::Event)
+        .plant()
+        .expect("fake plant connects");
+    assert!(link.wait_for_peer(Duration::from_secs(10)));
+    let (q0, qd0) = lp.doc.scenario().initial_state();
+    let good = |s: &mut StateSample| {
+        s.n = 3;
+        s.q = to_array(&q0);
+        s.qd = to_array(&qd0);
+    };
+    type Corrupt = fn(&mut StateSample);
+    let cases: [(&str, Corrupt, CommandStatus); 7] = [
+        ("good state", |_| {}, CommandStatus::Ok),
+        (
+            "NaN in q",
+            |s| s.q[1] = f64::NAN,
+            CommandStatus::RejectedInput,
+        ),
+        (
+            "infinite q'",
+            |s| s.qd[2] = f64::INFINITY,
+            CommandStatus::RejectedInput,
+        ),
+        (
+            "q beyond the model's bounds",
+            |s| s.q[0] = 1e300,
+            CommandStatus::RejectedInput,
+        ),
+        ("NaN time", |s| s.t = f64::NAN, CommandStatus::RejectedInput),
+        ("wrong n", |s| s.n = 5, CommandStatus::RejectedInput),
+        ("good state again", |_| {}, CommandStatus::Ok),
+    ];
+    for (seq, (what, corrupt, expected)) in cases.iter().enumerate() {
+        link.send(StateSample::EMPTY, |s| {
+            s.seq = seq as u64;
+            good(s);
+            corrupt(s);
+        })
+        .expect("fake plant sends");
+        let command = link
+            .receive_until(monotonic_ns() + 5_000_000_000)
+            .unwrap_or_else(|| panic!("{what}: no answer"));
+        assert_eq!(command.seq, seq as u64, "{what}");
+        assert_eq!(
+            CommandStatus::from_code(command.status),
+            Some(*expected),
+            "{what}"
+        );
+        if *expected == CommandStatus::Ok {
+            assert_eq!(command.l, 1);
+            assert!(command.u[0].is_finite());
+        } else {
+            assert_eq!(command.l, 0, "{what}: a rejected state carries no force");
+            assert!(command.u.iter().all(|u| *u == 0.0), "{what}");
+        }
+    }
+    link.send(StateSample::EMPTY, |s| {
+        s.status = PlantStatus::Finished as u32
+    })
+    .expect("fake plant sends");
+    let out = finish_within(controller, Duration::from_secs(5), "controller");
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("5 rejected inputs"));
+}
+
+#[test]
+fn plant_rejects_bad_commands_and_applies_the_safe_one() {
+    let lp = Loop::new(
+        "bad-commands",
+        &[
+            "timing.horizon=1.0",
+            "loop.mode=lockstep",
+            "loop.actuator_limit=100.0",
+        ],
+    );
+    let plant = lp.plant(&[]);
+    let link = lp.controller_link();
+    let mut controller = AnyController::new(lp.doc.scenario());
+    let mut injected = 0;
+    fake_controller(&link, |state| {
+        let q = from_array::<3, 8>(&state.q, state.n).expect("plant sends 3 coordinates");
+        let qd = from_array::<3, 8>(&state.qd, state.n).expect("plant sends 3 velocities");
+        let u = controller
+            .step(&q, &qd, state.t)
+            .expect("canonical BE steps")
+            .u[0];
+        let bad = match state.seq % 50 {
+            10 => Some(f64::NAN),
+            20 => Some(1e4),
+            30 => Some(f64::NEG_INFINITY),
+            _ => None,
+        };
+        injected += bad.is_some() as u64;
+        vec![(state.seq, bad.unwrap_or(u))]
+    });
+    let out = finish_within(plant, Duration::from_secs(10), "plant");
+    assert!(out.status.success(), "{}", stderr(&out));
+    let report = lp.plant_report();
+    assert_eq!(injected, 60);
+    assert_eq!(report.rejected_commands, 60);
+    assert_eq!(report.safe_applied, 60);
+    assert_eq!(report.steps, 1000);
+    let forces = lp.applied_forces();
+    assert!(forces
+        .iter()
+        .all(|(_, u)| u.is_finite() && u.abs() <= 100.0));
+    for (i, (_, u)) in forces.iter().enumerate() {
+        if [10, 20, 30].contains(&(i % 50)) {
+            assert_eq!(
+                *u,
+                lp.gravity(),
+                "row {i}: the safe command replaced the bad one"
+            );
+        }
+    }
+}
+
+#[test]
+fn lockstep_never_applies_a_duplicated_or_out_of_order_command() {
+    let lp = Loop::new("sequence", &["timing.horizon=0.5", "loop.mode=lockstep"]);
+    let plant = lp.plant(&[]);
+    let link = lp.controller_link();
+    let marker = |seq: u64| 1e-3 * seq as f64;
+    fake_controller(&link, |state| {
+        let s = state.seq;
+        let mut answers = Vec::new();
+        if s > 0 {
+            answers.push((s - 1, -999.0)); // a duplicate of the previous answer
+        }
+        answers.push((s + 1, -777.0)); // one ahead
+        answers.push((s, marker(s)));
+        answers
+    });
+    let out = finish_within(plant, Duration::from_secs(20), "plant");
+    assert!(out.status.success(), "{}", stderr(&out));
+    let report = lp.plant_report();
+    assert_eq!(report.steps, 500);
+    assert!(report.out_of_sequence_commands >= 499, "{report:?}");
+    // Every period applied the answer to its own state, once.
+    for (i, (_, u)) in lp.applied_forces().iter().enumerate() {
+        assert_eq!(*u, marker(i as u64), "row {i}");
+    }
+}
+
+#[test]
+fn realtime_counts_commands_for_old_states_as_stale() {
+    let lp = Loop::new(
+        "stale-commands",
+        &["timing.horizon=1.0", "loop.mode=realtime"],
+    );
+    let plant = lp.plant(&[]);
+    let link = lp.controller_link();
+    let mut controller = AnyController::new(lp.doc.scenario());
+    fake_controller(&link, |state| {
+        let q = from_array::<3, 8>(&state.q, state.n).expect("3 coordinates");
+        let qd = from_array::<3, 8>(&state.qd, state.n).expect("3 velocities");
+        let u = controller
+            .step(&q, &qd, state.t)
+            .expect("canonical BE steps")
+            .u[0];
+        let seq = if state.seq % 5 == 0 && state.seq >= 3 {
+            state.seq - 3
+        } else {
+            state.seq
+        };
+        vec![(seq, u)]
+    });
+    let out = finish_within(plant, Duration::from_secs(10), "plant");
+    assert!(out.status.success(), "{}", stderr(&out));
+    let report = lp.plant_report();
+    assert!(report.stale_commands >= 150, "{report:?}");
+    assert!(
+        report.deadline_misses >= report.stale_commands,
+        "{report:?}"
+    );
+}
+
+#[test]
+fn solver_trouble_mid_run_gives_a_status_and_the_fallback_never_nan() {
+    // A singular 1-step MLM system (absolute coordinates, non-collocated) and
+    // a Newton iteration cap that cannot be met, both in realtime.
+    for (tag, assignments) in [
+        (
+            "singular",
+            vec![
+                "model.coordinates=absolute",
+                "controller.method=one-step-mlm",
+            ],
+        ),
+        (
+            "not-converged",
+            vec![
+                "controller.newton_max_iterations=1",
+                "controller.newton_tolerance=1e-300",
+            ],
+        ),
+    ] {
+        let mut all = vec!["timing.horizon=1.5", "loop.mode=realtime"];
+        all.extend(assignments);
+        let lp = Loop::new(tag, &all);
+        let plant = lp.plant(&[]);
+        let controller = lp.controller(&[]);
+        let out = finish_within(plant, Duration::from_secs(15), "plant");
+        let c = finish_within(controller, Duration::from_secs(5), "controller");
+        assert!(out.status.success(), "{tag}: {}", stderr(&out));
+        assert!(c.status.success(), "{tag}: {}", stderr(&c));
+        let report = lp.plant_report();
+        assert!(report.failed_commands > 100, "{tag}: {report:?}");
+        assert!(
+            report.safe_applied >= report.failed_commands,
+            "{tag}: {report:?}"
+        );
+        assert!(
+            lp.applied_forces().iter().all(|(_, u)| u.is_finite()),
+            "{tag}: a NaN reached the plant"
+        );
+        if tag == "singular" {
+            assert_eq!(report.letter, "C", "{report:?}");
+        }
+    }
+}
+
+fn assert_written(path: &Path, what: &str) {
+    let len = std::fs::metadata(path)
+        .unwrap_or_else(|e| panic!("{what} {}: {e}", path.display()))
+        .len();
+    assert!(len > 0, "{what} is empty");
+}
+
+#[test]
+fn sigterm_or_sigint_to_either_process_ends_both_with_records_written() {
+    for (target, sig) in [
+        ("plant", "TERM"),
+        ("controller", "INT"),
+        ("controller", "TERM"),
+    ] {
+        let lp = Loop::new("signal", &["timing.horizon=60.0", "loop.mode=realtime"]);
+        let hgrm = TempFile::new("signal-hgrm", "d");
+        std::fs::create_dir_all(&hgrm.0).expect("temp dir is writable");
+        let hgrm_arg = hgrm.0.to_string_lossy().into_owned();
+        let controller_report = TempFile::new("signal-controller", "toml");
+        let controller_report_arg = controller_report.0.to_string_lossy().into_owned();
+        let plant = lp.plant(&["--hgrm-dir", &hgrm_arg]);
+        let controller =
+            lp.controller(&["--hgrm-dir", &hgrm_arg, "--report", &controller_report_arg]);
+        std::thread::sleep(Duration::from_millis(1500));
+        signal(
+            if target == "plant" {
+                &plant
+            } else {
+                &controller
+            },
+            sig,
+        );
+        let signalled = Instant::now();
+        let plant = finish_within(plant, Duration::from_secs(5), "plant");
+        let controller = finish_within(controller, Duration::from_secs(5), "controller");
+        let what = format!("SIG{sig} to the {target}");
+        assert!(signalled.elapsed() < Duration::from_secs(4), "{what}");
+        assert!(plant.status.success(), "{what}: {}", stderr(&plant));
+        assert!(
+            controller.status.success(),
+            "{what}: {}",
+            stderr(&controller)
+        );
+        let report = lp.plant_report();
+        assert!(
+            report.steps > 500 && report.steps < 60_000,
+            "{what}: {report:?}"
+        );
+        assert_written(&lp.csv.0, "CSV");
+        assert_written(&controller_report.0, "controller report");
+        for file in [
+            "plant_round_trip.hgrm",
+            "plant_tick_jitter.hgrm",
+            "controller_compute.hgrm",
+            "controller_wake_up.hgrm",
+        ] {
+            assert_written(&hgrm.0.join(file), file);
+        }
+        assert!(String::from_utf8_lossy(&plant.stdout).contains("plant round trip"));
+        if target == "controller" {
+            assert!(
+                stderr(&plant).contains("controller shut down"),
+                "{}",
+                stderr(&plant)
+            );
+        }
+    }
+}
