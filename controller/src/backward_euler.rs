@@ -172,7 +172,9 @@ where
         self.z.fixed_rows_mut::<N>(0).copy_from(&(q0 + y0 * self.h));
         self.z.fixed_rows_mut::<N>(N).copy_from(y0);
         self.z.fixed_rows_mut::<L>(2 * N).copy_from(&self.last_u);
-        self.z.fixed_rows_mut::<M>(2 * N + L).copy_from(&self.last_lambda);
+        self.z
+            .fixed_rows_mut::<M>(2 * N + L)
+            .copy_from(&self.last_lambda);
         self.history_len = 0;
 
         self.evaluate_residual(q0, y0, t);

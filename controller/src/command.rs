@@ -29,7 +29,9 @@ pub struct Command<const L: usize> {
 pub enum StepError {
     #[error("singular system (condition estimate {condition:.3e})")]
     Singular { condition: f64 },
-    #[error("Newton-Raphson did not converge in {iterations} iterations (residual {residual:.3e})")]
+    #[error(
+        "Newton-Raphson did not converge in {iterations} iterations (residual {residual:.3e})"
+    )]
     NotConverged { iterations: u32, residual: f64 },
     #[error("the measured state is not finite")]
     NonFiniteInput,

@@ -47,8 +47,12 @@ where
         let phi_q = self.model.constraint_jacobian(q);
         let sigma_q = self.servo.jacobian(q, t);
         self.a.fill(0.0);
-        self.a.fixed_view_mut::<N, N>(0, 0).copy_from(&self.model.mass(q));
-        self.a.fixed_view_mut::<N, M>(0, N).copy_from(&phi_q.transpose());
+        self.a
+            .fixed_view_mut::<N, N>(0, 0)
+            .copy_from(&self.model.mass(q));
+        self.a
+            .fixed_view_mut::<N, M>(0, N)
+            .copy_from(&phi_q.transpose());
         self.a
             .fixed_view_mut::<N, L>(0, N + M)
             .copy_from(&-self.model.input_matrix(q));

@@ -47,7 +47,11 @@ pub struct ControllerLoop<'a, C: Controller<N, L>> {
 }
 
 impl<'a, C: Controller<N, L>> ControllerLoop<'a, C> {
-    pub fn new(controller: C, link: &'a ControllerLink, state_timeout: std::time::Duration) -> Self {
+    pub fn new(
+        controller: C,
+        link: &'a ControllerLink,
+        state_timeout: std::time::Duration,
+    ) -> Self {
         ControllerLoop {
             controller,
             link,
@@ -128,8 +132,12 @@ impl<'a, C: Controller<N, L>> ControllerLoop<'a, C> {
                         iterations,
                         residual,
                     } => (CommandStatus::NotConverged, f64::NAN, iterations, residual),
-                    StepError::NonFiniteInput => (CommandStatus::RejectedInput, f64::NAN, 0, f64::NAN),
-                    StepError::NonFiniteOutput => (CommandStatus::SolverFailure, f64::NAN, 0, f64::NAN),
+                    StepError::NonFiniteInput => {
+                        (CommandStatus::RejectedInput, f64::NAN, 0, f64::NAN)
+                    }
+                    StepError::NonFiniteOutput => {
+                        (CommandStatus::SolverFailure, f64::NAN, 0, f64::NAN)
+                    }
                 };
                 if status == CommandStatus::RejectedInput {
                     self.rejected += 1;

@@ -42,7 +42,12 @@ where
     Matrix<K, K>: SquareSolve<K>,
 {
     pub fn new(model: Mo, servo: Se, kp: f64, kd: f64, rank_tolerance: f64) -> Self {
-        const { assert!(K == N + M && P + L == N, "K must be n + m and P must be n - l") };
+        const {
+            assert!(
+                K == N + M && P + L == N,
+                "K must be n + m and P must be n - l"
+            )
+        };
         let null_space = if model.input_matrix_is_constant() {
             null_space_rows::<N, L, P>(&model.input_matrix(&Vector::zeros()))
         } else {
@@ -98,7 +103,9 @@ where
         self.a.fixed_view_mut::<M, N>(P, 0).copy_from(&phi_q);
         self.a.fixed_view_mut::<L, N>(P + M, 0).copy_from(&sigma_q);
         let stabilization = self.servo.rate(q, qd, t) * self.kd + self.servo.sigma(q, t) * self.kp;
-        self.b.fixed_rows_mut::<P>(0).copy_from(&(v * (applied - c)));
+        self.b
+            .fixed_rows_mut::<P>(0)
+            .copy_from(&(v * (applied - c)));
         self.b
             .fixed_rows_mut::<M>(P)
             .copy_from(&-self.model.constraint_bias(q, qd));

@@ -19,7 +19,10 @@ fn bad_scenario_names_file_field_and_value() {
     let _ = std::fs::remove_file(&path);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("controller.method") && stderr.contains("forward-euler"), "{stderr}");
+    assert!(
+        stderr.contains("controller.method") && stderr.contains("forward-euler"),
+        "{stderr}"
+    );
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
 
@@ -27,7 +30,13 @@ fn bad_scenario_names_file_field_and_value() {
 fn no_plant_ends_after_the_connect_timeout() {
     let loop_name = format!("controller-cli-alone-{}", std::process::id());
     let out = controller()
-        .args([CANONICAL, "--loop-name", &loop_name, "--connect-timeout", "0.3"])
+        .args([
+            CANONICAL,
+            "--loop-name",
+            &loop_name,
+            "--connect-timeout",
+            "0.3",
+        ])
         .output()
         .expect("controller runs");
     let stderr = String::from_utf8_lossy(&out.stderr);

@@ -94,7 +94,8 @@ impl ScenarioDocument {
                 })?;
         }
         node.insert(field.to_string(), parsed);
-        self.scenario = Scenario::from_toml(&toml::to_string(&table).unwrap_or_default(), &self.file)?;
+        self.scenario =
+            Scenario::from_toml(&toml::to_string(&table).unwrap_or_default(), &self.file)?;
         self.table = table;
         Ok(())
     }
@@ -128,15 +129,19 @@ mod tests {
     use super::*;
 
     fn canonical() -> ScenarioDocument {
-        ScenarioDocument::load(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/canonical.toml"))
-            .expect("canonical scenario loads")
+        ScenarioDocument::load(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../scenarios/canonical.toml"
+        ))
+        .expect("canonical scenario loads")
     }
 
     #[test]
     fn set_changes_the_scenario() {
         let mut doc = canonical();
         doc.assign("controller.kp=100").expect("valid gain");
-        doc.assign("controller.method=one-step-mlm").expect("valid method");
+        doc.assign("controller.method=one-step-mlm")
+            .expect("valid method");
         assert_eq!(doc.scenario().controller.kp, 100.0);
         assert_eq!(doc.scenario().controller.method.key(), "one-step-mlm");
     }
@@ -154,7 +159,10 @@ mod tests {
     #[test]
     fn malformed_assignment_is_refused() {
         let mut doc = canonical();
-        assert!(matches!(doc.assign("kp"), Err(DocumentError::Assignment { .. })));
+        assert!(matches!(
+            doc.assign("kp"),
+            Err(DocumentError::Assignment { .. })
+        ));
         assert!(matches!(
             doc.assign("name.x=1"),
             Err(DocumentError::NotATable { .. })

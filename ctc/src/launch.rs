@@ -25,9 +25,15 @@ pub enum LaunchError {
     #[error(transparent)]
     Document(#[from] DocumentError),
     #[error("{}: cannot create the run folder: {source}", dir.display())]
-    RunDir { dir: PathBuf, source: std::io::Error },
+    RunDir {
+        dir: PathBuf,
+        source: std::io::Error,
+    },
     #[error("cannot start {name}: {source}")]
-    Spawn { name: &'static str, source: std::io::Error },
+    Spawn {
+        name: &'static str,
+        source: std::io::Error,
+    },
     #[error("{name} failed ({status}):\n{stderr}")]
     Failed {
         name: &'static str,
@@ -201,7 +207,12 @@ impl LaunchBuilder {
         let mut plant = Command::new(&self.binaries.plant);
         plant
             .arg(&scenario_file)
-            .args(["--loop-name", &loop_name, "--wait", wait_arg(self.plant_wait)])
+            .args([
+                "--loop-name",
+                &loop_name,
+                "--wait",
+                wait_arg(self.plant_wait),
+            ])
             .arg("--report")
             .arg(dir.path.join("plant.toml"));
         if let Some(mode) = self.mode {
@@ -219,7 +230,12 @@ impl LaunchBuilder {
         let mut controller = Command::new(&self.binaries.controller);
         controller
             .arg(&scenario_file)
-            .args(["--loop-name", &loop_name, "--wait", wait_arg(self.controller_wait)])
+            .args([
+                "--loop-name",
+                &loop_name,
+                "--wait",
+                wait_arg(self.controller_wait),
+            ])
             .arg("--report")
             .arg(dir.path.join("controller.toml"));
         for command in [&mut plant, &mut controller] {
@@ -411,7 +427,11 @@ impl std::fmt::Display for LoopRun {
             p.mode,
             self.wall_time.as_secs_f64()
         )?;
-        writeln!(f, "  classification {}: {}, {} steps", p.letter, p.ending, p.steps)?;
+        writeln!(
+            f,
+            "  classification {}: {}, {} steps",
+            p.letter, p.ending, p.steps
+        )?;
         writeln!(
             f,
             "  final |sigma| {:.3e} m, tail max |sigma| {:.3e} m, max constraint drift {:.1e}",
@@ -439,9 +459,14 @@ impl std::fmt::Display for LoopRun {
             c.cycles, c.rejected_inputs, c.failed_steps
         )?;
         writeln!(f, "  latency (us)")?;
-        for summary in [Some(&p.round_trip), p.tick_jitter.as_ref(), Some(&c.compute), Some(&c.wake_up)]
-            .into_iter()
-            .flatten()
+        for summary in [
+            Some(&p.round_trip),
+            p.tick_jitter.as_ref(),
+            Some(&c.compute),
+            Some(&c.wake_up),
+        ]
+        .into_iter()
+        .flatten()
         {
             writeln!(f, "    {summary}")?;
         }

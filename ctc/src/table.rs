@@ -31,7 +31,9 @@ pub fn evaluate<E>(
     spec.cells
         .iter()
         .map(|cell| {
-            let scenario = spec.base.with_cell(cell.coordinates, cell.task, cell.method);
+            let scenario = spec
+                .base
+                .with_cell(cell.coordinates, cell.task, cell.method);
             let (got, detail) = run_cell(&scenario)?;
             Ok(CellResult {
                 cell: *cell,
@@ -62,11 +64,15 @@ pub fn evaluate_through_processes(
         let run = LaunchBuilder::new(binaries.clone(), document)
             .mode(LoopMode::Lockstep)
             .run()?;
-        let letter = run.plant.letter.parse::<Letter>().map_err(|reason| LaunchError::Report {
-            name: "plant",
-            file: spec.base_file.clone(),
-            reason,
-        })?;
+        let letter = run
+            .plant
+            .letter
+            .parse::<Letter>()
+            .map_err(|reason| LaunchError::Report {
+                name: "plant",
+                file: spec.base_file.clone(),
+                reason,
+            })?;
         let detail = format!(
             "{}, tail max |sigma| {:.2e}",
             run.plant.ending, run.plant.tail_max_sigma
@@ -101,7 +107,9 @@ pub fn format(results: &[CellResult]) -> String {
             let _ = write!(out, "  {:<24}", task_label(task));
             for method in Method::ALL {
                 let cell = results.iter().find(|r| {
-                    r.cell.coordinates == coordinates && r.cell.task == task && r.cell.method == method
+                    r.cell.coordinates == coordinates
+                        && r.cell.task == task
+                        && r.cell.method == method
                 });
                 let text = match cell {
                     Some(r) => format!(

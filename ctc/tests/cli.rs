@@ -14,7 +14,10 @@ fn table_through_the_processes_gives_the_papers_24_letters() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stdout}\n{stderr}");
     assert!(stdout.contains("two processes, lockstep"), "{stdout}");
-    assert!(stdout.contains("24 of 24 cells match the paper"), "{stdout}");
+    assert!(
+        stdout.contains("24 of 24 cells match the paper"),
+        "{stdout}"
+    );
 }
 
 #[test]
@@ -26,8 +29,17 @@ fn run_prints_one_summary() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stdout}\n{stderr}");
-    for expected in ["classification", "2000 steps", "final |sigma|", "plant round trip", "controller compute"] {
-        assert!(stdout.contains(expected), "missing `{expected}` in\n{stdout}");
+    for expected in [
+        "classification",
+        "2000 steps",
+        "final |sigma|",
+        "plant round trip",
+        "controller compute",
+    ] {
+        assert!(
+            stdout.contains(expected),
+            "missing `{expected}` in\n{stdout}"
+        );
     }
 }
 
@@ -39,5 +51,8 @@ fn bad_assignment_names_the_field() {
         .expect("ctc runs");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("controller.kd") && stderr.contains("-3"), "{stderr}");
+    assert!(
+        stderr.contains("controller.kd") && stderr.contains("-3"),
+        "{stderr}"
+    );
 }

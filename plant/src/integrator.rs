@@ -27,7 +27,10 @@ where
     let g_minv: Matrix<C, P> = Matrix::from_fn(|i, j| g[(i, j)] * inv_m[j]);
     let schur: Matrix<C, C> = g_minv * g.transpose();
     let rhs = g_minv * f + physics.constraint_bias(x, v);
-    let mu = schur.try_inverse().map(|s| s * rhs).unwrap_or_else(Vector::zeros);
+    let mu = schur
+        .try_inverse()
+        .map(|s| s * rhs)
+        .unwrap_or_else(Vector::zeros);
     (f - g.transpose() * mu).component_mul(&inv_m)
 }
 
@@ -43,7 +46,9 @@ pub fn project<Ph, const P: usize, const C: usize, const L: usize>(
     let correction = |g: &Matrix<C, P>, residual: &Vector<C>| -> Option<Vector<P>> {
         let g_minv: Matrix<C, P> = Matrix::from_fn(|i, j| g[(i, j)] * inv_m[j]);
         let schur: Matrix<C, C> = g_minv * g.transpose();
-        schur.try_inverse().map(|s| g_minv.transpose() * (s * residual))
+        schur
+            .try_inverse()
+            .map(|s| g_minv.transpose() * (s * residual))
     };
     for _ in 0..PROJECTION_ITERATIONS {
         let phi = physics.constraint(x);

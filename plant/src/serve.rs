@@ -125,7 +125,12 @@ struct Counters {
 }
 
 impl<'a, D: PlantDriver> PlantLoop<'a, D> {
-    pub fn new(scenario: &'a Scenario, driver: D, link: &'a PlantLink, options: PlantOptions) -> Self {
+    pub fn new(
+        scenario: &'a Scenario,
+        driver: D,
+        link: &'a PlantLink,
+        options: PlantOptions,
+    ) -> Self {
         PlantLoop {
             scenario,
             driver,
@@ -164,7 +169,8 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
             let tick_ns = start_ns + seq * period_ns;
             if self.options.mode == LoopMode::Realtime {
                 sleep_until_ns(tick_ns);
-                self.tick_jitter.record(monotonic_ns().saturating_sub(tick_ns));
+                self.tick_jitter
+                    .record(monotonic_ns().saturating_sub(tick_ns));
             }
             let m = self.driver.read_state();
             let sigma = servo.sigma(&m.q, m.t)[0];
@@ -298,7 +304,8 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
             failed_commands: c.failed,
             safe_applied: c.safe_applied,
             round_trip: self.round_trip.summary(),
-            tick_jitter: (self.options.mode == LoopMode::Realtime).then(|| self.tick_jitter.summary()),
+            tick_jitter: (self.options.mode == LoopMode::Realtime)
+                .then(|| self.tick_jitter.summary()),
         })
     }
 
@@ -345,7 +352,9 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
             Some(CommandStatus::Ok) => {}
             Some(CommandStatus::Singular) => {
                 self.counters.failed += 1;
-                self.counters.singular_seen.get_or_insert((t, command.condition));
+                self.counters
+                    .singular_seen
+                    .get_or_insert((t, command.condition));
                 return Err(Some(Ending::Singular {
                     t,
                     condition: command.condition,

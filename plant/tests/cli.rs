@@ -20,14 +20,20 @@ fn bad_scenario_names_file_field_and_value() {
     let _ = std::fs::remove_file(&path);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("model.m2") && stderr.contains("-1"), "{stderr}");
+    assert!(
+        stderr.contains("model.m2") && stderr.contains("-1"),
+        "{stderr}"
+    );
     assert!(stderr.contains("plant-cli-bad"), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
 
 #[test]
 fn missing_file_is_an_error_not_a_panic() {
-    let out = plant().arg("/nonexistent/scenario.toml").output().expect("plant runs");
+    let out = plant()
+        .arg("/nonexistent/scenario.toml")
+        .output()
+        .expect("plant runs");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("/nonexistent/scenario.toml"), "{stderr}");
@@ -38,7 +44,13 @@ fn no_controller_ends_after_the_connect_timeout() {
     let started = Instant::now();
     let loop_name = format!("plant-cli-alone-{}", std::process::id());
     let out = plant()
-        .args([CANONICAL, "--loop-name", &loop_name, "--connect-timeout", "0.3"])
+        .args([
+            CANONICAL,
+            "--loop-name",
+            &loop_name,
+            "--connect-timeout",
+            "0.3",
+        ])
         .output()
         .expect("plant runs");
     let stderr = String::from_utf8_lossy(&out.stderr);

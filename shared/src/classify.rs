@@ -15,9 +15,14 @@ pub const TAIL_FRACTION: f64 = 0.2;
 pub enum Ending {
     Completed,
     /// A controller step reported a singular system at time t.
-    Singular { t: f64, condition: f64 },
+    Singular {
+        t: f64,
+        condition: f64,
+    },
     /// A step failed otherwise, or the state left any sensible range.
-    Failed { t: f64 },
+    Failed {
+        t: f64,
+    },
 }
 
 /// True when every coordinate and velocity is finite and within `STATE_BOUND`.

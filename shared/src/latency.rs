@@ -33,8 +33,8 @@ pub struct LatencySummary {
 impl Latency {
     pub fn new(name: &'static str) -> Self {
         // 3 significant digits; all buckets allocated here, none later.
-        let histogram = Histogram::new_with_bounds(1, MAX_NS, 3)
-            .expect("constant histogram bounds are valid");
+        let histogram =
+            Histogram::new_with_bounds(1, MAX_NS, 3).expect("constant histogram bounds are valid");
         Latency { name, histogram }
     }
 
@@ -78,7 +78,11 @@ impl Latency {
             let q = v.quantile_iterated_to();
             let value = v.value_iterated_to() as f64 / 1000.0;
             if q < 1.0 {
-                writeln!(w, "{value:>12.3} {q:>14.12} {total:>10} {:>14.2}", 1.0 / (1.0 - q))?;
+                writeln!(
+                    w,
+                    "{value:>12.3} {q:>14.12} {total:>10} {:>14.2}",
+                    1.0 / (1.0 - q)
+                )?;
             } else {
                 writeln!(w, "{value:>12.3} {q:>14.12} {total:>10}")?;
             }

@@ -37,9 +37,16 @@ pub enum CommandStatus {
 impl CommandStatus {
     pub fn from_code(code: u32) -> Option<Self> {
         use CommandStatus::*;
-        [Ok, Singular, NotConverged, RejectedInput, SolverFailure, Shutdown]
-            .into_iter()
-            .find(|s| *s as u32 == code)
+        [
+            Ok,
+            Singular,
+            NotConverged,
+            RejectedInput,
+            SolverFailure,
+            Shutdown,
+        ]
+        .into_iter()
+        .find(|s| *s as u32 == code)
     }
 
     pub fn key(self) -> &'static str {

@@ -110,7 +110,10 @@ mod tests {
             let v = (traj.position(t + e) - traj.position(t - e)) / (2.0 * e);
             let a = (traj.velocity(t + e) - traj.velocity(t - e)) / (2.0 * e);
             assert!((v - traj.velocity(t)).abs() < 1e-6, "velocity at {t}");
-            assert!((a - traj.acceleration(t)).abs() < 1e-5, "acceleration at {t}");
+            assert!(
+                (a - traj.acceleration(t)).abs() < 1e-5,
+                "acceleration at {t}"
+            );
         }
     }
 

@@ -74,7 +74,9 @@ impl LoopIdentity {
     fn verifier(&self) -> Result<AttributeVerifier, ConnectError> {
         let mut v = AttributeVerifier::new();
         for (key, value) in &self.entries {
-            let k = (*key).try_into().map_err(|e| ConnectError::iceoryx("attribute key", e))?;
+            let k = (*key)
+                .try_into()
+                .map_err(|e| ConnectError::iceoryx("attribute key", e))?;
             let val = value
                 .as_str()
                 .try_into()
@@ -96,7 +98,10 @@ pub enum ConnectError {
         differences: String,
     },
     #[error("loop `{loop_name}` already has a {role}")]
-    AlreadyConnected { loop_name: String, role: &'static str },
+    AlreadyConnected {
+        loop_name: String,
+        role: &'static str,
+    },
     #[error("iceoryx2: {what}: {detail}")]
     Iceoryx { what: &'static str, detail: String },
 }
@@ -199,8 +204,14 @@ impl LinkBuilder {
             loop_name: self.loop_name.clone(),
             role: role.key(),
         };
-        let publisher = tx_service.publisher_builder().create().map_err(|_| taken())?;
-        let subscriber = rx_service.subscriber_builder().create().map_err(|_| taken())?;
+        let publisher = tx_service
+            .publisher_builder()
+            .create()
+            .map_err(|_| taken())?;
+        let subscriber = rx_service
+            .subscriber_builder()
+            .create()
+            .map_err(|_| taken())?;
         let tx_event = event(&node, tx_event)?;
         let notifier = tx_event.notifier_builder().create().map_err(|_| taken())?;
         let listener = match self.wait {

@@ -37,7 +37,11 @@ pub fn binaries() -> Binaries {
 /// A name (loop name, file stem) no other test of any run uses at the same time.
 pub fn unique(tag: &str) -> String {
     static NEXT: AtomicU64 = AtomicU64::new(0);
-    format!("{tag}-{}-{}", std::process::id(), NEXT.fetch_add(1, Ordering::Relaxed))
+    format!(
+        "{tag}-{}-{}",
+        std::process::id(),
+        NEXT.fetch_add(1, Ordering::Relaxed)
+    )
 }
 
 /// A fresh path in the temp folder; the file is removed when dropped.

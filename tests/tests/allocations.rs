@@ -13,9 +13,9 @@ use ctc_controller::{AnyController, Command, Controller, StepError};
 use ctc_plant::driver::{PlantDriver, SimulatedPlant};
 use ctc_plant::serve::{PlantLoop, PlantOptions};
 use ctc_plant::{Measurement, Simulator};
-use ctc_shared::system::{L, N};
 use ctc_shared::sample::{CommandSample, StateSample};
 use ctc_shared::scenario::{LoopMode, Scenario};
+use ctc_shared::system::{L, N};
 use ctc_shared::transport::{LinkBuilder, LoopIdentity, Wait};
 use ctc_shared::Vector;
 use ctc_tests::{document, unique};
@@ -155,9 +155,7 @@ fn transport_cost_per_send() -> (u64, u64) {
     }
     let ((a, d), ()) = count(|| {
         for _ in 0..SENDS {
-            controller
-                .send(CommandSample::EMPTY, |_| {})
-                .expect("send");
+            controller.send(CommandSample::EMPTY, |_| {}).expect("send");
         }
     });
     assert_eq!(a % SENDS, 0, "iceoryx2 allocates a fixed amount per send");
@@ -229,9 +227,12 @@ fn mark(window: &Rc<Cell<Window>>) {
 /// over iceoryx2, lockstep, and returns each side's steady-state window
 /// (after `WARM_UP` cycles: connection set-up allocates inside iceoryx2).
 fn steady_state_of_loops(wait: Wait) -> ((u64, (u64, u64)), (u64, (u64, u64))) {
-    let scenario = document("canonical.toml", &["timing.horizon=4.0", "loop.mode=lockstep"])
-        .scenario()
-        .clone();
+    let scenario = document(
+        "canonical.toml",
+        &["timing.horizon=4.0", "loop.mode=lockstep"],
+    )
+    .scenario()
+    .clone();
     let name = unique("alloc-loop");
     let controller_scenario = scenario.clone();
     let controller_name = name.clone();
@@ -242,7 +243,8 @@ fn steady_state_of_loops(wait: Wait) -> ((u64, (u64, u64)), (u64, (u64, u64))) {
             .expect("controller link");
         assert!(link.wait_for_peer(Duration::from_secs(10)));
         let window = Rc::new(Cell::new(Window::default()));
-        let controller = MarkingController(AnyController::new(&controller_scenario), window.clone());
+        let controller =
+            MarkingController(AnyController::new(&controller_scenario), window.clone());
         let mut control_loop = ControllerLoop::new(controller, &link, Duration::from_secs(5));
         assert!(control_loop.run().is_ok());
         window.get().steady_state()
@@ -261,7 +263,10 @@ fn steady_state_of_loops(wait: Wait) -> ((u64, (u64, u64)), (u64, (u64, u64))) {
     let mut plant_loop = PlantLoop::new(&scenario, driver, &link, options);
     let report = plant_loop.run().expect("plant loop runs");
     assert_eq!(report.steps as usize, scenario.steps());
-    (window.get().steady_state(), controller.join().expect("controller thread"))
+    (
+        window.get().steady_state(),
+        controller.join().expect("controller thread"),
+    )
 }
 
 /// After warm-up, a cycle of either loop (receive, step, publish; the

@@ -82,12 +82,19 @@ fn lockstep_singular_one_step_mlm_ends_like_in_process() {
     let run = assert_lockstep_matches_in_process(
         document(
             "canonical.toml",
-            &["model.coordinates=absolute", "controller.method=one-step-mlm"],
+            &[
+                "model.coordinates=absolute",
+                "controller.method=one-step-mlm",
+            ],
         ),
         Wait::Event,
     );
     assert_eq!(run.plant.letter, "C");
-    assert!(run.plant.ending.contains("singular"), "{}", run.plant.ending);
+    assert!(
+        run.plant.ending.contains("singular"),
+        "{}",
+        run.plant.ending
+    );
 }
 
 #[test]
@@ -128,8 +135,7 @@ fn two_loops_side_by_side_do_not_cross_talk() {
 }
 
 fn hgrm_total_count(path: &std::path::Path) -> u64 {
-    let text =
-        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let line = text
         .lines()
         .find(|l| l.contains("Total count"))
@@ -164,7 +170,10 @@ fn realtime_at_one_khz_completes_and_records_every_cycle() {
     assert_eq!(p.round_trip.count + p.deadline_misses, 3000, "{p:?}");
     assert!(p.deadline_misses <= p.safe_applied);
     // One tick per period, plus the final measurement at the horizon.
-    let jitter = p.tick_jitter.as_ref().expect("realtime records tick jitter");
+    let jitter = p
+        .tick_jitter
+        .as_ref()
+        .expect("realtime records tick jitter");
     assert_eq!(jitter.count, 3001);
     // The controller served every state it received, and timed each.
     let c = &run.controller;
@@ -176,7 +185,10 @@ fn realtime_at_one_khz_completes_and_records_every_cycle() {
         hgrm_total_count(&hgrm.0.join("plant_round_trip.hgrm")),
         p.round_trip.count
     );
-    assert_eq!(hgrm_total_count(&hgrm.0.join("plant_tick_jitter.hgrm")), 3001);
+    assert_eq!(
+        hgrm_total_count(&hgrm.0.join("plant_tick_jitter.hgrm")),
+        3001
+    );
     assert_eq!(
         hgrm_total_count(&hgrm.0.join("controller_compute.hgrm")),
         c.cycles
@@ -198,7 +210,9 @@ fn connect_mismatched(
 ) -> (Option<i32>, String) {
     let plant_file = TempFile::new("mismatch-plant", "toml");
     let controller_file = TempFile::new("mismatch-controller", "toml");
-    plant_doc.write(&plant_file.0).expect("temp dir is writable");
+    plant_doc
+        .write(&plant_file.0)
+        .expect("temp dir is writable");
     controller_doc
         .write(&controller_file.0)
         .expect("temp dir is writable");

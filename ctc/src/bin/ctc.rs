@@ -14,7 +14,10 @@ use ctc_shared::transport::Wait;
 const SCENARIOS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios");
 
 #[derive(Parser)]
-#[command(version, about = "Computed torque control of constrained underactuated systems")]
+#[command(
+    version,
+    about = "Computed torque control of constrained underactuated systems"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -191,7 +194,11 @@ fn main() -> ExitCode {
                 Ok(r) => r,
                 Err(e) => return fail(e, 1),
             };
-            let how = if in_process { "in-process" } else { "two processes, lockstep" };
+            let how = if in_process {
+                "in-process"
+            } else {
+                "two processes, lockstep"
+            };
             println!("({how})");
             print!("{}", ctc::table::format(&results));
             if results.iter().all(|r| r.matches()) {

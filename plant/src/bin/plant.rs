@@ -70,7 +70,10 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let loop_name = args.loop_name.clone().unwrap_or_else(|| scenario.name.clone());
+    let loop_name = args
+        .loop_name
+        .clone()
+        .unwrap_or_else(|| scenario.name.clone());
     let wait = match args.wait {
         WaitArg::Spin => Wait::Spin,
         WaitArg::Event => Wait::Event,

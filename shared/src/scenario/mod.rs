@@ -28,7 +28,11 @@ pub enum Method {
 }
 
 impl Method {
-    pub const ALL: [Method; 3] = [Method::BackwardEuler, Method::TwoStepMlm, Method::OneStepMlm];
+    pub const ALL: [Method; 3] = [
+        Method::BackwardEuler,
+        Method::TwoStepMlm,
+        Method::OneStepMlm,
+    ];
 
     /// The name used in scenario files and on the command line.
     pub fn key(self) -> &'static str {
@@ -244,7 +248,9 @@ impl Scenario {
     /// The servo constraint of the task.
     pub fn servo(&self) -> Servo {
         let (selection, weight) = match (self.task, self.model) {
-            (Task::Chain(task), ModelSpec::Chain { coordinates, .. }) => task.servo_row(coordinates),
+            (Task::Chain(task), ModelSpec::Chain { coordinates, .. }) => {
+                task.servo_row(coordinates)
+            }
             (Task::Crane(task), _) => task.servo_row(),
             // Validation only builds matching pairs.
             (Task::Chain(task), ModelSpec::Crane { .. }) => {
@@ -259,7 +265,12 @@ impl Scenario {
     }
 
     /// The same scenario with another cell of the paper's tables.
-    pub fn with_cell(&self, coordinates: ChainCoordinates, task: ChainTask, method: Method) -> Self {
+    pub fn with_cell(
+        &self,
+        coordinates: ChainCoordinates,
+        task: ChainTask,
+        method: Method,
+    ) -> Self {
         let mut s = self.clone();
         if let ModelSpec::Chain { params, .. } = self.model {
             s.model = ModelSpec::Chain {
@@ -269,7 +280,12 @@ impl Scenario {
         }
         s.task = Task::Chain(task);
         s.controller.method = method;
-        s.name = format!("{}-{}-{}", coordinates_key(coordinates), task_key(task), method.key());
+        s.name = format!(
+            "{}-{}-{}",
+            coordinates_key(coordinates),
+            task_key(task),
+            method.key()
+        );
         s
     }
 
@@ -314,7 +330,8 @@ impl Scenario {
         let (q, _) = self.rest_and_translation();
         let (h, phi_q) = (model.input_matrix(&q), model.constraint_jacobian(&q));
         // Solve [H  -phi_q^T] [u; lambda] = C - Q at rest.
-        let a = nalgebra::SMatrix::<f64, 3, 2>::from_columns(&[h.column(0).into(), -phi_q.transpose()]);
+        let a =
+            nalgebra::SMatrix::<f64, 3, 2>::from_columns(&[h.column(0).into(), -phi_q.transpose()]);
         let rhs = model.coupling_forces(&q, &Vector::zeros()) - model.applied_forces(&q);
         let x = (a.transpose() * a)
             .lu()

@@ -86,11 +86,14 @@ impl TableSpec {
             (ChainCoordinates::Absolute, "absolute"),
             (ChainCoordinates::Relative, "relative"),
         ] {
-            let rows = raw.expected.get(ckey).ok_or_else(|| ScenarioError::Missing {
-                file: file.clone(),
-                field: format!("expected.{ckey}"),
-                reason: "the letters of this coordinate set".into(),
-            })?;
+            let rows = raw
+                .expected
+                .get(ckey)
+                .ok_or_else(|| ScenarioError::Missing {
+                    file: file.clone(),
+                    field: format!("expected.{ckey}"),
+                    reason: "the letters of this coordinate set".into(),
+                })?;
             for task in ChainTask::ALL {
                 let tkey = super::task_key(task);
                 let field = format!("expected.{ckey}.{tkey}");

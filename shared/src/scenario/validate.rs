@@ -65,7 +65,9 @@ impl Check {
     /// A field that the selected kind does not use is an error, not silently ignored.
     fn unused<T: std::fmt::Debug>(&self, value: &Option<T>, field: &str, kind: &str) -> Result<()> {
         match value {
-            Some(v) => Err(self.invalid(field, format!("{v:?}"), &format!("not a field of {kind}"))),
+            Some(v) => {
+                Err(self.invalid(field, format!("{v:?}"), &format!("not a field of {kind}")))
+            }
             None => Ok(()),
         }
     }
@@ -90,7 +92,10 @@ impl Check {
             return Err(self.invalid(
                 field,
                 format!("{values:?}"),
-                &format!("has {} entries, the model has n = {N} coordinates", values.len()),
+                &format!(
+                    "has {} entries, the model has n = {N} coordinates",
+                    values.len()
+                ),
             ));
         }
         for v in values {
@@ -110,15 +115,24 @@ pub(super) fn scenario(text: &str, file: &Path) -> Result<Scenario> {
     })?;
 
     let name = match raw.name {
-        Some(name) if name.trim().is_empty() => return Err(check.invalid("name", "\"\"", "must not be empty")),
+        Some(name) if name.trim().is_empty() => {
+            return Err(check.invalid("name", "\"\"", "must not be empty"))
+        }
         Some(name) => name,
         None => file
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "scenario".to_string()),
     };
-    let model = model(&check, &check.required(raw.model, "model", "the [model] table")?)?;
-    let task = task(&check, &check.required(raw.task, "task", "the [task] table")?, &model)?;
+    let model = model(
+        &check,
+        &check.required(raw.model, "model", "the [model] table")?,
+    )?;
+    let task = task(
+        &check,
+        &check.required(raw.task, "task", "the [task] table")?,
+        &model,
+    )?;
     let trajectory = trajectory(
         &check,
         &check.required(raw.trajectory, "trajectory", "the [trajectory] table")?,
@@ -129,10 +143,17 @@ pub(super) fn scenario(text: &str, file: &Path) -> Result<Scenario> {
     )?;
     let timing = check.required(raw.timing, "timing", "the [timing] table")?;
     let h = check.required_positive(timing.h, "timing.h", "the control period in seconds")?;
-    let horizon =
-        check.required_positive(timing.horizon, "timing.horizon", "the run length in seconds")?;
+    let horizon = check.required_positive(
+        timing.horizon,
+        "timing.horizon",
+        "the run length in seconds",
+    )?;
     if horizon < h {
-        return Err(check.invalid("timing.horizon", horizon, "shorter than one period timing.h"));
+        return Err(check.invalid(
+            "timing.horizon",
+            horizon,
+            "shorter than one period timing.h",
+        ));
     }
     let plant_substeps = match raw.plant.and_then(|p| p.substeps) {
         None => 4,
@@ -166,7 +187,11 @@ fn model(check: &Check, m: &RawModel) -> Result<ModelSpec> {
     let kind = check.required(m.kind.as_deref(), "model.kind", "\"chain\" or \"crane\"")?;
     match check.choice(kind, "model.kind", &[("chain", 0), ("crane", 1)])? {
         0 => {
-            for (v, f) in [(&m.mc, "model.mc"), (&m.mp, "model.mp"), (&m.length, "model.length")] {
+            for (v, f) in [
+                (&m.mc, "model.mc"),
+                (&m.mp, "model.mp"),
+                (&m.length, "model.length"),
+            ] {
                 check.unused(v, f, "the chain model")?;
             }
             let coordinates = check.required(
@@ -215,7 +240,11 @@ fn model(check: &Check, m: &RawModel) -> Result<ModelSpec> {
             let params = CraneParameters {
                 mc: check.required_positive(m.mc, "model.mc", "the cart mass in kg")?,
                 mp: check.required_positive(m.mp, "model.mp", "the payload mass in kg")?,
-                length: check.required_positive(m.length, "model.length", "the cable length in m")?,
+                length: check.required_positive(
+                    m.length,
+                    "model.length",
+                    "the cable length in m",
+                )?,
                 g: check.non_negative(m.g.unwrap_or(9.81), "model.g")?,
             };
             Ok(ModelSpec::Crane { params })
@@ -248,7 +277,11 @@ fn task(check: &Check, t: &RawTask, model: &ModelSpec) -> Result<Task> {
 }
 
 fn trajectory(check: &Check, t: &RawTrajectory) -> Result<Trajectory> {
-    let kind = check.required(t.kind.as_deref(), "trajectory.kind", "quintic, sine or constant")?;
+    let kind = check.required(
+        t.kind.as_deref(),
+        "trajectory.kind",
+        "quintic, sine or constant",
+    )?;
     let kind = check.choice(
         kind,
         "trajectory.kind",
@@ -299,8 +332,14 @@ fn controller(check: &Check, c: &RawController) -> Result<ControllerSpec> {
         "controller.method",
         &Method::ALL.map(|m| (m.key(), m)),
     )?;
-    let kp = check.non_negative(check.required(c.kp, "controller.kp", "1/s^2")?, "controller.kp")?;
-    let kd = check.non_negative(check.required(c.kd, "controller.kd", "1/s")?, "controller.kd")?;
+    let kp = check.non_negative(
+        check.required(c.kp, "controller.kp", "1/s^2")?,
+        "controller.kp",
+    )?;
+    let kd = check.non_negative(
+        check.required(c.kd, "controller.kd", "1/s")?,
+        "controller.kd",
+    )?;
     let max_iterations = match c.newton_max_iterations {
         None => 20,
         Some(i) if (1..=1000).contains(&i) => i as u32,
@@ -328,7 +367,11 @@ fn controller(check: &Check, c: &RawController) -> Result<ControllerSpec> {
         "controller.rank_tolerance",
     )?;
     if rank_tolerance >= 1.0 {
-        return Err(check.invalid("controller.rank_tolerance", rank_tolerance, "must be below 1"));
+        return Err(check.invalid(
+            "controller.rank_tolerance",
+            rank_tolerance,
+            "must be below 1",
+        ));
     }
     let singular_condition = check.positive(
         c.singular_condition.unwrap_or(1e12),
@@ -364,7 +407,10 @@ fn control_loop(check: &Check, l: &RawLoop) -> Result<LoopSpec> {
         Some(v) => check.choice(
             v,
             "loop.mode",
-            &[("lockstep", LoopMode::Lockstep), ("realtime", LoopMode::Realtime)],
+            &[
+                ("lockstep", LoopMode::Lockstep),
+                ("realtime", LoopMode::Realtime),
+            ],
         )?,
     };
     let actuator_limit = match l.actuator_limit {
@@ -384,8 +430,14 @@ fn control_loop(check: &Check, l: &RawLoop) -> Result<LoopSpec> {
 
 fn initial(check: &Check, i: &RawInitial, s: &Scenario) -> Result<InitialSpec> {
     let sigma = check.finite(i.sigma.unwrap_or(0.0), "initial.sigma")?;
-    let q = i.q.as_deref().map(|v| check.vector(v, "initial.q")).transpose()?;
-    let qd = i.qd.as_deref().map(|v| check.vector(v, "initial.qd")).transpose()?;
+    let q =
+        i.q.as_deref()
+            .map(|v| check.vector(v, "initial.q"))
+            .transpose()?;
+    let qd =
+        i.qd.as_deref()
+            .map(|v| check.vector(v, "initial.qd"))
+            .transpose()?;
     if q.is_some() && i.sigma.is_some() {
         return Err(check.invalid(
             "initial.sigma",
