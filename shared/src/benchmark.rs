@@ -152,7 +152,14 @@ mod tests {
         assert!((t.transpose() * abs.input - rel.input).norm() < 1e-12);
         let q = Vector::<3>::new(0.3, -0.4, -0.9);
         let z = ChainCoordinates::Relative.to_absolute(&q);
-        assert!((abs.constraint(&z) - rel.constraint(&q)).norm() < 1e-12);
+        // Paper (37) writes the rod as z3^ + l23 = -(z2 - z3 - l23), paper
+        // (29): the same constraint with the opposite sign (so lambda_rel =
+        // -lambda_abs), not the transformed function itself.
+        assert!((abs.constraint(&z) + rel.constraint(&q)).norm() < 1e-12);
+        assert!(
+            (abs.constraint_matrix * t + rel.constraint_matrix).norm() < 1e-12,
+            "phi_q transforms with the same sign flip"
+        );
         assert!((ChainCoordinates::Relative.from_absolute(&z) - q).norm() < 1e-15);
     }
 
