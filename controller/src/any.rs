@@ -15,6 +15,8 @@ pub type SystemOneStep = OneStepMlm<AnyModel, Servo, N, M, L, { N + M + L }>;
 
 /// One of the three controllers, built from a scenario. Everything it needs
 /// per step is allocated here, once.
+// Inline on purpose: the controller lives on the loop's stack, no Box.
+#[allow(clippy::large_enum_variant)]
 pub enum AnyController {
     BackwardEuler(SystemBackwardEuler),
     TwoStep(SystemTwoStep),

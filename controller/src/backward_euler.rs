@@ -181,7 +181,8 @@ where
         let mut norm = self.residual.amax();
         self.record(norm);
         let mut diagnostics = Diagnostics::default();
-        while !(norm <= self.settings.tolerance) {
+        // A NaN norm enters the loop and is reported by the check below.
+        while norm > self.settings.tolerance || norm.is_nan() {
             if diagnostics.iterations == self.settings.max_iterations || !norm.is_finite() {
                 return Err(StepError::NotConverged {
                     iterations: diagnostics.iterations,

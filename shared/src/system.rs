@@ -18,6 +18,9 @@ pub const M: usize = 1;
 pub const L: usize = 1;
 
 /// The model of a scenario: the paper's chain (in either coordinate set) or the crane.
+// Built once per controller and evaluated every step: kept inline (no Box,
+// no pointer chase), whatever the size difference of the variants.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, PartialEq)]
 pub enum AnyModel {
     Linear(LinearModel<N, M, L>),

@@ -162,6 +162,9 @@ fn transport_cost_per_send() -> (u64, u64) {
     (a / SENDS, d / SENDS)
 }
 
+/// Cycles after warm-up, and the (allocations, deallocations) they made.
+type SteadyState = (u64, (u64, u64));
+
 /// Counts of this thread at the `WARM_UP`-th and at the latest call.
 #[derive(Clone, Copy, Default)]
 struct Window {
@@ -180,7 +183,7 @@ impl Window {
         self.latest = now;
     }
     /// Cycles and (de)allocations between the two marks.
-    fn steady_state(&self) -> (u64, (u64, u64)) {
+    fn steady_state(&self) -> SteadyState {
         (
             (self.calls - WARM_UP) as u64,
             (
@@ -226,7 +229,7 @@ fn mark(window: &Rc<Cell<Window>>) {
 /// Runs the real plant and controller loops in two threads of this process
 /// over iceoryx2, lockstep, and returns each side's steady-state window
 /// (after `WARM_UP` cycles: connection set-up allocates inside iceoryx2).
-fn steady_state_of_loops(wait: Wait) -> ((u64, (u64, u64)), (u64, (u64, u64))) {
+fn steady_state_of_loops(wait: Wait) -> (SteadyState, SteadyState) {
     let scenario = document(
         "canonical.toml",
         &["timing.horizon=4.0", "loop.mode=lockstep"],
