@@ -29,6 +29,9 @@ pub struct PlantOptions {
     pub mode: LoopMode,
     /// Lockstep: how long to wait for the answer to one state before giving up.
     pub command_timeout: Duration,
+    /// Keep every period's row (for the CSV): reserved up front, about 100
+    /// bytes per period. Without it memory stays flat however long the run.
+    pub record_trace: bool,
 }
 
 /// What the plant saw over one run.
@@ -107,6 +110,8 @@ pub struct PlantLoop<'a, D: PlantDriver> {
     outages: Vec<Outage>,
     /// Missed deadlines in a row (realtime).
     misses_in_row: u64,
+    /// sigma of the latest measurement (the report's final |sigma|).
+    last_sigma: f64,
     last_u: Vector<L>,
     gravity_u: Vector<L>,
 }
@@ -136,7 +141,12 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
             driver,
             link,
             options,
-            trace: Trace::with_capacity(scenario.steps() + 1),
+            trace: Trace::with_capacity(if options.record_trace {
+                scenario.steps() + 1
+            } else {
+                0
+            }),
+            last_sigma: f64::NAN,
             round_trip: Latency::new("plant round trip"),
             tick_jitter: Latency::new("plant tick jitter"),
             counters: Counters::default(),
@@ -191,7 +201,7 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
             let last = seq == steps as u64;
             let diverged = !within_bounds(&m.q, &m.qd);
             if last || diverged {
-                self.trace.rows.push(row);
+                self.record(row);
                 if diverged {
                     ending = Ending::Failed { t: m.t };
                 }
@@ -219,7 +229,7 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                     "plant: the controller shut down (answering state {}); stopping at t = {:.3} s",
                     command.seq, m.t
                 );
-                self.trace.rows.push(row);
+                self.record(row);
                 ending = Ending::Failed { t: m.t };
                 break;
             }
@@ -235,7 +245,7 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                         }
                         Err(Some(stop)) if self.options.mode == LoopMode::Lockstep => {
                             // Lockstep mirrors the in-process runner: a failed step ends the run.
-                            self.trace.rows.push(row);
+                            self.record(row);
                             ending = stop;
                             break;
                         }
@@ -247,7 +257,7 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                         "plant: no command for state {seq} within {:?}; stopping",
                         self.options.command_timeout
                     );
-                    self.trace.rows.push(row);
+                    self.record(row);
                     ending = Ending::Failed { t: m.t };
                     break;
                 }
@@ -261,7 +271,7 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                 }
             };
             row.u = u;
-            self.trace.rows.push(row);
+            self.record(row);
             self.driver.apply_command(&u);
             self.last_u = u;
             completed += 1;
@@ -282,7 +292,7 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
             letter: letter.to_string(),
             ending: describe(ending),
             steps: completed,
-            final_sigma: self.trace.rows.last().map_or(f64::NAN, |r| r.sigma),
+            final_sigma: self.last_sigma,
             tail_max_sigma,
             max_drift,
             deadline_misses: c.deadline_misses,
@@ -372,6 +382,13 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                 self.counters.rejected += 1;
                 Err(None)
             }
+        }
+    }
+
+    fn record(&mut self, row: Row) {
+        self.last_sigma = row.sigma;
+        if self.options.record_trace {
+            self.trace.rows.push(row);
         }
     }
 

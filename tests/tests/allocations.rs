@@ -260,6 +260,7 @@ fn steady_state_of_loops(wait: Wait) -> (SteadyState, SteadyState) {
     let options = PlantOptions {
         mode: LoopMode::Lockstep,
         command_timeout: Duration::from_secs(5),
+        record_trace: true,
     };
     let window = Rc::new(Cell::new(Window::default()));
     let driver = MarkingPlant(SimulatedPlant(Simulator::new(&scenario)), window.clone());

@@ -105,6 +105,7 @@ fn main() -> ExitCode {
     let options = PlantOptions {
         mode,
         command_timeout: Duration::from_secs_f64(args.command_timeout),
+        record_trace: args.csv.is_some(),
     };
     let mut plant_loop = PlantLoop::new(
         &scenario,

@@ -17,6 +17,7 @@ use crate::system::{AnyModel, Servo, N};
 use crate::trajectory::Trajectory;
 
 pub use error::ScenarioError;
+pub use validate::MAX_STEPS;
 pub use table::{Cell, Letter, TableSpec};
 
 /// The three controllers of the paper.

@@ -81,6 +81,29 @@ impl TableSpec {
         })?;
         let base_path: PathBuf = path.parent().unwrap_or(Path::new(".")).join(&raw.base);
         let base = Scenario::load(&base_path)?;
+        // Unknown keys are typos of the ones below: refuse them.
+        for (ckey, rows) in &raw.expected {
+            if !["absolute", "relative"].contains(&ckey.as_str()) {
+                return Err(ScenarioError::Invalid {
+                    file: file.clone(),
+                    field: format!("expected.{ckey}"),
+                    value: "a table".into(),
+                    reason: "not a coordinate set of the tables (absolute, relative)".into(),
+                });
+            }
+            if let Some(tkey) = rows.keys().find(|k| {
+                !ChainTask::ALL
+                    .iter()
+                    .any(|t| super::task_key(*t) == k.as_str())
+            }) {
+                return Err(ScenarioError::Invalid {
+                    file: file.clone(),
+                    field: format!("expected.{ckey}.{tkey}"),
+                    value: format!("{:?}", rows[tkey]),
+                    reason: "not a task of the tables".into(),
+                });
+            }
+        }
         let mut cells = Vec::with_capacity(24);
         for (coordinates, ckey) in [
             (ChainCoordinates::Absolute, "absolute"),

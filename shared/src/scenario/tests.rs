@@ -972,3 +972,36 @@ fn table_refuses_unknown_fields_and_a_broken_base() {
         "{message}"
     );
 }
+
+#[test]
+fn horizon_may_not_exceed_the_step_limit() {
+    // 1e8 periods of 1 ms: the records would need about 10 GB.
+    let text = replace(CANONICAL, "timing", "horizon", "horizon = 100000.0");
+    let message = assert_invalid(&text, "horizon-long", "timing.horizon", "100000");
+    assert!(message.contains("10000000 periods"), "{message}");
+    let text = replace(CANONICAL, "timing", "h", "h = 1e-12");
+    assert_invalid(&text, "h-tiny", "timing.horizon", "15");
+}
+
+#[test]
+fn table_refuses_unknown_tasks_and_coordinate_sets() {
+    let text = replace(
+        TABLES,
+        "expected.absolute",
+        "collocated",
+        "collocated = \"AAA\"\ncolocated = \"AAA\"",
+    );
+    let dir = TableDir::new("typo", &text);
+    let error = dir.load().expect_err("refused");
+    assert_eq!(
+        error.field(),
+        Some("expected.absolute.colocated"),
+        "{error}"
+    );
+    let dir = TableDir::new(
+        "natural",
+        &format!("{TABLES}\n[expected.natural]\ncollocated = \"AAA\"\n"),
+    );
+    let error = dir.load().expect_err("refused");
+    assert_eq!(error.field(), Some("expected.natural"), "{error}");
+}

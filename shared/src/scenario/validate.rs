@@ -1,5 +1,9 @@
 //! From the raw TOML to a checked `Scenario`: every rule names its field.
 
+/// Most control periods one run may have: the records of every period are
+/// reserved before the loop starts (about 100 bytes each).
+pub const MAX_STEPS: usize = 10_000_000;
+
 use std::path::{Path, PathBuf};
 
 use super::raw::*;
@@ -153,6 +157,15 @@ pub(super) fn scenario(text: &str, file: &Path) -> Result<Scenario> {
             "timing.horizon",
             horizon,
             "shorter than one period timing.h",
+        ));
+    }
+    if horizon / h > MAX_STEPS as f64 {
+        return Err(check.invalid(
+            "timing.horizon",
+            horizon,
+            &format!(
+                "more than {MAX_STEPS} periods of timing.h = {h} (records are reserved up front)"
+            ),
         ));
     }
     let plant_substeps = match raw.plant.and_then(|p| p.substeps) {
