@@ -1005,3 +1005,28 @@ fn table_refuses_unknown_tasks_and_coordinate_sets() {
     let error = dir.load().expect_err("refused");
     assert_eq!(error.field(), Some("expected.natural"), "{error}");
 }
+
+#[test]
+fn values_that_overflow_together_are_refused() {
+    // Each field is finite and positive; the rest configuration overflows.
+    let text = replace(CANONICAL, "model", "g", "g = 1.7976931348623157e308");
+    let error = load(&text, "g-max").expect_err("refused");
+    assert_eq!(error.field(), Some("model"), "{error}");
+    assert!(error.to_string().contains("non-finite"), "{error}");
+    // A quintic this short has a non-finite acceleration at its start.
+    let text = replace(CRANE, "trajectory", "duration", "duration = 1e-300");
+    let error = load(&text, "short-quintic").expect_err("refused");
+    assert_eq!(error.field(), Some("trajectory"), "{error}");
+}
+
+#[test]
+fn nan_constraint_residuals_are_refused() {
+    let text = replace(
+        &replace(CRANE, "model", "length", "length = 1e300"),
+        "initial",
+        "sigma",
+        "q = [0.0, 1e300, 1e300]",
+    );
+    let error = load(&text, "nan-residual").expect_err("refused");
+    assert_eq!(error.field(), Some("initial.q"), "{error}");
+}

@@ -193,7 +193,55 @@ pub(super) fn scenario(text: &str, file: &Path) -> Result<Scenario> {
         control_loop,
     };
     scenario.initial = initial(&check, &raw.initial.unwrap_or_default(), &scenario)?;
+    derived_values_are_finite(&check, &scenario)?;
     Ok(scenario)
+}
+
+/// Each field can be finite and in range while what they give together
+/// overflows (g = 1e308, a duration of 1e-300 s): check what the loop uses.
+fn derived_values_are_finite(check: &Check, s: &Scenario) -> Result<()> {
+    let (q0, qd0) = s.initial_state();
+    if !q0.iter().chain(qd0.iter()).all(|x| x.is_finite()) {
+        return Err(check.invalid(
+            "model",
+            format!("initial q = {:?}, q' = {:?}", q0.as_slice(), qd0.as_slice()),
+            "these parameters give a non-finite initial state",
+        ));
+    }
+    let gravity = s.gravity_compensation();
+    if !gravity.iter().all(|x| x.is_finite()) {
+        return Err(check.invalid(
+            "model",
+            format!("{:?}", gravity.as_slice()),
+            "these parameters give a non-finite gravity-compensating force",
+        ));
+    }
+    const SAMPLES: usize = 1000;
+    let mut times: Vec<f64> = (0..=SAMPLES)
+        .map(|k| s.horizon * k as f64 / SAMPLES as f64)
+        .collect();
+    if let Trajectory::Quintic {
+        start, duration, ..
+    } = s.trajectory
+    {
+        times.extend([start, start + 0.5 * duration, start + duration]);
+    }
+    for t in times {
+        let t = t.min(s.horizon);
+        let values = [
+            s.trajectory.position(t),
+            s.trajectory.velocity(t),
+            s.trajectory.acceleration(t),
+        ];
+        if !values.iter().all(|v| v.is_finite()) {
+            return Err(check.invalid(
+                "trajectory",
+                format!("{values:?} at t = {t} s"),
+                "the desired position, velocity or acceleration is not finite",
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn model(check: &Check, m: &RawModel) -> Result<ModelSpec> {
@@ -463,7 +511,7 @@ fn initial(check: &Check, i: &RawInitial, s: &Scenario) -> Result<InitialSpec> {
     let q_check = q.unwrap_or(base);
     if let Some(q) = q {
         let residual = model.constraint(&q).amax();
-        if residual > 1e-9 {
+        if residual.is_nan() || residual > 1e-9 {
             return Err(check.invalid(
                 "initial.q",
                 format!("{:?}", q.as_slice()),
@@ -482,7 +530,7 @@ fn initial(check: &Check, i: &RawInitial, s: &Scenario) -> Result<InitialSpec> {
     }
     if let Some(qd) = qd {
         let residual = (model.constraint_jacobian(&q_check) * qd).amax();
-        if residual > 1e-9 {
+        if residual.is_nan() || residual > 1e-9 {
             return Err(check.invalid(
                 "initial.qd",
                 format!("{:?}", qd.as_slice()),
