@@ -75,6 +75,11 @@ where
         &self.history[..self.history_len]
     }
 
+    /// The Newton Jacobian at the last iterate of the last step (for analysis).
+    pub fn jacobian(&self) -> &Matrix<Z, Z> {
+        &self.jacobian
+    }
+
     /// The predicted state [q_i, y_i] of the last step's solution.
     pub fn predicted_state(&self) -> (Vector<N>, Vector<N>) {
         (

@@ -1,0 +1,420 @@
+//! `ctc check`: before any run, predict each method's letter (SPEC §3) from
+//! the structure of its equations: the rank and conditioning of the 1-step
+//! hyper-matrix and of the 2-step system at the initial state and along the
+//! desired trajectory, whether the 2-step null-space projection loses the
+//! servo constraint, the inertial coupling between the controlled and the
+//! actuated coordinates, and, for linear models, the eigenvalues of the
+//! closed loop over one period.
+
+use std::fmt::Write;
+
+use ctc_controller::{AnyController, Controller, StepError};
+use ctc_plant::Simulator;
+use ctc_shared::classify::{SIGMA_TOLERANCE, STATE_BOUND, TAIL_FRACTION};
+use ctc_shared::scenario::{Letter, Method, ModelSpec, Scenario};
+use ctc_shared::trajectory::Trajectory;
+use ctc_shared::{Matrix, Model, ServoConstraint, Vector};
+use nalgebra::Complex;
+
+/// Points of the desired trajectory at which the matrices are checked.
+pub const TRAJECTORY_SAMPLES: usize = 20;
+/// Singular values at or below this fraction of the largest count as zero.
+pub const RANK_TOLERANCE: f64 = 1e-9;
+/// Eigenvalues of the one-period map below this are the projection onto
+/// the constraints (directions off the manifold), not dynamics.
+const PROJECTION_EIGENVALUE: f64 = 1e-6;
+
+/// Rank and condition of one matrix.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Conditioning {
+    pub size: usize,
+    pub rank: usize,
+    pub condition: f64,
+}
+
+fn conditioning<const R: usize, const C: usize>(a: &Matrix<R, C>) -> Conditioning {
+    // Analysis, not the loop: a heap copy keeps this generic over the sizes.
+    let s = nalgebra::DMatrix::from_column_slice(R, C, a.as_slice()).singular_values();
+    let max = s.max();
+    let rank = s.iter().filter(|v| **v > RANK_TOLERANCE * max).count();
+    let min = s.min();
+    Conditioning {
+        size: R.min(C),
+        rank,
+        condition: if min > 0.0 { max / min } else { f64::INFINITY },
+    }
+}
+
+/// The worst conditioning seen over the sampled states.
+fn worst(a: Conditioning, b: Conditioning) -> Conditioning {
+    if (b.rank, -b.condition) < (a.rank, -a.condition) {
+        b
+    } else {
+        a
+    }
+}
+
+/// The prediction for one method, with its reasons.
+#[derive(Clone, Debug)]
+pub struct MethodCheck {
+    pub method: Method,
+    pub predicted: Letter,
+    pub reason: String,
+    /// Worst rank/condition of the method's matrix over the sampled states.
+    pub matrix: Option<Conditioning>,
+    /// Linear models: eigenvalues of the closed loop over one period.
+    pub eigenvalues: Vec<Complex<f64>>,
+}
+
+/// Everything `check` found for one scenario.
+#[derive(Clone, Debug)]
+pub struct CheckReport {
+    pub scenario: String,
+    /// Largest |M_ij| between a coordinate the servo constraint reads and an actuated one.
+    pub mass_coupling: f64,
+    /// |d sigma'' / d u| at the initial state with the constraints enforced:
+    /// zero means the input reaches the servo constraint only through
+    /// springs and dampers (relative degree above two).
+    pub input_to_servo_acceleration: f64,
+    pub methods: Vec<MethodCheck>,
+}
+
+/// Analyses `scenario` for all three methods (its own method is ignored).
+pub fn check(scenario: &Scenario) -> CheckReport {
+    let model = scenario.model();
+    let servo = scenario.servo();
+    let (q0, qd0) = scenario.initial_state();
+    let samples = states_along_trajectory(scenario);
+    CheckReport {
+        scenario: scenario.name.clone(),
+        mass_coupling: mass_coupling(&model, &servo, &q0),
+        input_to_servo_acceleration: input_to_servo_acceleration(&model, &servo, &q0),
+        methods: Method::ALL
+            .into_iter()
+            .map(|method| {
+                let mut s = scenario.clone();
+                s.controller.method = method;
+                check_method(&s, &q0, &qd0, &samples)
+            })
+            .collect(),
+    }
+}
+
+type State = (Vector<3>, Vector<3>, f64);
+
+/// The initial state, then states at rest on the servo constraint at
+/// `TRAJECTORY_SAMPLES` times of the desired trajectory.
+fn states_along_trajectory(scenario: &Scenario) -> Vec<State> {
+    let (q0, qd0) = scenario.initial_state();
+    let mut states = vec![(q0, qd0, 0.0)];
+    for k in 1..=TRAJECTORY_SAMPLES {
+        let t = scenario.horizon * k as f64 / TRAJECTORY_SAMPLES as f64;
+        let mut on_servo = scenario.clone();
+        on_servo.trajectory = Trajectory::Constant {
+            value: scenario.trajectory.position(t),
+        };
+        on_servo.initial.sigma = 0.0;
+        on_servo.initial.q = None;
+        on_servo.initial.qd = None;
+        let (q, qd) = on_servo.initial_state();
+        states.push((q, qd, t));
+    }
+    states
+}
+
+fn mass_coupling<Mo: Model<3, 1, 1>, Se: ServoConstraint<3, 1>>(
+    model: &Mo,
+    servo: &Se,
+    q: &Vector<3>,
+) -> f64 {
+    let m = model.mass(q);
+    let s = servo.jacobian(q, 0.0);
+    let h = model.input_matrix(q);
+    let mut coupling = 0.0_f64;
+    for i in (0..3).filter(|i| s[(0, *i)] != 0.0) {
+        for j in (0..3).filter(|j| h[(*j, 0)] != 0.0) {
+            coupling = coupling.max(m[(i, j)].abs());
+        }
+    }
+    coupling
+}
+
+fn input_to_servo_acceleration<Mo: Model<3, 1, 1>, Se: ServoConstraint<3, 1>>(
+    model: &Mo,
+    servo: &Se,
+    q: &Vector<3>,
+) -> f64 {
+    let Some(m_inv) = model.mass(q).try_inverse() else {
+        return f64::NAN;
+    };
+    let g = model.constraint_jacobian(q);
+    let schur = g * m_inv * g.transpose();
+    let Some(schur_inv) = schur.try_inverse() else {
+        return f64::NAN;
+    };
+    // Accelerations that respect the constraints, per unit input.
+    let projected = m_inv - m_inv * g.transpose() * schur_inv * g * m_inv;
+    (servo.jacobian(q, 0.0) * projected * model.input_matrix(q))[(0, 0)].abs()
+}
+
+fn check_method(
+    scenario: &Scenario,
+    q0: &Vector<3>,
+    qd0: &Vector<3>,
+    samples: &[State],
+) -> MethodCheck {
+    let method = scenario.controller.method;
+    let mut matrix: Option<Conditioning> = None;
+    let mut singular_at: Option<(f64, f64)> = None;
+    let mut servo_lost: Option<(f64, String)> = None;
+    for (q, qd, t) in samples {
+        let mut controller = AnyController::new(scenario);
+        let result = controller.step(q, qd, *t);
+        if let Err(StepError::Singular { condition }) = result {
+            singular_at.get_or_insert((*t, condition));
+        }
+        let c = match &controller {
+            AnyController::OneStep(c) => conditioning(c.matrix()),
+            AnyController::TwoStep(c) => {
+                if let Some(lost) = lost_servo(c.matrix()) {
+                    servo_lost.get_or_insert((*t, lost));
+                }
+                conditioning(c.matrix())
+            }
+            AnyController::BackwardEuler(c) => conditioning(c.jacobian()),
+        };
+        matrix = Some(matrix.map_or(c, |m| worst(m, c)));
+    }
+    let mut eigenvalues = Vec::new();
+    let (predicted, reason) = if let Some((t, condition)) = singular_at {
+        (
+            Letter::C,
+            format!(
+                "the {} matrix is singular at t = {t} s (condition {condition:.1e}): {}",
+                matrix_name(method),
+                if method == Method::OneStepMlm {
+                    "the servo constraint does not reach the input within one derivative"
+                } else {
+                    "no unique command"
+                }
+            ),
+        )
+    } else if let Some((t, lost)) = servo_lost {
+        (
+            Letter::B,
+            format!("the null-space projection loses the servo constraint at t = {t} s: {lost}"),
+        )
+    } else if matches!(scenario.model, ModelSpec::Chain { .. }) {
+        let (letter, reason, values) = closed_loop(scenario, q0, qd0);
+        eigenvalues = values;
+        (letter, reason)
+    } else {
+        (
+            Letter::A,
+            format!(
+                "regular {} matrix along the trajectory (nonlinear model: no closed-loop eigenvalues)",
+                matrix_name(method)
+            ),
+        )
+    };
+    MethodCheck {
+        method,
+        predicted,
+        reason,
+        matrix,
+        eigenvalues,
+    }
+}
+
+fn matrix_name(method: Method) -> &'static str {
+    match method {
+        Method::BackwardEuler => "Newton Jacobian",
+        Method::TwoStepMlm => "2-step",
+        Method::OneStepMlm => "1-step hyper-",
+    }
+}
+
+/// The 2-step system `[V M, V phi_q^T; phi_q, 0; sigma_q, 0]`: if it is rank
+/// deficient such that its servo row (the last) is not in its range, the
+/// least-squares solution does not enforce the servo constraint. Names the
+/// unknowns whose columns are zero (the paper's explanation of its B cells).
+fn lost_servo(a: &Matrix<4, 4>) -> Option<String> {
+    let svd = a.svd(true, false);
+    let u = svd.u?;
+    let max = svd.singular_values.max();
+    let mut servo_row = Vector::<4>::zeros();
+    servo_row[3] = 1.0;
+    let mut outside = servo_row;
+    for (i, s) in svd.singular_values.iter().enumerate() {
+        if *s > RANK_TOLERANCE * max {
+            let ui = u.column(i);
+            outside -= ui * ui.dot(&servo_row);
+        }
+    }
+    let zero: Vec<&str> = (0..4)
+        .filter(|j| a.column(*j).amax() <= RANK_TOLERANCE * a.amax())
+        .map(|j| ["q0''", "q1''", "q2''", "lambda"][j])
+        .collect();
+    // Rank deficiency alone is the non-collocated 2-step system by
+    // construction: its least-squares answer may still converge (the linear
+    // analysis decides). A zero column means an acceleration the servo
+    // constraint needs is absent from the projected equations altogether.
+    if outside.norm() < 1e-6 || zero.is_empty() {
+        return None;
+    }
+    Some(format!(
+        "rank {} of 4, zero column of {}: that acceleration is left to the minimum-norm answer",
+        conditioning(a).rank,
+        zero.join(", ")
+    ))
+}
+
+/// Linear models: the one-period map of the closed loop (controller step,
+/// zero-order hold, plant period) around the servo-satisfying rest state,
+/// by central differences (exact up to rounding for a linear loop); its
+/// eigenvalues, and the servo error it predicts from the initial state.
+fn closed_loop(
+    scenario: &Scenario,
+    q0: &Vector<3>,
+    qd0: &Vector<3>,
+) -> (Letter, String, Vec<Complex<f64>>) {
+    let mut regulated = scenario.clone();
+    regulated.trajectory = Trajectory::Constant {
+        value: scenario.trajectory.position(0.0),
+    };
+    regulated.initial.sigma = 0.0;
+    regulated.initial.q = None;
+    regulated.initial.qd = None;
+    let (q_eq, qd_eq) = regulated.initial_state();
+    let x_eq = join(&q_eq, &qd_eq);
+    let period = |x: &Vector<6>| -> Option<Vector<6>> {
+        let mut plant = Simulator::new(&regulated);
+        plant.set_descriptor_state(&x.fixed_rows::<3>(0).into(), &x.fixed_rows::<3>(3).into());
+        let m = plant.measure();
+        let u = AnyController::new(&regulated)
+            .step(&m.q, &m.qd, m.t)
+            .ok()?
+            .u;
+        plant.advance(&u);
+        let m = plant.measure();
+        Some(join(&m.q, &m.qd))
+    };
+    let eps = 1e-6;
+    let mut map = Matrix::<6, 6>::zeros();
+    for j in 0..6 {
+        let mut plus = x_eq;
+        let mut minus = x_eq;
+        plus[j] += eps;
+        minus[j] -= eps;
+        let (Some(p), Some(m)) = (period(&plus), period(&minus)) else {
+            return (
+                Letter::C,
+                "a controller step fails near the rest state".into(),
+                Vec::new(),
+            );
+        };
+        map.set_column(j, &((p - m) / (2.0 * eps)));
+    }
+    let eigenvalues: Vec<Complex<f64>> = map.complex_eigenvalues().iter().copied().collect();
+    let radius = eigenvalues
+        .iter()
+        .map(|e| e.norm())
+        .filter(|r| *r > PROJECTION_EIGENVALUE)
+        .fold(0.0, f64::max);
+    let rate = radius.ln() / scenario.h;
+
+    // The servo error the linear loop predicts from the initial perturbation.
+    let servo = regulated.servo();
+    let steps = scenario.steps();
+    let tail_start = ((1.0 - TAIL_FRACTION) * steps as f64) as usize;
+    let mut dx = join(q0, qd0) - x_eq;
+    let mut tail_max = 0.0_f64;
+    for k in 0..=steps {
+        if dx.amax() > STATE_BOUND {
+            return (
+                Letter::B,
+                format!(
+                    "unstable closed loop: spectral radius {radius:.6} per period ({rate:+.3} /s); diverges"
+                ),
+                eigenvalues,
+            );
+        }
+        if k >= tail_start {
+            let q: Vector<3> = dx.fixed_rows::<3>(0).into();
+            let sigma = (servo.jacobian(&q_eq, 0.0) * q)[0];
+            tail_max = tail_max.max(sigma.abs());
+        }
+        dx = map * dx;
+    }
+    let summary = format!(
+        "spectral radius {radius:.6} per period ({rate:+.3} /s), predicted tail max |sigma| {tail_max:.1e} m"
+    );
+    if tail_max < SIGMA_TOLERANCE {
+        (
+            Letter::A,
+            format!("stable closed loop: {summary}"),
+            eigenvalues,
+        )
+    } else {
+        (
+            Letter::B,
+            format!("the servo error is not driven to zero: {summary}"),
+            eigenvalues,
+        )
+    }
+}
+
+fn join(q: &Vector<3>, qd: &Vector<3>) -> Vector<6> {
+    Vector::<6>::from_fn(|i, _| if i < 3 { q[i] } else { qd[i - 3] })
+}
+
+impl std::fmt::Display for CheckReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(f, "{}", self.scenario)?;
+        writeln!(
+            f,
+            "  inertial coupling controlled/actuated coordinates: max |M_ij| = {:.3e}",
+            self.mass_coupling
+        )?;
+        writeln!(
+            f,
+            "  input to servo acceleration (constraints enforced): |d sigma''/du| = {:.3e}{}",
+            self.input_to_servo_acceleration,
+            if self.input_to_servo_acceleration < 1e-12 {
+                "  (zero: u reaches sigma only through springs and dampers)"
+            } else {
+                ""
+            }
+        )?;
+        for m in &self.methods {
+            let mut line = format!(
+                "  {:<11} predicted {}: {}",
+                m.method.label(),
+                m.predicted,
+                m.reason
+            );
+            if let Some(c) = m.matrix {
+                let _ = write!(
+                    line,
+                    "\n              worst matrix along the trajectory: rank {} of {}, condition {:.2e}",
+                    c.rank, c.size, c.condition
+                );
+            }
+            if !m.eigenvalues.is_empty() {
+                let values: Vec<String> = m
+                    .eigenvalues
+                    .iter()
+                    .filter(|e| e.norm() > PROJECTION_EIGENVALUE)
+                    .map(|e| format!("{:.6}{:+.6}i", e.re, e.im))
+                    .collect();
+                let _ = write!(
+                    line,
+                    "\n              one-period eigenvalues: {}",
+                    values.join(", ")
+                );
+            }
+            writeln!(f, "{line}")?;
+        }
+        Ok(())
+    }
+}
