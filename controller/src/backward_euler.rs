@@ -195,23 +195,26 @@ where
                 });
             }
             self.evaluate_jacobian(y0, t);
-            let rhs = -self.residual;
-            let (lu_step, condition) = self.jacobian.lu_solve(&rhs);
+            // Equilibrate: the rows mix units (positions, momenta per h, the
+            // servo per h^2), which inflates the condition estimate by orders
+            // of magnitude and would send regular steps to the SVD path.
+            let (scaled, row_scale, column_scale) = equilibrate(&self.jacobian);
+            let rhs = -self.residual.component_mul(&row_scale);
+            let (lu_step, condition) = scaled.lu_solve(&rhs);
             let step = match lu_step {
-                Some(dz) if condition <= self.settings.svd_fallback_condition => {
+                Some(w) if condition <= self.settings.svd_fallback_condition => {
                     diagnostics.rank = Z as u32;
                     diagnostics.condition = condition;
-                    dz
+                    w.component_mul(&column_scale)
                 }
                 _ => {
-                    let ls = self
-                        .jacobian
+                    let ls = scaled
                         .svd_solve(&rhs, f64::EPSILON * Z as f64)
                         .ok_or(StepError::NonFiniteOutput)?;
                     diagnostics.used_svd = true;
                     diagnostics.rank = ls.rank;
                     diagnostics.condition = ls.condition;
-                    ls.x
+                    ls.x.component_mul(&column_scale)
                 }
             };
             self.z += step;
@@ -235,4 +238,27 @@ where
         self.last_lambda = Vector::zeros();
         self.history_len = 0;
     }
+}
+
+/// Row then column scaling by powers of two (exact in floating point) so
+/// that every row and column has its largest entry in [0.5, 1]: returns
+/// (D_r J D_c, D_r, D_c). A zero row or column keeps scale 1.
+fn equilibrate<const Z: usize>(j: &Matrix<Z, Z>) -> (Matrix<Z, Z>, Vector<Z>, Vector<Z>) {
+    let power_of_two = |max: f64| {
+        if max > 0.0 && max.is_finite() {
+            (-max.log2().ceil()).exp2()
+        } else {
+            1.0
+        }
+    };
+    let rows = Vector::<Z>::from_fn(|i, _| power_of_two(j.row(i).amax()));
+    let mut scaled = *j;
+    for i in 0..Z {
+        scaled.row_mut(i).scale_mut(rows[i]);
+    }
+    let columns = Vector::<Z>::from_fn(|c, _| power_of_two(scaled.column(c).amax()));
+    for c in 0..Z {
+        scaled.column_mut(c).scale_mut(columns[c]);
+    }
+    (scaled, rows, columns)
 }

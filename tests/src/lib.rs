@@ -24,7 +24,9 @@ pub fn document(file: &str, assignments: &[&str]) -> ScenarioDocument {
 
 /// The `plant` and `controller` binaries of this build: cargo puts them in
 /// the target folder above the test executable's `deps/` (they are built
-/// because their packages have integration tests of their own).
+/// because their packages have integration tests of their own). Run these
+/// tests with `--workspace` (or `cargo build --release` first): `-p ctc-tests`
+/// alone does not rebuild the binaries and would test stale ones.
 pub fn binaries() -> Binaries {
     let exe = std::env::current_exe().expect("test executable path");
     let dir = exe

@@ -1036,3 +1036,26 @@ fn halving_the_plant_sub_step_shows_fourth_order_convergence() {
         }
     }
 }
+
+/// The Newton Jacobian mixes units (positions, momenta per h, the servo row
+/// per h^2); equilibrated, its condition is moderate, so regular steps take
+/// the LU path and only a genuinely ill-conditioned one may fall back to the SVD.
+#[test]
+fn crane_backward_euler_steps_take_the_lu_path() {
+    for task in [CraneTask::CartPosition, CraneTask::PayloadPosition] {
+        let s = crane(task, Method::BackwardEuler);
+        let mut controller = AnyController::new(&s);
+        let mut plant = Simulator::new(&s);
+        let (mut svd_steps, mut worst) = (0, 0.0_f64);
+        for _ in 0..s.steps() {
+            let m = plant.measure();
+            let command = controller.step(&m.q, &m.qd, m.t).expect("crane BE steps");
+            svd_steps += command.diagnostics.used_svd as usize;
+            worst = worst.max(command.diagnostics.condition);
+            plant.advance(&command.u);
+        }
+        // Measured: at most the cold first step; condition up to ~8e5.
+        assert!(svd_steps <= 1, "{task:?}: {svd_steps} SVD steps");
+        assert!(worst < 1e8, "{task:?}: condition {worst:.2e}");
+    }
+}
