@@ -2,8 +2,12 @@
 //! run records, the paper's tables, and the launcher of the two processes.
 
 pub mod document;
+pub mod latency_plot;
 pub mod launch;
+pub mod picture;
+pub mod plot;
 pub mod runner;
+pub mod sweep;
 pub mod table;
 
 pub use document::{DocumentError, ScenarioDocument};

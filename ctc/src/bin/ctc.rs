@@ -97,6 +97,12 @@ enum Command {
         #[arg(long)]
         in_process: bool,
     },
+    /// Pictures (PNG and SVG) of a run in the paper's Fig. 2 layout, of Fig. 2
+    /// itself (`--fig2`), or of latency distributions (`--hgrm`).
+    Plot(PlotArgs),
+    /// Letters A/B/C over a grid of two scenario fields (default K_P and K_D), in
+    /// parallel, written as CSV and a heat map.
+    Sweep(SweepArgs),
 }
 
 fn main() -> ExitCode {
@@ -176,6 +182,8 @@ fn main() -> ExitCode {
             }
             ExitCode::SUCCESS
         }
+        Command::Plot(args) => plot_command(args),
+        Command::Sweep(args) => sweep_command(args),
         Command::Table { tables, in_process } => {
             let path = tables.unwrap_or_else(|| PathBuf::from(SCENARIOS).join("paper_tables.toml"));
             let spec = match TableSpec::load(&path) {
@@ -253,4 +261,208 @@ fn summary(s: &Scenario, r: &ctc::RunReport) -> String {
         r.max_drift,
         r.max_iterations
     )
+}
+
+/// `ctc plot`: a run in the paper's Fig. 2 layout, Fig. 2 itself, or latency distributions.
+#[derive(clap::Args)]
+struct PlotArgs {
+    /// Scenario file (default: scenarios/canonical.toml); run in-process unless --csv is given.
+    scenario: Option<PathBuf>,
+    /// Change a field first, e.g. `--set controller.kp=100` (repeatable).
+    #[arg(long = "set", value_name = "FIELD=VALUE")]
+    set: Vec<String>,
+    /// Plot this trajectory CSV (from `ctc run --csv` or `ctc simulate --csv`) instead of
+    /// running; a scenario given too only names the coordinates.
+    #[arg(long, conflicts_with_all = ["fig2", "hgrm"])]
+    csv: Option<PathBuf>,
+    /// The paper's Fig. 2: non-collocated type 1, 2-step MLM; left relative
+    /// coordinates (an A), right absolute coordinates (a B).
+    #[arg(long, conflicts_with = "hgrm")]
+    fig2: bool,
+    /// Latency percentile distribution (.hgrm) to overlay, `FILE` or `LABEL=FILE` (repeatable).
+    #[arg(long, value_name = "[LABEL=]FILE", conflicts_with_all = ["scenario", "set"])]
+    hgrm: Vec<String>,
+    /// Title of the latency picture.
+    #[arg(long, requires = "hgrm")]
+    title: Option<String>,
+    /// Writes STEM.png and STEM.svg (default: fig2, latency, or the scenario's name).
+    #[arg(long, value_name = "STEM")]
+    out: Option<PathBuf>,
+}
+
+/// `ctc sweep`: letters over a grid of two scenario fields.
+#[derive(clap::Args)]
+struct SweepArgs {
+    /// Scenario file (default: scenarios/canonical.toml).
+    scenario: Option<PathBuf>,
+    /// Change a field first, e.g. `--set controller.method=two-step-mlm` (repeatable).
+    #[arg(long = "set", value_name = "FIELD=VALUE")]
+    set: Vec<String>,
+    /// The x axis: a dotted scenario field and its values.
+    #[arg(long, value_name = "FIELD=FROM:TO:COUNT[:lin|:log]", default_value = SWEEP_X)]
+    x: ctc::sweep::Axis,
+    /// The y axis.
+    #[arg(long, value_name = "FIELD=FROM:TO:COUNT[:lin|:log]", default_value = SWEEP_Y)]
+    y: ctc::sweep::Axis,
+    /// Horizon of every cell in seconds (default: the scenario's).
+    #[arg(long)]
+    horizon: Option<f64>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Writes STEM.csv, STEM.png and STEM.svg.
+    #[arg(long, value_name = "STEM", default_value = "sweep")]
+    out: PathBuf,
+}
+
+/// The default grid: 17 x 15 cells in steps of sqrt(2), through the canonical
+/// K_P = K_D = 4; a few seconds on 2 cores at the 15 s horizon.
+const SWEEP_X: &str = "controller.kp=1:256:17:log";
+const SWEEP_Y: &str = "controller.kd=0.5:64:15:log";
+
+fn plot_command(args: PlotArgs) -> ExitCode {
+    use ctc::plot::{coordinate_names, RunColumn};
+
+    if !args.hgrm.is_empty() {
+        let mut histograms = Vec::with_capacity(args.hgrm.len());
+        for argument in &args.hgrm {
+            match ctc::latency_plot::Hgrm::load_labelled(argument) {
+                Ok(h) => histograms.push(h),
+                Err(e) => return fail(e, 2),
+            }
+        }
+        let stem = args.out.unwrap_or_else(|| PathBuf::from("latency"));
+        let title = args
+            .title
+            .unwrap_or_else(|| "latency percentile distribution".to_string());
+        return match ctc::latency_plot::write_latency(&histograms, &title, &stem) {
+            Ok(written) => {
+                println!("latency distributions written to {written}");
+                ExitCode::SUCCESS
+            }
+            Err(e) => fail(e, 1),
+        };
+    }
+    let given = args.scenario.is_some() || !args.set.is_empty();
+    let document = match document(args.scenario, &args.set) {
+        Ok(d) => d,
+        Err(code) => return code,
+    };
+    let scenario = document.scenario();
+    let (columns, default_stem) = if args.fig2 {
+        let columns = ctc::plot::fig2_columns(scenario);
+        for c in &columns {
+            println!("{}", c.title);
+        }
+        (columns, "fig2".to_string())
+    } else if let Some(csv) = &args.csv {
+        let trace = match ctc::plot::read_trace_csv(csv) {
+            Ok(t) => t,
+            Err(e) => return fail(e, 2),
+        };
+        let title = csv.file_name().map_or_else(
+            || csv.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        );
+        let coordinates = if given {
+            coordinate_names(scenario.coordinate_set())
+        } else {
+            ["q0", "q1", "q2"].map(String::from)
+        };
+        let stem = csv.with_extension("").display().to_string();
+        (
+            vec![RunColumn {
+                title,
+                coordinates,
+                trace,
+            }],
+            stem,
+        )
+    } else {
+        let report = ctc::run(scenario);
+        println!("{}", summary(scenario, &report));
+        (
+            vec![RunColumn::from_run(scenario, &report)],
+            scenario.name.clone(),
+        )
+    };
+    let stem = args.out.unwrap_or_else(|| PathBuf::from(default_stem));
+    match ctc::plot::write_runs(&columns, &stem) {
+        Ok(written) => {
+            println!("written to {written}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => fail(e, 1),
+    }
+}
+
+fn sweep_command(args: SweepArgs) -> ExitCode {
+    use std::io::{IsTerminal, Write};
+
+    let mut document = match document(args.scenario, &args.set) {
+        Ok(d) => d,
+        Err(code) => return code,
+    };
+    if let Some(horizon) = args.horizon {
+        if let Err(e) = document.set("timing.horizon", &format!("{horizon:e}")) {
+            return fail(e, 2);
+        }
+    }
+    let pool = match rayon::ThreadPoolBuilder::new()
+        .num_threads(args.jobs.unwrap_or(0))
+        .build()
+    {
+        Ok(p) => p,
+        Err(e) => return fail(e, 2),
+    };
+    let cells = args.x.count * args.y.count;
+    eprintln!(
+        "sweep: {} cells ({} x {}) of {} on {} threads",
+        cells,
+        args.x,
+        args.y,
+        document.scenario().name,
+        pool.current_num_threads()
+    );
+    let start = std::time::Instant::now();
+    let terminal = std::io::stderr().is_terminal();
+    let every = (cells / 10).max(1);
+    let progress = |done: usize, total: usize| {
+        if terminal {
+            eprint!(
+                "\r  {done}/{total} cells  {:.1} s",
+                start.elapsed().as_secs_f64()
+            );
+            let _ = std::io::stderr().flush();
+        } else if done.is_multiple_of(every) || done == total {
+            eprintln!(
+                "  {done}/{total} cells  {:.1} s",
+                start.elapsed().as_secs_f64()
+            );
+        }
+    };
+    let result = pool.install(|| ctc::sweep::sweep(&document, &args.x, &args.y, &progress));
+    if terminal {
+        eprintln!();
+    }
+    let sweep = match result {
+        Ok(s) => s,
+        Err(e) => return fail(e, 2),
+    };
+    let seconds = start.elapsed().as_secs_f64();
+    let csv = ctc::picture::with_suffix(&args.out, "csv");
+    if let Err(e) = sweep.write_csv(&csv) {
+        return fail(e, 1);
+    }
+    let written = match sweep.write_picture(&args.out) {
+        Ok(w) => w,
+        Err(e) => return fail(e, 1),
+    };
+    let [a, b, c] = sweep.counts();
+    println!("{}", sweep.title());
+    println!(
+        "  {cells} cells in {seconds:.1} s: {a} A, {b} B, {c} C\n  cells written to {}\n  heat map written to {written}",
+        csv.display()
+    );
+    ExitCode::SUCCESS
 }
