@@ -1,6 +1,7 @@
 //! The launcher's library: the in-process reference runner, classification,
 //! run records, the paper's tables, and the launcher of the two processes.
 
+pub mod check;
 pub mod document;
 pub mod latency_plot;
 pub mod launch;

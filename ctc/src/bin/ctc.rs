@@ -66,7 +66,7 @@ enum Command {
         #[arg(long)]
         loop_name: Option<String>,
         /// Pin the plant and the controller: `--cores 0,1`.
-        #[arg(long, value_delimiter = ',', num_args = 2)]
+        #[arg(long, value_delimiter = ',')]
         cores: Option<Vec<usize>>,
         /// SCHED_FIFO priority for both processes (with mlockall).
         #[arg(long)]
@@ -87,6 +87,16 @@ enum Command {
         /// Write the trajectory as CSV.
         #[arg(long)]
         csv: Option<PathBuf>,
+    },
+    /// Predict each method's letter from the structure of its equations, before any run.
+    Check {
+        /// Scenario file (default: scenarios/canonical.toml).
+        scenario: Option<PathBuf>,
+        #[arg(long = "set", value_name = "FIELD=VALUE")]
+        set: Vec<String>,
+        /// Predict all 24 cells of the paper's tables and compare with the paper and with runs.
+        #[arg(long)]
+        tables: bool,
     },
     /// The paper's Tables 1 and 2, every cell run through the two processes in lockstep.
     Table {
@@ -139,8 +149,15 @@ fn main() -> ExitCode {
             if let Some(name) = loop_name {
                 launch = launch.loop_name(name);
             }
-            if let Some([p, c]) = cores.as_deref() {
-                launch = launch.cores(*p, *c);
+            match cores.as_deref() {
+                None => {}
+                Some([p, c]) => launch = launch.cores(*p, *c),
+                Some(other) => {
+                    return fail(
+                        format!("--cores {other:?}: expected two cores, plant then controller, e.g. `--cores 0,1`"),
+                        2,
+                    )
+                }
             }
             if let Some(priority) = rt_priority {
                 launch = launch.rt_priority(priority);
@@ -182,6 +199,22 @@ fn main() -> ExitCode {
             }
             ExitCode::SUCCESS
         }
+        Command::Check {
+            scenario,
+            set,
+            tables,
+        } => {
+            if tables {
+                return check_tables();
+            }
+            match document(scenario, &set) {
+                Ok(d) => {
+                    print!("{}", ctc::check::check(d.scenario()));
+                    ExitCode::SUCCESS
+                }
+                Err(code) => code,
+            }
+        }
         Command::Plot(args) => plot_command(args),
         Command::Sweep(args) => sweep_command(args),
         Command::Table { tables, in_process } => {
@@ -215,6 +248,46 @@ fn main() -> ExitCode {
                 ExitCode::FAILURE
             }
         }
+    }
+}
+
+/// Predicted letters of the 24 cells beside the paper's and the in-process runs'.
+fn check_tables() -> ExitCode {
+    let path = PathBuf::from(SCENARIOS).join("paper_tables.toml");
+    let spec = match TableSpec::load(&path) {
+        Ok(s) => s,
+        Err(e) => return fail(e, 2),
+    };
+    let mut agree = 0;
+    for cell in &spec.cells {
+        let scenario = spec
+            .base
+            .with_cell(cell.coordinates, cell.task, cell.method);
+        let report = ctc::check::check(&scenario);
+        let Some(prediction) = report.methods.iter().find(|m| m.method == cell.method) else {
+            continue;
+        };
+        let ran = ctc::run(&scenario).letter;
+        let ok = prediction.predicted == cell.expected && prediction.predicted == ran;
+        agree += ok as usize;
+        println!(
+            "{:<40} predicted {} paper {} run {} {}\n    {}",
+            scenario.name,
+            prediction.predicted,
+            cell.expected,
+            ran,
+            if ok { "" } else { "MISMATCH" },
+            prediction.reason
+        );
+    }
+    println!(
+        "{agree} of {} predictions agree with the paper and the runs",
+        spec.cells.len()
+    );
+    if agree == spec.cells.len() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
     }
 }
 
