@@ -17,8 +17,8 @@ use crate::system::{AnyModel, Servo, N};
 use crate::trajectory::Trajectory;
 
 pub use error::ScenarioError;
-pub use validate::MAX_STEPS;
 pub use table::{Cell, Letter, TableSpec};
+pub use validate::MAX_STEPS;
 
 /// The three controllers of the paper.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
