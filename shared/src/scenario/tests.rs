@@ -1030,3 +1030,13 @@ fn nan_constraint_residuals_are_refused() {
     let error = load(&text, "nan-residual").expect_err("refused");
     assert_eq!(error.field(), Some("initial.q"), "{error}");
 }
+
+#[test]
+fn type_errors_name_the_dotted_field() {
+    let text = replace(CANONICAL, "timing", "h", "h = \"fast\"");
+    let message = assert_parse(&text, "h-string", &["\"fast\""]);
+    assert!(message.contains("field `timing.h`"), "{message}");
+    let text = insert(CANONICAL, "model", "foo = 3");
+    let message = assert_parse(&text, "model-foo", &["foo"]);
+    assert!(message.contains("field `model.foo`"), "{message}");
+}

@@ -109,13 +109,27 @@ impl Check {
     }
 }
 
+/// The raw document; a type error names the dotted field it is in
+/// (toml's own message gives the line and the value).
+fn parse(text: &str) -> std::result::Result<RawScenario, String> {
+    let deserializer = toml::Deserializer::parse(text).map_err(|e| e.to_string())?;
+    serde_path_to_error::deserialize(deserializer).map_err(|e| {
+        let path = e.path().to_string();
+        if path.is_empty() || path == "." {
+            e.into_inner().to_string()
+        } else {
+            format!("field `{path}`: {}", e.into_inner())
+        }
+    })
+}
+
 pub(super) fn scenario(text: &str, file: &Path) -> Result<Scenario> {
     let check = Check {
         file: file.to_path_buf(),
     };
-    let raw: RawScenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+    let raw: RawScenario = parse(text).map_err(|message| ScenarioError::Parse {
         file: file.to_path_buf(),
-        message: e.to_string(),
+        message,
     })?;
 
     let name = match raw.name {
