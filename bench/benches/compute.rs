@@ -13,22 +13,32 @@ use ctc_bench::{controller_cases, plant_cases, run_to, ControllerBench, WARM_PER
 use ctc_controller::Controller;
 
 fn controllers(c: &mut Criterion) {
-    for case in controller_cases() {
+    let cases = controller_cases().unwrap_or_else(|e| panic!("benchmark scenarios: {e}"));
+    for case in cases {
         let mut bench = ControllerBench::new(&case);
         let (q, qd, t) = (bench.q, bench.qd, bench.t);
         let mut group = c.benchmark_group(case.name);
         group.bench_function("optimized", |b| {
-            b.iter(|| bench.optimized.step(black_box(&q), black_box(&qd), black_box(t)))
+            b.iter(|| {
+                bench
+                    .optimized
+                    .step(black_box(&q), black_box(&qd), black_box(t))
+            })
         });
         group.bench_function("baseline", |b| {
-            b.iter(|| bench.baseline.step(black_box(&q), black_box(&qd), black_box(t)))
+            b.iter(|| {
+                bench
+                    .baseline
+                    .step(black_box(&q), black_box(&qd), black_box(t))
+            })
         });
         group.finish();
     }
 }
 
 fn plants(c: &mut Criterion) {
-    for case in plant_cases() {
+    let cases = plant_cases().unwrap_or_else(|e| panic!("benchmark scenarios: {e}"));
+    for case in cases {
         let (_, plant, reached) = run_to(&case.scenario, WARM_PERIODS);
         let (x, v) = plant.physical_state();
         let baseline = BaselinePlant::new(&case.scenario, &x, &v);

@@ -46,6 +46,9 @@ pub struct BaselineCommand {
     pub condition: f64,
     /// Final residual (BE: Newton residual; 2-step: least-squares residual).
     pub residual: f64,
+    /// An SVD solved the step (always for the 2-step method; for backward
+    /// Euler when at least one iteration took the SVD fallback).
+    pub used_svd: bool,
 }
 
 /// LU solve with a fresh decomposition and the 1-norm condition estimate
@@ -81,13 +84,46 @@ fn svd_solve(
     Some((x, condition))
 }
 
+/// Row then column scaling by powers of two, as the optimized backward
+/// Euler does (`ctc_controller::backward_euler`): returns (D_r J D_c, D_r, D_c)
+/// as fresh heap values.
+fn equilibrate(j: &DMatrix<f64>) -> (DMatrix<f64>, DVector<f64>, DVector<f64>) {
+    let power_of_two = |max: f64| {
+        if max > 0.0 && max.is_finite() {
+            (-max.log2().ceil()).exp2()
+        } else {
+            1.0
+        }
+    };
+    let rows = DVector::from_iterator(j.nrows(), j.row_iter().map(|r| power_of_two(r.amax())));
+    let mut scaled = j.clone();
+    for (i, mut row) in scaled.row_iter_mut().enumerate() {
+        row.scale_mut(rows[i]);
+    }
+    let columns = DVector::from_iterator(
+        j.ncols(),
+        scaled.column_iter().map(|c| power_of_two(c.amax())),
+    );
+    for (c, mut column) in scaled.column_iter_mut().enumerate() {
+        column.scale_mut(columns[c]);
+    }
+    (scaled, rows, columns)
+}
+
 fn finite(q: &Vector<N>, qd: &Vector<N>, t: f64) -> bool {
     q.iter().chain(qd.iter()).all(|x| x.is_finite()) && t.is_finite()
 }
 
 /// The stabilized servo right-hand side
 /// -(sigma_q)' q' - c' - K_D sigma' - K_P sigma, as a heap vector.
-fn servo_rhs(servo: &Servo, kp: f64, kd: f64, q: &Vector<N>, qd: &Vector<N>, t: f64) -> DVector<f64> {
+fn servo_rhs(
+    servo: &Servo,
+    kp: f64,
+    kd: f64,
+    q: &Vector<N>,
+    qd: &Vector<N>,
+    t: f64,
+) -> DVector<f64> {
     let bias = dv(&servo.acceleration_bias(q, qd, t));
     let rate = dv(&servo.rate(q, qd, t));
     let sigma = dv(&servo.sigma(q, t));
@@ -160,6 +196,7 @@ impl BaselineOneStep {
             iterations: 0,
             condition,
             residual: 0.0,
+            used_svd: false,
         })
     }
 }
@@ -243,7 +280,8 @@ impl BaselineTwoStep {
         let hth_inv = h.tr_mul(&h).try_inverse().ok_or(StepError::Singular {
             condition: f64::INFINITY,
         })?;
-        let u = hth_inv * h.transpose() * (&mass * qdd + &c + phi_q.transpose() * lambda - &applied);
+        let u =
+            hth_inv * h.transpose() * (&mass * qdd + &c + phi_q.transpose() * lambda - &applied);
         if !u.iter().all(|x| x.is_finite()) {
             return Err(StepError::NonFiniteOutput);
         }
@@ -253,12 +291,16 @@ impl BaselineTwoStep {
             iterations: 0,
             condition,
             residual,
+            // As the optimized 2-step reports: its solve is an SVD.
+            used_svd: true,
         })
     }
 }
 
 /// Backward Euler direct discretization (paper 49-54) by Newton-Raphson
-/// with the analytic Jacobian; every residual, Jacobian and LU is fresh.
+/// with the analytic Jacobian, equilibrated by power-of-two row and column
+/// scaling as in the optimized code; every residual, Jacobian, scaling and
+/// LU is fresh.
 /// Warm start: q = q0 + h y0, y = y0, u and lambda of the previous step.
 #[derive(Clone, Debug)]
 pub struct BaselineBackwardEuler {
@@ -377,7 +419,9 @@ impl BaselineBackwardEuler {
         let mut norm = residual.amax();
         let mut iterations = 0;
         let mut condition = 0.0;
-        while !(norm <= self.settings.tolerance) {
+        let mut used_svd = false;
+        // NaN keeps iterating into the non-finite check, as in the optimized code.
+        while norm.is_nan() || norm > self.settings.tolerance {
             if iterations == self.settings.max_iterations || !norm.is_finite() {
                 return Err(StepError::NotConverged {
                     iterations,
@@ -385,18 +429,22 @@ impl BaselineBackwardEuler {
                 });
             }
             let j = self.jacobian(&z, y0, t);
-            let rhs = -residual;
-            let (lu_step, lu_condition) = lu_solve(&j, &rhs);
+            // The same equilibration as the optimized controller, so that
+            // both take the LU or the SVD path on the same condition estimate.
+            let (scaled, row_scale, column_scale) = equilibrate(&j);
+            let rhs = -residual.component_mul(&row_scale);
+            let (lu_step, lu_condition) = lu_solve(&scaled, &rhs);
             let step = match lu_step {
-                Some(dz) if lu_condition <= self.settings.svd_fallback_condition => {
+                Some(w) if lu_condition <= self.settings.svd_fallback_condition => {
                     condition = lu_condition;
-                    dz
+                    w.component_mul(&column_scale)
                 }
                 _ => {
-                    let (dz, svd_condition) = svd_solve(&j, &rhs, f64::EPSILON * z_len as f64)
+                    let (w, svd_condition) = svd_solve(&scaled, &rhs, f64::EPSILON * z_len as f64)
                         .ok_or(StepError::NonFiniteOutput)?;
                     condition = svd_condition;
-                    dz
+                    used_svd = true;
+                    w.component_mul(&column_scale)
                 }
             };
             z += step;
@@ -415,6 +463,7 @@ impl BaselineBackwardEuler {
             iterations,
             condition,
             residual: norm,
+            used_svd,
         })
     }
 }
@@ -462,10 +511,7 @@ fn plant_acceleration<Ph: Physics<3, 1, 1>>(
     let g_minv = DMatrix::from_fn(1, 3, |i, j| g[(i, j)] * inv_m[j]);
     let schur = &g_minv * g.transpose();
     let rhs = &g_minv * &f + dv(&p.constraint_bias(&xs, &vs));
-    let mu = schur
-        .lu()
-        .solve(&rhs)
-        .unwrap_or_else(|| DVector::zeros(1));
+    let mu = schur.lu().solve(&rhs).unwrap_or_else(|| DVector::zeros(1));
     (f - g.transpose() * mu).component_mul(&inv_m)
 }
 

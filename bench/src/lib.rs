@@ -3,6 +3,7 @@
 //! baselines of every step ([`baseline`]).
 
 pub mod baseline;
+pub mod pingpong;
 
 use std::path::PathBuf;
 
@@ -10,7 +11,7 @@ use ctc_controller::{AnyController, Controller, StepError};
 use ctc_plant::{Measurement, Simulator};
 use ctc_shared::benchmark::{ChainCoordinates, ChainTask};
 use ctc_shared::crane::CraneTask;
-use ctc_shared::scenario::{Method, Scenario, Task};
+use ctc_shared::scenario::{Method, Scenario, ScenarioError, Task};
 use ctc_shared::system::L;
 use ctc_shared::Vector;
 
@@ -22,17 +23,17 @@ pub fn scenarios_dir() -> PathBuf {
 }
 
 /// The benchmark chain of SPEC §3 (canonical scenario) with another cell.
-pub fn chain_scenario(task: ChainTask, method: Method) -> Scenario {
-    let base = Scenario::load(scenarios_dir().join("canonical.toml")).expect("canonical.toml");
-    base.with_cell(ChainCoordinates::Relative, task, method)
+pub fn chain_scenario(task: ChainTask, method: Method) -> Result<Scenario, ScenarioError> {
+    let base = Scenario::load(scenarios_dir().join("canonical.toml"))?;
+    Ok(base.with_cell(ChainCoordinates::Relative, task, method))
 }
 
 /// The crane scenario (scenarios/crane.toml) with the given task and method.
-pub fn crane_scenario(task: CraneTask, method: Method) -> Scenario {
-    let mut s = Scenario::load(scenarios_dir().join("crane.toml")).expect("crane.toml");
+pub fn crane_scenario(task: CraneTask, method: Method) -> Result<Scenario, ScenarioError> {
+    let mut s = Scenario::load(scenarios_dir().join("crane.toml"))?;
     s.task = Task::Crane(task);
     s.controller.method = method;
-    s
+    Ok(s)
 }
 
 /// Control periods run before the benchmarked state: 1.5 s, in the middle
@@ -54,48 +55,48 @@ pub struct Case {
 /// non-collocated is singular for it), BE on the crane (payload-position, as
 /// crane.toml), and both MLM methods on the crane with the cart-position
 /// task (non-singular while the payload swings).
-pub fn controller_cases() -> Vec<Case> {
-    vec![
+pub fn controller_cases() -> Result<Vec<Case>, ScenarioError> {
+    Ok(vec![
         Case {
             name: "be/chain",
-            scenario: chain_scenario(ChainTask::NonCollocated1, Method::BackwardEuler),
+            scenario: chain_scenario(ChainTask::NonCollocated1, Method::BackwardEuler)?,
         },
         Case {
             name: "two-step/chain",
-            scenario: chain_scenario(ChainTask::NonCollocated1, Method::TwoStepMlm),
+            scenario: chain_scenario(ChainTask::NonCollocated1, Method::TwoStepMlm)?,
         },
         Case {
             name: "one-step/chain",
-            scenario: chain_scenario(ChainTask::Collocated, Method::OneStepMlm),
+            scenario: chain_scenario(ChainTask::Collocated, Method::OneStepMlm)?,
         },
         Case {
             name: "be/crane",
-            scenario: crane_scenario(CraneTask::PayloadPosition, Method::BackwardEuler),
+            scenario: crane_scenario(CraneTask::PayloadPosition, Method::BackwardEuler)?,
         },
         Case {
             name: "two-step/crane",
-            scenario: crane_scenario(CraneTask::CartPosition, Method::TwoStepMlm),
+            scenario: crane_scenario(CraneTask::CartPosition, Method::TwoStepMlm)?,
         },
         Case {
             name: "one-step/crane",
-            scenario: crane_scenario(CraneTask::CartPosition, Method::OneStepMlm),
+            scenario: crane_scenario(CraneTask::CartPosition, Method::OneStepMlm)?,
         },
-    ]
+    ])
 }
 
 /// The plant cases: one control period of the chain (relative, the
 /// canonical cell) and of the crane.
-pub fn plant_cases() -> Vec<Case> {
-    vec![
+pub fn plant_cases() -> Result<Vec<Case>, ScenarioError> {
+    Ok(vec![
         Case {
             name: "plant/chain",
-            scenario: chain_scenario(ChainTask::NonCollocated1, Method::BackwardEuler),
+            scenario: chain_scenario(ChainTask::NonCollocated1, Method::BackwardEuler)?,
         },
         Case {
             name: "plant/crane",
-            scenario: crane_scenario(CraneTask::PayloadPosition, Method::BackwardEuler),
+            scenario: crane_scenario(CraneTask::PayloadPosition, Method::BackwardEuler)?,
         },
-    ]
+    ])
 }
 
 /// State reached by an actual in-process run (plant and controller stepped
@@ -169,19 +170,30 @@ pub struct ControllerBench {
 }
 
 impl ControllerBench {
-    /// Runs the case for [`WARM_PERIODS`] periods, then takes one step on
-    /// the reached state with both implementations, so that both carry the
-    /// same warm start (u, lambda of that step) into the timed calls.
+    /// Runs the case for [`WARM_PERIODS`] periods with the optimized
+    /// controller driving the plant and the baseline stepped on the same
+    /// measured states, so that both carry the same warm-start history
+    /// (backward Euler's u and lambda); then takes one step on the reached
+    /// state with both, as every timed call after it does.
     pub fn new(case: &Case) -> Self {
-        let (mut optimized, _, reached) = run_to(&case.scenario, WARM_PERIODS);
-        let Measurement { q, qd, t } = reached.measurement;
-        let mut baseline = AnyBaseline::new(&case.scenario);
-        optimized
-            .step(&q, &qd, t)
-            .unwrap_or_else(|e| panic!("{}: optimized step failed: {e}", case.name));
-        baseline
-            .step(&q, &qd, t)
-            .unwrap_or_else(|e| panic!("{}: baseline step failed: {e}", case.name));
+        let scenario = &case.scenario;
+        let mut plant = Simulator::new(scenario);
+        let mut optimized = AnyController::new(scenario);
+        let mut baseline = AnyBaseline::new(scenario);
+        for i in 0..=WARM_PERIODS {
+            let m = plant.measure();
+            let u = optimized
+                .step(&m.q, &m.qd, m.t)
+                .unwrap_or_else(|e| panic!("{}: optimized step {i} failed: {e}", case.name))
+                .u;
+            baseline
+                .step(&m.q, &m.qd, m.t)
+                .unwrap_or_else(|e| panic!("{}: baseline step {i} failed: {e}", case.name));
+            if i < WARM_PERIODS {
+                plant.advance(&u);
+            }
+        }
+        let Measurement { q, qd, t } = plant.measure();
         Self {
             name: case.name,
             optimized,
@@ -207,35 +219,51 @@ mod tests {
     /// as the optimized controller at every step.
     #[test]
     fn baselines_give_the_same_u_as_the_controllers() {
-        for case in controller_cases() {
+        for case in controller_cases().expect("the repository's scenarios load") {
             let mut plant = Simulator::new(&case.scenario);
             let mut controller = AnyController::new(&case.scenario);
             let mut baseline = AnyBaseline::new(&case.scenario);
             let mut worst = 0.0_f64;
+            let mut svd_steps = 0;
             for i in 0..WARM_PERIODS + 200 {
                 let m = plant.measure();
                 let opt = controller.step(&m.q, &m.qd, m.t).expect("optimized step");
                 let base = baseline.step(&m.q, &m.qd, m.t).expect("baseline step");
-                let error = relative_error(opt.u[0], base.u[0]);
+                assert_eq!(base.u.len(), opt.u.len(), "{}", case.name);
+                let error = opt
+                    .u
+                    .iter()
+                    .zip(base.u.iter())
+                    .map(|(o, x)| relative_error(*o, *x))
+                    .fold(0.0, f64::max);
                 assert!(
                     error < 1e-9,
-                    "{} step {i}: u = {} (optimized) vs {} (baseline)",
+                    "{} step {i}: u = {:?} (optimized) vs {:?} (baseline)",
                     case.name,
-                    opt.u[0],
-                    base.u[0]
+                    opt.u.as_slice(),
+                    base.u.as_slice()
                 );
                 assert_eq!(opt.diagnostics.iterations, base.iterations, "{}", case.name);
+                assert_eq!(
+                    opt.diagnostics.used_svd, base.used_svd,
+                    "{} step {i}: one took the SVD path, the other not",
+                    case.name
+                );
+                svd_steps += usize::from(base.used_svd);
                 worst = worst.max(error);
                 plant.advance(&opt.u);
             }
-            eprintln!("{}: worst relative u difference {worst:.2e}", case.name);
+            eprintln!(
+                "{}: worst relative u difference {worst:.2e}, {svd_steps} SVD steps",
+                case.name
+            );
         }
     }
 
     /// One plant period of the baseline plant matches `Simulator::advance`.
     #[test]
     fn baseline_plant_matches_the_simulator() {
-        for case in plant_cases() {
+        for case in plant_cases().expect("the repository's scenarios load") {
             let (_, mut plant, reached) = run_to(&case.scenario, 300);
             let (x, v) = plant.physical_state();
             let mut base = BaselinePlant::new(&case.scenario, &x, &v);
@@ -245,20 +273,44 @@ mod tests {
                 base.advance(&u);
                 let (x, v) = plant.physical_state();
                 for i in 0..3 {
-                    assert!((x[i] - base.x[i]).abs() < 1e-12 * (1.0 + x[i].abs()), "{}", case.name);
-                    assert!((v[i] - base.v[i]).abs() < 1e-11 * (1.0 + v[i].abs()), "{}", case.name);
+                    assert!(
+                        (x[i] - base.x[i]).abs() < 1e-12 * (1.0 + x[i].abs()),
+                        "{}",
+                        case.name
+                    );
+                    assert!(
+                        (v[i] - base.v[i]).abs() < 1e-11 * (1.0 + v[i].abs()),
+                        "{}",
+                        case.name
+                    );
                 }
             }
         }
     }
 
-    /// The benchmark inputs are valid: every case steps Ok on its reached state.
+    /// The benchmark inputs are valid, and the two implementations compute
+    /// the same command on exactly the states the benchmarks time: every
+    /// case steps Ok on its reached state, repeatedly (as the timed calls
+    /// do), with every entry of u and the Newton iteration count equal.
     #[test]
-    fn benchmark_states_are_non_singular() {
-        for case in controller_cases() {
+    fn baselines_give_the_same_u_on_the_benchmarked_states() {
+        for case in controller_cases().expect("the repository's scenarios load") {
             let mut b = ControllerBench::new(&case);
-            assert!(b.optimized.step(&b.q, &b.qd, b.t).is_ok(), "{}", case.name);
-            assert!(b.baseline.step(&b.q, &b.qd, b.t).is_ok(), "{}", case.name);
+            for call in 0..3 {
+                let opt = b.optimized.step(&b.q, &b.qd, b.t).expect("optimized step");
+                let base = b.baseline.step(&b.q, &b.qd, b.t).expect("baseline step");
+                assert_eq!(base.u.len(), opt.u.len(), "{}", case.name);
+                for (i, (o, x)) in opt.u.iter().zip(base.u.iter()).enumerate() {
+                    let error = relative_error(*o, *x);
+                    assert!(
+                        error < 1e-9,
+                        "{} call {call}: u[{i}] = {o} (optimized) vs {x} (baseline), relative {error:.1e}",
+                        case.name
+                    );
+                }
+                assert_eq!(opt.diagnostics.iterations, base.iterations, "{}", case.name);
+                assert_eq!(opt.diagnostics.used_svd, base.used_svd, "{}", case.name);
+            }
         }
     }
 }

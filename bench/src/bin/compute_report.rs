@@ -8,6 +8,7 @@
 //! `cargo run --release -p ctc-bench --bin compute_report [-- CALLS]`
 
 use std::hint::black_box;
+use std::process::ExitCode;
 use std::time::Instant;
 
 use ctc_bench::baseline::BaselinePlant;
@@ -58,11 +59,33 @@ fn time_pair(
     }
 }
 
-fn main() {
-    let calls: usize = std::env::args()
-        .nth(1)
-        .map(|s| s.parse().expect("CALLS: a number of calls"))
-        .unwrap_or(200_000);
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("compute_report: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> Result<(), String> {
+    let mut args = std::env::args().skip(1);
+    let calls: usize = match args.next() {
+        None => 200_000,
+        Some(s) => s
+            .parse()
+            .ok()
+            .filter(|&n: &usize| n > 0)
+            .ok_or_else(|| format!("`{s}`: CALLS must be a positive number of calls"))?,
+    };
+    if let Some(extra) = args.next() {
+        return Err(format!(
+            "unexpected argument `{extra}` (usage: compute_report [CALLS])"
+        ));
+    }
+    let controller_cases = controller_cases().map_err(|e| e.to_string())?;
+    let plant_cases = plant_cases().map_err(|e| e.to_string())?;
     let per_batch = (calls / BATCHES).max(1);
     println!(
         "compute_report: {BATCHES} batches x {per_batch} calls per implementation, \
@@ -70,21 +93,34 @@ fn main() {
     );
     println!("median of per-batch mean time per call\n");
     println!(
-        "| case | Newton iterations | optimized (ns) | baseline (ns) | baseline / optimized |"
+        "| case | Newton iterations | u: relative difference | optimized (ns) | baseline (ns) | baseline / optimized |"
     );
-    println!("|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|");
 
-    for case in controller_cases() {
+    for case in controller_cases {
         let mut bench = ControllerBench::new(&case);
         let (q, qd, t) = (bench.q, bench.qd, bench.t);
-        let iterations = bench
+        let opt = bench
             .optimized
             .step(&q, &qd, t)
-            .expect("optimized step")
-            .diagnostics
-            .iterations;
-        let base_iterations = bench.baseline.step(&q, &qd, t).expect("baseline step").iterations;
-        assert_eq!(iterations, base_iterations, "{}", case.name);
+            .map_err(|e| format!("{}: optimized step: {e}", case.name))?;
+        let base = bench
+            .baseline
+            .step(&q, &qd, t)
+            .map_err(|e| format!("{}: baseline step: {e}", case.name))?;
+        let iterations = opt.diagnostics.iterations;
+        if iterations != base.iterations || base.u.len() != opt.u.len() {
+            return Err(format!(
+                "{}: the baseline does not compute the same step ({} vs {} Newton iterations)",
+                case.name, iterations, base.iterations
+            ));
+        }
+        let u_difference = opt
+            .u
+            .iter()
+            .zip(base.u.iter())
+            .map(|(o, b)| (o - b).abs() / o.abs().max(b.abs()).max(f64::MIN_POSITIVE))
+            .fold(0.0, f64::max);
         let ControllerBench {
             optimized,
             baseline,
@@ -103,12 +139,21 @@ fn main() {
                 }
             },
         );
-        row(case.name, &iterations.to_string(), &timing);
+        row(
+            case.name,
+            &iterations.to_string(),
+            &if u_difference == 0.0 {
+                "0 (bit-identical)".to_string()
+            } else {
+                format!("{u_difference:.0e}")
+            },
+            &timing,
+        );
     }
 
     // One plant period: every batch restarts from a copy of the reached state.
     let plant_per_batch = (per_batch / 4).max(1);
-    for case in plant_cases() {
+    for case in plant_cases {
         let (_, plant, reached) = run_to(&case.scenario, WARM_PERIODS);
         let (x, v) = plant.physical_state();
         let baseline = BaselinePlant::new(&case.scenario, &x, &v);
@@ -130,13 +175,14 @@ fn main() {
                 black_box(&p.x);
             },
         );
-        row(case.name, "-", &timing);
+        row(case.name, "-", "-", &timing);
     }
+    Ok(())
 }
 
-fn row(name: &str, iterations: &str, t: &Timing) {
+fn row(name: &str, iterations: &str, u_difference: &str, t: &Timing) {
     println!(
-        "| {name} | {iterations} | {:.1} | {:.1} | {:.1} |",
+        "| {name} | {iterations} | {u_difference} | {:.1} | {:.1} | {:.1} |",
         t.optimized,
         t.baseline,
         t.baseline / t.optimized
