@@ -556,6 +556,21 @@ fn run_benchmark(args: &Args) -> Result<(), String> {
         return Err("--iterations: at least 100".into());
     }
     let (exe, plant, controller) = locate_binaries()?;
+    // This process is the ping end of every ping-pong; its children get
+    // the affinity it started with.
+    save_start_affinity()?;
+    let available: Vec<usize> = core_affinity::get_core_ids()
+        .ok_or("cannot list the cores this process may run on")?
+        .into_iter()
+        .map(|c| c.id)
+        .collect();
+    for core in [args.cores.0, args.cores.1] {
+        if !available.contains(&core) {
+            return Err(format!(
+                "--cores: core {core} is not available (this process may run on {available:?})"
+            ));
+        }
+    }
     let scenario_path = args
         .scenario
         .clone()
@@ -583,21 +598,6 @@ fn run_benchmark(args: &Args) -> Result<(), String> {
         counter: Default::default(),
         warnings: Default::default(),
     };
-    // This process is the ping end of every ping-pong; its children get
-    // the affinity it started with.
-    save_start_affinity()?;
-    let available: Vec<usize> = core_affinity::get_core_ids()
-        .ok_or("cannot list the cores this process may run on")?
-        .into_iter()
-        .map(|c| c.id)
-        .collect();
-    for core in [args.cores.0, args.cores.1] {
-        if !available.contains(&core) {
-            return Err(format!(
-                "--cores: core {core} is not available (this process may run on {available:?})"
-            ));
-        }
-    }
     if let Err(e) = rt::pin_to_core(args.cores.0) {
         ctx.warn(format!("loop_latency: warning: not pinned: {e}"));
     }
