@@ -244,21 +244,59 @@ where
 /// that every row and column has its largest entry in [0.5, 1]: returns
 /// (D_r J D_c, D_r, D_c). A zero row or column keeps scale 1.
 fn equilibrate<const Z: usize>(j: &Matrix<Z, Z>) -> (Matrix<Z, Z>, Vector<Z>, Vector<Z>) {
-    let power_of_two = |max: f64| {
-        if max > 0.0 && max.is_finite() {
-            (-max.log2().ceil()).exp2()
-        } else {
-            1.0
-        }
-    };
-    let rows = Vector::<Z>::from_fn(|i, _| power_of_two(j.row(i).amax()));
+    let rows = Vector::<Z>::from_fn(|i, _| power_of_two_scale(j.row(i).amax()));
     let mut scaled = *j;
     for i in 0..Z {
         scaled.row_mut(i).scale_mut(rows[i]);
     }
-    let columns = Vector::<Z>::from_fn(|c, _| power_of_two(scaled.column(c).amax()));
+    let columns = Vector::<Z>::from_fn(|c, _| power_of_two_scale(scaled.column(c).amax()));
     for c in 0..Z {
         scaled.column_mut(c).scale_mut(columns[c]);
     }
     (scaled, rows, columns)
+}
+
+/// 2^-ceil(log2 x), read off the exponent bits (no libm calls): the power
+/// of two that brings x into (0.5, 1]. 1 for zero, subnormal, non-finite
+/// or out-of-range x.
+fn power_of_two_scale(x: f64) -> f64 {
+    if !x.is_normal() || x < 0.0 {
+        return 1.0;
+    }
+    let bits = x.to_bits();
+    let exponent = ((bits >> 52) & 0x7ff) as i64 - 1023;
+    let exact = bits & ((1 << 52) - 1) == 0;
+    let ceil_log2 = if exact { exponent } else { exponent + 1 };
+    let biased = 1023 - ceil_log2;
+    if (1..=2046).contains(&biased) {
+        f64::from_bits((biased as u64) << 52)
+    } else {
+        1.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::power_of_two_scale;
+
+    #[test]
+    fn power_of_two_scale_brings_values_into_half_to_one() {
+        for x in [
+            1.0,
+            0.5,
+            0.75,
+            3.0,
+            4.0,
+            1e-300,
+            1e300,
+            123.456,
+            1.0 + f64::EPSILON,
+        ] {
+            let scaled = x * power_of_two_scale(x);
+            assert!(scaled > 0.5 && scaled <= 1.0, "{x}: {scaled}");
+        }
+        for x in [0.0, -1.0, f64::NAN, f64::INFINITY, 1e-310] {
+            assert_eq!(power_of_two_scale(x), 1.0, "{x}");
+        }
+    }
 }
