@@ -107,3 +107,49 @@ fn crane_predictions_follow_the_cable_geometry() {
         }
     }
 }
+
+/// The sweep's default grid (`ctc sweep --set controller.method=two-step-mlm`,
+/// 17 x 15 cells): the prediction agrees with the run on every cell except
+/// where the run ends right at the classification threshold (tail max
+/// |sigma| within a factor 3 of 1e-3 m), where the linear prediction of
+/// the tail and the run's can fall on different sides.
+#[test]
+fn predictions_agree_with_the_runs_on_the_default_sweep_grid() {
+    use ctc::sweep::{sweep, Axis};
+    use rayon::prelude::*;
+    let mut base = ScenarioDocument::load(format!("{SCENARIOS}/canonical.toml")).expect("loads");
+    base.set("controller.method", "\"two-step-mlm\"")
+        .expect("valid method");
+    let x: Axis = "controller.kp=1:256:17:log".parse().expect("axis");
+    let y: Axis = "controller.kd=0.5:64:15:log".parse().expect("axis");
+    let grid = sweep(&base, &x, &y, &|_, _| {}).expect("sweep runs");
+    let scenarios = ctc::sweep::cell_scenarios(&base, &x, &y).expect("cells");
+    let predictions: Vec<Letter> = scenarios
+        .par_iter()
+        .map(|(_, _, s)| predicted(&check(s), Method::TwoStepMlm))
+        .collect();
+    let mut borderline = Vec::new();
+    let mut wrong = Vec::new();
+    for (cell, letter) in grid.cells.iter().zip(&predictions) {
+        if cell.letter == *letter {
+            continue;
+        }
+        let line = format!(
+            "kp {:.3} kd {:.3}: predicted {letter}, run {} (tail max |sigma| {:.2e})",
+            cell.x, cell.y, cell.letter, cell.tail_max_sigma
+        );
+        let ratio = cell.tail_max_sigma / 1e-3;
+        if (1.0 / 3.0..3.0).contains(&ratio) {
+            borderline.push(line);
+        } else {
+            wrong.push(line);
+        }
+    }
+    println!(
+        "{} cells, {} borderline disagreements: {borderline:#?}",
+        grid.cells.len(),
+        borderline.len()
+    );
+    assert!(wrong.is_empty(), "{wrong:#?}");
+    assert!(borderline.len() <= grid.cells.len() / 10, "{borderline:#?}");
+}
