@@ -18,6 +18,16 @@ use ctc_shared::transport::{
 use ctc_shared::Vector;
 use ctc_tests::{binaries, document, unique, TempFile};
 
+/// One fault test at a time: several kill processes with SIGKILL, whose
+/// dead nodes the next iceoryx2 participants clean up, and the realtime
+/// ones need the machine's two cores for their deadlines.
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    SERIAL
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
 /// A scenario written to a temp file, for processes started by hand.
 struct Loop {
     name: String,
@@ -159,6 +169,7 @@ fn fake_controller(
 
 #[test]
 fn killed_controller_gets_safe_command_and_a_new_one_takes_over() {
+    let _serial = serial();
     let lp = Loop::new("outage", &["timing.horizon=6.0", "loop.mode=realtime"]);
     let plant = lp.plant(&[]);
     let first = lp.controller(&[]);
@@ -218,6 +229,7 @@ fn killed_controller_gets_safe_command_and_a_new_one_takes_over() {
 
 #[test]
 fn killed_plant_makes_the_controller_exit_with_a_message() {
+    let _serial = serial();
     let lp = Loop::new("plant-dies", &["timing.horizon=20.0", "loop.mode=realtime"]);
     let mut plant = lp.plant(&[]);
     let controller = lp.controller(&["--state-timeout", "0.5"]);
@@ -237,6 +249,7 @@ fn killed_plant_makes_the_controller_exit_with_a_message() {
 
 #[test]
 fn processes_killed_with_sigkill_leave_nothing_that_blocks_the_next_start() {
+    let _serial = serial();
     let lp = Loop::new("stale", &["timing.horizon=20.0", "loop.mode=realtime"]);
     let mut plant = lp.plant(&[]);
     let mut controller = lp.controller(&[]);
@@ -259,6 +272,7 @@ fn processes_killed_with_sigkill_leave_nothing_that_blocks_the_next_start() {
 
 #[test]
 fn controller_rejects_bad_states_and_sends_no_force() {
+    let _serial = serial();
     let lp = Loop::new("bad-states", &[]);
     let controller = lp.controller(&[]);
     let link = LinkBuilder::new(&lp.name, LoopIdentity::of(lp.doc.scenario()))
@@ -329,6 +343,7 @@ fn controller_rejects_bad_states_and_sends_no_force() {
 
 #[test]
 fn plant_rejects_bad_commands_and_applies_the_safe_one() {
+    let _serial = serial();
     let lp = Loop::new(
         "bad-commands",
         &[
@@ -381,6 +396,7 @@ fn plant_rejects_bad_commands_and_applies_the_safe_one() {
 
 #[test]
 fn lockstep_never_applies_a_duplicated_or_out_of_order_command() {
+    let _serial = serial();
     let lp = Loop::new("sequence", &["timing.horizon=0.5", "loop.mode=lockstep"]);
     let plant = lp.plant(&[]);
     let link = lp.controller_link();
@@ -408,6 +424,7 @@ fn lockstep_never_applies_a_duplicated_or_out_of_order_command() {
 
 #[test]
 fn realtime_counts_commands_for_old_states_as_stale() {
+    let _serial = serial();
     let lp = Loop::new(
         "stale-commands",
         &["timing.horizon=1.0", "loop.mode=realtime"],
@@ -441,6 +458,7 @@ fn realtime_counts_commands_for_old_states_as_stale() {
 
 #[test]
 fn solver_trouble_mid_run_gives_a_status_and_the_fallback_never_nan() {
+    let _serial = serial();
     // A singular 1-step MLM system (absolute coordinates, non-collocated) and
     // a Newton iteration cap that cannot be met, both in realtime.
     for (tag, assignments) in [
@@ -493,6 +511,7 @@ fn assert_written(path: &Path, what: &str) {
 
 #[test]
 fn sigterm_or_sigint_to_either_process_ends_both_with_records_written() {
+    let _serial = serial();
     for (target, sig) in [
         ("plant", "TERM"),
         ("controller", "INT"),
