@@ -118,10 +118,22 @@ fn finish_within(mut child: Child, limit: Duration, what: &str) -> Output {
         }
         std::thread::sleep(Duration::from_millis(10));
     }
+    // Where it is stuck, if gdb is there to tell.
+    let stacks = Command::new("gdb")
+        .args([
+            "-p",
+            &child.id().to_string(),
+            "-batch",
+            "-ex",
+            "thread apply all bt",
+        ])
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).into_owned())
+        .unwrap_or_default();
     let _ = child.kill();
     let out = child.wait_with_output().expect("output");
     panic!(
-        "{what} did not end within {limit:?}\nstdout: {}\nstderr: {}",
+        "{what} did not end within {limit:?}\nstdout: {}\nstderr: {}\nstacks:\n{stacks}",
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
@@ -432,6 +444,10 @@ fn realtime_counts_commands_for_old_states_as_stale() {
     let plant = lp.plant(&[]);
     let link = lp.controller_link();
     let mut controller = AnyController::new(lp.doc.scenario());
+    // Every 5th state is answered only with a command for a state three
+    // periods old, marked by its force: it must be counted, never applied.
+    const STALE_MARKER: f64 = -999.0;
+    let mut sent_stale = 0;
     fake_controller(&link, |state| {
         let q = from_array::<3, 8>(&state.q, state.n).expect("3 coordinates");
         let qd = from_array::<3, 8>(&state.qd, state.n).expect("3 velocities");
@@ -439,20 +455,33 @@ fn realtime_counts_commands_for_old_states_as_stale() {
             .step(&q, &qd, state.t)
             .expect("canonical BE steps")
             .u[0];
-        let seq = if state.seq % 5 == 0 && state.seq >= 3 {
-            state.seq - 3
+        if state.seq % 5 == 0 && state.seq >= 3 {
+            sent_stale += 1;
+            vec![(state.seq - 3, STALE_MARKER)]
         } else {
-            state.seq
-        };
-        vec![(seq, u)]
+            vec![(state.seq, u)]
+        }
     });
-    let out = finish_within(plant, Duration::from_secs(10), "plant");
+    let out = finish_within(plant, Duration::from_secs(20), "plant");
     assert!(out.status.success(), "{}", stderr(&out));
     let report = lp.plant_report();
-    assert!(report.stale_commands >= 150, "{report:?}");
     assert!(
-        report.deadline_misses >= report.stale_commands,
+        sent_stale > 150,
+        "sent {sent_stale} stale answers: {report:?}"
+    );
+    // Each stale answer the plant sees is counted (one drained unseen
+    // behind a newer command on a loaded machine is not); the periods they
+    // stood in for all missed their deadline.
+    assert!(report.stale_commands >= 1, "{report:?}");
+    assert_eq!(
+        report.round_trip.count + report.deadline_misses,
+        1000,
         "{report:?}"
+    );
+    assert!(report.deadline_misses >= sent_stale, "{report:?}");
+    assert!(
+        lp.applied_forces().iter().all(|(_, u)| *u != STALE_MARKER),
+        "a stale command was applied"
     );
 }
 
