@@ -26,7 +26,9 @@ use iceoryx2::service::port_factory::PortFactory as _;
 use ctc_shared::latency::Latency;
 use ctc_shared::rt::monotonic_ns;
 use ctc_shared::sample::{CommandSample, PlantStatus, StateSample};
-use ctc_shared::transport::{ControllerLink, Ipc, LinkBuilder, LoopIdentity, PlantLink, Wait};
+use ctc_shared::transport::{
+    control_loop_service, ControllerLink, Ipc, LinkBuilder, LoopIdentity, PlantLink, Wait,
+};
 
 /// How long either end waits for the other's next sample before giving up.
 pub const TIMEOUT: Duration = Duration::from_secs(5);
@@ -247,13 +249,8 @@ fn raw_service<T: ZeroCopySend + Debug + 'static>(
     node: &Node<Ipc>,
     name: &str,
 ) -> Result<PortFactory<Ipc, T, ()>, String> {
-    node.service_builder(&ServiceName::new(name).map_err(|e| format!("service name: {e:?}"))?)
-        .publish_subscribe::<T>()
-        .subscriber_max_buffer_size(1)
-        .history_size(0)
-        .enable_safe_overflow(true)
-        .max_publishers(1)
-        .max_subscribers(1)
+    let service_name = ServiceName::new(name).map_err(|e| format!("service name: {e:?}"))?;
+    control_loop_service::<T>(node, &service_name)
         .open_or_create()
         .map_err(|e| format!("iceoryx2 service {name}: {e:?}"))
 }

@@ -207,22 +207,11 @@ impl LaunchBuilder {
         let mut plant = Command::new(&self.binaries.plant);
         plant
             .arg(&scenario_file)
-            .args([
-                "--loop-name",
-                &loop_name,
-                "--wait",
-                wait_arg(self.plant_wait),
-            ])
+            .args(["--loop-name", &loop_name, "--wait", self.plant_wait.key()])
             .arg("--report")
             .arg(dir.path.join("plant.toml"));
         if let Some(mode) = self.mode {
-            plant.args([
-                "--mode",
-                match mode {
-                    LoopMode::Lockstep => "lockstep",
-                    LoopMode::Realtime => "realtime",
-                },
-            ]);
+            plant.args(["--mode", mode.key()]);
         }
         if let Some(csv) = &self.csv {
             plant.arg("--csv").arg(csv);
@@ -234,7 +223,7 @@ impl LaunchBuilder {
                 "--loop-name",
                 &loop_name,
                 "--wait",
-                wait_arg(self.controller_wait),
+                self.controller_wait.key(),
             ])
             .arg("--report")
             .arg(dir.path.join("controller.toml"));
@@ -252,15 +241,10 @@ impl LaunchBuilder {
         }
 
         let started = Instant::now();
-        let plant = Process::spawn("plant", plant, &dir.path)?;
-        let controller = match Process::spawn("controller", controller, &dir.path) {
-            Ok(c) => c,
-            Err(e) => {
-                plant.stop();
-                return Err(e);
-            }
-        };
-        let (plant_status, controller_status) = wait_both(&plant, &controller, timeout)?;
+        // A process that is dropped is stopped: nothing outlives an early return.
+        let mut plant = Process::spawn("plant", plant, &dir.path)?;
+        let mut controller = Process::spawn("controller", controller, &dir.path)?;
+        let (plant_status, controller_status) = wait_both(&mut plant, &mut controller, timeout)?;
         let wall_time = started.elapsed();
         for (process, status) in [(&plant, plant_status), (&controller, controller_status)] {
             if !status.success() {
@@ -280,13 +264,6 @@ impl LaunchBuilder {
     }
 }
 
-fn wait_arg(wait: Wait) -> &'static str {
-    match wait {
-        Wait::Spin => "spin",
-        Wait::Event => "event",
-    }
-}
-
 fn read_report<T: serde::de::DeserializeOwned>(
     name: &'static str,
     file: &Path,
@@ -303,8 +280,8 @@ fn read_report<T: serde::de::DeserializeOwned>(
 /// Polls both children until they exit; a failed one gives its peer
 /// `PEER_GRACE` to notice before the peer is stopped.
 fn wait_both(
-    plant: &Process,
-    controller: &Process,
+    plant: &mut Process,
+    controller: &mut Process,
     timeout: Duration,
 ) -> Result<(ExitStatus, ExitStatus), LaunchError> {
     let started = Instant::now();
@@ -334,7 +311,7 @@ fn wait_both(
 /// One child process with its output captured in the run folder.
 struct Process {
     name: &'static str,
-    child: std::cell::RefCell<Child>,
+    child: Child,
     stderr_file: PathBuf,
 }
 
@@ -352,18 +329,18 @@ impl Process {
             .map_err(spawn)?;
         Ok(Process {
             name,
-            child: std::cell::RefCell::new(child),
+            child,
             stderr_file,
         })
     }
 
-    fn try_wait(&self) -> Option<ExitStatus> {
-        self.child.borrow_mut().try_wait().ok().flatten()
+    fn try_wait(&mut self) -> Option<ExitStatus> {
+        self.child.try_wait().ok().flatten()
     }
 
     /// SIGTERM (the processes then write what they recorded), SIGKILL after 2 s.
-    fn stop(&self) {
-        let mut child = self.child.borrow_mut();
+    fn stop(&mut self) {
+        let child = &mut self.child;
         if let Ok(Some(_)) = child.try_wait() {
             return;
         }

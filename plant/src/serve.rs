@@ -285,10 +285,7 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
         let letter: Letter = classify(ending, tail_max_sigma);
         Ok(PlantReport {
             scenario: self.scenario.name.clone(),
-            mode: match self.options.mode {
-                LoopMode::Lockstep => "lockstep".into(),
-                LoopMode::Realtime => "realtime".into(),
-            },
+            mode: self.options.mode.key().into(),
             letter: letter.to_string(),
             ending: describe(ending),
             steps: completed,

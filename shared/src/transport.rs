@@ -34,6 +34,25 @@ pub enum Wait {
     Event,
 }
 
+impl Wait {
+    pub fn key(self) -> &'static str {
+        match self {
+            Wait::Spin => "spin",
+            Wait::Event => "event",
+        }
+    }
+}
+
+impl std::str::FromStr for Wait {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Wait, String> {
+        [Wait::Spin, Wait::Event]
+            .into_iter()
+            .find(|w| w.key() == s)
+            .ok_or_else(|| format!("`{s}` is not a way of waiting (spin, event)"))
+    }
+}
+
 /// Which end of the loop a process is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Role {
@@ -242,15 +261,7 @@ impl LinkBuilder {
     ) -> Result<PortFactory<Ipc, T, ()>, ConnectError> {
         let service_name =
             ServiceName::new(name).map_err(|e| ConnectError::iceoryx("service name", e))?;
-        let builder = || {
-            node.service_builder(&service_name)
-                .publish_subscribe::<T>()
-                .subscriber_max_buffer_size(1)
-                .history_size(0)
-                .enable_safe_overflow(true)
-                .max_publishers(1)
-                .max_subscribers(1)
-        };
+        let builder = || control_loop_service::<T>(node, &service_name);
         match builder().open_or_create_with_attributes(&self.identity.verifier()?) {
             Ok(service) => Ok(service),
             Err(PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
@@ -279,6 +290,22 @@ impl LinkBuilder {
             Err(e) => Err(ConnectError::iceoryx("open or create service", e)),
         }
     }
+}
+
+/// A publish-subscribe service configured for a control loop: the latest
+/// value only (buffer 1, no history, the oldest sample overwritten), one
+/// publisher and one subscriber.
+pub fn control_loop_service<T: ZeroCopySend + Debug + 'static>(
+    node: &Node<Ipc>,
+    name: &ServiceName,
+) -> iceoryx2::service::builder::publish_subscribe::Builder<T, (), Ipc> {
+    node.service_builder(name)
+        .publish_subscribe::<T>()
+        .subscriber_max_buffer_size(1)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .max_publishers(1)
+        .max_subscribers(1)
 }
 
 fn event(

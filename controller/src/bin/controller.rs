@@ -4,18 +4,12 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use clap::{Parser, ValueEnum};
+use clap::Parser;
 use ctc_controller::serve::{ControllerLoop, Exit};
 use ctc_controller::AnyController;
 use ctc_shared::rt;
 use ctc_shared::scenario::Scenario;
 use ctc_shared::transport::{LinkBuilder, LoopIdentity, Wait};
-
-#[derive(Clone, Copy, ValueEnum)]
-enum WaitArg {
-    Spin,
-    Event,
-}
 
 #[derive(Parser)]
 #[command(version, about = "The controller of a computed torque control loop")]
@@ -25,8 +19,9 @@ struct Args {
     /// Loop name (service names derive from it); default: the scenario's name.
     #[arg(long)]
     loop_name: Option<String>,
-    #[arg(long, value_enum, default_value = "event")]
-    wait: WaitArg,
+    /// How to wait for states: spin or event.
+    #[arg(long, default_value = "event")]
+    wait: Wait,
     /// Pin to this core.
     #[arg(long)]
     core: Option<usize>,
@@ -61,10 +56,7 @@ fn main() -> ExitCode {
         .loop_name
         .clone()
         .unwrap_or_else(|| scenario.name.clone());
-    let wait = match args.wait {
-        WaitArg::Spin => Wait::Spin,
-        WaitArg::Event => Wait::Event,
-    };
+    let wait = args.wait;
     rt::apply_process_settings("controller", args.core, args.rt_priority);
     let link = match LinkBuilder::new(&loop_name, LoopIdentity::of(&scenario))
         .wait(wait)

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand, ValueEnum};
+use clap::{Parser, Subcommand};
 use ctc::classify::Ending;
 use ctc::launch::{Binaries, LaunchBuilder};
 use ctc::ScenarioDocument;
@@ -23,27 +23,6 @@ struct Cli {
     command: Command,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-enum WaitArg {
-    Spin,
-    Event,
-}
-
-impl From<WaitArg> for Wait {
-    fn from(w: WaitArg) -> Wait {
-        match w {
-            WaitArg::Spin => Wait::Spin,
-            WaitArg::Event => Wait::Event,
-        }
-    }
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum ModeArg {
-    Lockstep,
-    Realtime,
-}
-
 #[derive(Subcommand)]
 enum Command {
     /// Run one scenario through the plant and controller processes and print one summary.
@@ -53,15 +32,15 @@ enum Command {
         /// Change a field first, e.g. `--set controller.kp=100` (repeatable).
         #[arg(long = "set", value_name = "FIELD=VALUE")]
         set: Vec<String>,
-        /// Timing mode (default: the scenario's loop.mode).
-        #[arg(long, value_enum)]
-        mode: Option<ModeArg>,
-        /// How the controller waits for states.
-        #[arg(long, value_enum, default_value = "event")]
-        wait: WaitArg,
-        /// How the plant waits for commands.
-        #[arg(long, value_enum, default_value = "event")]
-        plant_wait: WaitArg,
+        /// Timing mode, lockstep or realtime (default: the scenario's loop.mode).
+        #[arg(long)]
+        mode: Option<LoopMode>,
+        /// How the controller waits for states: spin or event.
+        #[arg(long, default_value = "event")]
+        wait: Wait,
+        /// How the plant waits for commands: spin or event.
+        #[arg(long, default_value = "event")]
+        plant_wait: Wait,
         /// Loop name (default: unique, from the scenario's name).
         #[arg(long)]
         loop_name: Option<String>,
@@ -138,13 +117,10 @@ fn main() -> ExitCode {
                 Err(e) => return fail(e, 2),
             };
             let mut launch = LaunchBuilder::new(binaries, document)
-                .controller_wait(wait.into())
-                .plant_wait(plant_wait.into());
+                .controller_wait(wait)
+                .plant_wait(plant_wait);
             if let Some(mode) = mode {
-                launch = launch.mode(match mode {
-                    ModeArg::Lockstep => LoopMode::Lockstep,
-                    ModeArg::Realtime => LoopMode::Realtime,
-                });
+                launch = launch.mode(mode);
             }
             if let Some(name) = loop_name {
                 launch = launch.loop_name(name);

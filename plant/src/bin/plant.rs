@@ -4,25 +4,13 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use clap::{Parser, ValueEnum};
+use clap::Parser;
 use ctc_plant::driver::SimulatedPlant;
 use ctc_plant::serve::{PlantLoop, PlantOptions};
 use ctc_plant::Simulator;
 use ctc_shared::rt;
 use ctc_shared::scenario::{LoopMode, Scenario};
 use ctc_shared::transport::{LinkBuilder, LoopIdentity, Wait};
-
-#[derive(Clone, Copy, ValueEnum)]
-enum Mode {
-    Lockstep,
-    Realtime,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum WaitArg {
-    Spin,
-    Event,
-}
 
 #[derive(Parser)]
 #[command(version, about = "The plant of a computed torque control loop")]
@@ -32,11 +20,12 @@ struct Args {
     /// Loop name (service names derive from it); default: the scenario's name.
     #[arg(long)]
     loop_name: Option<String>,
-    /// Timing mode; default: the scenario's loop.mode.
-    #[arg(long, value_enum)]
-    mode: Option<Mode>,
-    #[arg(long, value_enum, default_value = "event")]
-    wait: WaitArg,
+    /// Timing mode, lockstep or realtime; default: the scenario's loop.mode.
+    #[arg(long)]
+    mode: Option<LoopMode>,
+    /// How to wait for commands: spin or event.
+    #[arg(long, default_value = "event")]
+    wait: Wait,
     /// Pin to this core.
     #[arg(long)]
     core: Option<usize>,
@@ -74,15 +63,8 @@ fn main() -> ExitCode {
         .loop_name
         .clone()
         .unwrap_or_else(|| scenario.name.clone());
-    let wait = match args.wait {
-        WaitArg::Spin => Wait::Spin,
-        WaitArg::Event => Wait::Event,
-    };
-    let mode = match args.mode {
-        Some(Mode::Lockstep) => LoopMode::Lockstep,
-        Some(Mode::Realtime) => LoopMode::Realtime,
-        None => scenario.control_loop.mode,
-    };
+    let wait = args.wait;
+    let mode = args.mode.unwrap_or(scenario.control_loop.mode);
     rt::apply_process_settings("plant", args.core, args.rt_priority);
 
     let link = match LinkBuilder::new(&loop_name, LoopIdentity::of(&scenario))

@@ -125,6 +125,25 @@ pub enum LoopMode {
     Realtime,
 }
 
+impl LoopMode {
+    pub fn key(self) -> &'static str {
+        match self {
+            LoopMode::Lockstep => "lockstep",
+            LoopMode::Realtime => "realtime",
+        }
+    }
+}
+
+impl std::str::FromStr for LoopMode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<LoopMode, String> {
+        [LoopMode::Lockstep, LoopMode::Realtime]
+            .into_iter()
+            .find(|m| m.key() == s)
+            .ok_or_else(|| format!("`{s}` is not a loop mode (lockstep, realtime)"))
+    }
+}
+
 /// What the plant applies when no usable command arrived in time.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SafeCommand {
