@@ -25,6 +25,9 @@ use crate::system::{L, M, N};
 
 pub type Ipc = ipc::Service;
 
+/// Longest event wait, so that a stop request is seen promptly.
+const MAX_EVENT_NAP_NS: u64 = 50_000_000;
+
 /// How a process waits for the peer's next sample.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Wait {
@@ -386,13 +389,39 @@ impl<Tx: ZeroCopySend + Debug + Copy + 'static, Rx: ZeroCopySend + Debug + Copy 
             match &self.listener {
                 Some(listener) => {
                     // Bounded naps so that a stop request is seen promptly.
-                    let nap = (deadline_ns - now).min(50_000_000);
-                    let _ = listener.timed_wait(|_| {}, Duration::from_nanos(nap));
+                    let nap = (deadline_ns - now).min(MAX_EVENT_NAP_NS);
+                    wait_readable(listener, nap);
+                    // Consume the notifications (non-blocking); the sample is read above.
+                    let _ = listener.try_wait(|_| {});
                 }
-                None => std::hint::spin_loop(),
+                _ => std::hint::spin_loop(),
             }
         }
     }
+}
+
+/// Sleeps until the listener has a notification or `nap_ns` have passed.
+///
+/// Not `Listener::timed_wait`: iceoryx2 0.10 puts that timeout on the
+/// socket as SO_RCVTIMEO, which the kernel rounds up to a scheduler tick
+/// (milliseconds late at a 1 ms period) and which, below 1 us, truncates to
+/// zero, meaning "no timeout": the wait then lasts until the next event, for
+/// ever when the peer is dead. ppoll on the same descriptor has a
+/// nanosecond hrtimer timeout and 0 returns at once.
+fn wait_readable(listener: &Listener<Ipc>, nap_ns: u64) {
+    // SAFETY: the descriptor stays owned by the listener, which outlives this call.
+    let fd = unsafe { listener.file_descriptor().native_handle() };
+    let mut poll = libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let timeout = libc::timespec {
+        tv_sec: (nap_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (nap_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: one pollfd and a timespec we own; no signal mask change.
+    unsafe { libc::ppoll(&mut poll, 1, &timeout, std::ptr::null()) };
 }
 
 /// Copies a fixed-size vector into a sample array.
@@ -411,3 +440,44 @@ pub fn from_array<const K: usize, const CAP: usize>(
 }
 
 const _: () = assert!(N <= MAX_N && L <= MAX_L);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::Scenario;
+
+    /// With nobody sending, waits that end within a microsecond or two must
+    /// return at their deadline: through iceoryx2's timed_wait a
+    /// sub-microsecond timeout blocked until the next event (for ever when
+    /// the peer was dead), and a short one slept a whole scheduler tick.
+    #[test]
+    fn event_waits_with_sub_microsecond_deadlines_return() {
+        let (done, finished) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let scenario = Scenario::from_toml(
+                include_str!("../../scenarios/canonical.toml"),
+                "canonical.toml",
+            )
+            .expect("canonical scenario");
+            let name = format!("transport-short-naps-{}", std::process::id());
+            let identity = LoopIdentity::of(&scenario);
+            let plant = LinkBuilder::new(&name, identity.clone())
+                .wait(Wait::Event)
+                .plant()
+                .expect("plant link");
+            let _controller = LinkBuilder::new(&name, identity)
+                .wait(Wait::Event)
+                .controller()
+                .expect("controller link");
+            for k in 0..2000u64 {
+                let deadline = monotonic_ns() + k % 2500;
+                assert!(plant.receive_until(deadline).is_none());
+            }
+            let _ = done.send(());
+        });
+        assert!(
+            finished.recv_timeout(Duration::from_secs(20)).is_ok(),
+            "an event wait outlived its deadline"
+        );
+    }
+}
