@@ -26,7 +26,7 @@ pub enum Ending {
 }
 
 /// True when every coordinate and velocity is finite and within `STATE_BOUND`.
-pub fn within_bounds<const N: usize>(q: &crate::Vector<N>, qd: &crate::Vector<N>) -> bool {
+pub fn within_bounds(q: &[f64], qd: &[f64]) -> bool {
     q.iter().chain(qd.iter()).all(|x| x.abs() <= STATE_BOUND)
 }
 

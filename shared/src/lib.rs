@@ -1,23 +1,25 @@
-//! What the plant and the controller share: the models of the paper and of
-//! the crane, servo constraints and trajectories, and scenarios.
-//! Plain library code: no I/O in the math, nothing allocates in a model evaluation.
+//! What the plant and the controller share: models and their automatic
+//! derivatives, dense linear algebra with workspaces, servo constraints and
+//! trajectories, scenarios, samples and transport.
+//! Plain library code: no I/O in the math, nothing allocates in a model
+//! evaluation or a solve once its workspace exists.
 
-pub mod benchmark;
-pub mod crane;
-pub mod linalg;
-pub mod linear;
-pub mod model;
-pub mod scenario;
-pub mod servo;
-pub mod system;
-pub mod trajectory;
-
-pub use linalg::{Matrix, Vector};
-pub use model::Model;
-pub use servo::ServoConstraint;
+pub mod capacity;
 pub mod classify;
+pub mod dense;
+pub mod fixed;
 pub mod latency;
+pub mod linalg;
+pub mod model;
 pub mod rt;
 pub mod sample;
+pub mod scenario;
+pub mod servo;
 pub mod trace;
+pub mod trajectory;
 pub mod transport;
+
+pub use fixed::{Coordinates, Inputs};
+pub use linalg::{Matrix, Vector};
+pub use model::{AnyModel, Equations, ModelData, Sizes};
+pub use servo::LinearServo;

@@ -5,10 +5,7 @@
 
 use iceoryx2::prelude::*;
 
-/// Capacity for descriptor coordinates in a state sample.
-pub const MAX_N: usize = 8;
-/// Capacity for inputs in a command sample.
-pub const MAX_L: usize = 4;
+pub use crate::capacity::{MAX_L, MAX_M, MAX_N};
 
 /// Plant status carried in every state.
 #[repr(u32)]
@@ -72,7 +69,7 @@ impl PlantStatus {
 /// The measured state of the plant at one sample.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("ctc::StateSample.v1")]
+#[type_name("ctc::StateSample.v2")]
 pub struct StateSample {
     /// Sample index i (t = i h).
     pub seq: u64,
@@ -84,6 +81,9 @@ pub struct StateSample {
     pub n: u32,
     /// A `PlantStatus` code.
     pub status: u32,
+    /// Geometric constraints and inputs of the plant's model.
+    pub m: u32,
+    pub l: u32,
     pub q: [f64; MAX_N],
     pub qd: [f64; MAX_N],
 }
@@ -91,7 +91,7 @@ pub struct StateSample {
 /// The controller's answer to one state.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("ctc::CommandSample.v1")]
+#[type_name("ctc::CommandSample.v2")]
 pub struct CommandSample {
     /// The `seq` of the state this command answers.
     pub seq: u64,
@@ -109,7 +109,7 @@ pub struct CommandSample {
 }
 
 // No implicit padding: the sizes are the sums of the field sizes.
-const _: () = assert!(std::mem::size_of::<StateSample>() == 8 * 3 + 4 * 2 + 8 * 2 * MAX_N);
+const _: () = assert!(std::mem::size_of::<StateSample>() == 8 * 3 + 4 * 4 + 8 * 2 * MAX_N);
 const _: () = assert!(std::mem::size_of::<CommandSample>() == 8 * 2 + 4 * 4 + 8 * 2 + 8 * MAX_L);
 
 impl StateSample {
@@ -119,6 +119,8 @@ impl StateSample {
         sent_ns: 0,
         n: 0,
         status: PlantStatus::Running as u32,
+        m: 0,
+        l: 0,
         q: [0.0; MAX_N],
         qd: [0.0; MAX_N],
     };

@@ -1,70 +1,86 @@
-//! Servo constraints sigma(q, t) = 0: the control task (paper 16, 43, 44).
+//! Servo constraints sigma(q, t) = S q - w zd(t) = 0: the control task
+//! (paper 16, 43, 44). Every task of the paper, of the crane and of the
+//! N-mass chain is a linear combination of coordinates following a weighted
+//! desired trajectory, so sigma_q = S and its rate are exact by construction.
 
-use crate::linalg::{Matrix, Vector};
+use nalgebra::DMatrix;
+
 use crate::trajectory::Trajectory;
 
-/// A servo constraint with the terms the controllers need (SPEC §1).
-pub trait ServoConstraint<const N: usize, const L: usize> {
-    /// sigma(q, t).
-    fn sigma(&self, q: &Vector<N>, t: f64) -> Vector<L>;
-    /// sigma_q(q, t) = dsigma/dq.
-    fn jacobian(&self, q: &Vector<N>, t: f64) -> Matrix<L, N>;
-    /// c(q, t) = dsigma/dt, the explicit time derivative.
-    fn time_rate(&self, q: &Vector<N>, t: f64) -> Vector<L>;
-    /// (d/dt sigma_q) q' + dc/dt: the acceleration-level terms free of q''.
-    fn acceleration_bias(&self, q: &Vector<N>, qd: &Vector<N>, t: f64) -> Vector<L>;
-    /// Derivatives for the backward-Euler Jacobian at (q, q', t) with a fixed w:
-    /// d(sigma_q w)/dq + d(acceleration_bias)/dq + k_d dc/dq, and d(acceleration_bias)/dq'.
-    fn level_derivatives(
-        &self,
-        q: &Vector<N>,
-        qd: &Vector<N>,
-        w: &Vector<N>,
-        k_d: f64,
-        t: f64,
-    ) -> (Matrix<L, N>, Matrix<L, N>);
-
-    /// sigma' = sigma_q q' + c.
-    fn rate(&self, q: &Vector<N>, qd: &Vector<N>, t: f64) -> Vector<L> {
-        self.jacobian(q, t) * qd + self.time_rate(q, t)
-    }
-}
-
-/// sigma = S q - w zd(t): a linear combination of coordinates following a
-/// weighted desired trajectory. All tasks of the paper and of the crane are of this form.
+/// l servo constraints on n coordinates.
 #[derive(Clone, Debug, PartialEq)]
-pub struct LinearServo<const N: usize, const L: usize> {
-    pub selection: Matrix<L, N>,
-    pub weights: Vector<L>,
-    pub desired: Trajectory,
+pub struct LinearServo {
+    /// S, l x n.
+    pub selection: DMatrix<f64>,
+    /// w, l.
+    pub weights: Vec<f64>,
+    /// zd of each row, l.
+    pub desired: Vec<Trajectory>,
 }
 
-impl<const N: usize, const L: usize> ServoConstraint<N, L> for LinearServo<N, L> {
-    fn sigma(&self, q: &Vector<N>, t: f64) -> Vector<L> {
-        self.selection * q - self.weights * self.desired.position(t)
+impl LinearServo {
+    /// One row s q - w zd(t).
+    pub fn single(row: &[f64], weight: f64, desired: Trajectory) -> Self {
+        LinearServo {
+            selection: DMatrix::from_row_slice(1, row.len(), row),
+            weights: vec![weight],
+            desired: vec![desired],
+        }
     }
 
-    fn jacobian(&self, _q: &Vector<N>, _t: f64) -> Matrix<L, N> {
-        self.selection
+    pub fn rows(&self) -> usize {
+        self.selection.nrows()
     }
 
-    fn time_rate(&self, _q: &Vector<N>, t: f64) -> Vector<L> {
-        -self.weights * self.desired.velocity(t)
+    /// sigma(q, t) into `out` (l).
+    pub fn sigma(&self, q: &[f64], t: f64, out: &mut [f64]) {
+        self.combine(q, t, out, Trajectory::position);
     }
 
-    fn acceleration_bias(&self, _q: &Vector<N>, _qd: &Vector<N>, t: f64) -> Vector<L> {
-        -self.weights * self.desired.acceleration(t)
+    /// sigma' = S q' - w zd'(t) into `out`.
+    pub fn rate(&self, qd: &[f64], t: f64, out: &mut [f64]) {
+        self.combine(qd, t, out, Trajectory::velocity);
     }
 
-    fn level_derivatives(
-        &self,
-        _q: &Vector<N>,
-        _qd: &Vector<N>,
-        _w: &Vector<N>,
-        _k_d: f64,
-        _t: f64,
-    ) -> (Matrix<L, N>, Matrix<L, N>) {
-        // sigma_q and c do not depend on q for a linear servo constraint.
-        (Matrix::zeros(), Matrix::zeros())
+    /// w zd''(t): what S q'' must equal when sigma stays zero.
+    pub fn desired_acceleration(&self, t: f64, out: &mut [f64]) {
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = self.weights[i] * self.desired[i].acceleration(t);
+        }
+    }
+
+    /// -w zd'(t): the explicit time derivative c of sigma.
+    pub fn time_rate(&self, t: f64, out: &mut [f64]) {
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = -self.weights[i] * self.desired[i].velocity(t);
+        }
+    }
+
+    /// The servo error of a record: sigma itself for one row, else the row
+    /// of largest magnitude (with its sign).
+    pub fn error(&self, q: &[f64], t: f64) -> f64 {
+        let mut worst = 0.0_f64;
+        for i in 0..self.rows() {
+            let s = self.row_value(i, q, t, Trajectory::position);
+            if i == 0 || s.abs() > worst.abs() || s.is_nan() {
+                worst = s;
+            }
+        }
+        worst
+    }
+
+    fn combine(&self, x: &[f64], t: f64, out: &mut [f64], zd: fn(&Trajectory, f64) -> f64) {
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = self.row_value(i, x, t, zd);
+        }
+    }
+
+    fn row_value(&self, i: usize, x: &[f64], t: f64, zd: fn(&Trajectory, f64) -> f64) -> f64 {
+        let s = &self.selection;
+        let mut v = 0.0;
+        for (j, xj) in x.iter().enumerate() {
+            v += s[(i, j)] * xj;
+        }
+        v - self.weights[i] * zd(&self.desired[i], t)
     }
 }

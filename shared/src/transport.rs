@@ -19,9 +19,8 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use iceoryx2::service::port_factory::PortFactory as _;
 
 use crate::rt::monotonic_ns;
-use crate::sample::{CommandSample, StateSample, MAX_L, MAX_N};
+use crate::sample::{CommandSample, StateSample};
 use crate::scenario::Scenario;
-use crate::system::{L, M, N};
 
 pub type Ipc = ipc::Service;
 
@@ -80,13 +79,14 @@ pub struct LoopIdentity {
 
 impl LoopIdentity {
     pub fn of(scenario: &Scenario) -> Self {
+        let sizes = scenario.sizes();
         LoopIdentity {
             entries: vec![
                 ("model", scenario.model_kind().to_string()),
                 ("coordinates", scenario.coordinate_set().key().to_string()),
-                ("n", N.to_string()),
-                ("m", M.to_string()),
-                ("l", L.to_string()),
+                ("n", sizes.n.to_string()),
+                ("m", sizes.m.to_string()),
+                ("l", sizes.l.to_string()),
                 // Rust prints the shortest representation that reads back exactly.
                 ("h", format!("{}", scenario.h)),
             ],
@@ -423,23 +423,6 @@ fn wait_readable(listener: &Listener<Ipc>, nap_ns: u64) {
     // SAFETY: one pollfd and a timespec we own; no signal mask change.
     unsafe { libc::ppoll(&mut poll, 1, &timeout, std::ptr::null()) };
 }
-
-/// Copies a fixed-size vector into a sample array.
-pub fn to_array<const K: usize, const CAP: usize>(v: &crate::Vector<K>) -> [f64; CAP] {
-    let mut a = [0.0; CAP];
-    a[..K].copy_from_slice(v.as_slice());
-    a
-}
-
-/// Reads a fixed-size vector out of a sample array (None when `len` disagrees).
-pub fn from_array<const K: usize, const CAP: usize>(
-    a: &[f64; CAP],
-    len: u32,
-) -> Option<crate::Vector<K>> {
-    (len as usize == K && K <= CAP).then(|| crate::Vector::<K>::from_column_slice(&a[..K]))
-}
-
-const _: () = assert!(N <= MAX_N && L <= MAX_L);
 
 #[cfg(test)]
 mod tests {

@@ -8,12 +8,13 @@ mod validate;
 
 use std::path::{Path, PathBuf};
 
-use crate::benchmark::{rest_configuration, ChainCoordinates, ChainParameters, ChainTask};
-use crate::crane::{Crane, CraneParameters, CraneTask};
-use crate::linalg::Vector;
-use crate::model::Model;
-use crate::servo::{LinearServo, ServoConstraint};
-use crate::system::{AnyModel, Servo, N};
+use nalgebra::{DMatrix, DVector};
+
+use crate::model::chain::{rest_configuration, ChainCoordinates, ChainParameters, ChainTask};
+use crate::model::crane::{Crane, CraneParameters, CraneTask};
+use crate::model::nchain::NChainParameters;
+use crate::model::{AnyModel, Equations, ModelData, Sizes};
+use crate::servo::LinearServo;
 use crate::trajectory::Trajectory;
 
 pub use error::ScenarioError;
@@ -63,12 +64,78 @@ pub enum ModelSpec {
     Crane {
         params: CraneParameters,
     },
+    /// The N-mass chain (absolute coordinates).
+    NChain {
+        params: NChainParameters,
+    },
+}
+
+impl ModelSpec {
+    /// The equations of this model.
+    pub fn equations(&self) -> AnyModel {
+        match *self {
+            ModelSpec::Chain {
+                params,
+                coordinates,
+            } => AnyModel::Linear(coordinates.model(&params)),
+            ModelSpec::Crane { params } => AnyModel::Crane(Crane { p: params }),
+            ModelSpec::NChain { params } => AnyModel::Linear(params.model()),
+        }
+    }
+
+    /// Every parameter by its scenario key (`model.m1`, ...): what the loop's
+    /// identity check compares and what a plant-side override may change.
+    pub fn parameters(&self) -> Vec<(&'static str, f64)> {
+        match *self {
+            ModelSpec::Chain { params: p, .. } => vec![
+                ("m1", p.m1),
+                ("m2", p.m2),
+                ("m3", p.m3),
+                ("k", p.k),
+                ("d", p.d),
+                ("l23", p.l23),
+                ("g", p.g),
+            ],
+            ModelSpec::Crane { params: p } => vec![
+                ("mc", p.mc),
+                ("mp", p.mp),
+                ("length", p.length),
+                ("g", p.g),
+            ],
+            ModelSpec::NChain { params: p } => vec![
+                ("masses", p.masses as f64),
+                ("mass", p.mass),
+                ("k", p.k),
+                ("d", p.d),
+                ("rod", p.rod),
+                ("g", p.g),
+            ],
+        }
+    }
+
+    /// A 64-bit FNV-1a hash of the parameters (keys and exact bits).
+    pub fn parameter_hash(&self) -> u64 {
+        let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
+        let mut eat = |bytes: &[u8]| {
+            for b in bytes {
+                hash ^= *b as u64;
+                hash = hash.wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        };
+        for (key, value) in self.parameters() {
+            eat(key.as_bytes());
+            eat(&value.to_bits().to_le_bytes());
+        }
+        hash
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Task {
     Chain(ChainTask),
     Crane(CraneTask),
+    /// The N-mass chain: s = z_(N-1), the upper end of the rod.
+    RodTop,
 }
 
 impl Task {
@@ -80,6 +147,7 @@ impl Task {
             Task::Chain(ChainTask::General) => "general",
             Task::Crane(CraneTask::CartPosition) => "cart-position",
             Task::Crane(CraneTask::PayloadPosition) => "payload-position",
+            Task::RodTop => "rod-top",
         }
     }
 }
@@ -107,13 +175,13 @@ pub struct ControllerSpec {
 }
 
 /// Where the initial state comes from.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct InitialSpec {
     /// sigma(0): the rest configuration is translated rigidly to reach it.
     pub sigma: f64,
     /// An explicit descriptor state instead (checked against the constraint).
-    pub q: Option<Vector<N>>,
-    pub qd: Option<Vector<N>>,
+    pub q: Option<Vec<f64>>,
+    pub qd: Option<Vec<f64>>,
 }
 
 /// How the two processes pace the loop.
@@ -180,7 +248,11 @@ pub struct Scenario {
     /// Where it was read from (for messages).
     pub file: PathBuf,
     pub name: String,
+    /// The model the controller believes.
     pub model: ModelSpec,
+    /// The model the simulated plant integrates: `model` with the
+    /// `[plant.model]` overrides, if any.
+    pub plant_model: ModelSpec,
     pub task: Task,
     pub trajectory: Trajectory,
     pub controller: ControllerSpec,
@@ -232,6 +304,7 @@ impl Scenario {
         match self.model {
             ModelSpec::Chain { .. } => "chain",
             ModelSpec::Crane { .. } => "crane",
+            ModelSpec::NChain { .. } => "nchain",
         }
     }
 
@@ -240,13 +313,24 @@ impl Scenario {
             ModelSpec::Chain {
                 coordinates: ChainCoordinates::Absolute,
                 ..
-            } => CoordinateSet::Absolute,
+            }
+            | ModelSpec::NChain { .. } => CoordinateSet::Absolute,
             ModelSpec::Chain {
                 coordinates: ChainCoordinates::Relative,
                 ..
             } => CoordinateSet::Relative,
             ModelSpec::Crane { .. } => CoordinateSet::Natural,
         }
+    }
+
+    /// n, m, l of the model.
+    pub fn sizes(&self) -> Sizes {
+        self.model().sizes()
+    }
+
+    /// True when the plant simulates other parameters than the controller believes.
+    pub fn has_plant_overrides(&self) -> bool {
+        self.plant_model != self.model
     }
 
     /// Number of control periods in the horizon.
@@ -256,32 +340,34 @@ impl Scenario {
 
     /// The controller's model M, C, Q, H, phi in the scenario's coordinates.
     pub fn model(&self) -> AnyModel {
-        match self.model {
-            ModelSpec::Chain {
-                params,
-                coordinates,
-            } => AnyModel::Linear(coordinates.model(&params)),
-            ModelSpec::Crane { params } => AnyModel::Crane(Crane { p: params }),
-        }
+        self.model.equations()
+    }
+
+    /// The model the simulated plant integrates.
+    pub fn plant_equations(&self) -> AnyModel {
+        self.plant_model.equations()
     }
 
     /// The servo constraint of the task.
-    pub fn servo(&self) -> Servo {
-        let (selection, weight) = match (self.task, self.model) {
+    pub fn servo(&self) -> LinearServo {
+        let (row, weight) = match (self.task, self.model) {
             (Task::Chain(task), ModelSpec::Chain { coordinates, .. }) => {
-                task.servo_row(coordinates)
+                let (row, w) = task.servo_row(coordinates);
+                (row.to_vec(), w)
             }
-            (Task::Crane(task), _) => task.servo_row(),
+            (Task::Crane(task), _) => {
+                let (row, w) = task.servo_row();
+                (row.to_vec(), w)
+            }
+            (_, ModelSpec::NChain { params }) => (params.task_row(), 1.0),
             // Validation only builds matching pairs.
-            (Task::Chain(task), ModelSpec::Crane { .. }) => {
-                task.servo_row(ChainCoordinates::Absolute)
+            (Task::Chain(task), _) => {
+                let (row, w) = task.servo_row(ChainCoordinates::Absolute);
+                (row.to_vec(), w)
             }
+            (Task::RodTop, _) => (vec![0.0, 1.0, 0.0], 1.0),
         };
-        LinearServo {
-            selection,
-            weights: Vector::<1>::new(weight),
-            desired: self.trajectory,
-        }
+        LinearServo::single(&row, weight, self.trajectory)
     }
 
     /// The same scenario with another cell of the paper's tables.
@@ -298,6 +384,12 @@ impl Scenario {
                 coordinates,
             };
         }
+        if let ModelSpec::Chain { params, .. } = self.plant_model {
+            s.plant_model = ModelSpec::Chain {
+                params,
+                coordinates,
+            };
+        }
         s.task = Task::Chain(task);
         s.controller.method = method;
         s.name = format!(
@@ -310,20 +402,26 @@ impl Scenario {
     }
 
     /// The initial descriptor state (q, q').
-    pub fn initial_state(&self) -> (Vector<N>, Vector<N>) {
-        let qd = self.initial.qd.unwrap_or_else(Vector::zeros);
-        if let Some(q) = self.initial.q {
-            return (q, qd);
+    pub fn initial_state(&self) -> (Vec<f64>, Vec<f64>) {
+        let n = self.sizes().n;
+        let qd = self.initial.qd.clone().unwrap_or_else(|| vec![0.0; n]);
+        if let Some(q) = &self.initial.q {
+            return (q.clone(), qd);
         }
         let (base, direction) = self.rest_and_translation();
         let servo = self.servo();
-        let slope = (servo.jacobian(&base, 0.0) * direction)[0];
-        let shift = (self.initial.sigma - servo.sigma(&base, 0.0)[0]) / slope;
-        (base + direction * shift, qd)
+        let slope: f64 = (0..n).map(|j| servo.selection[(0, j)] * direction[j]).sum();
+        let shift = (self.initial.sigma - servo.error(&base, 0.0)) / slope;
+        let q = base
+            .iter()
+            .zip(&direction)
+            .map(|(b, d)| b + d * shift)
+            .collect();
+        (q, qd)
     }
 
     /// Rest configuration in descriptor coordinates and the direction of a rigid translation.
-    pub(crate) fn rest_and_translation(&self) -> (Vector<N>, Vector<N>) {
+    pub(crate) fn rest_and_translation(&self) -> (Vec<f64>, Vec<f64>) {
         match self.model {
             ModelSpec::Chain {
                 params,
@@ -331,33 +429,40 @@ impl Scenario {
             } => {
                 let base = coordinates.from_absolute(&rest_configuration(&params));
                 let direction = match coordinates {
-                    ChainCoordinates::Absolute => Vector::<3>::new(1.0, 1.0, 1.0),
-                    ChainCoordinates::Relative => Vector::<3>::new(1.0, 0.0, 0.0),
+                    ChainCoordinates::Absolute => vec![1.0, 1.0, 1.0],
+                    ChainCoordinates::Relative => vec![1.0, 0.0, 0.0],
                 };
-                (base, direction)
+                (base.as_slice().to_vec(), direction)
             }
             ModelSpec::Crane { params } => (
-                Crane { p: params }.rest_configuration(),
-                Vector::<3>::new(1.0, 1.0, 0.0),
+                Crane { p: params }.rest_configuration().to_vec(),
+                vec![1.0, 1.0, 0.0],
             ),
+            ModelSpec::NChain { params } => {
+                (params.rest_configuration(), vec![1.0; params.masses])
+            }
         }
     }
 
     /// The input that holds the rest configuration against gravity:
     /// H u balances Q - C - phi_q^T lambda in the least-squares sense.
-    pub fn gravity_compensation(&self) -> Vector<1> {
+    pub fn gravity_compensation(&self) -> Vec<f64> {
         let model = self.model();
+        let Sizes { n, m, l } = model.sizes();
         let (q, _) = self.rest_and_translation();
-        let (h, phi_q) = (model.input_matrix(&q), model.constraint_jacobian(&q));
+        let mut data = ModelData::new(&model);
+        data.dynamics(&model, &q, &vec![0.0; n]);
         // Solve [H  -phi_q^T] [u; lambda] = C - Q at rest.
-        let a =
-            nalgebra::SMatrix::<f64, 3, 2>::from_columns(&[h.column(0).into(), -phi_q.transpose()]);
-        let rhs = model.coupling_forces(&q, &Vector::zeros()) - model.applied_forces(&q);
-        let x = (a.transpose() * a)
+        let mut a = DMatrix::<f64>::zeros(n, l + m);
+        a.columns_mut(0, l).copy_from(&data.input);
+        a.columns_mut(l, m)
+            .copy_from(&(-data.constraint_jacobian.transpose()));
+        let rhs: DVector<f64> = &data.coupling - &data.applied;
+        let x = (a.transpose() * &a)
             .lu()
             .solve(&(a.transpose() * rhs))
-            .unwrap_or_else(nalgebra::Vector2::zeros);
-        Vector::<1>::new(x[0])
+            .unwrap_or_else(|| DVector::zeros(l + m));
+        x.rows(0, l).iter().copied().collect()
     }
 }
 

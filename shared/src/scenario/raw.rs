@@ -20,6 +20,7 @@ pub struct RawScenario {
 
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
+#[derive(Clone)]
 pub struct RawModel {
     pub kind: Option<String>,
     pub coordinates: Option<String>,
@@ -30,6 +31,10 @@ pub struct RawModel {
     pub k: Option<f64>,
     pub d: Option<f64>,
     pub l23: Option<f64>,
+    // nchain
+    pub masses: Option<i64>,
+    pub mass: Option<f64>,
+    pub rod: Option<f64>,
     // crane
     pub mc: Option<f64>,
     pub mp: Option<f64>,
@@ -90,6 +95,8 @@ pub struct RawInitial {
 #[serde(deny_unknown_fields)]
 pub struct RawPlant {
     pub substeps: Option<i64>,
+    /// Parameters the simulated plant has instead of the model's.
+    pub model: Option<RawModel>,
 }
 
 #[derive(Debug, Default, Deserialize)]

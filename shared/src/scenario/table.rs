@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use super::{Method, Scenario, ScenarioError};
-use crate::benchmark::{ChainCoordinates, ChainTask};
+use crate::model::chain::{ChainCoordinates, ChainTask};
 
 /// The paper's classification of one run (SPEC §3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

@@ -849,7 +849,7 @@ fn initial_sigma_and_q_are_exclusive() {
     assert!(message.contains("not both"), "{message}");
     let text = replace(CANONICAL, "initial", "sigma", "q = [0.1, -0.2, -0.5]");
     let s = load(&text, "q-only").expect("a consistent q alone is valid");
-    assert_eq!(s.initial_state().0, Vector::<3>::new(0.1, -0.2, -0.5));
+    assert_eq!(s.initial_state().0, vec![0.1, -0.2, -0.5]);
 }
 
 #[test]

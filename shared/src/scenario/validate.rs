@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 use super::raw::*;
 use super::*;
+use crate::capacity::MAX_N;
 
 /// Builds errors that name the file.
 struct Check {
@@ -91,13 +92,13 @@ impl Check {
             })
     }
 
-    fn vector(&self, values: &[f64], field: &str) -> Result<Vector<N>> {
-        if values.len() != N {
+    fn vector(&self, values: &[f64], field: &str, n: usize) -> Result<Vec<f64>> {
+        if values.len() != n {
             return Err(self.invalid(
                 field,
                 format!("{values:?}"),
                 &format!(
-                    "has {} entries, the model has n = {N} coordinates",
+                    "has {} entries, the model has n = {n} coordinates",
                     values.len()
                 ),
             ));
@@ -105,7 +106,7 @@ impl Check {
         for v in values {
             self.finite(*v, field)?;
         }
-        Ok(Vector::<N>::from_column_slice(values))
+        Ok(values.to_vec())
     }
 }
 
@@ -142,10 +143,12 @@ pub(super) fn scenario(text: &str, file: &Path) -> Result<Scenario> {
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "scenario".to_string()),
     };
-    let model = model(
-        &check,
-        &check.required(raw.model, "model", "the [model] table")?,
-    )?;
+    let raw_model = check.required(raw.model, "model", "the [model] table")?;
+    let model = model(&check, &raw_model, "model")?;
+    let plant_model = match raw.plant.as_ref().and_then(|p| p.model.as_ref()) {
+        None => model,
+        Some(overrides) => plant_model(&check, &raw_model, overrides)?,
+    };
     let task = task(
         &check,
         &check.required(raw.task, "task", "the [task] table")?,
@@ -182,7 +185,7 @@ pub(super) fn scenario(text: &str, file: &Path) -> Result<Scenario> {
             ),
         ));
     }
-    let plant_substeps = match raw.plant.and_then(|p| p.substeps) {
+    let plant_substeps = match raw.plant.as_ref().and_then(|p| p.substeps) {
         None => 4,
         Some(s) if (1..=10_000).contains(&s) => s as u32,
         Some(s) => return Err(check.invalid("plant.substeps", s, "must be between 1 and 10000")),
@@ -193,6 +196,7 @@ pub(super) fn scenario(text: &str, file: &Path) -> Result<Scenario> {
         file: file.to_path_buf(),
         name,
         model,
+        plant_model,
         task,
         trajectory,
         controller,
@@ -218,7 +222,7 @@ fn derived_values_are_finite(check: &Check, s: &Scenario) -> Result<()> {
     if !q0.iter().chain(qd0.iter()).all(|x| x.is_finite()) {
         return Err(check.invalid(
             "model",
-            format!("initial q = {:?}, q' = {:?}", q0.as_slice(), qd0.as_slice()),
+            format!("initial q = {q0:?}, q' = {qd0:?}"),
             "these parameters give a non-finite initial state",
         ));
     }
@@ -226,7 +230,7 @@ fn derived_values_are_finite(check: &Check, s: &Scenario) -> Result<()> {
     if !gravity.iter().all(|x| x.is_finite()) {
         return Err(check.invalid(
             "model",
-            format!("{:?}", gravity.as_slice()),
+            format!("{gravity:?}"),
             "these parameters give a non-finite gravity-compensating force",
         ));
     }
@@ -258,25 +262,44 @@ fn derived_values_are_finite(check: &Check, s: &Scenario) -> Result<()> {
     Ok(())
 }
 
-fn model(check: &Check, m: &RawModel) -> Result<ModelSpec> {
-    let kind = check.required(m.kind.as_deref(), "model.kind", "\"chain\" or \"crane\"")?;
-    match check.choice(kind, "model.kind", &[("chain", 0), ("crane", 1)])? {
-        0 => {
-            for (v, f) in [
-                (&m.mc, "model.mc"),
-                (&m.mp, "model.mp"),
-                (&m.length, "model.length"),
-            ] {
-                check.unused(v, f, "the chain model")?;
+/// The [model] table (or, with `prefix` = "plant.model", the plant's).
+fn model(check: &Check, m: &RawModel, prefix: &str) -> Result<ModelSpec> {
+    let field = |name: &str| format!("{prefix}.{name}");
+    let kind = check.required(
+        m.kind.as_deref(),
+        &field("kind"),
+        "\"chain\", \"nchain\" or \"crane\"",
+    )?;
+    // The value as written, for a field the kind does not have.
+    let unused = |fields: &[(Option<String>, &str)], what: &str| -> Result<()> {
+        for (value, name) in fields {
+            if let Some(v) = value {
+                return Err(check.invalid(&field(name), v, &format!("not a field of {what}")));
             }
+        }
+        Ok(())
+    };
+    match check.choice(kind, &field("kind"), &[("chain", 0), ("crane", 1), ("nchain", 2)])? {
+        0 => {
+            unused(
+                &[
+                    (given(&m.mc), "mc"),
+                    (given(&m.mp), "mp"),
+                    (given(&m.length), "length"),
+                    (given(&m.masses), "masses"),
+                    (given(&m.mass), "mass"),
+                    (given(&m.rod), "rod"),
+                ],
+                "the chain model",
+            )?;
             let coordinates = check.required(
                 m.coordinates.as_deref(),
-                "model.coordinates",
+                &field("coordinates"),
                 "\"absolute\" or \"relative\"",
             )?;
             let coordinates = check.choice(
                 coordinates,
-                "model.coordinates",
+                &field("coordinates"),
                 &[
                     ("absolute", ChainCoordinates::Absolute),
                     ("relative", ChainCoordinates::Relative),
@@ -285,46 +308,127 @@ fn model(check: &Check, m: &RawModel) -> Result<ModelSpec> {
             let c = ChainParameters::CANONICAL;
             let or = |v: Option<f64>, d: f64| v.unwrap_or(d);
             let params = ChainParameters {
-                m1: check.positive(or(m.m1, c.m1), "model.m1")?,
-                m2: check.positive(or(m.m2, c.m2), "model.m2")?,
-                m3: check.positive(or(m.m3, c.m3), "model.m3")?,
-                k: check.positive(or(m.k, c.k), "model.k")?,
-                d: check.non_negative(or(m.d, c.d), "model.d")?,
-                l23: check.positive(or(m.l23, c.l23), "model.l23")?,
-                g: check.non_negative(or(m.g, c.g), "model.g")?,
+                m1: check.positive(or(m.m1, c.m1), &field("m1"))?,
+                m2: check.positive(or(m.m2, c.m2), &field("m2"))?,
+                m3: check.positive(or(m.m3, c.m3), &field("m3"))?,
+                k: check.positive(or(m.k, c.k), &field("k"))?,
+                d: check.non_negative(or(m.d, c.d), &field("d"))?,
+                l23: check.positive(or(m.l23, c.l23), &field("l23"))?,
+                g: check.non_negative(or(m.g, c.g), &field("g"))?,
             };
             Ok(ModelSpec::Chain {
                 params,
                 coordinates,
             })
         }
-        _ => {
-            for (v, f) in [
-                (&m.m1, "model.m1"),
-                (&m.m2, "model.m2"),
-                (&m.m3, "model.m3"),
-                (&m.k, "model.k"),
-                (&m.d, "model.d"),
-                (&m.l23, "model.l23"),
-            ] {
-                check.unused(v, f, "the crane model")?;
-            }
+        1 => {
+            unused(
+                &[
+                    (given(&m.m1), "m1"),
+                    (given(&m.m2), "m2"),
+                    (given(&m.m3), "m3"),
+                    (given(&m.k), "k"),
+                    (given(&m.d), "d"),
+                    (given(&m.l23), "l23"),
+                    (given(&m.masses), "masses"),
+                    (given(&m.mass), "mass"),
+                    (given(&m.rod), "rod"),
+                ],
+                "the crane model",
+            )?;
             if let Some(c) = m.coordinates.as_deref() {
-                check.choice(c, "model.coordinates", &[("natural", ())])?;
+                check.choice(c, &field("coordinates"), &[("natural", ())])?;
             }
             let params = CraneParameters {
-                mc: check.required_positive(m.mc, "model.mc", "the cart mass in kg")?,
-                mp: check.required_positive(m.mp, "model.mp", "the payload mass in kg")?,
+                mc: check.required_positive(m.mc, &field("mc"), "the cart mass in kg")?,
+                mp: check.required_positive(m.mp, &field("mp"), "the payload mass in kg")?,
                 length: check.required_positive(
                     m.length,
-                    "model.length",
+                    &field("length"),
                     "the cable length in m",
                 )?,
-                g: check.non_negative(m.g.unwrap_or(9.81), "model.g")?,
+                g: check.non_negative(m.g.unwrap_or(9.81), &field("g"))?,
             };
             Ok(ModelSpec::Crane { params })
         }
+        _ => {
+            unused(
+                &[
+                    (given(&m.m1), "m1"),
+                    (given(&m.m2), "m2"),
+                    (given(&m.m3), "m3"),
+                    (given(&m.l23), "l23"),
+                    (given(&m.mc), "mc"),
+                    (given(&m.mp), "mp"),
+                    (given(&m.length), "length"),
+                ],
+                "the nchain model",
+            )?;
+            if let Some(c) = m.coordinates.as_deref() {
+                check.choice(c, &field("coordinates"), &[("absolute", ())])?;
+            }
+            let masses = check.required(m.masses, &field("masses"), "the number of masses N")?;
+            if !(3..=MAX_N as i64).contains(&masses) {
+                return Err(check.invalid(
+                    &field("masses"),
+                    masses,
+                    &format!("must be between 3 and {MAX_N} (the coordinate capacity)"),
+                ));
+            }
+            let c = NChainParameters::canonical(masses as usize);
+            let or = |v: Option<f64>, d: f64| v.unwrap_or(d);
+            let params = NChainParameters {
+                masses: masses as usize,
+                mass: check.positive(or(m.mass, c.mass), &field("mass"))?,
+                k: check.positive(or(m.k, c.k), &field("k"))?,
+                d: check.non_negative(or(m.d, c.d), &field("d"))?,
+                rod: check.positive(or(m.rod, c.rod), &field("rod"))?,
+                g: check.non_negative(or(m.g, c.g), &field("g"))?,
+            };
+            Ok(ModelSpec::NChain { params })
+        }
     }
+}
+
+/// `Some(value as written)` when a field is present.
+fn given<T: std::fmt::Debug>(value: &Option<T>) -> Option<String> {
+    value.as_ref().map(|v| format!("{v:?}"))
+}
+
+/// [plant.model]: numbers that replace the model's in the simulated plant.
+/// The kind, the coordinates and the size stay the model's.
+fn plant_model(check: &Check, model: &RawModel, overrides: &RawModel) -> Result<ModelSpec> {
+    for (present, name) in [
+        (overrides.kind.is_some(), "kind"),
+        (overrides.coordinates.is_some(), "coordinates"),
+        (overrides.masses.is_some(), "masses"),
+    ] {
+        if present {
+            return Err(check.invalid(
+                &format!("plant.model.{name}"),
+                "(given)",
+                "the plant's model must have the kind, coordinates and size of [model]; \
+                 only its parameters may differ",
+            ));
+        }
+    }
+    let mut merged = model.clone();
+    let pick = |o: Option<f64>, base: Option<f64>| o.or(base);
+    merged.m1 = pick(overrides.m1, model.m1);
+    merged.m2 = pick(overrides.m2, model.m2);
+    merged.m3 = pick(overrides.m3, model.m3);
+    merged.k = pick(overrides.k, model.k);
+    merged.d = pick(overrides.d, model.d);
+    merged.l23 = pick(overrides.l23, model.l23);
+    merged.mass = pick(overrides.mass, model.mass);
+    merged.rod = pick(overrides.rod, model.rod);
+    merged.mc = pick(overrides.mc, model.mc);
+    merged.mp = pick(overrides.mp, model.mp);
+    merged.length = pick(overrides.length, model.length);
+    merged.g = pick(overrides.g, model.g);
+    // The base values passed as [model]; what fails now is an override,
+    // named under plant.model.
+    self::model(check, &merged, "plant.model")
 }
 
 fn task(check: &Check, t: &RawTask, model: &ModelSpec) -> Result<Task> {
@@ -348,6 +452,7 @@ fn task(check: &Check, t: &RawTask, model: &ModelSpec) -> Result<Task> {
                 ("payload-position", Task::Crane(CraneTask::PayloadPosition)),
             ],
         ),
+        ModelSpec::NChain { .. } => check.choice(kind, "task.kind", &[("rod-top", Task::RodTop)]),
     }
 }
 
@@ -504,14 +609,15 @@ fn control_loop(check: &Check, l: &RawLoop) -> Result<LoopSpec> {
 }
 
 fn initial(check: &Check, i: &RawInitial, s: &Scenario) -> Result<InitialSpec> {
+    let n = s.sizes().n;
     let sigma = check.finite(i.sigma.unwrap_or(0.0), "initial.sigma")?;
     let q =
         i.q.as_deref()
-            .map(|v| check.vector(v, "initial.q"))
+            .map(|v| check.vector(v, "initial.q", n))
             .transpose()?;
     let qd =
         i.qd.as_deref()
-            .map(|v| check.vector(v, "initial.qd"))
+            .map(|v| check.vector(v, "initial.qd", n))
             .transpose()?;
     if q.is_some() && i.sigma.is_some() {
         return Err(check.invalid(
@@ -521,19 +627,22 @@ fn initial(check: &Check, i: &RawInitial, s: &Scenario) -> Result<InitialSpec> {
         ));
     }
     let model = s.model();
+    let mut data = ModelData::new(&model);
     let (base, direction) = s.rest_and_translation();
-    let q_check = q.unwrap_or(base);
-    if let Some(q) = q {
-        let residual = model.constraint(&q).amax();
+    let q_check = q.clone().unwrap_or_else(|| base.clone());
+    if let Some(q) = &q {
+        data.constraint(&model, q);
+        let residual = crate::dense::amax(data.constraint.as_slice());
         if residual.is_nan() || residual > 1e-9 {
             return Err(check.invalid(
                 "initial.q",
-                format!("{:?}", q.as_slice()),
+                format!("{q:?}"),
                 &format!("violates the geometric constraint by {residual:.3e}"),
             ));
         }
     } else {
-        let slope = (s.servo().jacobian(&base, 0.0) * direction)[0];
+        let servo = s.servo();
+        let slope: f64 = (0..n).map(|j| servo.selection[(0, j)] * direction[j]).sum();
         if slope.abs() < 1e-12 {
             return Err(check.invalid(
                 "initial.sigma",
@@ -542,12 +651,15 @@ fn initial(check: &Check, i: &RawInitial, s: &Scenario) -> Result<InitialSpec> {
             ));
         }
     }
-    if let Some(qd) = qd {
-        let residual = (model.constraint_jacobian(&q_check) * qd).amax();
+    if let Some(qd) = &qd {
+        data.constraint_jacobian(&model, &q_check);
+        let mut velocity = vec![0.0; s.sizes().m];
+        crate::dense::mul_to(&data.constraint_jacobian, qd, &mut velocity);
+        let residual = crate::dense::amax(&velocity);
         if residual.is_nan() || residual > 1e-9 {
             return Err(check.invalid(
                 "initial.qd",
-                format!("{:?}", qd.as_slice()),
+                format!("{qd:?}"),
                 &format!("violates the velocity constraint by {residual:.3e}"),
             ));
         }

@@ -4,8 +4,10 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::linalg::{Matrix, Vector};
-use crate::linear::LinearModel;
+use nalgebra::{DMatrix, DVector};
+
+use super::linear::LinearModel;
+use crate::linalg::Vector;
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -61,7 +63,7 @@ impl ChainTask {
     ];
 
     /// (row S of sigma = S q - w zd, weight w) in the given coordinates.
-    pub fn servo_row(self, coordinates: ChainCoordinates) -> (Matrix<1, 3>, f64) {
+    pub fn servo_row(self, coordinates: ChainCoordinates) -> ([f64; 3], f64) {
         use ChainCoordinates::*;
         use ChainTask::*;
         let (s, w) = match (coordinates, self) {
@@ -73,7 +75,7 @@ impl ChainTask {
             (Absolute, General) => ([1.0, 1.0, 0.0], 2.0),
             (Relative, General) => ([2.0, 1.0, 0.0], 2.0),
         };
-        (Matrix::<1, 3>::from_row_slice(&s), w)
+        (s, w)
     }
 }
 
@@ -95,32 +97,33 @@ impl ChainCoordinates {
     }
 
     /// The model matrices in these coordinates.
-    pub fn model(self, p: &ChainParameters) -> LinearModel<3, 1, 1> {
+    pub fn model(self, p: &ChainParameters) -> LinearModel {
         let (k, d, g) = (p.k, p.d, p.g);
-        let input = Matrix::<3, 1>::new(1.0, 0.0, 0.0);
+        let m3 = |rows: [f64; 9]| DMatrix::from_row_slice(3, 3, &rows);
+        let input = DMatrix::from_column_slice(3, 1, &[1.0, 0.0, 0.0]);
         match self {
-            ChainCoordinates::Absolute => LinearModel {
-                mass: Matrix::<3, 3>::from_diagonal(&Vector::<3>::new(p.m1, p.m2, p.m3)),
-                stiffness: Matrix::<3, 3>::new(k, -k, 0.0, -k, k, 0.0, 0.0, 0.0, 0.0),
-                damping: Matrix::<3, 3>::new(d, -d, 0.0, -d, d, 0.0, 0.0, 0.0, 0.0),
-                applied: Vector::<3>::new(-p.m1 * g, -p.m2 * g, -p.m3 * g),
+            ChainCoordinates::Absolute => LinearModel::new(
+                m3([p.m1, 0.0, 0.0, 0.0, p.m2, 0.0, 0.0, 0.0, p.m3]),
+                m3([k, -k, 0.0, -k, k, 0.0, 0.0, 0.0, 0.0]),
+                m3([d, -d, 0.0, -d, d, 0.0, 0.0, 0.0, 0.0]),
+                DVector::from_column_slice(&[-p.m1 * g, -p.m2 * g, -p.m3 * g]),
                 input,
-                constraint_matrix: Matrix::<1, 3>::new(0.0, 1.0, -1.0),
-                constraint_offset: Vector::<1>::new(-p.l23),
-            },
+                DMatrix::from_row_slice(1, 3, &[0.0, 1.0, -1.0]),
+                DVector::from_element(1, -p.l23),
+            ),
             ChainCoordinates::Relative => {
                 let m23 = p.m2 + p.m3;
                 let m123 = p.m1 + m23;
-                let m3 = p.m3;
-                LinearModel {
-                    mass: Matrix::<3, 3>::new(m123, m23, m3, m23, m23, m3, m3, m3, m3),
-                    stiffness: Matrix::<3, 3>::new(0.0, 0.0, 0.0, 0.0, k, 0.0, 0.0, 0.0, 0.0),
-                    damping: Matrix::<3, 3>::new(0.0, 0.0, 0.0, 0.0, d, 0.0, 0.0, 0.0, 0.0),
-                    applied: Vector::<3>::new(-m123 * g, -m23 * g, -m3 * g),
+                let m3v = p.m3;
+                LinearModel::new(
+                    m3([m123, m23, m3v, m23, m23, m3v, m3v, m3v, m3v]),
+                    m3([0.0, 0.0, 0.0, 0.0, k, 0.0, 0.0, 0.0, 0.0]),
+                    m3([0.0, 0.0, 0.0, 0.0, d, 0.0, 0.0, 0.0, 0.0]),
+                    DVector::from_column_slice(&[-m123 * g, -m23 * g, -m3v * g]),
                     input,
-                    constraint_matrix: Matrix::<1, 3>::new(0.0, 0.0, 1.0),
-                    constraint_offset: Vector::<1>::new(p.l23),
-                }
+                    DMatrix::from_row_slice(1, 3, &[0.0, 0.0, 1.0]),
+                    DVector::from_element(1, p.l23),
+                )
             }
         }
     }
@@ -135,7 +138,7 @@ pub fn rest_configuration(p: &ChainParameters) -> Vector<3> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::Model;
+    use crate::model::{Equations, ModelData};
 
     /// Both coordinate sets describe the same physics: the relative model is
     /// the absolute one under q_abs = T q_rel (M_rel = T^T M T, and so on).
@@ -144,20 +147,23 @@ mod tests {
         let p = ChainParameters::CANONICAL;
         let abs = ChainCoordinates::Absolute.model(&p);
         let rel = ChainCoordinates::Relative.model(&p);
-        let t = Matrix::<3, 3>::new(1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 1.0, 1.0, 1.0);
-        assert!((t.transpose() * abs.mass * t - rel.mass).norm() < 1e-12);
-        assert!((t.transpose() * abs.stiffness * t - rel.stiffness).norm() < 1e-12);
-        assert!((t.transpose() * abs.damping * t - rel.damping).norm() < 1e-12);
-        assert!((t.transpose() * abs.applied - rel.applied).norm() < 1e-12);
-        assert!((t.transpose() * abs.input - rel.input).norm() < 1e-12);
+        let t = DMatrix::from_row_slice(3, 3, &[1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 1.0, 1.0, 1.0]);
+        assert!((t.transpose() * &abs.mass * &t - &rel.mass).norm() < 1e-12);
+        assert!((t.transpose() * &abs.stiffness * &t - &rel.stiffness).norm() < 1e-12);
+        assert!((t.transpose() * &abs.damping * &t - &rel.damping).norm() < 1e-12);
+        assert!((t.transpose() * &abs.applied - &rel.applied).norm() < 1e-12);
+        assert!((t.transpose() * &abs.input - &rel.input).norm() < 1e-12);
         let q = Vector::<3>::new(0.3, -0.4, -0.9);
         let z = ChainCoordinates::Relative.to_absolute(&q);
+        let (mut phi_abs, mut phi_rel) = ([0.0], [0.0]);
+        abs.constraint(z.as_slice(), &mut phi_abs);
+        rel.constraint(q.as_slice(), &mut phi_rel);
         // Paper (37) writes the rod as z3^ + l23 = -(z2 - z3 - l23), paper
         // (29): the same constraint with the opposite sign (so lambda_rel =
         // -lambda_abs), not the transformed function itself.
-        assert!((abs.constraint(&z) + rel.constraint(&q)).norm() < 1e-12);
+        assert!((phi_abs[0] + phi_rel[0]).abs() < 1e-12);
         assert!(
-            (abs.constraint_matrix * t + rel.constraint_matrix).norm() < 1e-12,
+            (&abs.constraint_matrix * &t + &rel.constraint_matrix).norm() < 1e-12,
             "phi_q transforms with the same sign flip"
         );
         assert!((ChainCoordinates::Relative.from_absolute(&z) - q).norm() < 1e-15);
@@ -168,13 +174,15 @@ mod tests {
         let p = ChainParameters::CANONICAL;
         let m = ChainCoordinates::Absolute.model(&p);
         let z = rest_configuration(&p);
-        assert!(m.constraint(&z).norm() < 1e-15);
+        let mut data = ModelData::new(&m);
+        data.dynamics(&m, z.as_slice(), &[0.0; 3]);
+        assert!(data.constraint.amax() < 1e-15);
         // With F = (m1+m2+m3) g and lambda = m3 g (rod tension) all forces balance.
-        let u = Vector::<1>::new((p.m1 + p.m2 + p.m3) * p.g);
-        let lambda = Vector::<1>::new(p.m3 * p.g);
-        let residual = m.applied_forces(&z) + m.input * u
-            - m.coupling_forces(&z, &Vector::zeros())
-            - m.constraint_matrix.transpose() * lambda;
+        let u = (p.m1 + p.m2 + p.m3) * p.g;
+        let lambda = p.m3 * p.g;
+        let residual = &data.applied + &data.input * u
+            - &data.coupling
+            - data.constraint_jacobian.transpose() * lambda;
         assert!(residual.norm() < 1e-12, "{residual}");
     }
 }

@@ -1,0 +1,250 @@
+//! LU with partial pivoting in a workspace sized once, and the 1-norm
+//! condition estimate from its factors (Hager's method as refined by
+//! Higham, the estimator behind LAPACK's gecon): a few O(s^2) solves
+//! instead of the explicit inverse.
+
+/// Factors of one square matrix, reused for every solve of a step.
+pub struct Lu {
+    size: usize,
+    /// L (unit lower, below the diagonal) and U, column-major, leading dimension `size`.
+    factors: Vec<f64>,
+    pivots: Vec<usize>,
+    /// ||A||_1 of the matrix last factored.
+    norm1: f64,
+    regular: bool,
+    x: Vec<f64>,
+    y: Vec<f64>,
+}
+
+impl Lu {
+    /// A workspace for matrices up to `capacity` x `capacity`.
+    pub fn new(capacity: usize) -> Self {
+        Lu {
+            size: 0,
+            factors: vec![0.0; capacity * capacity],
+            pivots: vec![0; capacity],
+            norm1: 0.0,
+            regular: false,
+            x: vec![0.0; capacity],
+            y: vec![0.0; capacity],
+        }
+    }
+
+    /// Factors the `size` x `size` column-major matrix `a`. False when a
+    /// pivot is zero or not finite (the matrix is singular to working precision).
+    pub fn factor(&mut self, a: &[f64], size: usize) -> bool {
+        assert!(a.len() == size * size && size <= self.pivots.len());
+        let s = size;
+        self.size = s;
+        let f = &mut self.factors[..s * s];
+        f.copy_from_slice(a);
+        self.norm1 = (0..s)
+            .map(|j| f[j * s..(j + 1) * s].iter().map(|v| v.abs()).sum::<f64>())
+            .fold(0.0, f64::max);
+        self.regular = false;
+        for k in 0..s {
+            let mut p = k;
+            let mut best = f[k * s + k].abs();
+            for i in k + 1..s {
+                let v = f[k * s + i].abs();
+                if v > best {
+                    best = v;
+                    p = i;
+                }
+            }
+            self.pivots[k] = p;
+            if best == 0.0 || !best.is_finite() {
+                return false;
+            }
+            if p != k {
+                for j in 0..s {
+                    f.swap(j * s + k, j * s + p);
+                }
+            }
+            let inv = 1.0 / f[k * s + k];
+            for i in k + 1..s {
+                f[k * s + i] *= inv;
+            }
+            for j in k + 1..s {
+                let akj = f[j * s + k];
+                if akj != 0.0 {
+                    let (left, right) = f.split_at_mut(j * s);
+                    let lk = &left[k * s + k + 1..k * s + s];
+                    for (aij, lik) in right[k + 1..s].iter_mut().zip(lk) {
+                        *aij -= lik * akj;
+                    }
+                }
+            }
+        }
+        self.regular = true;
+        true
+    }
+
+    /// Solves A x = b in place (after a successful `factor`).
+    pub fn solve(&self, b: &mut [f64]) {
+        let s = self.size;
+        let f = &self.factors[..s * s];
+        for k in 0..s {
+            b.swap(k, self.pivots[k]);
+        }
+        for k in 0..s {
+            let bk = b[k];
+            if bk != 0.0 {
+                for i in k + 1..s {
+                    b[i] -= f[k * s + i] * bk;
+                }
+            }
+        }
+        for k in (0..s).rev() {
+            b[k] /= f[k * s + k];
+            let bk = b[k];
+            if bk != 0.0 {
+                for i in 0..k {
+                    b[i] -= f[k * s + i] * bk;
+                }
+            }
+        }
+    }
+
+    /// Solves A^T x = b in place.
+    pub fn solve_transpose(&self, b: &mut [f64]) {
+        let s = self.size;
+        let f = &self.factors[..s * s];
+        for k in 0..s {
+            let column = &f[k * s..k * s + k];
+            let dot: f64 = column.iter().zip(&b[..k]).map(|(u, y)| u * y).sum();
+            b[k] = (b[k] - dot) / f[k * s + k];
+        }
+        for k in (0..s).rev() {
+            let column = &f[k * s + k + 1..k * s + s];
+            let dot: f64 = column.iter().zip(&b[k + 1..s]).map(|(l, z)| l * z).sum();
+            b[k] -= dot;
+        }
+        for k in (0..s).rev() {
+            b.swap(k, self.pivots[k]);
+        }
+    }
+
+    /// Estimated 1-norm condition number ||A||_1 ||A^-1||_1 of the matrix
+    /// last factored; infinite when it was singular.
+    pub fn condition(&mut self) -> f64 {
+        if !self.regular {
+            return f64::INFINITY;
+        }
+        let s = self.size;
+        if s == 0 {
+            return 1.0;
+        }
+        // Moved out for the solves (which borrow self) and put back: no allocation.
+        let mut x_buffer = std::mem::take(&mut self.x);
+        let mut y_buffer = std::mem::take(&mut self.y);
+        let (x, y) = (&mut x_buffer[..s], &mut y_buffer[..s]);
+        // Hager: maximise ||A^-1 x||_1 over the unit 1-norm ball by moving to
+        // the vertex the subgradient points at.
+        x.fill(1.0 / s as f64);
+        let mut estimate = 0.0_f64;
+        for iteration in 0..5 {
+            y.copy_from_slice(x);
+            self.solve(y);
+            let norm: f64 = y.iter().map(|v| v.abs()).sum();
+            if iteration > 0 && norm <= estimate {
+                break;
+            }
+            estimate = norm;
+            for (xi, yi) in x.iter_mut().zip(y.iter()) {
+                *xi = if *yi >= 0.0 { 1.0 } else { -1.0 };
+            }
+            self.solve_transpose(x);
+            let (mut j, mut zj) = (0, 0.0);
+            for (i, z) in x.iter().enumerate() {
+                if z.abs() > zj {
+                    (j, zj) = (i, z.abs());
+                }
+            }
+            // Stop when the best vertex does not improve on the current point.
+            let zx: f64 = x.iter().zip(y.iter()).map(|(z, yi)| z * yi.signum()).sum::<f64>()
+                / s as f64;
+            if iteration > 0 && zj <= zx.abs() {
+                break;
+            }
+            x.fill(0.0);
+            x[j] = 1.0;
+        }
+        // Higham's alternating vector guards against the cases Hager misses.
+        for (i, xi) in x.iter_mut().enumerate() {
+            let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
+            *xi = sign * (1.0 + i as f64 / (s.max(2) - 1) as f64);
+        }
+        self.solve(x);
+        let alternative = 2.0 * x.iter().map(|v| v.abs()).sum::<f64>() / (3.0 * s as f64);
+        estimate = estimate.max(alternative);
+        self.x = x_buffer;
+        self.y = y_buffer;
+        let condition = self.norm1 * estimate;
+        if condition.is_finite() {
+            condition
+        } else {
+            f64::INFINITY
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::DMatrix;
+
+    fn exact_condition(a: &DMatrix<f64>) -> f64 {
+        let inverse = a.clone().try_inverse().expect("regular");
+        super::super::norm1(a) * super::super::norm1(&inverse)
+    }
+
+    #[test]
+    fn solves_and_transposed_solves_match_nalgebra() {
+        for s in [1, 2, 3, 5, 8, 13] {
+            let a = DMatrix::from_fn(s, s, |i, j| {
+                ((i * 7 + j * 3) % 11) as f64 - 5.0 + if i == j { 0.5 } else { 0.0 }
+            });
+            let mut lu = Lu::new(16);
+            assert!(lu.factor(a.as_slice(), s), "size {s}");
+            let b: Vec<f64> = (0..s).map(|i| i as f64 - 1.5).collect();
+            let mut x = b.clone();
+            lu.solve(&mut x);
+            let r = &a * nalgebra::DVector::from_column_slice(&x)
+                - nalgebra::DVector::from_column_slice(&b);
+            assert!(r.amax() < 1e-10, "size {s}: {r}");
+            let mut x = b.clone();
+            lu.solve_transpose(&mut x);
+            let r = a.transpose() * nalgebra::DVector::from_column_slice(&x)
+                - nalgebra::DVector::from_column_slice(&b);
+            assert!(r.amax() < 1e-10, "transpose, size {s}: {r}");
+        }
+    }
+
+    #[test]
+    fn condition_estimate_is_a_tight_lower_bound() {
+        for (s, scale) in [(2, 1.0), (3, 1e-6), (5, 1e3), (8, 1.0), (13, 1e-9)] {
+            let mut a = DMatrix::from_fn(s, s, |i, j| 1.0 / (i + j + 1) as f64);
+            a[(0, 0)] += scale;
+            let mut lu = Lu::new(16);
+            assert!(lu.factor(a.as_slice(), s));
+            let estimate = lu.condition();
+            let exact = exact_condition(&a);
+            assert!(estimate <= exact * (1.0 + 1e-6), "size {s}: {estimate} > {exact}");
+            assert!(estimate >= exact / 10.0, "size {s}: {estimate} << {exact}");
+        }
+    }
+
+    #[test]
+    fn singular_matrices_are_reported() {
+        let a = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 4.0]);
+        let mut lu = Lu::new(4);
+        let regular = lu.factor(a.as_slice(), 2);
+        assert!(!regular || lu.condition() > 1e15);
+        let zero = DMatrix::<f64>::zeros(3, 3);
+        assert!(!lu.factor(zero.as_slice(), 3));
+        assert_eq!(lu.condition(), f64::INFINITY);
+        let nan = DMatrix::from_element(2, 2, f64::NAN);
+        assert!(!lu.factor(nan.as_slice(), 2));
+    }
+}

@@ -1,0 +1,46 @@
+//! The model a scenario selects, behind one type: a linear model (the
+//! paper's chain in either coordinate set, the N-mass chain) or the crane.
+//! An enum, not a trait object: the equations are generic over the scalar.
+
+use super::crane::Crane;
+use super::linear::LinearModel;
+use super::{Equations, Real, Sizes, Structure};
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum AnyModel {
+    Linear(LinearModel),
+    Crane(Crane),
+}
+
+macro_rules! delegate {
+    ($self:ident, $m:ident => $e:expr) => {
+        match $self {
+            AnyModel::Linear($m) => $e,
+            AnyModel::Crane($m) => $e,
+        }
+    };
+}
+
+impl Equations for AnyModel {
+    fn sizes(&self) -> Sizes {
+        delegate!(self, m => m.sizes())
+    }
+    fn structure(&self) -> Structure {
+        delegate!(self, m => m.structure())
+    }
+    fn mass<T: Real>(&self, q: &[T], out: &mut [T]) {
+        delegate!(self, m => m.mass(q, out))
+    }
+    fn coupling<T: Real>(&self, q: &[T], qd: &[T], out: &mut [T]) {
+        delegate!(self, m => m.coupling(q, qd, out))
+    }
+    fn applied<T: Real>(&self, q: &[T], out: &mut [T]) {
+        delegate!(self, m => m.applied(q, out))
+    }
+    fn input<T: Real>(&self, q: &[T], out: &mut [T]) {
+        delegate!(self, m => m.input(q, out))
+    }
+    fn constraint<T: Real>(&self, q: &[T], out: &mut [T]) {
+        delegate!(self, m => m.constraint(q, out))
+    }
+}

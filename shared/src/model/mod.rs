@@ -1,0 +1,69 @@
+//! Models of the system class of the paper (SPEC §1):
+//!
+//! ```text
+//! M(q) q'' + C(q, q') + phi_q(q)^T lambda = Q(q) + H(q) u
+//! phi(q) = 0
+//! ```
+//!
+//! with n descriptor coordinates, m geometric constraints and l inputs,
+//! known at run time (up to `crate::capacity`). Pinocchio's split: a model
+//! (`Equations`, immutable) gives its equations once, generic over the
+//! scalar type, and never their derivatives; `ModelData` is the workspace,
+//! allocated once, whose algorithms evaluate the equations in f64 and take
+//! every derivative the controllers and the plant need by forward-mode
+//! automatic differentiation (num-dual's stack-allocated dual numbers).
+
+pub mod any;
+pub mod chain;
+pub mod crane;
+mod data;
+pub mod linear;
+pub mod nchain;
+
+pub use any::AnyModel;
+pub use data::ModelData;
+
+/// The scalars a model is evaluated with: f64, and num-dual's dual numbers.
+pub trait Real: num_dual::DualNum<Primitive = f64> + Copy {}
+impl<T: num_dual::DualNum<Primitive = f64> + Copy> Real for T {}
+
+/// The dimensions of a model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Sizes {
+    /// Descriptor coordinates.
+    pub n: usize,
+    /// Geometric constraints.
+    pub m: usize,
+    /// Inputs (and servo constraints).
+    pub l: usize,
+}
+
+/// What a model's equations are independent of, so that the derivative is
+/// exactly zero by construction and need not be taken. A wrong claim shows
+/// in the finite-difference tests of every model.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Structure {
+    /// M does not depend on q (natural and absolute coordinates).
+    pub constant_mass: bool,
+    /// H does not depend on q.
+    pub constant_input: bool,
+    /// phi is affine in q: phi_q is constant, gamma and the Hessian vanish.
+    pub affine_constraints: bool,
+}
+
+/// A model's equations. Every output slice arrives zeroed; a model writes
+/// (or adds) its entries. Matrices are column-major.
+pub trait Equations {
+    fn sizes(&self) -> Sizes;
+    fn structure(&self) -> Structure;
+    /// M(q), n x n.
+    fn mass<T: Real>(&self, q: &[T], out: &mut [T]);
+    /// C(q, q'): velocity-dependent and elastic/dissipative forces (left-hand side), n.
+    fn coupling<T: Real>(&self, q: &[T], qd: &[T], out: &mut [T]);
+    /// Q(q): applied forces (right-hand side), n.
+    fn applied<T: Real>(&self, q: &[T], out: &mut [T]);
+    /// H(q): the input matrix, n x l.
+    fn input<T: Real>(&self, q: &[T], out: &mut [T]);
+    /// phi(q): the geometric constraints, m.
+    fn constraint<T: Real>(&self, q: &[T], out: &mut [T]);
+}
