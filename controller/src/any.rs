@@ -1,26 +1,18 @@
-//! The controller a scenario selects, for the shipped dimensions (n = 3, m = 1, l = 1).
+//! The controller a scenario selects, for the scenario's model at its own size.
 
 use ctc_shared::scenario::{Method, Scenario};
-use ctc_shared::system::{AnyModel, Servo, L, M, N};
-use ctc_shared::Vector;
 
 use crate::backward_euler::BackwardEuler;
 use crate::command::{Command, Controller, StepError};
 use crate::one_step::OneStepMlm;
 use crate::two_step::TwoStepMlm;
 
-pub type SystemBackwardEuler = BackwardEuler<AnyModel, Servo, N, M, L, { 2 * N + L + M }>;
-pub type SystemTwoStep = TwoStepMlm<AnyModel, Servo, N, M, L, { N + M }, { N - L }>;
-pub type SystemOneStep = OneStepMlm<AnyModel, Servo, N, M, L, { N + M + L }>;
-
 /// One of the three controllers, built from a scenario. Everything it needs
 /// per step is allocated here, once.
-// Inline on purpose: the controller lives on the loop's stack, no Box.
-#[allow(clippy::large_enum_variant)]
 pub enum AnyController {
-    BackwardEuler(SystemBackwardEuler),
-    TwoStep(SystemTwoStep),
-    OneStep(SystemOneStep),
+    BackwardEuler(BackwardEuler),
+    TwoStep(TwoStepMlm),
+    OneStep(OneStepMlm),
 }
 
 impl AnyController {
@@ -45,9 +37,9 @@ impl AnyController {
     }
 }
 
-impl Controller<N, L> for AnyController {
+impl Controller for AnyController {
     #[inline]
-    fn step(&mut self, q: &Vector<N>, qd: &Vector<N>, t: f64) -> Result<Command<L>, StepError> {
+    fn step(&mut self, q: &[f64], qd: &[f64], t: f64) -> Result<Command, StepError> {
         match self {
             AnyController::BackwardEuler(c) => c.step(q, qd, t),
             AnyController::TwoStep(c) => c.step(q, qd, t),

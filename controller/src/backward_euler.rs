@@ -1,69 +1,97 @@
 //! Backward-Euler direct discretization of the control law (paper 49-54,
-//! SPEC §2), solved by Newton-Raphson with an analytic Jacobian.
+//! SPEC §2), solved by Newton-Raphson with the Jacobian from automatic
+//! differentiation of the model's equations.
 //!
-//! Unknowns z = [q_i, y_i, u_i, lambda_i] (2n + l + m). Given the measured
-//! (q_{i-1}, y_{i-1}) at t_{i-1} and t_i = t_{i-1} + h:
+//! Given the measured (q_{i-1}, y_{i-1}) at t_{i-1} and t_i = t_{i-1} + h,
+//! the position update q = q_{i-1} + h y is linear and is substituted, so
+//! Newton works on z = [y_i, u_i, lambda_i] (n + l + m unknowns):
 //!
 //! ```text
-//! F1 = q - q0 - h y
 //! F2 = M(q)(y - y0) - h [Q(q) + H(q) u - C(q, y) - phi_q(q)^T lambda]
 //! F3 = phi(q)
-//! F4 = sigma_q (y - y0)/h + (d/dt sigma_q) y + c' + K_D (sigma_q y + c) + K_P sigma
+//! F4 = S (y - y0)/h - w zd'' + K_D (S y - w zd') + K_P (S q - w zd)
 //! ```
 //!
-//! Warm start: q = q0 + h y0, y = y0, u and lambda from the previous step.
-//! When the Jacobian's condition estimate exceeds `svd_fallback_condition`
-//! the Newton step is the SVD least-squares step instead of the LU one.
+//! (the full system with q among the unknowns has the same Newton iterates:
+//! its first row is linear and holds exactly from the warm start on).
+//! Warm start: y = y0, u and lambda from the previous step. When the
+//! equilibrated Jacobian's condition estimate exceeds
+//! `svd_fallback_condition` the Newton step is the SVD least-squares step.
 
+use ctc_shared::dense::{amax, Lu, Svd};
 use ctc_shared::scenario::NewtonSettings;
-use ctc_shared::{Matrix, Model, ServoConstraint, Vector};
+use ctc_shared::{AnyModel, Equations, Inputs, LinearServo, ModelData, Sizes};
+use nalgebra::{DMatrix, DVector};
 
-use crate::command::{Command, Controller, Diagnostics, StepError};
-use crate::solve::SquareSolve;
+use crate::command::{usable, Command, Controller, Diagnostics, StepError};
 
 /// How many residuals of the last step are kept for inspection.
 pub const RESIDUAL_HISTORY: usize = 16;
 
-/// `Z` = 2n + l + m.
-pub struct BackwardEuler<Mo, Se, const N: usize, const M: usize, const L: usize, const Z: usize> {
+pub struct BackwardEuler<Mo: Equations = AnyModel> {
     model: Mo,
-    servo: Se,
+    data: ModelData,
+    servo: LinearServo,
     kp: f64,
     kd: f64,
     h: f64,
     settings: NewtonSettings,
     /// Newton workspace, allocated once: unknowns, residual, Jacobian.
-    z: Vector<Z>,
-    residual: Vector<Z>,
-    jacobian: Matrix<Z, Z>,
+    z: DVector<f64>,
+    residual: DVector<f64>,
+    jacobian: DMatrix<f64>,
+    scaled: DMatrix<f64>,
+    row_scale: Vec<f64>,
+    column_scale: Vec<f64>,
+    newton_step: Vec<f64>,
+    svd_rhs: Vec<f64>,
+    lu: Lu,
+    svd: Svd,
+    /// q = q0 + h y and y - y0 at the current iterate.
+    q: Vec<f64>,
+    dy: Vec<f64>,
+    servo_terms: Vec<f64>,
     /// Warm start for u and lambda.
-    last_u: Vector<L>,
-    last_lambda: Vector<M>,
+    last_u: Vec<f64>,
+    last_lambda: Vec<f64>,
     history: [f64; RESIDUAL_HISTORY],
     history_len: usize,
 }
 
-impl<Mo, Se, const N: usize, const M: usize, const L: usize, const Z: usize>
-    BackwardEuler<Mo, Se, N, M, L, Z>
-where
-    Mo: Model<N, M, L>,
-    Se: ServoConstraint<N, L>,
-    Matrix<Z, Z>: SquareSolve<Z>,
-{
-    pub fn new(model: Mo, servo: Se, kp: f64, kd: f64, h: f64, settings: NewtonSettings) -> Self {
-        const { assert!(Z == 2 * N + L + M, "Z must be 2n + l + m") };
-        Self {
+impl<Mo: Equations> BackwardEuler<Mo> {
+    pub fn new(
+        model: Mo,
+        servo: LinearServo,
+        kp: f64,
+        kd: f64,
+        h: f64,
+        settings: NewtonSettings,
+    ) -> Self {
+        let Sizes { n, m, l } = model.sizes();
+        let s = n + l + m;
+        BackwardEuler {
+            data: ModelData::new(&model),
             model,
             servo,
             kp,
             kd,
             h,
             settings,
-            z: Vector::zeros(),
-            residual: Vector::zeros(),
-            jacobian: Matrix::zeros(),
-            last_u: Vector::zeros(),
-            last_lambda: Vector::zeros(),
+            z: DVector::zeros(s),
+            residual: DVector::zeros(s),
+            jacobian: DMatrix::zeros(s, s),
+            scaled: DMatrix::zeros(s, s),
+            row_scale: vec![1.0; s],
+            column_scale: vec![1.0; s],
+            newton_step: vec![0.0; s],
+            svd_rhs: vec![0.0; s],
+            lu: Lu::new(s),
+            svd: Svd::new(s, s),
+            q: vec![0.0; n],
+            dy: vec![0.0; n],
+            servo_terms: vec![0.0; 3 * l],
+            last_u: vec![0.0; l],
+            last_lambda: vec![0.0; m],
             history: [0.0; RESIDUAL_HISTORY],
             history_len: 0,
         }
@@ -75,83 +103,109 @@ where
         &self.history[..self.history_len]
     }
 
-    /// The Newton Jacobian at the last iterate of the last step (for analysis).
-    pub fn jacobian(&self) -> &Matrix<Z, Z> {
+    /// The Newton Jacobian in (y, u, lambda) at the last iterate of the last step (for analysis).
+    pub fn jacobian(&self) -> &DMatrix<f64> {
         &self.jacobian
     }
 
     /// The predicted state [q_i, y_i] of the last step's solution.
-    pub fn predicted_state(&self) -> (Vector<N>, Vector<N>) {
-        (
-            self.z.fixed_rows::<N>(0).into(),
-            self.z.fixed_rows::<N>(N).into(),
-        )
+    pub fn predicted_state(&self) -> (Vec<f64>, Vec<f64>) {
+        let n = self.data.sizes.n;
+        (self.q.clone(), self.z.as_slice()[..n].to_vec())
     }
 
-    fn split(z: &Vector<Z>) -> (Vector<N>, Vector<N>, Vector<L>, Vector<M>) {
-        (
-            z.fixed_rows::<N>(0).into(),
-            z.fixed_rows::<N>(N).into(),
-            z.fixed_rows::<L>(2 * N).into(),
-            z.fixed_rows::<M>(2 * N + L).into(),
-        )
+    fn evaluate_residual(&mut self, q0: &[f64], y0: &[f64], t: f64) {
+        let Sizes { n, m, l } = self.data.sizes;
+        let h = self.h;
+        let (y, rest) = self.z.as_slice().split_at(n);
+        let (u, lambda) = rest.split_at(l);
+        for i in 0..n {
+            self.q[i] = q0[i] + h * y[i];
+            self.dy[i] = y[i] - y0[i];
+        }
+        let d = &mut self.data;
+        let model = &self.model;
+        d.mass(model, &self.q);
+        d.forces(model, &self.q, y);
+        d.input(model, &self.q);
+        d.constraint(model, &self.q);
+        d.constraint_jacobian(model, &self.q);
+        let r = self.residual.as_mut_slice();
+        for i in 0..n {
+            let mut inertia = 0.0;
+            for j in 0..n {
+                inertia += d.mass[(i, j)] * self.dy[j];
+            }
+            let mut force = d.applied[i] - d.coupling[i];
+            for k in 0..l {
+                force += d.input[(i, k)] * u[k];
+            }
+            for c in 0..m {
+                force -= d.constraint_jacobian[(c, i)] * lambda[c];
+            }
+            r[i] = inertia - h * force;
+        }
+        r[n..n + m].copy_from_slice(d.constraint.as_slice());
+        let (sigma, rest) = self.servo_terms.split_at_mut(l);
+        let (rate, acceleration) = rest.split_at_mut(l);
+        self.servo.sigma(&self.q, t, sigma);
+        self.servo.rate(y, t, rate);
+        self.servo.desired_acceleration(t, acceleration);
+        let s = &self.servo.selection;
+        for k in 0..l {
+            let mut sdy = 0.0;
+            for j in 0..n {
+                sdy += s[(k, j)] * self.dy[j];
+            }
+            r[n + m + k] = sdy / h - acceleration[k] + self.kd * rate[k] + self.kp * sigma[k];
+        }
     }
 
-    fn evaluate_residual(&mut self, q0: &Vector<N>, y0: &Vector<N>, t: f64) {
-        let (q, y, u, lambda) = Self::split(&self.z);
-        let (h, m) = (self.h, &self.model);
-        let sigma_q = self.servo.jacobian(&q, t);
-        let f2 = m.mass(&q) * (y - y0)
-            - (m.applied_forces(&q) + m.input_matrix(&q) * u
-                - m.coupling_forces(&q, &y)
-                - m.constraint_jacobian(&q).transpose() * lambda)
-                * h;
-        let f4 = sigma_q * (y - y0) / h
-            + self.servo.acceleration_bias(&q, &y, t)
-            + (sigma_q * y + self.servo.time_rate(&q, t)) * self.kd
-            + self.servo.sigma(&q, t) * self.kp;
-        let r = &mut self.residual;
-        r.fixed_rows_mut::<N>(0).copy_from(&(q - q0 - y * h));
-        r.fixed_rows_mut::<N>(N).copy_from(&f2);
-        r.fixed_rows_mut::<M>(2 * N).copy_from(&m.constraint(&q));
-        r.fixed_rows_mut::<L>(2 * N + M).copy_from(&f4);
-    }
-
-    fn evaluate_jacobian(&mut self, y0: &Vector<N>, t: f64) {
-        let (q, y, u, lambda) = Self::split(&self.z);
-        let (h, m) = (self.h, &self.model);
-        let (c_q, c_y) = m.coupling_forces_derivatives(&q, &y);
-        let phi_q = m.constraint_jacobian(&q);
-        let sigma_q = self.servo.jacobian(&q, t);
-        let w = (y - y0) / h + y * self.kd;
-        let (servo_q, servo_y) = self.servo.level_derivatives(&q, &y, &w, self.kd, t);
-        let identity = Matrix::<N, N>::identity();
-
+    fn evaluate_jacobian(&mut self) {
+        let Sizes { n, m, l } = self.data.sizes;
+        let h = self.h;
+        let (y, rest) = self.z.as_slice().split_at(n);
+        let (u, lambda) = rest.split_at(l);
+        let d = &mut self.data;
+        d.newton_derivatives(&self.model, &self.q, y, &self.dy, u, lambda);
         let j = &mut self.jacobian;
         j.fill(0.0);
-        // Rows F1 (columns q, y).
-        j.fixed_view_mut::<N, N>(0, 0).copy_from(&identity);
-        j.fixed_view_mut::<N, N>(0, N).copy_from(&(-identity * h));
-        // Rows F2 (columns q, y, u, lambda).
-        let f2_q = m.mass_times_derivative(&q, &(y - y0))
-            - (m.applied_forces_derivative(&q) + m.input_times_derivative(&q, &u)
-                - c_q
-                - m.constraint_force_derivative(&q, &lambda))
-                * h;
-        j.fixed_view_mut::<N, N>(N, 0).copy_from(&f2_q);
-        j.fixed_view_mut::<N, N>(N, N)
-            .copy_from(&(m.mass(&q) + c_y * h));
-        j.fixed_view_mut::<N, L>(N, 2 * N)
-            .copy_from(&(-m.input_matrix(&q) * h));
-        j.fixed_view_mut::<N, M>(N, 2 * N + L)
-            .copy_from(&(phi_q.transpose() * h));
-        // Rows F3 (columns q).
-        j.fixed_view_mut::<M, N>(2 * N, 0).copy_from(&phi_q);
-        // Rows F4 (columns q, y).
-        j.fixed_view_mut::<L, N>(2 * N + M, 0)
-            .copy_from(&(servo_q + sigma_q * self.kp));
-        j.fixed_view_mut::<L, N>(2 * N + M, N)
-            .copy_from(&(sigma_q / h + servo_y + sigma_q * self.kd));
+        let h2 = h * h;
+        let st = d.structure;
+        for c in 0..n {
+            for r in 0..n {
+                let mut v = d.mass[(r, c)] + h * d.coupling_qd[(r, c)]
+                    - h2 * (d.applied_q[(r, c)] - d.coupling_q[(r, c)]);
+                if !st.constant_mass {
+                    v += h * d.mass_action_q[(r, c)];
+                }
+                if !st.constant_input {
+                    v -= h2 * d.input_action_q[(r, c)];
+                }
+                if !st.affine_constraints {
+                    v += h2 * d.constraint_force_q[(r, c)];
+                }
+                j[(r, c)] = v;
+            }
+        }
+        for k in 0..l {
+            for r in 0..n {
+                j[(r, n + k)] = -h * d.input[(r, k)];
+            }
+        }
+        for c in 0..m {
+            for i in 0..n {
+                let v = d.constraint_jacobian[(c, i)];
+                j[(i, n + l + c)] = h * v;
+                j[(n + c, i)] = h * v;
+            }
+        }
+        let servo_scale = 1.0 / h + self.kd + self.kp * h;
+        for k in 0..l {
+            for i in 0..n {
+                j[(n + m + k, i)] = self.servo.selection[(k, i)] * servo_scale;
+            }
+        }
     }
 
     fn record(&mut self, residual: f64) {
@@ -160,30 +214,44 @@ where
             self.history_len += 1;
         }
     }
+
+    /// Row then column equilibration of the Jacobian into `scaled`.
+    fn equilibrate(&mut self) {
+        let s = self.jacobian.nrows();
+        self.scaled.copy_from(&self.jacobian);
+        for i in 0..s {
+            let row_max = (0..s).fold(0.0_f64, |a, j| a.max(self.scaled[(i, j)].abs()));
+            let scale = power_of_two_scale(row_max);
+            self.row_scale[i] = scale;
+            for j in 0..s {
+                self.scaled[(i, j)] *= scale;
+            }
+        }
+        for j in 0..s {
+            let mut column = self.scaled.column_mut(j);
+            let scale = power_of_two_scale(column.amax());
+            self.column_scale[j] = scale;
+            column.scale_mut(scale);
+        }
+    }
 }
 
-impl<Mo, Se, const N: usize, const M: usize, const L: usize, const Z: usize> Controller<N, L>
-    for BackwardEuler<Mo, Se, N, M, L, Z>
-where
-    Mo: Model<N, M, L>,
-    Se: ServoConstraint<N, L>,
-    Matrix<Z, Z>: SquareSolve<Z>,
-{
-    fn step(&mut self, q0: &Vector<N>, y0: &Vector<N>, t0: f64) -> Result<Command<L>, StepError> {
-        if !q0.iter().chain(y0.iter()).all(|x| x.is_finite()) || !t0.is_finite() {
+impl<Mo: Equations> Controller for BackwardEuler<Mo> {
+    fn step(&mut self, q0: &[f64], y0: &[f64], t0: f64) -> Result<Command, StepError> {
+        let Sizes { n, m, l } = self.data.sizes;
+        if !usable(q0, y0, t0, n) {
             return Err(StepError::NonFiniteInput);
         }
+        let s = n + l + m;
         let t = t0 + self.h;
-        self.z.fixed_rows_mut::<N>(0).copy_from(&(q0 + y0 * self.h));
-        self.z.fixed_rows_mut::<N>(N).copy_from(y0);
-        self.z.fixed_rows_mut::<L>(2 * N).copy_from(&self.last_u);
-        self.z
-            .fixed_rows_mut::<M>(2 * N + L)
-            .copy_from(&self.last_lambda);
+        let z = self.z.as_mut_slice();
+        z[..n].copy_from_slice(y0);
+        z[n..n + l].copy_from_slice(&self.last_u);
+        z[n + l..].copy_from_slice(&self.last_lambda);
         self.history_len = 0;
 
         self.evaluate_residual(q0, y0, t);
-        let mut norm = self.residual.amax();
+        let mut norm = amax(self.residual.as_slice());
         self.record(norm);
         let mut diagnostics = Diagnostics::default();
         // A NaN norm enters the loop and is reported by the check below.
@@ -194,66 +262,61 @@ where
                     residual: norm,
                 });
             }
-            self.evaluate_jacobian(y0, t);
-            // Equilibrate: the rows mix units (positions, momenta per h, the
-            // servo per h^2), which inflates the condition estimate by orders
-            // of magnitude and would send regular steps to the SVD path.
-            let (scaled, row_scale, column_scale) = equilibrate(&self.jacobian);
-            let rhs = -self.residual.component_mul(&row_scale);
-            let (lu_step, condition) = scaled.lu_solve(&rhs);
-            let step = match lu_step {
-                Some(w) if condition <= self.settings.svd_fallback_condition => {
-                    diagnostics.rank = Z as u32;
-                    diagnostics.condition = condition;
-                    w.component_mul(&column_scale)
-                }
-                _ => {
-                    let ls = scaled
-                        .svd_solve(&rhs, f64::EPSILON * Z as f64)
-                        .ok_or(StepError::NonFiniteOutput)?;
-                    diagnostics.used_svd = true;
-                    diagnostics.rank = ls.rank;
-                    diagnostics.condition = ls.condition;
-                    ls.x.component_mul(&column_scale)
-                }
-            };
-            self.z += step;
+            self.evaluate_jacobian();
+            // Equilibrate: the rows mix units (momenta per h, the constraint,
+            // the servo per h^2), which inflates the condition estimate by
+            // orders of magnitude and would send regular steps to the SVD path.
+            self.equilibrate();
+            for i in 0..s {
+                self.newton_step[i] = -self.residual[i] * self.row_scale[i];
+            }
+            let regular = self.lu.factor(self.scaled.as_slice(), s);
+            let condition = if regular { self.lu.condition() } else { f64::INFINITY };
+            if regular && condition <= self.settings.svd_fallback_condition {
+                self.lu.solve(&mut self.newton_step);
+                diagnostics.rank = s as u32;
+                diagnostics.condition = condition;
+            } else {
+                self.svd_rhs.copy_from_slice(&self.newton_step);
+                let ls = self
+                    .svd
+                    .solve(
+                        self.scaled.as_slice(),
+                        s,
+                        s,
+                        &self.svd_rhs,
+                        f64::EPSILON * s as f64,
+                        &mut self.newton_step,
+                    )
+                    .ok_or(StepError::NonFiniteOutput)?;
+                diagnostics.used_svd = true;
+                diagnostics.rank = ls.rank;
+                diagnostics.condition = ls.condition;
+            }
+            for i in 0..s {
+                self.z[i] += self.newton_step[i] * self.column_scale[i];
+            }
             diagnostics.iterations += 1;
             self.evaluate_residual(q0, y0, t);
-            norm = self.residual.amax();
+            norm = amax(self.residual.as_slice());
             self.record(norm);
         }
         diagnostics.residual = norm;
-        let (_, _, u, lambda) = Self::split(&self.z);
+        let u = Inputs::from_slice(&self.z.as_slice()[n..n + l]).ok_or(StepError::NonFiniteOutput)?;
         if !u.iter().all(|x| x.is_finite()) {
             return Err(StepError::NonFiniteOutput);
         }
-        self.last_u = u;
-        self.last_lambda = lambda;
+        self.last_u.copy_from_slice(&u);
+        self.last_lambda
+            .copy_from_slice(&self.z.as_slice()[n + l..]);
         Ok(Command { u, diagnostics })
     }
 
     fn reset(&mut self) {
-        self.last_u = Vector::zeros();
-        self.last_lambda = Vector::zeros();
+        self.last_u.fill(0.0);
+        self.last_lambda.fill(0.0);
         self.history_len = 0;
     }
-}
-
-/// Row then column scaling by powers of two (exact in floating point) so
-/// that every row and column has its largest entry in [0.5, 1]: returns
-/// (D_r J D_c, D_r, D_c). A zero row or column keeps scale 1.
-fn equilibrate<const Z: usize>(j: &Matrix<Z, Z>) -> (Matrix<Z, Z>, Vector<Z>, Vector<Z>) {
-    let rows = Vector::<Z>::from_fn(|i, _| power_of_two_scale(j.row(i).amax()));
-    let mut scaled = *j;
-    for i in 0..Z {
-        scaled.row_mut(i).scale_mut(rows[i]);
-    }
-    let columns = Vector::<Z>::from_fn(|c, _| power_of_two_scale(scaled.column(c).amax()));
-    for c in 0..Z {
-        scaled.column_mut(c).scale_mut(columns[c]);
-    }
-    (scaled, rows, columns)
 }
 
 /// 2^-ceil(log2 x), read off the exponent bits (no libm calls): the power

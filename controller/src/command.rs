@@ -1,6 +1,6 @@
 //! What one controller step returns.
 
-use ctc_shared::Vector;
+use ctc_shared::Inputs;
 
 /// Solver diagnostics of one step.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -19,8 +19,8 @@ pub struct Diagnostics {
 
 /// The command of one step: the input u and how it was found.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Command<const L: usize> {
-    pub u: Vector<L>,
+pub struct Command {
+    pub u: Inputs,
     pub diagnostics: Diagnostics,
 }
 
@@ -40,9 +40,17 @@ pub enum StepError {
 }
 
 /// One computed torque controller: a fixed loop calls `step` once per period.
-pub trait Controller<const N: usize, const L: usize> {
-    /// The command for the measured state (q, q') at time t.
-    fn step(&mut self, q: &Vector<N>, qd: &Vector<N>, t: f64) -> Result<Command<L>, StepError>;
+pub trait Controller {
+    /// The command for the measured state (q, q') at time t (n entries each).
+    fn step(&mut self, q: &[f64], qd: &[f64], t: f64) -> Result<Command, StepError>;
     /// Forget warm-start data (for a new run).
     fn reset(&mut self);
+}
+
+/// True when the state has the model's size and every entry is finite.
+pub(crate) fn usable(q: &[f64], qd: &[f64], t: f64, n: usize) -> bool {
+    q.len() == n
+        && qd.len() == n
+        && t.is_finite()
+        && q.iter().chain(qd.iter()).all(|x| x.is_finite())
 }

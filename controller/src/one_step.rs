@@ -1,95 +1,114 @@
 //! The 1-step method of Lagrange multipliers (paper 57, SPEC §2): one square
-//! system of size n+m+l in (q'', lambda, u), solved by LU.
+//! system of size n+m+l in (q'', lambda, u), solved by LU:
+//!
+//! ```text
+//! [ M      phi_q^T  -H ] [q''   ]   [ Q - C                      ]
+//! [ phi_q  0         0 ] [lambda] = [ -gamma                     ]
+//! [ S      0         0 ] [u     ]   [ w zd'' - K_D sigma' - K_P sigma ]
+//! ```
 
-use ctc_shared::{Matrix, Model, ServoConstraint, Vector};
+use ctc_shared::dense::Lu;
+use ctc_shared::{AnyModel, Equations, Inputs, LinearServo, ModelData, Sizes};
+use nalgebra::{DMatrix, DVector};
 
-use crate::command::{Command, Controller, Diagnostics, StepError};
-use crate::solve::SquareSolve;
+use crate::command::{usable, Command, Controller, Diagnostics, StepError};
 
-pub struct OneStepMlm<Mo, Se, const N: usize, const M: usize, const L: usize, const S: usize> {
+pub struct OneStepMlm<Mo: Equations = AnyModel> {
     model: Mo,
-    servo: Se,
+    data: ModelData,
+    servo: LinearServo,
     kp: f64,
     kd: f64,
     singular_condition: f64,
     /// The hyper-matrix and right-hand side, assembled in place each step.
-    a: Matrix<S, S>,
-    b: Vector<S>,
+    a: DMatrix<f64>,
+    b: DVector<f64>,
+    lu: Lu,
+    sigma: Vec<f64>,
+    rate: Vec<f64>,
 }
 
-impl<Mo, Se, const N: usize, const M: usize, const L: usize, const S: usize>
-    OneStepMlm<Mo, Se, N, M, L, S>
-where
-    Mo: Model<N, M, L>,
-    Se: ServoConstraint<N, L>,
-    Matrix<S, S>: SquareSolve<S>,
-{
+impl<Mo: Equations> OneStepMlm<Mo> {
     /// `singular_condition`: above this condition estimate the step reports `Singular`.
-    pub fn new(model: Mo, servo: Se, kp: f64, kd: f64, singular_condition: f64) -> Self {
-        const { assert!(S == N + M + L, "S must be n + m + l") };
-        Self {
+    pub fn new(model: Mo, servo: LinearServo, kp: f64, kd: f64, singular_condition: f64) -> Self {
+        let Sizes { n, m, l } = model.sizes();
+        let s = n + m + l;
+        OneStepMlm {
+            data: ModelData::new(&model),
             model,
             servo,
             kp,
             kd,
             singular_condition,
-            a: Matrix::zeros(),
-            b: Vector::zeros(),
+            a: DMatrix::zeros(s, s),
+            b: DVector::zeros(s),
+            lu: Lu::new(s),
+            sigma: vec![0.0; l],
+            rate: vec![0.0; l],
         }
     }
 
     /// The hyper-matrix of the last step (for analysis).
-    pub fn matrix(&self) -> &Matrix<S, S> {
+    pub fn matrix(&self) -> &DMatrix<f64> {
         &self.a
     }
 
-    fn assemble(&mut self, q: &Vector<N>, qd: &Vector<N>, t: f64) {
-        let phi_q = self.model.constraint_jacobian(q);
-        let sigma_q = self.servo.jacobian(q, t);
-        self.a.fill(0.0);
-        self.a
-            .fixed_view_mut::<N, N>(0, 0)
-            .copy_from(&self.model.mass(q));
-        self.a
-            .fixed_view_mut::<N, M>(0, N)
-            .copy_from(&phi_q.transpose());
-        self.a
-            .fixed_view_mut::<N, L>(0, N + M)
-            .copy_from(&-self.model.input_matrix(q));
-        self.a.fixed_view_mut::<M, N>(N, 0).copy_from(&phi_q);
-        self.a.fixed_view_mut::<L, N>(N + M, 0).copy_from(&sigma_q);
-
-        let stabilization = self.servo.rate(q, qd, t) * self.kd + self.servo.sigma(q, t) * self.kp;
-        self.b
-            .fixed_rows_mut::<N>(0)
-            .copy_from(&(self.model.applied_forces(q) - self.model.coupling_forces(q, qd)));
-        self.b
-            .fixed_rows_mut::<M>(N)
-            .copy_from(&-self.model.constraint_bias(q, qd));
-        self.b
-            .fixed_rows_mut::<L>(N + M)
-            .copy_from(&(-self.servo.acceleration_bias(q, qd, t) - stabilization));
+    fn assemble(&mut self, q: &[f64], qd: &[f64], t: f64) {
+        let Sizes { n, m, l } = self.data.sizes;
+        let d = &mut self.data;
+        d.dynamics(&self.model, q, qd);
+        let a = &mut self.a;
+        a.fill(0.0);
+        a.view_mut((0, 0), (n, n)).copy_from(&d.mass);
+        for i in 0..m {
+            for j in 0..n {
+                let v = d.constraint_jacobian[(i, j)];
+                a[(j, n + i)] = v;
+                a[(n + i, j)] = v;
+            }
+        }
+        for k in 0..l {
+            for i in 0..n {
+                a[(i, n + m + k)] = -d.input[(i, k)];
+            }
+        }
+        a.view_mut((n + m, 0), (l, n))
+            .copy_from(&self.servo.selection);
+        for i in 0..n {
+            self.b[i] = d.applied[i] - d.coupling[i];
+        }
+        for i in 0..m {
+            self.b[n + i] = -d.constraint_bias[i];
+        }
+        self.servo.sigma(q, t, &mut self.sigma);
+        self.servo.rate(qd, t, &mut self.rate);
+        self.servo
+            .desired_acceleration(t, &mut self.b.as_mut_slice()[n + m..]);
+        for k in 0..l {
+            self.b[n + m + k] -= self.kd * self.rate[k] + self.kp * self.sigma[k];
+        }
     }
 }
 
-impl<Mo, Se, const N: usize, const M: usize, const L: usize, const S: usize> Controller<N, L>
-    for OneStepMlm<Mo, Se, N, M, L, S>
-where
-    Mo: Model<N, M, L>,
-    Se: ServoConstraint<N, L>,
-    Matrix<S, S>: SquareSolve<S>,
-{
-    fn step(&mut self, q: &Vector<N>, qd: &Vector<N>, t: f64) -> Result<Command<L>, StepError> {
-        if !q.iter().chain(qd.iter()).all(|x| x.is_finite()) || !t.is_finite() {
+impl<Mo: Equations> Controller for OneStepMlm<Mo> {
+    fn step(&mut self, q: &[f64], qd: &[f64], t: f64) -> Result<Command, StepError> {
+        let Sizes { n, m, l } = self.data.sizes;
+        if !usable(q, qd, t, n) {
             return Err(StepError::NonFiniteInput);
         }
         self.assemble(q, qd, t);
-        let (x, condition) = self.a.lu_solve(&self.b);
-        let x = match x {
-            Some(x) if condition <= self.singular_condition => x,
-            _ => return Err(StepError::Singular { condition }),
-        };
-        let u: Vector<L> = x.fixed_rows::<L>(N + M).into();
+        let s = n + m + l;
+        if !self.lu.factor(self.a.as_slice(), s) {
+            return Err(StepError::Singular {
+                condition: f64::INFINITY,
+            });
+        }
+        let condition = self.lu.condition();
+        if condition > self.singular_condition {
+            return Err(StepError::Singular { condition });
+        }
+        self.lu.solve(self.b.as_mut_slice());
+        let u = Inputs::from_slice(&self.b.as_slice()[n + m..]).ok_or(StepError::NonFiniteOutput)?;
         if !u.iter().all(|v| v.is_finite()) {
             return Err(StepError::NonFiniteOutput);
         }
@@ -97,7 +116,7 @@ where
             u,
             diagnostics: Diagnostics {
                 condition,
-                rank: S as u32,
+                rank: s as u32,
                 ..Diagnostics::default()
             },
         })

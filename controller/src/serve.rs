@@ -6,9 +6,8 @@ use ctc_shared::classify::within_bounds;
 use ctc_shared::latency::{Latency, LatencySummary};
 use ctc_shared::rt::{monotonic_ns, stop_requested};
 use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample, MAX_N};
-use ctc_shared::system::{L, N};
-use ctc_shared::transport::{from_array, to_array, ControllerLink, SendError};
-use ctc_shared::Vector;
+use ctc_shared::transport::{ControllerLink, SendError};
+use ctc_shared::Sizes;
 
 use crate::command::{Controller, StepError};
 
@@ -32,8 +31,10 @@ pub struct ControllerReport {
     pub wake_up: LatencySummary,
 }
 
-pub struct ControllerLoop<'a, C: Controller<N, L>> {
+pub struct ControllerLoop<'a, C: Controller> {
     controller: C,
+    /// The model's sizes: a state of another n is rejected.
+    sizes: Sizes,
     link: &'a ControllerLink,
     /// Exit when no state arrives for this long (ns).
     state_timeout_ns: u64,
@@ -46,14 +47,16 @@ pub struct ControllerLoop<'a, C: Controller<N, L>> {
     last_seq: u64,
 }
 
-impl<'a, C: Controller<N, L>> ControllerLoop<'a, C> {
+impl<'a, C: Controller> ControllerLoop<'a, C> {
     pub fn new(
         controller: C,
+        sizes: Sizes,
         link: &'a ControllerLink,
         state_timeout: std::time::Duration,
     ) -> Self {
         ControllerLoop {
             controller,
+            sizes,
             link,
             state_timeout_ns: state_timeout.as_nanos() as u64,
             compute: Latency::new("controller compute"),
@@ -96,17 +99,17 @@ impl<'a, C: Controller<N, L>> ControllerLoop<'a, C> {
     #[inline]
     pub fn serve(&mut self, state: &StateSample) -> Result<(), SendError> {
         self.cycles += 1;
-        let input = match (
-            from_array::<N, MAX_N>(&state.q, state.n),
-            from_array::<N, MAX_N>(&state.qd, state.n),
-        ) {
-            (Some(q), Some(qd)) if state.t.is_finite() && within_bounds(&q, &qd) => Some((q, qd)),
-            _ => None,
-        };
+        let n = self.sizes.n;
+        let usable = state.n as usize == n
+            && n <= MAX_N
+            && state.t.is_finite()
+            && within_bounds(&state.q[..n], &state.qd[..n]);
         let start = monotonic_ns();
-        let result = match input {
-            Some((q, qd)) => self.controller.step(&q, &qd, state.t),
-            None => Err(StepError::NonFiniteInput),
+        let result = if usable {
+            self.controller
+                .step(&state.q[..n], &state.qd[..n], state.t)
+        } else {
+            Err(StepError::NonFiniteInput)
         };
         let compute_ns = monotonic_ns() - start;
         self.compute.record(compute_ns);
@@ -115,13 +118,13 @@ impl<'a, C: Controller<N, L>> ControllerLoop<'a, C> {
             Ok(command) => self.link.send(CommandSample::EMPTY, |c| {
                 c.seq = seq;
                 c.compute_ns = compute_ns;
-                c.l = L as u32;
+                c.l = command.u.len() as u32;
                 c.status = CommandStatus::Ok as u32;
                 c.iterations = command.diagnostics.iterations;
                 c.rank = command.diagnostics.rank;
                 c.residual = command.diagnostics.residual;
                 c.condition = command.diagnostics.condition;
-                c.u = to_array(&command.u);
+                c.u = command.u.padded();
             }),
             Err(error) => {
                 let (status, condition, iterations, residual) = match error {
@@ -152,7 +155,6 @@ impl<'a, C: Controller<N, L>> ControllerLoop<'a, C> {
                     c.iterations = iterations;
                     c.residual = residual;
                     c.condition = condition;
-                    c.u = to_array::<L, { ctc_shared::sample::MAX_L }>(&Vector::zeros());
                 })
             }
         }

@@ -8,127 +8,149 @@
 //! matrix is rank deficient in the non-collocated cases by construction;
 //! the least-squares answer there is what the paper's A and B come from.
 
-use ctc_shared::{Matrix, Model, ServoConstraint, Vector};
+use ctc_shared::dense::Svd;
+use ctc_shared::{AnyModel, Equations, Inputs, LinearServo, ModelData, Sizes};
+use nalgebra::{DMatrix, DVector};
 
-use crate::command::{Command, Controller, Diagnostics, StepError};
-use crate::solve::{null_space_rows, SquareSolve};
+use crate::command::{usable, Command, Controller, Diagnostics, StepError};
+use crate::solve::InputProjection;
 
-/// `K` = n + m unknowns (q'', lambda) and rows (n - l) + m + l; `P` = n - l.
-pub struct TwoStepMlm<
-    Mo,
-    Se,
-    const N: usize,
-    const M: usize,
-    const L: usize,
-    const K: usize,
-    const P: usize,
-> {
+/// Unknowns (q'', lambda), n + m; rows (n - l) + m + l.
+pub struct TwoStepMlm<Mo: Equations = AnyModel> {
     model: Mo,
-    servo: Se,
+    data: ModelData,
+    servo: LinearServo,
     kp: f64,
     kd: f64,
     rank_tolerance: f64,
-    /// V, computed once when H is constant.
-    null_space: Option<Matrix<P, N>>,
-    a: Matrix<K, K>,
-    b: Vector<K>,
+    /// V and H^+, computed once when H is constant.
+    projection: InputProjection,
+    projection_ready: bool,
+    a: DMatrix<f64>,
+    b: DVector<f64>,
+    x: DVector<f64>,
+    svd: Svd,
+    /// V M and the force balance, scratch.
+    force: Vec<f64>,
+    sigma: Vec<f64>,
+    rate: Vec<f64>,
 }
 
-impl<Mo, Se, const N: usize, const M: usize, const L: usize, const K: usize, const P: usize>
-    TwoStepMlm<Mo, Se, N, M, L, K, P>
-where
-    Mo: Model<N, M, L>,
-    Se: ServoConstraint<N, L>,
-    Matrix<K, K>: SquareSolve<K>,
-{
-    pub fn new(model: Mo, servo: Se, kp: f64, kd: f64, rank_tolerance: f64) -> Self {
-        const {
-            assert!(
-                K == N + M && P + L == N,
-                "K must be n + m and P must be n - l"
-            )
-        };
-        let null_space = if model.input_matrix_is_constant() {
-            null_space_rows::<N, L, P>(&model.input_matrix(&Vector::zeros()))
-        } else {
-            None
-        };
-        Self {
+impl<Mo: Equations> TwoStepMlm<Mo> {
+    pub fn new(model: Mo, servo: LinearServo, kp: f64, kd: f64, rank_tolerance: f64) -> Self {
+        let Sizes { n, m, l } = model.sizes();
+        let k = n + m;
+        let data = ModelData::new(&model);
+        let mut projection = InputProjection::new(n, l);
+        let projection_ready = data.structure.constant_input && projection.update(&data.input);
+        TwoStepMlm {
             model,
+            data,
             servo,
             kp,
             kd,
             rank_tolerance,
-            null_space,
-            a: Matrix::zeros(),
-            b: Vector::zeros(),
+            projection,
+            projection_ready,
+            a: DMatrix::zeros(k, k),
+            b: DVector::zeros(k),
+            x: DVector::zeros(k),
+            svd: Svd::new(k, k),
+            force: vec![0.0; n],
+            sigma: vec![0.0; l],
+            rate: vec![0.0; l],
         }
     }
 
     /// The system matrix of the last step (for analysis).
-    pub fn matrix(&self) -> &Matrix<K, K> {
+    pub fn matrix(&self) -> &DMatrix<f64> {
         &self.a
     }
 }
 
-impl<Mo, Se, const N: usize, const M: usize, const L: usize, const K: usize, const P: usize>
-    Controller<N, L> for TwoStepMlm<Mo, Se, N, M, L, K, P>
-where
-    Mo: Model<N, M, L>,
-    Se: ServoConstraint<N, L>,
-    Matrix<K, K>: SquareSolve<K>,
-{
-    fn step(&mut self, q: &Vector<N>, qd: &Vector<N>, t: f64) -> Result<Command<L>, StepError> {
-        if !q.iter().chain(qd.iter()).all(|x| x.is_finite()) || !t.is_finite() {
+impl<Mo: Equations> Controller for TwoStepMlm<Mo> {
+    fn step(&mut self, q: &[f64], qd: &[f64], t: f64) -> Result<Command, StepError> {
+        let Sizes { n, m, l } = self.data.sizes;
+        if !usable(q, qd, t, n) {
             return Err(StepError::NonFiniteInput);
         }
-        let h = self.model.input_matrix(q);
-        let v = match self.null_space {
-            Some(v) => v,
-            None => null_space_rows::<N, L, P>(&h).ok_or(StepError::Singular {
+        let d = &mut self.data;
+        d.dynamics(&self.model, q, qd);
+        if !d.structure.constant_input && !self.projection.update(&d.input) {
+            return Err(StepError::Singular {
                 condition: f64::INFINITY,
-            })?,
-        };
-        let mass = self.model.mass(q);
-        let phi_q = self.model.constraint_jacobian(q);
-        let sigma_q = self.servo.jacobian(q, t);
-        let c = self.model.coupling_forces(q, qd);
-        let applied = self.model.applied_forces(q);
+            });
+        }
+        if d.structure.constant_input && !self.projection_ready {
+            return Err(StepError::Singular {
+                condition: f64::INFINITY,
+            });
+        }
+        let p = n - l;
+        let v = &self.projection.null_rows;
+        let a = &mut self.a;
+        a.fill(0.0);
+        for r in 0..p {
+            for j in 0..n {
+                a[(r, j)] = (0..n).map(|k| v[(r, k)] * d.mass[(k, j)]).sum();
+            }
+            for i in 0..m {
+                a[(r, n + i)] = (0..n).map(|k| v[(r, k)] * d.constraint_jacobian[(i, k)]).sum();
+            }
+            self.b[r] = (0..n)
+                .map(|k| v[(r, k)] * (d.applied[k] - d.coupling[k]))
+                .sum();
+        }
+        for i in 0..m {
+            for j in 0..n {
+                a[(p + i, j)] = d.constraint_jacobian[(i, j)];
+            }
+            self.b[p + i] = -d.constraint_bias[i];
+        }
+        a.view_mut((p + m, 0), (l, n))
+            .copy_from(&self.servo.selection);
+        self.servo.sigma(q, t, &mut self.sigma);
+        self.servo.rate(qd, t, &mut self.rate);
+        self.servo
+            .desired_acceleration(t, &mut self.b.as_mut_slice()[p + m..]);
+        for k in 0..l {
+            self.b[p + m + k] -= self.kd * self.rate[k] + self.kp * self.sigma[k];
+        }
 
-        self.a.fill(0.0);
-        self.a.fixed_view_mut::<P, N>(0, 0).copy_from(&(v * mass));
-        self.a
-            .fixed_view_mut::<P, M>(0, N)
-            .copy_from(&(v * phi_q.transpose()));
-        self.a.fixed_view_mut::<M, N>(P, 0).copy_from(&phi_q);
-        self.a.fixed_view_mut::<L, N>(P + M, 0).copy_from(&sigma_q);
-        let stabilization = self.servo.rate(q, qd, t) * self.kd + self.servo.sigma(q, t) * self.kp;
-        self.b
-            .fixed_rows_mut::<P>(0)
-            .copy_from(&(v * (applied - c)));
-        self.b
-            .fixed_rows_mut::<M>(P)
-            .copy_from(&-self.model.constraint_bias(q, qd));
-        self.b
-            .fixed_rows_mut::<L>(P + M)
-            .copy_from(&(-self.servo.acceleration_bias(q, qd, t) - stabilization));
-
+        let k = n + m;
         let solution = self
-            .a
-            .svd_solve(&self.b, self.rank_tolerance)
+            .svd
+            .solve(
+                self.a.as_slice(),
+                k,
+                k,
+                self.b.as_slice(),
+                self.rank_tolerance,
+                self.x.as_mut_slice(),
+            )
             .ok_or(StepError::NonFiniteOutput)?;
-        let qdd: Vector<N> = solution.x.fixed_rows::<N>(0).into();
-        let lambda: Vector<M> = solution.x.fixed_rows::<M>(N).into();
-        let hth_inv = (h.transpose() * h)
-            .try_inverse()
-            .ok_or(StepError::Singular {
-                condition: f64::INFINITY,
-            })?;
-        let u = hth_inv * h.transpose() * (mass * qdd + c + phi_q.transpose() * lambda - applied);
+        // u = H^+ (M q'' + C + phi_q^T lambda - Q).
+        let (qdd, lambda) = self.x.as_slice().split_at(n);
+        for i in 0..n {
+            let mut f = d.coupling[i] - d.applied[i];
+            for j in 0..n {
+                f += d.mass[(i, j)] * qdd[j];
+            }
+            for c in 0..m {
+                f += d.constraint_jacobian[(c, i)] * lambda[c];
+            }
+            self.force[i] = f;
+        }
+        let mut u = Inputs::zeros(l);
+        self.projection.least_squares(&self.force, &mut u);
         if !u.iter().all(|x| x.is_finite()) {
             return Err(StepError::NonFiniteOutput);
         }
-        let residual = (self.a * solution.x - self.b).amax();
+        let mut residual = 0.0_f64;
+        for r in 0..k {
+            let ax: f64 = (0..k).map(|j| self.a[(r, j)] * self.x[j]).sum();
+            residual = residual.max((ax - self.b[r]).abs());
+        }
         Ok(Command {
             u,
             diagnostics: Diagnostics {

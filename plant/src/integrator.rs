@@ -1,92 +1,221 @@
-//! Index-1 constrained dynamics, RK4 sub-steps, projection onto G = 0 and G_x v = 0.
+//! The plant's own path through a model's equations: index-1 constrained
+//! dynamics, RK4 sub-steps with u held, and projection onto phi = 0 and
+//! phi_q q' = 0. It uses the equations (M, C, Q, H, phi and their AD
+//! derivatives), never the controllers' residuals:
 //!
-//! Acceleration: [diag(m) G_x^T; G_x 0] [a; mu] = [f; -bias], solved through
-//! the C x C Schur complement G_x M^-1 G_x^T (M is diagonal).
+//! ```text
+//! [ M      phi_q^T ] [ q''] = [ Q + H u - C ]
+//! [ phi_q  0       ] [ mu ]   [ -gamma      ]
+//! ```
 
-use ctc_shared::{Matrix, Vector};
+use ctc_shared::dense::{Lu, Svd};
+use ctc_shared::{AnyModel, Equations, ModelData, Sizes};
+use nalgebra::DMatrix;
 
-use crate::physics::Physics;
-
-/// Position projection stops below this |G(x)| (m).
+/// Position projection stops below this |phi(q)|.
 const POSITION_TOLERANCE: f64 = 1e-14;
 const PROJECTION_ITERATIONS: usize = 8;
 
-/// The constrained acceleration at (x, v) under input u.
-pub fn acceleration<Ph, const P: usize, const C: usize, const L: usize>(
-    physics: &Ph,
-    x: &Vector<P>,
-    v: &Vector<P>,
-    u: &Vector<L>,
-) -> Vector<P>
-where
-    Ph: Physics<P, C, L>,
-{
-    let inv_m = physics.masses().map(|m| 1.0 / m);
-    let g = physics.constraint_jacobian(x);
-    let f = physics.forces(x, v, u);
-    let g_minv: Matrix<C, P> = Matrix::from_fn(|i, j| g[(i, j)] * inv_m[j]);
-    let schur: Matrix<C, C> = g_minv * g.transpose();
-    let rhs = g_minv * f + physics.constraint_bias(x, v);
-    let mu = schur
-        .try_inverse()
-        .map(|s| s * rhs)
-        .unwrap_or_else(Vector::zeros);
-    (f - g.transpose() * mu).component_mul(&inv_m)
+/// Workspace of the integrator, allocated once.
+pub struct Integrator {
+    pub model: AnyModel,
+    data: ModelData,
+    kkt: DMatrix<f64>,
+    rhs: Vec<f64>,
+    rhs_copy: Vec<f64>,
+    lu: Lu,
+    svd: Svd,
+    /// RK4 stages: positions and velocities at the stage, and their rates.
+    stage_q: Vec<f64>,
+    stage_qd: Vec<f64>,
+    k_q: [Vec<f64>; 4],
+    k_qd: [Vec<f64>; 4],
 }
 
-/// Mass-weighted projection of (x, v) onto the constraint manifold.
-pub fn project<Ph, const P: usize, const C: usize, const L: usize>(
-    physics: &Ph,
-    x: &mut Vector<P>,
-    v: &mut Vector<P>,
-) where
-    Ph: Physics<P, C, L>,
-{
-    let inv_m = physics.masses().map(|m| 1.0 / m);
-    let correction = |g: &Matrix<C, P>, residual: &Vector<C>| -> Option<Vector<P>> {
-        let g_minv: Matrix<C, P> = Matrix::from_fn(|i, j| g[(i, j)] * inv_m[j]);
-        let schur: Matrix<C, C> = g_minv * g.transpose();
-        schur
-            .try_inverse()
-            .map(|s| g_minv.transpose() * (s * residual))
-    };
-    for _ in 0..PROJECTION_ITERATIONS {
-        let phi = physics.constraint(x);
-        if phi.amax() <= POSITION_TOLERANCE {
-            break;
-        }
-        match correction(&physics.constraint_jacobian(x), &phi) {
-            Some(dx) => *x -= dx,
-            None => break,
+impl Integrator {
+    pub fn new(model: AnyModel) -> Self {
+        let Sizes { n, m, .. } = model.sizes();
+        let k = n + m;
+        Integrator {
+            data: ModelData::new(&model),
+            model,
+            kkt: DMatrix::zeros(k, k),
+            rhs: vec![0.0; k],
+            rhs_copy: vec![0.0; k],
+            lu: Lu::new(k),
+            svd: Svd::new(k, k),
+            stage_q: vec![0.0; n],
+            stage_qd: vec![0.0; n],
+            k_q: std::array::from_fn(|_| vec![0.0; n]),
+            k_qd: std::array::from_fn(|_| vec![0.0; n]),
         }
     }
-    let g = physics.constraint_jacobian(x);
-    if let Some(dv) = correction(&g, &(g * *v)) {
-        *v -= dv;
-    }
-}
 
-/// One RK4 step of length dt with u held, then projection.
-pub fn rk4_step<Ph, const P: usize, const C: usize, const L: usize>(
-    physics: &Ph,
-    x: &mut Vector<P>,
-    v: &mut Vector<P>,
-    u: &Vector<L>,
-    dt: f64,
-) where
-    Ph: Physics<P, C, L>,
-{
-    let a = |x: &Vector<P>, v: &Vector<P>| acceleration(physics, x, v, u);
-    let (x0, v0) = (*x, *v);
-    let k1v = a(&x0, &v0);
-    let k1x = v0;
-    let k2x = v0 + k1v * (0.5 * dt);
-    let k2v = a(&(x0 + k1x * (0.5 * dt)), &k2x);
-    let k3x = v0 + k2v * (0.5 * dt);
-    let k3v = a(&(x0 + k2x * (0.5 * dt)), &k3x);
-    let k4x = v0 + k3v * dt;
-    let k4v = a(&(x0 + k3x * dt), &k4x);
-    *x = x0 + (k1x + k2x * 2.0 + k3x * 2.0 + k4x) * (dt / 6.0);
-    *v = v0 + (k1v + k2v * 2.0 + k3v * 2.0 + k4v) * (dt / 6.0);
-    project(physics, x, v);
+    pub fn sizes(&self) -> Sizes {
+        self.data.sizes
+    }
+
+    /// Solves the KKT system in `kkt` and `rhs` in place (least squares
+    /// when the constraints are redundant). False when nothing finite came out.
+    fn solve_kkt(&mut self) -> bool {
+        let k = self.rhs.len();
+        if self.lu.factor(self.kkt.as_slice(), k) {
+            self.lu.solve(&mut self.rhs);
+        } else {
+            self.rhs_copy.copy_from_slice(&self.rhs);
+            if self
+                .svd
+                .solve(self.kkt.as_slice(), k, k, &self.rhs_copy, 1e-12, &mut self.rhs)
+                .is_none()
+            {
+                return false;
+            }
+        }
+        self.rhs.iter().all(|v| v.is_finite())
+    }
+
+    /// [M phi_q^T; phi_q 0] at the data's current M and phi_q.
+    fn assemble_kkt(&mut self) {
+        let Sizes { n, m, .. } = self.data.sizes;
+        self.kkt.fill(0.0);
+        self.kkt
+            .view_mut((0, 0), (n, n))
+            .copy_from(&self.data.mass);
+        for c in 0..m {
+            for i in 0..n {
+                let v = self.data.constraint_jacobian[(c, i)];
+                self.kkt[(i, n + c)] = v;
+                self.kkt[(n + c, i)] = v;
+            }
+        }
+    }
+
+    /// The constrained acceleration at (q, q') under u into `out`.
+    pub fn acceleration(&mut self, q: &[f64], qd: &[f64], u: &[f64], out: &mut [f64]) {
+        let Sizes { n, m, l } = self.data.sizes;
+        self.data.dynamics(&self.model, q, qd);
+        self.assemble_kkt();
+        let d = &self.data;
+        for i in 0..n {
+            let mut f = d.applied[i] - d.coupling[i];
+            for k in 0..l {
+                f += d.input[(i, k)] * u[k];
+            }
+            self.rhs[i] = f;
+        }
+        for c in 0..m {
+            self.rhs[n + c] = -d.constraint_bias[c];
+        }
+        if self.solve_kkt() {
+            out.copy_from_slice(&self.rhs[..n]);
+        } else {
+            out.fill(f64::NAN);
+        }
+    }
+
+    /// Mass-weighted projection of (q, q') onto phi = 0 and phi_q q' = 0.
+    pub fn project(&mut self, q: &mut [f64], qd: &mut [f64]) {
+        let Sizes { n, m, .. } = self.data.sizes;
+        if m == 0 {
+            return;
+        }
+        for _ in 0..PROJECTION_ITERATIONS {
+            self.data.constraint(&self.model, q);
+            if ctc_shared::dense::amax(self.data.constraint.as_slice()) <= POSITION_TOLERANCE {
+                break;
+            }
+            self.data.mass(&self.model, q);
+            self.data.constraint_jacobian(&self.model, q);
+            self.assemble_kkt();
+            self.rhs[..n].fill(0.0);
+            for c in 0..m {
+                self.rhs[n + c] = -self.data.constraint[c];
+            }
+            if !self.solve_kkt() {
+                break;
+            }
+            for (qi, dq) in q.iter_mut().zip(&self.rhs[..n]) {
+                *qi += dq;
+            }
+        }
+        self.data.mass(&self.model, q);
+        self.data.constraint_jacobian(&self.model, q);
+        self.assemble_kkt();
+        self.rhs[..n].fill(0.0);
+        for c in 0..m {
+            let row: f64 = (0..n)
+                .map(|i| self.data.constraint_jacobian[(c, i)] * qd[i])
+                .sum();
+            self.rhs[n + c] = -row;
+        }
+        if self.solve_kkt() {
+            for (v, dv) in qd.iter_mut().zip(&self.rhs[..n]) {
+                *v += dv;
+            }
+        }
+    }
+
+    /// max(|phi(q)|, |phi_q q'|).
+    pub fn drift(&mut self, q: &[f64], qd: &[f64]) -> f64 {
+        let Sizes { n, m, .. } = self.data.sizes;
+        self.data.constraint(&self.model, q);
+        self.data.constraint_jacobian(&self.model, q);
+        let mut worst = ctc_shared::dense::amax(self.data.constraint.as_slice());
+        for c in 0..m {
+            let row: f64 = (0..n)
+                .map(|i| self.data.constraint_jacobian[(c, i)] * qd[i])
+                .sum();
+            worst = worst.max(row.abs());
+        }
+        worst
+    }
+
+    /// 1/2 q'^T M(q) q'.
+    pub fn kinetic_energy(&mut self, q: &[f64], qd: &[f64]) -> f64 {
+        let n = self.data.sizes.n;
+        self.data.mass(&self.model, q);
+        let mut e = 0.0;
+        for i in 0..n {
+            for j in 0..n {
+                e += qd[i] * self.data.mass[(i, j)] * qd[j];
+            }
+        }
+        0.5 * e
+    }
+
+    /// One RK4 step of length dt with u held, then projection.
+    pub fn rk4_step(&mut self, q: &mut [f64], qd: &mut [f64], u: &[f64], dt: f64) {
+        let n = q.len();
+        let weights = [0.0, 0.5, 0.5, 1.0];
+        for stage in 0..4 {
+            // Stage state: x0 + w dt k_{stage-1}.
+            let w = weights[stage] * dt;
+            for i in 0..n {
+                let (dq, dqd) = if stage == 0 {
+                    (0.0, 0.0)
+                } else {
+                    (self.k_q[stage - 1][i], self.k_qd[stage - 1][i])
+                };
+                self.stage_q[i] = q[i] + w * dq;
+                self.stage_qd[i] = qd[i] + w * dqd;
+            }
+            self.k_q[stage].copy_from_slice(&self.stage_qd);
+            let mut rate = std::mem::take(&mut self.k_qd[stage]);
+            let (sq, sqd) = (std::mem::take(&mut self.stage_q), std::mem::take(&mut self.stage_qd));
+            self.acceleration(&sq, &sqd, u, &mut rate);
+            self.stage_q = sq;
+            self.stage_qd = sqd;
+            self.k_qd[stage] = rate;
+        }
+        for i in 0..n {
+            q[i] += dt / 6.0
+                * (self.k_q[0][i] + 2.0 * self.k_q[1][i] + 2.0 * self.k_q[2][i] + self.k_q[3][i]);
+            qd[i] += dt / 6.0
+                * (self.k_qd[0][i]
+                    + 2.0 * self.k_qd[1][i]
+                    + 2.0 * self.k_qd[2][i]
+                    + self.k_qd[3][i]);
+        }
+        self.project(q, qd);
+    }
 }

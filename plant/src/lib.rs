@@ -1,12 +1,11 @@
-//! The plant: the physical system the controller acts on. The simulator has
-//! its own formulation (Cartesian point masses, index-1 constrained
-//! dynamics, RK4 sub-steps, projection) independent of the controllers'
-//! descriptor models.
+//! The plant: the physical system the controller acts on. The simulator
+//! integrates the model's equations through its own path (index-1
+//! constrained dynamics, RK4 sub-steps, projection), not the controllers'
+//! discretised residuals.
 
+pub mod driver;
 pub mod integrator;
-pub mod physics;
+pub mod serve;
 pub mod simulator;
 
 pub use simulator::{Measurement, Simulator};
-pub mod driver;
-pub mod serve;

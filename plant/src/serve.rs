@@ -7,11 +7,10 @@ use ctc_shared::classify::{classify, within_bounds, Ending, TAIL_FRACTION};
 use ctc_shared::latency::{Latency, LatencySummary};
 use ctc_shared::rt::{monotonic_ns, sleep_until_ns, stop_requested};
 use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample, MAX_L};
+use ctc_shared::{Inputs, Sizes};
 use ctc_shared::scenario::{Letter, LoopMode, SafeCommand, Scenario};
-use ctc_shared::system::L;
 use ctc_shared::trace::{Row, Trace};
-use ctc_shared::transport::{from_array, to_array, PlantLink, SendError};
-use ctc_shared::{ServoConstraint, Vector};
+use ctc_shared::transport::{PlantLink, SendError};
 
 use crate::driver::PlantDriver;
 
@@ -112,8 +111,9 @@ pub struct PlantLoop<'a, D: PlantDriver> {
     misses_in_row: u64,
     /// sigma of the latest measurement (the report's final |sigma|).
     last_sigma: f64,
-    last_u: Vector<L>,
-    gravity_u: Vector<L>,
+    sizes: Sizes,
+    last_u: Inputs,
+    gravity_u: Inputs,
 }
 
 #[derive(Default, Clone, Copy)]
@@ -141,19 +141,25 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
             driver,
             link,
             options,
-            trace: Trace::with_capacity(if options.record_trace {
-                scenario.steps() + 1
-            } else {
-                0
-            }),
+            trace: Trace::with_capacity(
+                if options.record_trace {
+                    scenario.steps() + 1
+                } else {
+                    0
+                },
+                scenario.sizes().n,
+                scenario.sizes().l,
+            ),
             last_sigma: f64::NAN,
             round_trip: Latency::new("plant round trip"),
             tick_jitter: Latency::new("plant tick jitter"),
             counters: Counters::default(),
             outages: Vec::with_capacity(MAX_OUTAGES),
             misses_in_row: 0,
-            last_u: Vector::zeros(),
-            gravity_u: scenario.gravity_compensation(),
+            sizes: scenario.sizes(),
+            last_u: Inputs::zeros(scenario.sizes().l),
+            gravity_u: Inputs::from_slice(&scenario.gravity_compensation())
+                .unwrap_or(Inputs::zeros(scenario.sizes().l)),
         }
     }
 
@@ -183,7 +189,7 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                     .record(monotonic_ns().saturating_sub(tick_ns));
             }
             let m = self.driver.read_state();
-            let sigma = servo.sigma(&m.q, m.t)[0];
+            let sigma = servo.error(&m.q, m.t);
             max_drift = max_drift.max(self.driver.constraint_drift());
             if m.t >= tail_start - 1e-12 {
                 tail_max_sigma = tail_max_sigma.max(sigma.abs());
@@ -193,7 +199,7 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                 q: m.q,
                 qd: m.qd,
                 sigma,
-                u: Vector::repeat(f64::NAN),
+                u: Inputs::repeat(self.sizes.l, f64::NAN),
                 iterations: 0,
                 residual: f64::NAN,
                 condition: f64::NAN,
@@ -213,8 +219,10 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                 s.t = m.t;
                 s.sent_ns = sent_ns;
                 s.n = m.q.len() as u32;
-                s.q = to_array(&m.q);
-                s.qd = to_array(&m.qd);
+                s.m = self.sizes.m as u32;
+                s.l = self.sizes.l as u32;
+                s.q = m.q.padded();
+                s.qd = m.qd.padded();
             })?;
 
             let answer = match self.options.mode {
@@ -353,7 +361,7 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
 
     /// The force a command carries, if the plant accepts it. Err carries how a
     /// lockstep run ends on it.
-    fn usable(&mut self, command: &CommandSample) -> Result<Vector<L>, Option<Ending>> {
+    fn usable(&mut self, command: &CommandSample) -> Result<Inputs, Option<Ending>> {
         let t = command.seq as f64 * self.scenario.h;
         match CommandStatus::from_code(command.status) {
             Some(CommandStatus::Ok) => {}
@@ -373,7 +381,11 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
             }
         }
         let limit = self.scenario.control_loop.actuator_limit;
-        match from_array::<L, MAX_L>(&command.u, command.l) {
+        let l = self.sizes.l;
+        let u = (command.l as usize == l && l <= MAX_L)
+            .then(|| Inputs::from_slice(&command.u[..l]))
+            .flatten();
+        match u {
             Some(u) if u.iter().all(|x| x.is_finite() && x.abs() <= limit) => Ok(u),
             _ => {
                 self.counters.rejected += 1;
@@ -385,7 +397,7 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
     fn record(&mut self, row: Row) {
         self.last_sigma = row.sigma;
         if self.options.record_trace {
-            self.trace.rows.push(row);
+            self.trace.push(&row);
         }
     }
 
@@ -431,11 +443,11 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
         self.misses_in_row = 0;
     }
 
-    fn safe(&mut self, which: SafeCommand) -> Vector<L> {
+    fn safe(&mut self, which: SafeCommand) -> Inputs {
         self.counters.safe_applied += 1;
         match which {
             SafeCommand::HoldLast => self.last_u,
-            SafeCommand::Zero => Vector::zeros(),
+            SafeCommand::Zero => Inputs::zeros(self.sizes.l),
             SafeCommand::Gravity => self.gravity_u,
         }
     }

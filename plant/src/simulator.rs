@@ -1,128 +1,101 @@
-//! The simulated plant: integrates the physical system with u held over each
-//! control period and reports the measured state in the scenario's
-//! descriptor coordinates, as sensors would.
+//! The simulated plant: integrates the scenario's plant model (the model,
+//! or its `[plant.model]` overrides) with u held over each control period
+//! and reports the measured state in the model's descriptor coordinates,
+//! as sensors would.
 
-use ctc_shared::benchmark::ChainCoordinates;
-use ctc_shared::scenario::{ModelSpec, Scenario};
-use ctc_shared::system::{L, N};
-use ctc_shared::Vector;
+use ctc_shared::scenario::Scenario;
+use ctc_shared::{Coordinates, Sizes};
 
-use crate::integrator::rk4_step;
-use crate::physics::{Chain, CraneRig, Physics};
-
-#[derive(Clone, Copy, Debug)]
-enum Rig {
-    Chain(Chain, ChainCoordinates),
-    Crane(CraneRig),
-}
+use crate::integrator::Integrator;
 
 /// Descriptor state as measured: (q, q') at time t.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Measurement {
     pub t: f64,
-    pub q: Vector<N>,
-    pub qd: Vector<N>,
+    pub q: Coordinates,
+    pub qd: Coordinates,
 }
 
-#[derive(Clone, Debug)]
 pub struct Simulator {
-    rig: Rig,
-    /// Physical positions and velocities.
-    x: Vector<3>,
-    v: Vector<3>,
+    integrator: Integrator,
+    q: Vec<f64>,
+    qd: Vec<f64>,
     /// Time as step count times h, so that it never drifts.
     step: u64,
     h: f64,
     substeps: u32,
+    /// max(|phi|, |phi_q q'|) after the last period.
+    drift: f64,
 }
 
 impl Simulator {
     /// The plant of a scenario, at the scenario's initial state.
     pub fn new(scenario: &Scenario) -> Self {
-        let rig = match scenario.model {
-            ModelSpec::Chain {
-                params,
-                coordinates,
-            } => Rig::Chain(Chain(params), coordinates),
-            ModelSpec::Crane { params } => Rig::Crane(CraneRig(params)),
-        };
+        let integrator = Integrator::new(scenario.plant_equations());
+        let n = integrator.sizes().n;
         let mut sim = Simulator {
-            rig,
-            x: Vector::zeros(),
-            v: Vector::zeros(),
+            integrator,
+            q: vec![0.0; n],
+            qd: vec![0.0; n],
             step: 0,
             h: scenario.h,
             substeps: scenario.plant_substeps,
+            drift: 0.0,
         };
         let (q, qd) = scenario.initial_state();
         sim.set_descriptor_state(&q, &qd);
         sim
     }
 
+    pub fn sizes(&self) -> Sizes {
+        self.integrator.sizes()
+    }
+
     /// Puts the plant at a descriptor state (it is projected onto the constraints).
-    pub fn set_descriptor_state(&mut self, q: &Vector<N>, qd: &Vector<N>) {
-        (self.x, self.v) = match self.rig {
-            Rig::Chain(_, c) => (c.to_absolute(q), c.to_absolute(qd)),
-            Rig::Crane(_) => (*q, *qd),
-        };
-        match &self.rig {
-            Rig::Chain(p, _) => crate::integrator::project(p, &mut self.x, &mut self.v),
-            Rig::Crane(p) => crate::integrator::project(p, &mut self.x, &mut self.v),
-        }
+    pub fn set_descriptor_state(&mut self, q: &[f64], qd: &[f64]) {
+        self.q.copy_from_slice(q);
+        self.qd.copy_from_slice(qd);
+        self.integrator.project(&mut self.q, &mut self.qd);
+        self.drift = self.integrator.drift(&self.q, &self.qd);
     }
 
     pub fn time(&self) -> f64 {
         self.step as f64 * self.h
     }
 
-    /// The measured state in the scenario's descriptor coordinates.
+    /// The measured state.
     pub fn measure(&self) -> Measurement {
-        let (q, qd) = match self.rig {
-            Rig::Chain(_, c) => (c.from_absolute(&self.x), c.from_absolute(&self.v)),
-            Rig::Crane(_) => (self.x, self.v),
-        };
+        let fixed = |v: &[f64]| Coordinates::from_slice(v).unwrap_or(Coordinates::zeros(0));
         Measurement {
             t: self.time(),
-            q,
-            qd,
+            q: fixed(&self.q),
+            qd: fixed(&self.qd),
         }
     }
 
     /// Advances one control period with u held (zero-order hold).
-    pub fn advance(&mut self, u: &Vector<L>) {
+    pub fn advance(&mut self, u: &[f64]) {
         let dt = self.h / self.substeps as f64;
         for _ in 0..self.substeps {
-            match &self.rig {
-                Rig::Chain(p, _) => rk4_step(p, &mut self.x, &mut self.v, u, dt),
-                Rig::Crane(p) => rk4_step(p, &mut self.x, &mut self.v, u, dt),
-            }
+            self.integrator
+                .rk4_step(&mut self.q, &mut self.qd, u, dt);
         }
         self.step += 1;
+        self.drift = self.integrator.drift(&self.q, &self.qd);
     }
 
-    /// max(|G(x)|, |G_x v|): how far the state is from the constraint manifold.
+    /// max(|phi(q)|, |phi_q q'|) now: how far the state is from the constraint manifold.
     pub fn constraint_drift(&self) -> f64 {
-        fn drift<Ph: Physics<3, 1, 1>>(p: &Ph, x: &Vector<3>, v: &Vector<3>) -> f64 {
-            p.constraint(x)
-                .amax()
-                .max((p.constraint_jacobian(x) * v).amax())
-        }
-        match &self.rig {
-            Rig::Chain(p, _) => drift(p, &self.x, &self.v),
-            Rig::Crane(p) => drift(p, &self.x, &self.v),
-        }
+        self.drift
     }
 
-    /// Total mechanical energy.
-    pub fn energy(&self) -> f64 {
-        match &self.rig {
-            Rig::Chain(p, _) => p.energy(&self.x, &self.v),
-            Rig::Crane(p) => p.energy(&self.x, &self.v),
-        }
+    /// 1/2 q'^T M q' now (a test adds the potential of its model).
+    pub fn kinetic_energy(&mut self) -> f64 {
+        self.integrator.kinetic_energy(&self.q, &self.qd)
     }
 
-    /// Physical state (x, v).
-    pub fn physical_state(&self) -> (Vector<3>, Vector<3>) {
-        (self.x, self.v)
+    /// The state (q, q').
+    pub fn state(&self) -> (&[f64], &[f64]) {
+        (&self.q, &self.qd)
     }
 }

@@ -77,6 +77,7 @@ fn main() -> ExitCode {
     }
     let mut control_loop = ControllerLoop::new(
         AnyController::new(&scenario),
+        scenario.sizes(),
         &link,
         Duration::from_secs_f64(args.state_timeout),
     );
