@@ -9,8 +9,8 @@ use std::path::PathBuf;
 
 use ctc_controller::{AnyController, Controller, StepError};
 use ctc_plant::{Measurement, Simulator};
-use ctc_shared::benchmark::{ChainCoordinates, ChainTask};
-use ctc_shared::crane::CraneTask;
+use ctc_shared::model::chain::{ChainCoordinates, ChainTask};
+use ctc_shared::model::crane::CraneTask;
 use ctc_shared::scenario::{Method, Scenario, ScenarioError, Task};
 use ctc_shared::system::L;
 use ctc_shared::Vector;

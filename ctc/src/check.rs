@@ -13,8 +13,8 @@ use ctc_plant::Simulator;
 use ctc_shared::classify::{SIGMA_TOLERANCE, STATE_BOUND, TAIL_FRACTION};
 use ctc_shared::scenario::{Letter, Method, ModelSpec, Scenario};
 use ctc_shared::trajectory::Trajectory;
-use ctc_shared::{Matrix, Model, ServoConstraint, Vector};
-use nalgebra::Complex;
+use ctc_shared::{AnyModel, Equations, LinearServo, ModelData};
+use nalgebra::{Complex, DMatrix, DVector};
 
 /// Points of the desired trajectory at which the matrices are checked.
 pub const TRAJECTORY_SAMPLES: usize = 20;
@@ -32,14 +32,14 @@ pub struct Conditioning {
     pub condition: f64,
 }
 
-fn conditioning<const R: usize, const C: usize>(a: &Matrix<R, C>) -> Conditioning {
-    // Analysis, not the loop: a heap copy keeps this generic over the sizes.
-    let s = nalgebra::DMatrix::from_column_slice(R, C, a.as_slice()).singular_values();
+fn conditioning(a: &DMatrix<f64>) -> Conditioning {
+    let (r, c) = a.shape();
+    let s = a.clone().singular_values();
     let max = s.max();
     let rank = s.iter().filter(|v| **v > RANK_TOLERANCE * max).count();
     let min = s.min();
     Conditioning {
-        size: R.min(C),
+        size: r.min(c),
         rank,
         condition: if min > 0.0 { max / min } else { f64::INFINITY },
     }
@@ -100,7 +100,7 @@ pub fn check(scenario: &Scenario) -> CheckReport {
     }
 }
 
-type State = (Vector<3>, Vector<3>, f64);
+type State = (Vec<f64>, Vec<f64>, f64);
 
 /// The initial state, then states at rest on the servo constraint at
 /// `TRAJECTORY_SAMPLES` times of the desired trajectory.
@@ -122,47 +122,37 @@ fn states_along_trajectory(scenario: &Scenario) -> Vec<State> {
     states
 }
 
-fn mass_coupling<Mo: Model<3, 1, 1>, Se: ServoConstraint<3, 1>>(
-    model: &Mo,
-    servo: &Se,
-    q: &Vector<3>,
-) -> f64 {
-    let m = model.mass(q);
-    let s = servo.jacobian(q, 0.0);
-    let h = model.input_matrix(q);
+fn mass_coupling(model: &AnyModel, servo: &LinearServo, q: &[f64]) -> f64 {
+    let mut data = ModelData::new(model);
+    data.dynamics(model, q, &vec![0.0; q.len()]);
+    let (m, h, s) = (&data.mass, &data.input, &servo.selection);
+    let n = q.len();
     let mut coupling = 0.0_f64;
-    for i in (0..3).filter(|i| s[(0, *i)] != 0.0) {
-        for j in (0..3).filter(|j| h[(*j, 0)] != 0.0) {
+    for i in (0..n).filter(|i| s.column(*i).amax() != 0.0) {
+        for j in (0..n).filter(|j| h.row(*j).amax() != 0.0) {
             coupling = coupling.max(m[(i, j)].abs());
         }
     }
     coupling
 }
 
-fn input_to_servo_acceleration<Mo: Model<3, 1, 1>, Se: ServoConstraint<3, 1>>(
-    model: &Mo,
-    servo: &Se,
-    q: &Vector<3>,
-) -> f64 {
-    let Some(m_inv) = model.mass(q).try_inverse() else {
+fn input_to_servo_acceleration(model: &AnyModel, servo: &LinearServo, q: &[f64]) -> f64 {
+    let mut data = ModelData::new(model);
+    data.dynamics(model, q, &vec![0.0; q.len()]);
+    let Some(m_inv) = data.mass.clone().try_inverse() else {
         return f64::NAN;
     };
-    let g = model.constraint_jacobian(q);
-    let schur = g * m_inv * g.transpose();
+    let g = &data.constraint_jacobian;
+    let schur = g * &m_inv * g.transpose();
     let Some(schur_inv) = schur.try_inverse() else {
         return f64::NAN;
     };
     // Accelerations that respect the constraints, per unit input.
-    let projected = m_inv - m_inv * g.transpose() * schur_inv * g * m_inv;
-    (servo.jacobian(q, 0.0) * projected * model.input_matrix(q))[(0, 0)].abs()
+    let projected = &m_inv - &m_inv * g.transpose() * schur_inv * g * &m_inv;
+    (&servo.selection * projected * &data.input).amax()
 }
 
-fn check_method(
-    scenario: &Scenario,
-    q0: &Vector<3>,
-    qd0: &Vector<3>,
-    samples: &[State],
-) -> MethodCheck {
+fn check_method(scenario: &Scenario, q0: &[f64], qd0: &[f64], samples: &[State]) -> MethodCheck {
     let method = scenario.controller.method;
     let mut matrix: Option<Conditioning> = None;
     let mut singular_at: Option<(f64, f64)> = None;
@@ -204,7 +194,10 @@ fn check_method(
             Letter::B,
             format!("the null-space projection loses the servo constraint at t = {t} s: {lost}"),
         )
-    } else if matches!(scenario.model, ModelSpec::Chain { .. }) {
+    } else if matches!(
+        scenario.model,
+        ModelSpec::Chain { .. } | ModelSpec::NChain { .. }
+    ) {
         let (letter, reason, values) = closed_loop(scenario, q0, qd0);
         eigenvalues = values;
         (letter, reason)
@@ -238,22 +231,26 @@ fn matrix_name(method: Method) -> &'static str {
 /// deficient such that its servo row (the last) is not in its range, the
 /// least-squares solution does not enforce the servo constraint. Names the
 /// unknowns whose columns are zero (the paper's explanation of its B cells).
-fn lost_servo(a: &Matrix<4, 4>) -> Option<String> {
-    let svd = a.svd(true, false);
+fn lost_servo(a: &DMatrix<f64>) -> Option<String> {
+    let k = a.nrows();
+    let svd = a.clone().svd(true, false);
     let u = svd.u?;
     let max = svd.singular_values.max();
-    let mut servo_row = Vector::<4>::zeros();
-    servo_row[3] = 1.0;
-    let mut outside = servo_row;
+    let mut servo_row = DVector::<f64>::zeros(k);
+    servo_row[k - 1] = 1.0;
+    let mut outside = servo_row.clone();
     for (i, s) in svd.singular_values.iter().enumerate() {
         if *s > RANK_TOLERANCE * max {
             let ui = u.column(i);
             outside -= ui * ui.dot(&servo_row);
         }
     }
-    let zero: Vec<&str> = (0..4)
+    // Unknowns: q0''..q(n-1)'', then the multipliers.
+    let n = k - (0..k).rev().take_while(|_| false).count();
+    let _ = n;
+    let zero: Vec<String> = (0..k)
         .filter(|j| a.column(*j).amax() <= RANK_TOLERANCE * a.amax())
-        .map(|j| ["q0''", "q1''", "q2''", "lambda"][j])
+        .map(|j| format!("unknown {j}"))
         .collect();
     // Rank deficiency alone is the non-collocated 2-step system by
     // construction: its least-squares answer may still converge (the linear
@@ -263,7 +260,7 @@ fn lost_servo(a: &Matrix<4, 4>) -> Option<String> {
         return None;
     }
     Some(format!(
-        "rank {} of 4, zero column of {}: that acceleration is left to the minimum-norm answer",
+        "rank {} of {k}, zero column of {}: that acceleration is left to the minimum-norm answer",
         conditioning(a).rank,
         zero.join(", ")
     ))
@@ -273,11 +270,7 @@ fn lost_servo(a: &Matrix<4, 4>) -> Option<String> {
 /// zero-order hold, plant period) around the servo-satisfying rest state,
 /// by central differences (exact up to rounding for a linear loop); its
 /// eigenvalues, and the servo error it predicts from the initial state.
-fn closed_loop(
-    scenario: &Scenario,
-    q0: &Vector<3>,
-    qd0: &Vector<3>,
-) -> (Letter, String, Vec<Complex<f64>>) {
+fn closed_loop(scenario: &Scenario, q0: &[f64], qd0: &[f64]) -> (Letter, String, Vec<Complex<f64>>) {
     let mut regulated = scenario.clone();
     regulated.trajectory = Trajectory::Constant {
         value: scenario.trajectory.position(0.0),
@@ -286,10 +279,11 @@ fn closed_loop(
     regulated.initial.q = None;
     regulated.initial.qd = None;
     let (q_eq, qd_eq) = regulated.initial_state();
+    let n = q_eq.len();
     let x_eq = join(&q_eq, &qd_eq);
-    let period = |x: &Vector<6>| -> Option<Vector<6>> {
+    let period = |x: &DVector<f64>| -> Option<DVector<f64>> {
         let mut plant = Simulator::new(&regulated);
-        plant.set_descriptor_state(&x.fixed_rows::<3>(0).into(), &x.fixed_rows::<3>(3).into());
+        plant.set_descriptor_state(&x.as_slice()[..n], &x.as_slice()[n..]);
         let m = plant.measure();
         let u = AnyController::new(&regulated)
             .step(&m.q, &m.qd, m.t)
@@ -300,10 +294,10 @@ fn closed_loop(
         Some(join(&m.q, &m.qd))
     };
     let eps = 1e-6;
-    let mut map = Matrix::<6, 6>::zeros();
-    for j in 0..6 {
-        let mut plus = x_eq;
-        let mut minus = x_eq;
+    let mut map = DMatrix::<f64>::zeros(2 * n, 2 * n);
+    for j in 0..2 * n {
+        let mut plus = x_eq.clone();
+        let mut minus = x_eq.clone();
         plus[j] += eps;
         minus[j] -= eps;
         let (Some(p), Some(m)) = (period(&plus), period(&minus)) else {
@@ -316,6 +310,7 @@ fn closed_loop(
         map.set_column(j, &((p - m) / (2.0 * eps)));
     }
     let eigenvalues: Vec<Complex<f64>> = map.complex_eigenvalues().iter().copied().collect();
+    let selection_at_rest = regulated.servo().selection;
     let radius = eigenvalues
         .iter()
         .map(|e| e.norm())
@@ -324,10 +319,9 @@ fn closed_loop(
     let rate = radius.ln() / scenario.h;
 
     // The servo error the linear loop predicts from the initial perturbation.
-    let servo = regulated.servo();
     let steps = scenario.steps();
     let tail_start = ((1.0 - TAIL_FRACTION) * steps as f64) as usize;
-    let mut dx = join(q0, qd0) - x_eq;
+    let mut dx = join(q0, qd0) - &x_eq;
     let mut tail_max = 0.0_f64;
     for k in 0..=steps {
         if dx.amax() > STATE_BOUND {
@@ -340,11 +334,11 @@ fn closed_loop(
             );
         }
         if k >= tail_start {
-            let q: Vector<3> = dx.fixed_rows::<3>(0).into();
-            let sigma = (servo.jacobian(&q_eq, 0.0) * q)[0];
-            tail_max = tail_max.max(sigma.abs());
+            let q = dx.rows(0, n);
+            let sigma = (&selection_at_rest * q).amax();
+            tail_max = tail_max.max(sigma);
         }
-        dx = map * dx;
+        dx = &map * dx;
     }
     let summary = format!(
         "spectral radius {radius:.6} per period ({rate:+.3} /s), predicted tail max |sigma| {tail_max:.1e} m"
@@ -364,8 +358,8 @@ fn closed_loop(
     }
 }
 
-fn join(q: &Vector<3>, qd: &Vector<3>) -> Vector<6> {
-    Vector::<6>::from_fn(|i, _| if i < 3 { q[i] } else { qd[i - 3] })
+fn join(q: &[f64], qd: &[f64]) -> DVector<f64> {
+    DVector::from_iterator(q.len() + qd.len(), q.iter().chain(qd).copied())
 }
 
 impl std::fmt::Display for CheckReport {

@@ -7,11 +7,10 @@ use std::path::Path;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use ctc_shared::benchmark::{ChainCoordinates, ChainTask};
+use ctc_shared::model::chain::{ChainCoordinates, ChainTask};
 use ctc_shared::scenario::{CoordinateSet, Method, Scenario};
-use ctc_shared::system::{L, N};
 use ctc_shared::trace::{Row, Trace};
-use ctc_shared::Vector;
+use ctc_shared::{Coordinates, Inputs};
 
 use crate::picture::{
     self, decimate, padded_range, text, tick_label, Picture, PlotError, Written, FAMILY,
@@ -33,8 +32,8 @@ const COLORS: [RGBColor; 3] = [
 pub struct RunColumn {
     /// Caption above the column.
     pub title: String,
-    /// Names of the N descriptor coordinates (legend of the top panel).
-    pub coordinates: [String; N],
+    /// Names of the n descriptor coordinates (legend of the top panel).
+    pub coordinates: Vec<String>,
     pub trace: Trace,
 }
 
@@ -43,7 +42,7 @@ impl RunColumn {
     pub fn from_run(scenario: &Scenario, report: &RunReport) -> Self {
         RunColumn {
             title: format!("{}: {}", describe(scenario), report.letter),
-            coordinates: coordinate_names(scenario.coordinate_set()),
+            coordinates: coordinate_names(scenario),
             trace: report.trace.clone(),
         }
     }
@@ -56,6 +55,11 @@ pub fn describe(s: &Scenario) -> String {
         CoordinateSet::Relative => "relative coordinates",
         CoordinateSet::Natural => "crane",
     };
+    let coordinates = if s.model_kind() == "nchain" {
+        "N-mass chain"
+    } else {
+        coordinates
+    };
     format!(
         "{coordinates}, {}, {}",
         s.controller.method.label(),
@@ -63,14 +67,18 @@ pub fn describe(s: &Scenario) -> String {
     )
 }
 
-/// Names of the descriptor coordinates of a coordinate set.
-pub fn coordinate_names(set: CoordinateSet) -> [String; N] {
-    let names = match set {
-        CoordinateSet::Absolute => ["z1", "z2", "z3"],
-        CoordinateSet::Relative => ["z1", "ẑ2 = z2 − z1", "ẑ3 = z3 − z2"],
-        CoordinateSet::Natural => ["xc", "xp", "yp"],
+/// Names of the descriptor coordinates of a scenario's model.
+pub fn coordinate_names(s: &Scenario) -> Vec<String> {
+    let n = s.sizes().n;
+    let names: &[&str] = match s.coordinate_set() {
+        CoordinateSet::Absolute if n != 3 => {
+            return (1..=n).map(|i| format!("z{i}")).collect();
+        }
+        CoordinateSet::Absolute => &["z1", "z2", "z3"],
+        CoordinateSet::Relative => &["z1", "ẑ2 = z2 − z1", "ẑ3 = z3 − z2"],
+        CoordinateSet::Natural => &["xc", "xp", "yp"],
     };
-    names.map(String::from)
+    names.iter().map(|s| s.to_string()).collect()
 }
 
 /// Fig. 2 of the paper: the base scenario's model and gains, non-collocated
@@ -106,11 +114,17 @@ impl Picture for RunFigure<'_> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
         let areas = root.split_evenly((3, self.columns.len()));
         for (c, column) in self.columns.iter().enumerate() {
-            let rows = &column.trace.rows;
+            let rows: Vec<Row> = column.trace.rows().collect();
             let t = |r: &Row| r.t;
-            let coordinates: Vec<Series> = (0..N)
+            let n = rows.first().map_or(0, |r| r.q.len());
+            let l = rows.first().map_or(0, |r| r.u.len());
+            let coordinates: Vec<Series> = (0..n)
                 .map(|i| Series {
-                    label: column.coordinates[i].clone(),
+                    label: column
+                        .coordinates
+                        .get(i)
+                        .cloned()
+                        .unwrap_or_else(|| format!("q{i}")),
                     points: rows.iter().map(|r| (t(r), r.q[i])).collect(),
                     color: COLORS[i % COLORS.len()],
                 })
@@ -120,9 +134,9 @@ impl Picture for RunFigure<'_> {
                 points: rows.iter().map(|r| (t(r), r.sigma)).collect(),
                 color: COLORS[0],
             }];
-            let inputs: Vec<Series> = (0..L)
+            let inputs: Vec<Series> = (0..l)
                 .map(|i| Series {
-                    label: if L == 1 {
+                    label: if l == 1 {
                         "u".to_string()
                     } else {
                         format!("u{}", i + 1)
@@ -260,20 +274,37 @@ pub fn parse_trace_csv(text: &str, path: &Path) -> Result<Trace, PlotError> {
         })
     };
     let t_col = column("t")?;
-    let q_cols: Vec<usize> = (0..N)
+    let optional = |name: &str| names.iter().position(|n| *n == name);
+    // As many coordinates and inputs as the header has q0, q1, .. and u0, u1, ..
+    let n = (0..).take_while(|i| optional(&format!("q{i}")).is_some()).count();
+    let l = (0..).take_while(|i| optional(&format!("u{i}")).is_some()).count();
+    if n == 0 || n > ctc_shared::capacity::MAX_N {
+        column("q0")?;
+        return Err(parse_error(
+            header_line,
+            format!("{n} coordinate columns: more than the capacity"),
+        ));
+    }
+    if l == 0 || l > ctc_shared::capacity::MAX_L {
+        column("u0")?;
+        return Err(parse_error(
+            header_line,
+            format!("{l} input columns: more than the capacity"),
+        ));
+    }
+    let q_cols: Vec<usize> = (0..n)
         .map(|i| column(&format!("q{i}")))
         .collect::<Result<_, _>>()?;
     let sigma_col = column("sigma")?;
-    let u_cols: Vec<usize> = (0..L)
+    let u_cols: Vec<usize> = (0..l)
         .map(|i| column(&format!("u{i}")))
         .collect::<Result<_, _>>()?;
-    let optional = |name: &str| names.iter().position(|n| *n == name);
-    let qd_cols: Vec<Option<usize>> = (0..N).map(|i| optional(&format!("qd{i}"))).collect();
+    let qd_cols: Vec<Option<usize>> = (0..n).map(|i| optional(&format!("qd{i}"))).collect();
     let iterations_col = optional("iterations");
     let residual_col = optional("residual");
     let condition_col = optional("condition");
 
-    let mut trace = Trace::default();
+    let mut trace = Trace::with_capacity(0, n, l);
     for (line, content) in lines {
         let fields: Vec<&str> = content.split(',').map(str::trim).collect();
         if fields.len() != names.len() {
@@ -291,14 +322,14 @@ pub fn parse_trace_csv(text: &str, path: &Path) -> Result<Trace, PlotError> {
             })
         };
         let maybe = |col: Option<usize>| col.map_or(Ok(f64::NAN), number);
-        let mut q = Vector::<N>::zeros();
-        let mut qd = Vector::<N>::zeros();
-        for i in 0..N {
+        let mut q = Coordinates::zeros(n);
+        let mut qd = Coordinates::zeros(n);
+        for i in 0..n {
             q[i] = number(q_cols[i])?;
             qd[i] = maybe(qd_cols[i])?;
         }
-        let mut u = Vector::<L>::zeros();
-        for i in 0..L {
+        let mut u = Inputs::zeros(l);
+        for i in 0..l {
             u[i] = number(u_cols[i])?;
         }
         let t = number(t_col)?;
@@ -317,7 +348,7 @@ pub fn parse_trace_csv(text: &str, path: &Path) -> Result<Trace, PlotError> {
             })?,
             None => 0,
         };
-        trace.rows.push(Row {
+        trace.push(&Row {
             t,
             q,
             qd,
@@ -328,7 +359,7 @@ pub fn parse_trace_csv(text: &str, path: &Path) -> Result<Trace, PlotError> {
             condition: maybe(condition_col)?,
         });
     }
-    if trace.rows.is_empty() {
+    if trace.is_empty() {
         return Err(PlotError::Invalid {
             file,
             message: "no data rows after the header".to_string(),

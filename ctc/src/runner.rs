@@ -4,7 +4,7 @@
 use ctc_controller::{AnyController, Controller, StepError};
 use ctc_plant::Simulator;
 use ctc_shared::scenario::{Letter, Scenario};
-use ctc_shared::{ServoConstraint, Vector};
+use ctc_shared::Inputs;
 
 use ctc_shared::classify::{classify, within_bounds, Ending, TAIL_FRACTION};
 use ctc_shared::trace::{Row, Trace};
@@ -30,7 +30,8 @@ pub fn run(scenario: &Scenario) -> RunReport {
     let mut controller = AnyController::new(scenario);
     let servo = scenario.servo();
     let steps = scenario.steps();
-    let mut trace = Trace::with_capacity(steps + 1);
+    let sizes = scenario.sizes();
+    let mut trace = Trace::with_capacity(steps + 1, sizes.n, sizes.l);
     let tail_start = scenario.horizon * (1.0 - TAIL_FRACTION);
     let mut tail_max_sigma = 0.0_f64;
     let mut max_drift = 0.0_f64;
@@ -40,7 +41,7 @@ pub fn run(scenario: &Scenario) -> RunReport {
 
     for i in 0..=steps {
         let m = plant.measure();
-        let sigma = servo.sigma(&m.q, m.t)[0];
+        let sigma = servo.error(&m.q, m.t);
         max_drift = max_drift.max(plant.constraint_drift());
         if m.t >= tail_start - 1e-12 {
             tail_max_sigma = tail_max_sigma.max(sigma.abs());
@@ -50,19 +51,19 @@ pub fn run(scenario: &Scenario) -> RunReport {
             q: m.q,
             qd: m.qd,
             sigma,
-            u: Vector::repeat(f64::NAN),
+            u: Inputs::repeat(sizes.l, f64::NAN),
             iterations: 0,
             residual: f64::NAN,
             condition: f64::NAN,
         };
         let diverged = !within_bounds(&m.q, &m.qd);
         if diverged {
-            trace.rows.push(row);
+            trace.push(&row);
             ending = Ending::Failed { t: m.t };
             break;
         }
         if i == steps {
-            trace.rows.push(row);
+            trace.push(&row);
             break;
         }
         match controller.step(&m.q, &m.qd, m.t) {
@@ -72,12 +73,12 @@ pub fn run(scenario: &Scenario) -> RunReport {
                 row.residual = command.diagnostics.residual;
                 row.condition = command.diagnostics.condition;
                 max_iterations = max_iterations.max(command.diagnostics.iterations);
-                trace.rows.push(row);
+                trace.push(&row);
                 plant.advance(&command.u);
                 completed += 1;
             }
             Err(error) => {
-                trace.rows.push(row);
+                trace.push(&row);
                 ending = match error {
                     StepError::Singular { condition } => Ending::Singular { t: m.t, condition },
                     _ => Ending::Failed { t: m.t },
@@ -86,7 +87,7 @@ pub fn run(scenario: &Scenario) -> RunReport {
             }
         }
     }
-    let final_sigma = trace.rows.last().map_or(f64::NAN, |r| r.sigma);
+    let final_sigma = trace.last().map_or(f64::NAN, |r| r.sigma);
     RunReport {
         letter: classify(ending, tail_max_sigma),
         ending,

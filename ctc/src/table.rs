@@ -2,7 +2,7 @@
 
 use std::fmt::Write;
 
-use ctc_shared::benchmark::{ChainCoordinates, ChainTask};
+use ctc_shared::model::chain::{ChainCoordinates, ChainTask};
 use ctc_shared::scenario::{Cell, Letter, LoopMode, Method, Scenario, TableSpec};
 
 use crate::document::ScenarioDocument;

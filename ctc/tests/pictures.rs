@@ -83,7 +83,7 @@ fn fig2_is_an_a_beside_a_b_with_the_papers_panels() {
     assert!(columns[1].title.ends_with(": B"), "{}", columns[1].title);
     for c in &columns {
         assert!(c.title.contains("2-step MLM") && c.title.contains("non-collocated-1"));
-        assert_eq!(c.trace.rows.len(), 15_001);
+        assert_eq!(c.trace.len(), 15_001);
     }
     let written = write_runs(&columns, &dir.join("fig2")).expect("pictures written");
     assert_eq!(written.png, dir.join("fig2.png"));
@@ -125,8 +125,8 @@ fn trajectory_csv_round_trips_and_plots() {
     let csv = dir.join("run.csv");
     report.trace.write_csv(&csv).expect("CSV written");
     let back = read_trace_csv(&csv).expect("CSV reads back");
-    assert_eq!(back.rows.len(), report.trace.rows.len());
-    for (a, b) in back.rows.iter().zip(&report.trace.rows) {
+    assert_eq!(back.len(), report.trace.len());
+    for (a, b) in back.rows().zip(report.trace.rows()) {
         // Written with {:e}: exact; NaN (the last row's u) stays NaN.
         let same = |x: f64, y: f64| x == y || (x.is_nan() && y.is_nan());
         assert!(same(a.t, b.t) && same(a.sigma, b.sigma) && same(a.u[0], b.u[0]));
@@ -135,7 +135,7 @@ fn trajectory_csv_round_trips_and_plots() {
     }
     let column = RunColumn {
         title: "run.csv".to_string(),
-        coordinates: ["q0", "q1", "q2"].map(String::from),
+        coordinates: ["q0", "q1", "q2"].map(String::from).to_vec(),
         trace: back,
     };
     let written = write_runs(&[column], &dir.join("run")).expect("pictures written");

@@ -413,10 +413,11 @@ fn plot_command(args: PlotArgs) -> ExitCode {
             || csv.display().to_string(),
             |n| n.to_string_lossy().into_owned(),
         );
-        let coordinates = if given {
-            coordinate_names(scenario.coordinate_set())
+        let n = trace.row(0).map_or(0, |r| r.q.len());
+        let coordinates = if given && scenario.sizes().n == n {
+            coordinate_names(&scenario)
         } else {
-            ["q0", "q1", "q2"].map(String::from)
+            (0..n).map(|i| format!("q{i}")).collect()
         };
         let stem = csv.with_extension("").display().to_string();
         (
