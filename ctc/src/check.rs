@@ -13,7 +13,7 @@ use ctc_plant::Simulator;
 use ctc_shared::classify::{SIGMA_TOLERANCE, STATE_BOUND, TAIL_FRACTION};
 use ctc_shared::scenario::{Letter, Method, ModelSpec, Scenario};
 use ctc_shared::trajectory::Trajectory;
-use ctc_shared::{AnyModel, Equations, LinearServo, ModelData};
+use ctc_shared::{AnyModel, LinearServo, ModelData};
 use nalgebra::{Complex, DMatrix, DVector};
 
 /// Points of the desired trajectory at which the matrices are checked.
@@ -270,7 +270,11 @@ fn lost_servo(a: &DMatrix<f64>) -> Option<String> {
 /// zero-order hold, plant period) around the servo-satisfying rest state,
 /// by central differences (exact up to rounding for a linear loop); its
 /// eigenvalues, and the servo error it predicts from the initial state.
-fn closed_loop(scenario: &Scenario, q0: &[f64], qd0: &[f64]) -> (Letter, String, Vec<Complex<f64>>) {
+fn closed_loop(
+    scenario: &Scenario,
+    q0: &[f64],
+    qd0: &[f64],
+) -> (Letter, String, Vec<Complex<f64>>) {
     let mut regulated = scenario.clone();
     regulated.trajectory = Trajectory::Constant {
         value: scenario.trajectory.position(0.0),

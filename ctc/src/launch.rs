@@ -227,6 +227,10 @@ impl LaunchBuilder {
             ])
             .arg("--report")
             .arg(dir.path.join("controller.toml"));
+        if scenario.has_plant_overrides() {
+            // The scenario itself says the plant differs: that is the experiment.
+            controller.arg("--allow-model-mismatch");
+        }
         for command in [&mut plant, &mut controller] {
             if let Some(hgrm) = &self.hgrm_dir {
                 command.arg("--hgrm-dir").arg(hgrm);

@@ -14,7 +14,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
+use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use iceoryx2::service::port_factory::PortFactory as _;
 
@@ -71,44 +71,142 @@ impl Role {
     }
 }
 
-/// What both ends must agree on.
+/// What both ends must agree on: the structure of the loop (model kind,
+/// coordinates, n, m, l, h), which must match, and the model's full
+/// parameter set (with its hash), which a controller may accept differing
+/// with `--allow-model-mismatch`.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct LoopIdentity {
     pub entries: Vec<(&'static str, String)>,
+    /// `key=value` pairs of the model's parameters, in a fixed order.
+    pub parameters: Vec<(String, String)>,
+    /// FNV-1a hash of the parameters (hex).
+    pub parameter_hash: String,
+    /// A controller that accepts a plant with other parameters.
+    pub allow_model_mismatch: bool,
 }
 
+/// Attribute keys of the model's parameters (iceoryx2 allows 8 attributes per service).
+const PARAMETERS_KEY: &str = "model-parameters";
+const HASH_KEY: &str = "model-hash";
+const ALLOW_KEY: &str = "creator-allows-model-mismatch";
+
 impl LoopIdentity {
+    /// The identity of a controller: the model it believes.
     pub fn of(scenario: &Scenario) -> Self {
+        Self::with_model(scenario, &scenario.model)
+    }
+
+    /// The identity of a simulated plant: the model it integrates
+    /// (`[plant.model]` overrides included).
+    pub fn of_plant(scenario: &Scenario) -> Self {
+        Self::with_model(scenario, &scenario.plant_model)
+    }
+
+    fn with_model(scenario: &Scenario, model: &crate::scenario::ModelSpec) -> Self {
         let sizes = scenario.sizes();
         LoopIdentity {
             entries: vec![
                 ("model", scenario.model_kind().to_string()),
                 ("coordinates", scenario.coordinate_set().key().to_string()),
-                ("n", sizes.n.to_string()),
-                ("m", sizes.m.to_string()),
-                ("l", sizes.l.to_string()),
+                (
+                    "sizes",
+                    format!("n={},m={},l={}", sizes.n, sizes.m, sizes.l),
+                ),
                 // Rust prints the shortest representation that reads back exactly.
                 ("h", format!("{}", scenario.h)),
             ],
+            parameters: model
+                .parameters()
+                .into_iter()
+                .map(|(k, v)| (format!("model.{k}"), format!("{v}")))
+                .collect(),
+            parameter_hash: format!("{:016x}", model.parameter_hash()),
+            allow_model_mismatch: false,
         }
+    }
+
+    /// Accept a peer whose model parameters differ (the controller's `--allow-model-mismatch`).
+    pub fn allowing_model_mismatch(mut self, allow: bool) -> Self {
+        self.allow_model_mismatch = allow;
+        self
+    }
+
+    fn parameter_string(&self) -> String {
+        self.parameters
+            .iter()
+            .map(|(k, v)| format!("{k}={v}"))
+            .collect::<Vec<_>>()
+            .join(";")
+    }
+
+    /// The parameters that differ from a peer's `model-parameters` attribute.
+    fn differences(&self, theirs: &str) -> Vec<String> {
+        let theirs: Vec<(&str, &str)> = theirs
+            .split(';')
+            .filter_map(|kv| kv.split_once('='))
+            .collect();
+        let mut out = Vec::new();
+        for (key, ours) in &self.parameters {
+            match theirs.iter().find(|(k, _)| k == key) {
+                Some((_, v)) if v == ours => {}
+                Some((_, v)) => out.push(format!("{key} is {v} there, {ours} here")),
+                None => out.push(format!("{key} is absent there, {ours} here")),
+            }
+        }
+        for (key, v) in &theirs {
+            if !self.parameters.iter().any(|(k, _)| k == key) {
+                out.push(format!("{key} is {v} there, absent here"));
+            }
+        }
+        out
     }
 
     fn verifier(&self) -> Result<AttributeVerifier, ConnectError> {
         let mut v = AttributeVerifier::new();
         for (key, value) in &self.entries {
-            let k = (*key)
-                .try_into()
-                .map_err(|e| ConnectError::iceoryx("attribute key", e))?;
-            let val = value
-                .as_str()
-                .try_into()
-                .map_err(|e| ConnectError::iceoryx("attribute value", e))?;
+            let (k, val) = attribute(key, value)?;
             v = v
                 .require(&k, &val)
                 .map_err(|e| ConnectError::iceoryx("attribute", e))?;
         }
         Ok(v)
     }
+
+    /// The attributes a creator writes: the structure, its parameters and
+    /// whether it accepts other parameters.
+    fn specifier(&self, role: Role) -> Result<AttributeSpecifier, ConnectError> {
+        let mut s = AttributeSpecifier::new();
+        let allow = (role == Role::Controller && self.allow_model_mismatch).to_string();
+        let parameters = self.parameter_string();
+        let extra = [
+            (PARAMETERS_KEY, parameters.as_str()),
+            (HASH_KEY, self.parameter_hash.as_str()),
+            (ALLOW_KEY, allow.as_str()),
+        ];
+        for (key, value) in self
+            .entries
+            .iter()
+            .map(|(k, v)| (*k, v.as_str()))
+            .chain(extra)
+        {
+            let (k, val) = attribute(key, value)?;
+            s = s
+                .define(&k, &val)
+                .map_err(|e| ConnectError::iceoryx("attribute", e))?;
+        }
+        Ok(s)
+    }
+}
+
+fn attribute(key: &str, value: &str) -> Result<(AttributeKey, AttributeValue), ConnectError> {
+    let k = key
+        .try_into()
+        .map_err(|e| ConnectError::iceoryx("attribute key", e))?;
+    let v = value
+        .try_into()
+        .map_err(|e| ConnectError::iceoryx("attribute value", e))?;
+    Ok((k, v))
 }
 
 /// Why a process could not join its loop.
@@ -116,6 +214,14 @@ impl LoopIdentity {
 pub enum ConnectError {
     #[error("loop `{loop_name}`: the peer runs a different scenario: {differences}")]
     IdentityMismatch {
+        loop_name: String,
+        differences: String,
+    },
+    #[error(
+        "loop `{loop_name}`: the peer's model has other parameters ({differences}); \
+         start the controller with --allow-model-mismatch to run a plant that differs on purpose"
+    )]
+    ModelMismatch {
         loop_name: String,
         differences: String,
     },
@@ -162,6 +268,9 @@ pub struct Link<Tx: ZeroCopySend + Debug + 'static, Rx: ZeroCopySend + Debug + '
     tx_event: iceoryx2::service::port_factory::event::PortFactory<Ipc>,
     tx_service: PortFactory<Ipc, Tx, ()>,
     rx_service: PortFactory<Ipc, Rx, ()>,
+    /// Parameters in which the peer's model differs from ours (accepted with
+    /// `--allow-model-mismatch`); empty when they agree or when we created the loop.
+    model_differences: Vec<String>,
     // Dropped last: the ports above belong to it.
     _node: Node<Ipc>,
 }
@@ -220,8 +329,25 @@ impl LinkBuilder {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
             .map_err(|e| ConnectError::iceoryx("node", e))?;
-        let tx_service = self.pubsub::<Tx>(&node, tx_name)?;
-        let rx_service = self.pubsub::<Rx>(&node, rx_name)?;
+        let (tx_service, peer) = self.pubsub::<Tx>(&node, tx_name, role)?;
+        let (rx_service, _) = self.pubsub::<Rx>(&node, rx_name, role)?;
+        let model_differences = match peer {
+            None => Vec::new(),
+            Some((differences, _)) if differences.is_empty() => differences,
+            Some((differences, peer_allows)) => {
+                let accepted = match role {
+                    Role::Controller => self.identity.allow_model_mismatch,
+                    Role::Plant => peer_allows,
+                };
+                if !accepted {
+                    return Err(ConnectError::ModelMismatch {
+                        loop_name: self.loop_name.clone(),
+                        differences: differences.join(", "),
+                    });
+                }
+                differences
+            }
+        };
         let taken = || ConnectError::AlreadyConnected {
             loop_name: self.loop_name.clone(),
             role: role.key(),
@@ -253,45 +379,83 @@ impl LinkBuilder {
             tx_event,
             tx_service,
             rx_service,
+            model_differences,
             _node: node,
         })
     }
 
+    /// Opens the loop's service (verifying the structure) or creates it
+    /// with our attributes. When opened, also returns how the creator's model
+    /// parameters differ from ours and whether the creator accepts that.
     fn pubsub<T: ZeroCopySend + Debug + 'static>(
         &self,
         node: &Node<Ipc>,
         name: &str,
-    ) -> Result<PortFactory<Ipc, T, ()>, ConnectError> {
+        role: Role,
+    ) -> Result<(PortFactory<Ipc, T, ()>, Option<(Vec<String>, bool)>), ConnectError> {
+        use iceoryx2::service::builder::publish_subscribe::{
+            PublishSubscribeCreateError as Create, PublishSubscribeOpenError as Open,
+        };
         let service_name =
             ServiceName::new(name).map_err(|e| ConnectError::iceoryx("service name", e))?;
         let builder = || control_loop_service::<T>(node, &service_name);
-        match builder().open_or_create_with_attributes(&self.identity.verifier()?) {
-            Ok(service) => Ok(service),
-            Err(PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
-                iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError::IncompatibleAttributes,
-            )) => {
-                let theirs = builder()
-                    .open()
-                    .map_err(|e| ConnectError::iceoryx("open service", e))?;
-                let mut differences = Vec::new();
-                for (key, ours) in &self.identity.entries {
-                    let k = (*key).try_into().map_err(|e| ConnectError::iceoryx("attribute key", e))?;
-                    let value = theirs
-                        .attributes()
-                        .key_value(&k, 0)
-                        .map(|v| v.to_string())
-                        .unwrap_or_else(|| "(none)".to_string());
-                    if &value != ours {
-                        differences.push(format!("{key} is {value} there, {ours} here"));
+        // Both ends may arrive at once: whoever loses the creation race opens.
+        for _ in 0..100 {
+            match builder().open_with_attributes(&self.identity.verifier()?) {
+                Ok(service) => {
+                    let attributes = service.attributes();
+                    let value = |key: &str| -> Option<String> {
+                        let k = key.try_into().ok()?;
+                        attributes.key_value(&k, 0).map(|v| v.to_string())
+                    };
+                    let theirs = value(PARAMETERS_KEY).unwrap_or_default();
+                    let differences = self.identity.differences(&theirs);
+                    let allows = value(ALLOW_KEY).as_deref() == Some("true");
+                    return Ok((service, Some((differences, allows))));
+                }
+                Err(Open::DoesNotExist) => {
+                    match builder().create_with_attributes(&self.identity.specifier(role)?) {
+                        Ok(service) => return Ok((service, None)),
+                        Err(Create::AlreadyExists | Create::IsBeingCreatedByAnotherInstance) => {
+                            std::thread::sleep(Duration::from_millis(2));
+                        }
+                        Err(e) => return Err(ConnectError::iceoryx("create service", e)),
                     }
                 }
-                Err(ConnectError::IdentityMismatch {
-                    loop_name: self.loop_name.clone(),
-                    differences: differences.join(", "),
-                })
+                Err(Open::IncompatibleAttributes) => {
+                    let theirs = builder()
+                        .open()
+                        .map_err(|e| ConnectError::iceoryx("open service", e))?;
+                    let mut differences = Vec::new();
+                    for (key, ours) in &self.identity.entries {
+                        let k = (*key)
+                            .try_into()
+                            .map_err(|e| ConnectError::iceoryx("attribute key", e))?;
+                        let value = theirs
+                            .attributes()
+                            .key_value(&k, 0)
+                            .map(|v| v.to_string())
+                            .unwrap_or_else(|| "(none)".to_string());
+                        if &value != ours {
+                            differences.push(format!("{key} is {value} there, {ours} here"));
+                        }
+                    }
+                    return Err(ConnectError::IdentityMismatch {
+                        loop_name: self.loop_name.clone(),
+                        differences: differences.join(", "),
+                    });
+                }
+                Err(Open::InternalFailure | Open::ServiceInCorruptedState) => {
+                    // A service another instance is still creating reads as corrupt briefly.
+                    std::thread::sleep(Duration::from_millis(2));
+                }
+                Err(e) => return Err(ConnectError::iceoryx("open service", e)),
             }
-            Err(e) => Err(ConnectError::iceoryx("open or create service", e)),
         }
+        Err(ConnectError::iceoryx(
+            "open or create service",
+            "gave up after 100 attempts",
+        ))
     }
 }
 
@@ -328,6 +492,11 @@ fn event(
 impl<Tx: ZeroCopySend + Debug + Copy + 'static, Rx: ZeroCopySend + Debug + Copy + 'static>
     Link<Tx, Rx>
 {
+    /// Parameters in which the peer's model differs (accepted on purpose).
+    pub fn model_differences(&self) -> &[String] {
+        &self.model_differences
+    }
+
     /// True while the peer's publisher and subscriber are attached.
     pub fn peer_connected(&self) -> bool {
         self.tx_service.dynamic_config().number_of_subscribers() > 0

@@ -40,6 +40,10 @@ struct Args {
     /// Write the report as TOML (for the launcher).
     #[arg(long)]
     report: Option<PathBuf>,
+    /// Accept a plant whose model parameters differ from the scenario's
+    /// (a plant that is heavier than the controller believes, on purpose).
+    #[arg(long)]
+    allow_model_mismatch: bool,
 }
 
 fn main() -> ExitCode {
@@ -58,7 +62,8 @@ fn main() -> ExitCode {
         .unwrap_or_else(|| scenario.name.clone());
     let wait = args.wait;
     rt::apply_process_settings("controller", args.core, args.rt_priority);
-    let link = match LinkBuilder::new(&loop_name, LoopIdentity::of(&scenario))
+    let identity = LoopIdentity::of(&scenario).allowing_model_mismatch(args.allow_model_mismatch);
+    let link = match LinkBuilder::new(&loop_name, identity)
         .wait(wait)
         .controller()
     {
@@ -68,6 +73,12 @@ fn main() -> ExitCode {
             return ExitCode::from(3);
         }
     };
+    if !link.model_differences().is_empty() {
+        eprintln!(
+            "controller: warning: the plant's model differs ({}); accepted (--allow-model-mismatch)",
+            link.model_differences().join(", ")
+        );
+    }
     if !link.wait_for_peer(Duration::from_secs_f64(args.connect_timeout)) {
         eprintln!(
             "controller: error: no plant connected to loop `{loop_name}` within {} s",

@@ -67,7 +67,7 @@ fn main() -> ExitCode {
     let mode = args.mode.unwrap_or(scenario.control_loop.mode);
     rt::apply_process_settings("plant", args.core, args.rt_priority);
 
-    let link = match LinkBuilder::new(&loop_name, LoopIdentity::of(&scenario))
+    let link = match LinkBuilder::new(&loop_name, LoopIdentity::of_plant(&scenario))
         .wait(wait)
         .plant()
     {
@@ -77,6 +77,13 @@ fn main() -> ExitCode {
             return ExitCode::from(3);
         }
     };
+    if !link.model_differences().is_empty() {
+        eprintln!(
+            "plant: warning: the controller believes other model parameters ({}); \
+             it accepts that (--allow-model-mismatch)",
+            link.model_differences().join(", ")
+        );
+    }
     if !link.wait_for_peer(Duration::from_secs_f64(args.connect_timeout)) {
         eprintln!(
             "plant: error: no controller connected to loop `{loop_name}` within {} s",
