@@ -271,7 +271,11 @@ impl<Mo: Equations> Controller for BackwardEuler<Mo> {
                 self.newton_step[i] = -self.residual[i] * self.row_scale[i];
             }
             let regular = self.lu.factor(self.scaled.as_slice(), s);
-            let condition = if regular { self.lu.condition() } else { f64::INFINITY };
+            let condition = if regular {
+                self.lu.condition()
+            } else {
+                f64::INFINITY
+            };
             if regular && condition <= self.settings.svd_fallback_condition {
                 self.lu.solve(&mut self.newton_step);
                 diagnostics.rank = s as u32;
@@ -302,7 +306,8 @@ impl<Mo: Equations> Controller for BackwardEuler<Mo> {
             self.record(norm);
         }
         diagnostics.residual = norm;
-        let u = Inputs::from_slice(&self.z.as_slice()[n..n + l]).ok_or(StepError::NonFiniteOutput)?;
+        let u =
+            Inputs::from_slice(&self.z.as_slice()[n..n + l]).ok_or(StepError::NonFiniteOutput)?;
         if !u.iter().all(|x| x.is_finite()) {
             return Err(StepError::NonFiniteOutput);
         }

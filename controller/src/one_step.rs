@@ -108,7 +108,8 @@ impl<Mo: Equations> Controller for OneStepMlm<Mo> {
             return Err(StepError::Singular { condition });
         }
         self.lu.solve(self.b.as_mut_slice());
-        let u = Inputs::from_slice(&self.b.as_slice()[n + m..]).ok_or(StepError::NonFiniteOutput)?;
+        let u =
+            Inputs::from_slice(&self.b.as_slice()[n + m..]).ok_or(StepError::NonFiniteOutput)?;
         if !u.iter().all(|v| v.is_finite()) {
             return Err(StepError::NonFiniteOutput);
         }

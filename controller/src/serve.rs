@@ -106,8 +106,7 @@ impl<'a, C: Controller> ControllerLoop<'a, C> {
             && within_bounds(&state.q[..n], &state.qd[..n]);
         let start = monotonic_ns();
         let result = if usable {
-            self.controller
-                .step(&state.q[..n], &state.qd[..n], state.t)
+            self.controller.step(&state.q[..n], &state.qd[..n], state.t)
         } else {
             Err(StepError::NonFiniteInput)
         };

@@ -113,9 +113,7 @@ mod tests {
         let f = [0.3, -1.0, 2.0, 0.7];
         let mut u = [0.0; 2];
         p.least_squares(&f, &mut u);
-        let expected = (h.transpose() * &h)
-            .try_inverse()
-            .expect("regular")
+        let expected = (h.transpose() * &h).try_inverse().expect("regular")
             * h.transpose()
             * nalgebra::DVector::from_column_slice(&f);
         assert!((u[0] - expected[0]).abs() < 1e-12 && (u[1] - expected[1]).abs() < 1e-12);

@@ -95,7 +95,9 @@ impl<Mo: Equations> Controller for TwoStepMlm<Mo> {
                 a[(r, j)] = (0..n).map(|k| v[(r, k)] * d.mass[(k, j)]).sum();
             }
             for i in 0..m {
-                a[(r, n + i)] = (0..n).map(|k| v[(r, k)] * d.constraint_jacobian[(i, k)]).sum();
+                a[(r, n + i)] = (0..n)
+                    .map(|k| v[(r, k)] * d.constraint_jacobian[(i, k)])
+                    .sum();
             }
             self.b[r] = (0..n)
                 .map(|k| v[(r, k)] * (d.applied[k] - d.coupling[k]))

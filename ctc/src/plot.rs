@@ -276,8 +276,12 @@ pub fn parse_trace_csv(text: &str, path: &Path) -> Result<Trace, PlotError> {
     let t_col = column("t")?;
     let optional = |name: &str| names.iter().position(|n| *n == name);
     // As many coordinates and inputs as the header has q0, q1, .. and u0, u1, ..
-    let n = (0..).take_while(|i| optional(&format!("q{i}")).is_some()).count();
-    let l = (0..).take_while(|i| optional(&format!("u{i}")).is_some()).count();
+    let n = (0..)
+        .take_while(|i| optional(&format!("q{i}")).is_some())
+        .count();
+    let l = (0..)
+        .take_while(|i| optional(&format!("u{i}")).is_some())
+        .count();
     if n == 0 || n > ctc_shared::capacity::MAX_N {
         column("q0")?;
         return Err(parse_error(

@@ -65,7 +65,14 @@ impl Integrator {
             self.rhs_copy.copy_from_slice(&self.rhs);
             if self
                 .svd
-                .solve(self.kkt.as_slice(), k, k, &self.rhs_copy, 1e-12, &mut self.rhs)
+                .solve(
+                    self.kkt.as_slice(),
+                    k,
+                    k,
+                    &self.rhs_copy,
+                    1e-12,
+                    &mut self.rhs,
+                )
                 .is_none()
             {
                 return false;
@@ -78,9 +85,7 @@ impl Integrator {
     fn assemble_kkt(&mut self) {
         let Sizes { n, m, .. } = self.data.sizes;
         self.kkt.fill(0.0);
-        self.kkt
-            .view_mut((0, 0), (n, n))
-            .copy_from(&self.data.mass);
+        self.kkt.view_mut((0, 0), (n, n)).copy_from(&self.data.mass);
         for c in 0..m {
             for i in 0..n {
                 let v = self.data.constraint_jacobian[(c, i)];
@@ -165,7 +170,10 @@ impl Integrator {
             let row: f64 = (0..n)
                 .map(|i| self.data.constraint_jacobian[(c, i)] * qd[i])
                 .sum();
-            worst = worst.max(row.abs());
+            // NaN-propagating (f64::max would hide a NaN residual).
+            if row.is_nan() || row.abs() > worst {
+                worst = row.abs();
+            }
         }
         worst
     }
@@ -201,7 +209,10 @@ impl Integrator {
             }
             self.k_q[stage].copy_from_slice(&self.stage_qd);
             let mut rate = std::mem::take(&mut self.k_qd[stage]);
-            let (sq, sqd) = (std::mem::take(&mut self.stage_q), std::mem::take(&mut self.stage_qd));
+            let (sq, sqd) = (
+                std::mem::take(&mut self.stage_q),
+                std::mem::take(&mut self.stage_qd),
+            );
             self.acceleration(&sq, &sqd, u, &mut rate);
             self.stage_q = sq;
             self.stage_qd = sqd;

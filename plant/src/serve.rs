@@ -7,10 +7,10 @@ use ctc_shared::classify::{classify, within_bounds, Ending, TAIL_FRACTION};
 use ctc_shared::latency::{Latency, LatencySummary};
 use ctc_shared::rt::{monotonic_ns, sleep_until_ns, stop_requested};
 use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample, MAX_L};
-use ctc_shared::{Inputs, Sizes};
 use ctc_shared::scenario::{Letter, LoopMode, SafeCommand, Scenario};
 use ctc_shared::trace::{Row, Trace};
 use ctc_shared::transport::{PlantLink, SendError};
+use ctc_shared::{Inputs, Sizes};
 
 use crate::driver::PlantDriver;
 

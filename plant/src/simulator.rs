@@ -16,6 +16,10 @@ pub struct Measurement {
     pub qd: Coordinates,
 }
 
+/// Further projections of a starting state still off its manifold by more than `START_DRIFT`.
+const START_PROJECTIONS: usize = 16;
+const START_DRIFT: f64 = 1e-12;
+
 pub struct Simulator {
     integrator: Integrator,
     q: Vec<f64>,
@@ -57,6 +61,17 @@ impl Simulator {
         self.qd.copy_from_slice(qd);
         self.integrator.project(&mut self.q, &mut self.qd);
         self.drift = self.integrator.drift(&self.q, &self.qd);
+        // A state far from this model's manifold (one computed with other
+        // parameters: a [plant.model] cable 100 times shorter) needs more
+        // Newton steps than one projection takes; an ordinary start is
+        // already there and is left as it is.
+        for _ in 0..START_PROJECTIONS {
+            if self.drift <= START_DRIFT || self.drift.is_nan() {
+                break;
+            }
+            self.integrator.project(&mut self.q, &mut self.qd);
+            self.drift = self.integrator.drift(&self.q, &self.qd);
+        }
     }
 
     pub fn time(&self) -> f64 {
@@ -77,8 +92,7 @@ impl Simulator {
     pub fn advance(&mut self, u: &[f64]) {
         let dt = self.h / self.substeps as f64;
         for _ in 0..self.substeps {
-            self.integrator
-                .rk4_step(&mut self.q, &mut self.qd, u, dt);
+            self.integrator.rk4_step(&mut self.q, &mut self.qd, u, dt);
         }
         self.step += 1;
         self.drift = self.integrator.drift(&self.q, &self.qd);

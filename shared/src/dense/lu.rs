@@ -162,7 +162,11 @@ impl Lu {
                 }
             }
             // Stop when the best vertex does not improve on the current point.
-            let zx: f64 = x.iter().zip(y.iter()).map(|(z, yi)| z * yi.signum()).sum::<f64>()
+            let zx: f64 = x
+                .iter()
+                .zip(y.iter())
+                .map(|(z, yi)| z * yi.signum())
+                .sum::<f64>()
                 / s as f64;
             if iteration > 0 && zj <= zx.abs() {
                 break;
@@ -230,7 +234,10 @@ mod tests {
             assert!(lu.factor(a.as_slice(), s));
             let estimate = lu.condition();
             let exact = exact_condition(&a);
-            assert!(estimate <= exact * (1.0 + 1e-6), "size {s}: {estimate} > {exact}");
+            assert!(
+                estimate <= exact * (1.0 + 1e-6),
+                "size {s}: {estimate} > {exact}"
+            );
             assert!(estimate >= exact / 10.0, "size {s}: {estimate} << {exact}");
         }
     }

@@ -84,7 +84,13 @@ impl Svd {
                 break;
             }
         }
-        let norm = |j: usize| -> f64 { w[j * r..(j + 1) * r].iter().map(|x| x * x).sum::<f64>().sqrt() };
+        let norm = |j: usize| -> f64 {
+            w[j * r..(j + 1) * r]
+                .iter()
+                .map(|x| x * x)
+                .sum::<f64>()
+                .sqrt()
+        };
         let (mut s_max, mut s_min) = (0.0_f64, f64::INFINITY);
         for j in 0..c {
             let s = norm(j);
@@ -143,9 +149,14 @@ mod tests {
         let a = DMatrix::from_row_slice(2, 2, &[1.0, 1.0, 1.0, 1.0]);
         let mut svd = Svd::new(2, 2);
         let mut x = [0.0; 2];
-        let ls = svd.solve(a.as_slice(), 2, 2, &[2.0, 2.0], 1e-9, &mut x).expect("finite");
+        let ls = svd
+            .solve(a.as_slice(), 2, 2, &[2.0, 2.0], 1e-9, &mut x)
+            .expect("finite");
         assert_eq!(ls.rank, 1);
-        assert!((x[0] - 1.0).abs() < 1e-12 && (x[1] - 1.0).abs() < 1e-12, "{x:?}");
+        assert!(
+            (x[0] - 1.0).abs() < 1e-12 && (x[1] - 1.0).abs() < 1e-12,
+            "{x:?}"
+        );
         assert_eq!(ls.condition, f64::INFINITY);
     }
 
@@ -163,10 +174,19 @@ mod tests {
             let expected = reference.solve(&b, 1e-9 * s_max).expect("svd");
             let mut svd = Svd::new(s, s);
             let mut x = vec![0.0; s];
-            let ls = svd.solve(a.as_slice(), s, s, b.as_slice(), 1e-9, &mut x).expect("finite");
-            let rank = reference.singular_values.iter().filter(|v| **v > 1e-9 * s_max).count();
+            let ls = svd
+                .solve(a.as_slice(), s, s, b.as_slice(), 1e-9, &mut x)
+                .expect("finite");
+            let rank = reference
+                .singular_values
+                .iter()
+                .filter(|v| **v > 1e-9 * s_max)
+                .count();
             assert_eq!(ls.rank as usize, rank, "size {s}");
-            assert!((DVector::from_column_slice(&x) - expected).amax() < 1e-9, "size {s}");
+            assert!(
+                (DVector::from_column_slice(&x) - expected).amax() < 1e-9,
+                "size {s}"
+            );
         }
     }
 }

@@ -96,12 +96,9 @@ impl ModelSpec {
                 ("l23", p.l23),
                 ("g", p.g),
             ],
-            ModelSpec::Crane { params: p } => vec![
-                ("mc", p.mc),
-                ("mp", p.mp),
-                ("length", p.length),
-                ("g", p.g),
-            ],
+            ModelSpec::Crane { params: p } => {
+                vec![("mc", p.mc), ("mp", p.mp), ("length", p.length), ("g", p.g)]
+            }
             ModelSpec::NChain { params: p } => vec![
                 ("masses", p.masses as f64),
                 ("mass", p.mass),
@@ -438,9 +435,7 @@ impl Scenario {
                 Crane { p: params }.rest_configuration().to_vec(),
                 vec![1.0, 1.0, 0.0],
             ),
-            ModelSpec::NChain { params } => {
-                (params.rest_configuration(), vec![1.0; params.masses])
-            }
+            ModelSpec::NChain { params } => (params.rest_configuration(), vec![1.0; params.masses]),
         }
     }
 

@@ -279,7 +279,11 @@ fn model(check: &Check, m: &RawModel, prefix: &str) -> Result<ModelSpec> {
         }
         Ok(())
     };
-    match check.choice(kind, &field("kind"), &[("chain", 0), ("crane", 1), ("nchain", 2)])? {
+    match check.choice(
+        kind,
+        &field("kind"),
+        &[("chain", 0), ("crane", 1), ("nchain", 2)],
+    )? {
         0 => {
             unused(
                 &[
