@@ -21,10 +21,18 @@ use crate::RunReport;
 const BUCKETS: usize = 800;
 const COLUMN_WIDTH: u32 = 640;
 const HEIGHT: u32 = 960;
-const COLORS: [RGBColor; 3] = [
+// Tableau's ten: a longer chain repeats them.
+const COLORS: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
     RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
 ];
 
 /// One column of the figure: a run and how to name it.
