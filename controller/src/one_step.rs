@@ -24,8 +24,6 @@ pub struct OneStepMlm<Mo: Equations = AnyModel> {
     a: DMatrix<f64>,
     b: DVector<f64>,
     lu: Lu,
-    sigma: Vec<f64>,
-    rate: Vec<f64>,
 }
 
 impl<Mo: Equations> OneStepMlm<Mo> {
@@ -43,8 +41,6 @@ impl<Mo: Equations> OneStepMlm<Mo> {
             a: DMatrix::zeros(s, s),
             b: DVector::zeros(s),
             lu: Lu::new(s),
-            sigma: vec![0.0; l],
-            rate: vec![0.0; l],
         }
     }
 
@@ -80,13 +76,14 @@ impl<Mo: Equations> OneStepMlm<Mo> {
         for i in 0..m {
             self.b[n + i] = -d.constraint_bias[i];
         }
-        self.servo.sigma(q, t, &mut self.sigma);
-        self.servo.rate(qd, t, &mut self.rate);
-        self.servo
-            .desired_acceleration(t, &mut self.b.as_mut_slice()[n + m..]);
-        for k in 0..l {
-            self.b[n + m + k] -= self.kd * self.rate[k] + self.kp * self.sigma[k];
-        }
+        self.servo.target_acceleration(
+            q,
+            qd,
+            t,
+            self.kp,
+            self.kd,
+            &mut self.b.as_mut_slice()[n + m..],
+        );
     }
 }
 

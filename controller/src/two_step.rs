@@ -32,8 +32,6 @@ pub struct TwoStepMlm<Mo: Equations = AnyModel> {
     svd: Svd,
     /// V M and the force balance, scratch.
     force: Vec<f64>,
-    sigma: Vec<f64>,
-    rate: Vec<f64>,
 }
 
 impl<Mo: Equations> TwoStepMlm<Mo> {
@@ -57,8 +55,6 @@ impl<Mo: Equations> TwoStepMlm<Mo> {
             x: DVector::zeros(k),
             svd: Svd::new(k, k),
             force: vec![0.0; n],
-            sigma: vec![0.0; l],
-            rate: vec![0.0; l],
         }
     }
 
@@ -111,13 +107,14 @@ impl<Mo: Equations> Controller for TwoStepMlm<Mo> {
         }
         a.view_mut((p + m, 0), (l, n))
             .copy_from(&self.servo.selection);
-        self.servo.sigma(q, t, &mut self.sigma);
-        self.servo.rate(qd, t, &mut self.rate);
-        self.servo
-            .desired_acceleration(t, &mut self.b.as_mut_slice()[p + m..]);
-        for k in 0..l {
-            self.b[p + m + k] -= self.kd * self.rate[k] + self.kp * self.sigma[k];
-        }
+        self.servo.target_acceleration(
+            q,
+            qd,
+            t,
+            self.kp,
+            self.kd,
+            &mut self.b.as_mut_slice()[p + m..],
+        );
 
         let k = n + m;
         let solution = self

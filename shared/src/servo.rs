@@ -49,6 +49,24 @@ impl LinearServo {
         }
     }
 
+    /// What S q'' must equal for the servo error to follow
+    /// sigma'' + K_D sigma' + K_P sigma = 0: w zd'' - K_D sigma' - K_P sigma.
+    pub fn target_acceleration(
+        &self,
+        q: &[f64],
+        qd: &[f64],
+        t: f64,
+        kp: f64,
+        kd: f64,
+        out: &mut [f64],
+    ) {
+        for (i, o) in out.iter_mut().enumerate() {
+            let sigma = self.row_value(i, q, t, Trajectory::position);
+            let rate = self.row_value(i, qd, t, Trajectory::velocity);
+            *o = self.weights[i] * self.desired[i].acceleration(t) - kd * rate - kp * sigma;
+        }
+    }
+
     /// -w zd'(t): the explicit time derivative c of sigma.
     pub fn time_rate(&self, t: f64, out: &mut [f64]) {
         for (i, o) in out.iter_mut().enumerate() {
