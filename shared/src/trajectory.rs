@@ -13,6 +13,18 @@ pub enum Trajectory {
         start: f64,
         duration: f64,
     },
+    /// Rest to rest with `order` = r vanishing derivatives at both ends:
+    /// from + (to - from) S_r(x), S_r of degree 2r + 1 (r = 2 is the quintic,
+    /// r = 4 is 126x^5 - 420x^6 + 540x^7 - 315x^8 + 70x^9). A non-collocated
+    /// task needs z_d smooth up to its relative degree.
+    Smooth {
+        from: f64,
+        to: f64,
+        #[serde(default)]
+        start: f64,
+        duration: f64,
+        order: u32,
+    },
     /// offset + amplitude sin(2 pi frequency t).
     Sine {
         #[serde(default)]
@@ -25,9 +37,66 @@ pub enum Trajectory {
     },
 }
 
+/// Highest `order` of a smooth trajectory (degree 2r + 1 = 21).
+pub const MAX_SMOOTH_ORDER: u32 = 10;
+
+/// Monomial coefficients of S_r(x) = x^(r+1) sum_k binom(r+k, k) (1-x)^k.
+fn smoothstep_coefficients(r: u32) -> [f64; 2 * MAX_SMOOTH_ORDER as usize + 2] {
+    let binomial =
+        |n: u32, k: u32| -> f64 { (0..k).fold(1.0, |b, i| b * (n - i) as f64 / (i + 1) as f64) };
+    let mut c = [0.0; 2 * MAX_SMOOTH_ORDER as usize + 2];
+    let r = r.min(MAX_SMOOTH_ORDER);
+    for k in 0..=r {
+        for i in 0..=k {
+            let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
+            c[(r + 1 + i) as usize] += binomial(r + k, k) * binomial(k, i) * sign;
+        }
+    }
+    c
+}
+
+/// The `derivative`-th derivative of S_r at x in [0, 1].
+fn smoothstep(r: u32, derivative: u32, x: f64) -> f64 {
+    let c = smoothstep_coefficients(r);
+    let mut value = 0.0;
+    for j in (derivative as usize..c.len()).rev() {
+        let falling: f64 = (0..derivative).map(|i| (j - i as usize) as f64).product();
+        value = value * x + c[j] * falling;
+    }
+    // Horner above ran over powers j - derivative.
+    value
+}
+
 impl Trajectory {
+    /// The `derivative`-th time derivative of a smooth trajectory (0 outside the move).
+    fn smooth(
+        from: f64,
+        to: f64,
+        start: f64,
+        duration: f64,
+        order: u32,
+        derivative: u32,
+        t: f64,
+    ) -> f64 {
+        let x = (t - start) / duration;
+        if derivative == 0 {
+            return from + (to - from) * smoothstep(order, 0, x.clamp(0.0, 1.0));
+        }
+        if !(0.0..=1.0).contains(&x) {
+            return 0.0;
+        }
+        (to - from) / duration.powi(derivative as i32) * smoothstep(order, derivative, x)
+    }
+
     pub fn position(&self, t: f64) -> f64 {
         match *self {
+            Trajectory::Smooth {
+                from,
+                to,
+                start,
+                duration,
+                order,
+            } => Self::smooth(from, to, start, duration, order, 0, t),
             Trajectory::Quintic {
                 from,
                 to,
@@ -48,6 +117,13 @@ impl Trajectory {
 
     pub fn velocity(&self, t: f64) -> f64 {
         match *self {
+            Trajectory::Smooth {
+                from,
+                to,
+                start,
+                duration,
+                order,
+            } => Self::smooth(from, to, start, duration, order, 1, t),
             Trajectory::Quintic {
                 from,
                 to,
@@ -74,6 +150,13 @@ impl Trajectory {
 
     pub fn acceleration(&self, t: f64) -> f64 {
         match *self {
+            Trajectory::Smooth {
+                from,
+                to,
+                start,
+                duration,
+                order,
+            } => Self::smooth(from, to, start, duration, order, 2, t),
             Trajectory::Quintic {
                 from,
                 to,
@@ -132,6 +215,60 @@ mod tests {
         assert_eq!(q.velocity(0.0), 0.0);
         assert_eq!(q.velocity(3.0), 0.0);
         check_derivatives(q);
+    }
+
+    #[test]
+    fn smooth_order_two_is_the_quintic_and_order_four_the_nonic() {
+        let (from, to, start, duration) = (0.1, 0.9, 0.5, 3.0);
+        let quintic = Trajectory::Quintic {
+            from,
+            to,
+            start,
+            duration,
+        };
+        let smooth = |order| Trajectory::Smooth {
+            from,
+            to,
+            start,
+            duration,
+            order,
+        };
+        for i in 0..=40 {
+            let t = start - 0.2 + i as f64 * 0.09;
+            for (a, b) in [
+                (quintic.position(t), smooth(2).position(t)),
+                (quintic.velocity(t), smooth(2).velocity(t)),
+                (quintic.acceleration(t), smooth(2).acceleration(t)),
+            ] {
+                assert!((a - b).abs() < 1e-12, "t = {t}: {a} vs {b}");
+            }
+            let x = ((t - start) / duration).clamp(0.0, 1.0);
+            let nonic = 126.0 * x.powi(5) - 420.0 * x.powi(6) + 540.0 * x.powi(7)
+                - 315.0 * x.powi(8)
+                + 70.0 * x.powi(9);
+            assert!((smooth(4).position(t) - (from + (to - from) * nonic)).abs() < 1e-12);
+        }
+        for order in 1..=MAX_SMOOTH_ORDER {
+            check_derivatives(smooth(order));
+            let s = smooth(order);
+            assert!(
+                (s.position(start + duration) - to).abs() < 1e-12,
+                "order {order}"
+            );
+            // r vanishing derivatives at both ends: S_r^(k)(0) = S_r^(k)(1) = 0 for 1 <= k <= r.
+            for k in 1..=order {
+                for x in [0.0, 1.0] {
+                    assert!(
+                        smoothstep(order, k, x).abs() < 1e-6,
+                        "order {order}, derivative {k} at {x}"
+                    );
+                }
+            }
+            assert!(
+                smoothstep(order, order + 1, 0.0).abs() > 1e-3,
+                "order {order} is not smoother than r"
+            );
+        }
     }
 
     #[test]

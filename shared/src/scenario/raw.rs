@@ -61,6 +61,7 @@ pub struct RawTrajectory {
     pub amplitude: Option<f64>,
     pub frequency: Option<f64>,
     pub value: Option<f64>,
+    pub order: Option<i64>,
 }
 
 #[derive(Debug, Default, Deserialize)]

@@ -1040,3 +1040,29 @@ fn type_errors_name_the_dotted_field() {
     let message = assert_parse(&text, "model-foo", &["foo"]);
     assert!(message.contains("field `model.foo`"), "{message}");
 }
+
+#[test]
+fn smooth_trajectories_need_an_order_in_range_and_others_refuse_it() {
+    let smooth = |order: &str| {
+        let text = replace(CANONICAL, "trajectory", "kind", "kind = \"smooth\"");
+        if order.is_empty() {
+            text
+        } else {
+            insert(&text, "trajectory", order)
+        }
+    };
+    let s = load(&smooth("order = 4"), "smooth").expect("a smooth trajectory of order 4");
+    assert!(matches!(s.trajectory, Trajectory::Smooth { order: 4, .. }));
+    assert_missing(&smooth(""), "smooth-no-order", "trajectory.order");
+    for (line, value) in [("order = 0", "0"), ("order = 11", "11")] {
+        let message = assert_invalid(&smooth(line), "smooth-order", "trajectory.order", value);
+        assert!(message.contains("between 1 and 10"), "{message}");
+    }
+    let message = assert_invalid(
+        &insert(CANONICAL, "trajectory", "order = 3"),
+        "quintic-order",
+        "trajectory.order",
+        "3",
+    );
+    assert!(message.contains("not a field of this trajectory kind"), "{message}");
+}

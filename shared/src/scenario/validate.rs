@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use super::raw::*;
 use super::*;
 use crate::capacity::MAX_N;
+use crate::trajectory::MAX_SMOOTH_ORDER;
 
 /// Builds errors that name the file.
 struct Check {
@@ -240,6 +241,9 @@ fn derived_values_are_finite(check: &Check, s: &Scenario) -> Result<()> {
         .collect();
     if let Trajectory::Quintic {
         start, duration, ..
+    }
+    | Trajectory::Smooth {
+        start, duration, ..
     } = s.trajectory
     {
         times.extend([start, start + 0.5 * duration, start + duration]);
@@ -464,18 +468,22 @@ fn trajectory(check: &Check, t: &RawTrajectory) -> Result<Trajectory> {
     let kind = check.required(
         t.kind.as_deref(),
         "trajectory.kind",
-        "quintic, sine or constant",
+        "quintic, smooth, sine or constant",
     )?;
     let kind = check.choice(
         kind,
         "trajectory.kind",
-        &[("quintic", 0), ("sine", 1), ("constant", 2)],
+        &[("quintic", 0), ("sine", 1), ("constant", 2), ("smooth", 3)],
     )?;
+    let rest_to_rest = kind == 0 || kind == 3;
+    if kind != 3 {
+        check.unused(&t.order, "trajectory.order", "this trajectory kind")?;
+    }
     let fields = [
-        (&t.from, "trajectory.from", kind == 0),
-        (&t.to, "trajectory.to", kind == 0),
-        (&t.start, "trajectory.start", kind == 0),
-        (&t.duration, "trajectory.duration", kind == 0),
+        (&t.from, "trajectory.from", rest_to_rest),
+        (&t.to, "trajectory.to", rest_to_rest),
+        (&t.start, "trajectory.start", rest_to_rest),
+        (&t.duration, "trajectory.duration", rest_to_rest),
         (&t.offset, "trajectory.offset", kind == 1),
         (&t.amplitude, "trajectory.amplitude", kind == 1),
         (&t.frequency, "trajectory.frequency", kind == 1),
@@ -503,9 +511,30 @@ fn trajectory(check: &Check, t: &RawTrajectory) -> Result<Trajectory> {
                 "trajectory.frequency",
             )?,
         },
-        _ => Trajectory::Constant {
+        2 => Trajectory::Constant {
             value: check.required(t.value, "trajectory.value", "metres")?,
         },
+        _ => {
+            let order = check.required(
+                t.order,
+                "trajectory.order",
+                "r, the derivatives that vanish at both ends",
+            )?;
+            if !(1..=MAX_SMOOTH_ORDER as i64).contains(&order) {
+                return Err(check.invalid(
+                    "trajectory.order",
+                    order,
+                    &format!("must be between 1 and {MAX_SMOOTH_ORDER}"),
+                ));
+            }
+            Trajectory::Smooth {
+                from: check.required(t.from, "trajectory.from", "the start position")?,
+                to: check.required(t.to, "trajectory.to", "the end position")?,
+                start: check.non_negative(t.start.unwrap_or(0.0), "trajectory.start")?,
+                duration: check.required_positive(t.duration, "trajectory.duration", "seconds")?,
+                order: order as u32,
+            }
+        }
     })
 }
 
