@@ -9,6 +9,8 @@ use crate::two_step::TwoStepMlm;
 
 /// One of the three controllers, built from a scenario. Everything it needs
 /// per step is allocated here, once.
+// Inline on purpose: the controller lives on the loop's stack, no Box.
+#[allow(clippy::large_enum_variant)]
 pub enum AnyController {
     BackwardEuler(BackwardEuler),
     TwoStep(TwoStepMlm),

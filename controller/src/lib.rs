@@ -2,6 +2,10 @@
 //! Plain library code: no I/O, no IPC; every workspace is allocated at
 //! construction, so `Controller::step` does not allocate.
 
+// Dense linear algebra reads as the math with index loops over several
+// matrices at once.
+#![allow(clippy::needless_range_loop)]
+
 pub mod any;
 pub mod backward_euler;
 pub mod command;

@@ -1,6 +1,10 @@
 //! The launcher's library: the in-process reference runner, classification,
 //! run records, the paper's tables, and the launcher of the two processes.
 
+// Dense linear algebra reads as the math with index loops over several
+// matrices at once.
+#![allow(clippy::needless_range_loop)]
+
 pub mod check;
 pub mod document;
 pub mod latency_plot;

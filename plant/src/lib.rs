@@ -3,6 +3,10 @@
 //! constrained dynamics, RK4 sub-steps, projection), not the controllers'
 //! discretised residuals.
 
+// Dense linear algebra reads as the math with index loops over several
+// matrices at once.
+#![allow(clippy::needless_range_loop)]
+
 pub mod driver;
 pub mod integrator;
 pub mod serve;

@@ -4,6 +4,10 @@
 //! Plain library code: no I/O in the math, nothing allocates in a model
 //! evaluation or a solve once its workspace exists.
 
+// Dense linear algebra reads as the math with index loops over several
+// matrices at once.
+#![allow(clippy::needless_range_loop)]
+
 pub mod capacity;
 pub mod classify;
 pub mod dense;

@@ -209,6 +209,17 @@ fn attribute(key: &str, value: &str) -> Result<(AttributeKey, AttributeValue), C
     Ok((k, v))
 }
 
+/// A service, and what its creator said about its model when we opened it.
+type Opened<T> = (PortFactory<Ipc, T, ()>, Option<PeerModel>);
+
+/// What the creator of a loop's service said about its model.
+struct PeerModel {
+    /// The parameters that differ from ours.
+    differences: Vec<String>,
+    /// The creator is a controller started with `--allow-model-mismatch`.
+    allows: bool,
+}
+
 /// Why a process could not join its loop.
 #[derive(Debug, thiserror::Error)]
 pub enum ConnectError {
@@ -333,8 +344,11 @@ impl LinkBuilder {
         let (rx_service, _) = self.pubsub::<Rx>(&node, rx_name, role)?;
         let model_differences = match peer {
             None => Vec::new(),
-            Some((differences, _)) if differences.is_empty() => differences,
-            Some((differences, peer_allows)) => {
+            Some(PeerModel { differences, .. }) if differences.is_empty() => differences,
+            Some(PeerModel {
+                differences,
+                allows: peer_allows,
+            }) => {
                 let accepted = match role {
                     Role::Controller => self.identity.allow_model_mismatch,
                     Role::Plant => peer_allows,
@@ -392,7 +406,7 @@ impl LinkBuilder {
         node: &Node<Ipc>,
         name: &str,
         role: Role,
-    ) -> Result<(PortFactory<Ipc, T, ()>, Option<(Vec<String>, bool)>), ConnectError> {
+    ) -> Result<Opened<T>, ConnectError> {
         use iceoryx2::service::builder::publish_subscribe::{
             PublishSubscribeCreateError as Create, PublishSubscribeOpenError as Open,
         };
@@ -411,7 +425,13 @@ impl LinkBuilder {
                     let theirs = value(PARAMETERS_KEY).unwrap_or_default();
                     let differences = self.identity.differences(&theirs);
                     let allows = value(ALLOW_KEY).as_deref() == Some("true");
-                    return Ok((service, Some((differences, allows))));
+                    return Ok((
+                        service,
+                        Some(PeerModel {
+                            differences,
+                            allows,
+                        }),
+                    ));
                 }
                 Err(Open::DoesNotExist) => {
                     match builder().create_with_attributes(&self.identity.specifier(role)?) {

@@ -415,7 +415,7 @@ fn plot_command(args: PlotArgs) -> ExitCode {
         );
         let n = trace.row(0).map_or(0, |r| r.q.len());
         let coordinates = if given && scenario.sizes().n == n {
-            coordinate_names(&scenario)
+            coordinate_names(scenario)
         } else {
             (0..n).map(|i| format!("q{i}")).collect()
         };

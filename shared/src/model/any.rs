@@ -6,6 +6,9 @@ use super::crane::Crane;
 use super::linear::LinearModel;
 use super::{Equations, Real, Sizes, Structure};
 
+// Built once per controller and evaluated every step: kept inline (no Box,
+// no pointer chase), whatever the size difference of the variants.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, PartialEq)]
 pub enum AnyModel {
     Linear(LinearModel),

@@ -1064,5 +1064,8 @@ fn smooth_trajectories_need_an_order_in_range_and_others_refuse_it() {
         "trajectory.order",
         "3",
     );
-    assert!(message.contains("not a field of this trajectory kind"), "{message}");
+    assert!(
+        message.contains("not a field of this trajectory kind"),
+        "{message}"
+    );
 }
