@@ -11,11 +11,9 @@ use ctc::ScenarioDocument;
 use ctc_controller::{AnyController, Controller};
 use ctc_plant::serve::PlantReport;
 use ctc_shared::rt::monotonic_ns;
-use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample, MAX_L};
-use ctc_shared::transport::{
-    from_array, to_array, ControllerLink, LinkBuilder, LoopIdentity, Wait,
-};
-use ctc_shared::Vector;
+use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample, MAX_L, MAX_N};
+use ctc_shared::transport::{ControllerLink, LinkBuilder, LoopIdentity, Wait};
+use ctc_shared::{Coordinates, Inputs};
 use ctc_tests::{binaries, document, unique, TempFile};
 
 /// One fault test at a time: several kill processes with SIGKILL, whose
@@ -85,12 +83,19 @@ impl Loop {
     /// u of every row that carries a command (the last row is the final state).
     fn applied_forces(&self) -> Vec<(f64, f64)> {
         let text = std::fs::read_to_string(&self.csv.0).expect("the plant wrote its CSV");
-        let rows: Vec<(f64, f64)> = text
-            .lines()
-            .skip(1)
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().expect("CSV header").split(',').collect();
+        let column = |name: &str| {
+            header
+                .iter()
+                .position(|c| *c == name)
+                .unwrap_or_else(|| panic!("no column {name} in {header:?}"))
+        };
+        let (t, u0) = (column("t"), column("u0"));
+        let rows: Vec<(f64, f64)> = lines
             .map(|line| {
                 let cols: Vec<&str> = line.split(',').collect();
-                (cols[0].parse().expect("t"), cols[8].parse().expect("u0"))
+                (cols[t].parse().expect("t"), cols[u0].parse().expect("u0"))
             })
             .collect();
         rows[..rows.len() - 1].to_vec()
@@ -151,26 +156,37 @@ fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
+/// The first n coordinates and velocities of a state sample.
+fn state_vectors(state: &StateSample) -> (&[f64], &[f64]) {
+    let n = state.n as usize;
+    (&state.q[..n], &state.qd[..n])
+}
+
+/// One command of a fake controller: the seq it answers, u0, and the
+/// number of inputs it claims (the model has one).
+type Answer = (u64, f64, u32);
+
 /// Serves states as a controller that answers with `answer(state)`; each
 /// entry of the returned list is sent after a short pause, in order.
 fn fake_controller(
     link: &ControllerLink,
-    mut answer: impl FnMut(&StateSample) -> Vec<(u64, f64)>,
+    mut answer: impl FnMut(&StateSample) -> Vec<Answer>,
 ) -> u64 {
     let mut served = 0;
     while let Some(state) = link.receive_until(monotonic_ns() + 5_000_000_000) {
         if state.status == PlantStatus::Finished as u32 {
             break;
         }
-        for (i, (seq, u)) in answer(&state).into_iter().enumerate() {
+        for (i, (seq, u, l)) in answer(&state).into_iter().enumerate() {
             if i > 0 {
                 std::thread::sleep(Duration::from_micros(300));
             }
             link.send(CommandSample::EMPTY, |c| {
                 c.seq = seq;
-                c.l = 1;
+                c.l = l;
                 c.status = CommandStatus::Ok as u32;
-                c.u = to_array::<1, MAX_L>(&Vector::<1>::new(u));
+                // u0 = u, any further claimed inputs just as large.
+                c.u = Inputs::repeat(l.min(MAX_L as u32) as usize, u).padded();
             })
             .expect("fake controller sends");
         }
@@ -295,11 +311,15 @@ fn controller_rejects_bad_states_and_sends_no_force() {
     let (q0, qd0) = lp.doc.scenario().initial_state();
     let good = |s: &mut StateSample| {
         s.n = 3;
-        s.q = to_array(&q0);
-        s.qd = to_array(&qd0);
+        s.q = Coordinates::from_slice(&q0)
+            .expect("3 coordinates")
+            .padded();
+        s.qd = Coordinates::from_slice(&qd0)
+            .expect("3 velocities")
+            .padded();
     };
     type Corrupt = fn(&mut StateSample);
-    let cases: [(&str, Corrupt, CommandStatus); 7] = [
+    let cases: [(&str, Corrupt, CommandStatus); 8] = [
         ("good state", |_| {}, CommandStatus::Ok),
         (
             "NaN in q",
@@ -318,6 +338,11 @@ fn controller_rejects_bad_states_and_sends_no_force() {
         ),
         ("NaN time", |s| s.t = f64::NAN, CommandStatus::RejectedInput),
         ("wrong n", |s| s.n = 5, CommandStatus::RejectedInput),
+        (
+            "n beyond the sample's capacity",
+            |s| s.n = MAX_N as u32 + 1,
+            CommandStatus::RejectedInput,
+        ),
         ("good state again", |_| {}, CommandStatus::Ok),
     ];
     for (seq, (what, corrupt, expected)) in cases.iter().enumerate() {
@@ -350,7 +375,7 @@ fn controller_rejects_bad_states_and_sends_no_force() {
     .expect("fake plant sends");
     let out = finish_within(controller, Duration::from_secs(5), "controller");
     assert!(out.status.success(), "{}", stderr(&out));
-    assert!(String::from_utf8_lossy(&out.stdout).contains("5 rejected inputs"));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("6 rejected inputs"));
 }
 
 #[test]
@@ -369,34 +394,39 @@ fn plant_rejects_bad_commands_and_applies_the_safe_one() {
     let mut controller = AnyController::new(lp.doc.scenario());
     let mut injected = 0;
     fake_controller(&link, |state| {
-        let q = from_array::<3, 8>(&state.q, state.n).expect("plant sends 3 coordinates");
-        let qd = from_array::<3, 8>(&state.qd, state.n).expect("plant sends 3 velocities");
+        assert_eq!(state.n, 3, "plant sends 3 coordinates");
+        let (q, qd) = state_vectors(state);
         let u = controller
-            .step(&q, &qd, state.t)
+            .step(q, qd, state.t)
             .expect("canonical BE steps")
             .u[0];
+        // A finite force within the limit, but for two inputs (the model has
+        // one), and one claiming more inputs than a sample holds.
         let bad = match state.seq % 50 {
-            10 => Some(f64::NAN),
-            20 => Some(1e4),
-            30 => Some(f64::NEG_INFINITY),
+            10 => Some((f64::NAN, 1)),
+            20 => Some((1e4, 1)),
+            30 => Some((f64::NEG_INFINITY, 1)),
+            40 => Some((u, 2)),
+            45 => Some((u, MAX_L as u32 + 1)),
             _ => None,
         };
         injected += bad.is_some() as u64;
-        vec![(state.seq, bad.unwrap_or(u))]
+        let (u, l) = bad.unwrap_or((u, 1));
+        vec![(state.seq, u, l)]
     });
     let out = finish_within(plant, Duration::from_secs(10), "plant");
     assert!(out.status.success(), "{}", stderr(&out));
     let report = lp.plant_report();
-    assert_eq!(injected, 60);
-    assert_eq!(report.rejected_commands, 60);
-    assert_eq!(report.safe_applied, 60);
+    assert_eq!(injected, 100);
+    assert_eq!(report.rejected_commands, 100);
+    assert_eq!(report.safe_applied, 100);
     assert_eq!(report.steps, 1000);
     let forces = lp.applied_forces();
     assert!(forces
         .iter()
         .all(|(_, u)| u.is_finite() && u.abs() <= 100.0));
     for (i, (_, u)) in forces.iter().enumerate() {
-        if [10, 20, 30].contains(&(i % 50)) {
+        if [10, 20, 30, 40, 45].contains(&(i % 50)) {
             assert_eq!(
                 *u,
                 lp.gravity(),
@@ -417,10 +447,10 @@ fn lockstep_never_applies_a_duplicated_or_out_of_order_command() {
         let s = state.seq;
         let mut answers = Vec::new();
         if s > 0 {
-            answers.push((s - 1, -999.0)); // a duplicate of the previous answer
+            answers.push((s - 1, -999.0, 1)); // a duplicate of the previous answer
         }
-        answers.push((s + 1, -777.0)); // one ahead
-        answers.push((s, marker(s)));
+        answers.push((s + 1, -777.0, 1)); // one ahead
+        answers.push((s, marker(s), 1));
         answers
     });
     let out = finish_within(plant, Duration::from_secs(20), "plant");
@@ -449,17 +479,17 @@ fn realtime_counts_commands_for_old_states_as_stale() {
     const STALE_MARKER: f64 = -999.0;
     let mut sent_stale = 0;
     fake_controller(&link, |state| {
-        let q = from_array::<3, 8>(&state.q, state.n).expect("3 coordinates");
-        let qd = from_array::<3, 8>(&state.qd, state.n).expect("3 velocities");
+        assert_eq!(state.n, 3, "3 coordinates");
+        let (q, qd) = state_vectors(state);
         let u = controller
-            .step(&q, &qd, state.t)
+            .step(q, qd, state.t)
             .expect("canonical BE steps")
             .u[0];
         if state.seq % 5 == 0 && state.seq >= 3 {
             sent_stale += 1;
-            vec![(state.seq - 3, STALE_MARKER)]
+            vec![(state.seq - 3, STALE_MARKER, 1)]
         } else {
-            vec![(state.seq, u)]
+            vec![(state.seq, u, 1)]
         }
     });
     let out = finish_within(plant, Duration::from_secs(20), "plant");

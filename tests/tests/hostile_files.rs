@@ -14,9 +14,11 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::Path;
 use std::sync::Once;
 
+use ctc_plant::Simulator;
+use ctc_shared::capacity::MAX_N;
 use ctc_shared::scenario::{CoordinateSet, ModelSpec, SafeCommand, Scenario, ScenarioError, Task};
-use ctc_shared::trajectory::Trajectory;
-use ctc_shared::Model;
+use ctc_shared::trajectory::{Trajectory, MAX_SMOOTH_ORDER};
+use ctc_shared::{Equations, ModelData};
 use ctc_tests::scenario;
 
 const DEFAULT_SEED: u64 = 0x5eed_0000_0009_f11e;
@@ -50,26 +52,29 @@ impl Rng {
     }
 }
 
+/// The keys of a model table: `[model]` and its `[plant.model]` overrides.
+const MODEL_KEYS: &[&str] = &[
+    "kind",
+    "coordinates",
+    "m1",
+    "m2",
+    "m3",
+    "k",
+    "d",
+    "l23",
+    "masses",
+    "mass",
+    "rod",
+    "mc",
+    "mp",
+    "length",
+    "g",
+];
+
 /// Every table and key the loader knows (raw.rs); "" is the top level.
 const SCHEMA: &[(&str, &[&str])] = &[
     ("", &["name"]),
-    (
-        "model",
-        &[
-            "kind",
-            "coordinates",
-            "m1",
-            "m2",
-            "m3",
-            "k",
-            "d",
-            "l23",
-            "mc",
-            "mp",
-            "length",
-            "g",
-        ],
-    ),
+    ("model", MODEL_KEYS),
     ("task", &["kind"]),
     (
         "trajectory",
@@ -83,6 +88,7 @@ const SCHEMA: &[(&str, &[&str])] = &[
             "amplitude",
             "frequency",
             "value",
+            "order",
         ],
     ),
     (
@@ -101,6 +107,7 @@ const SCHEMA: &[(&str, &[&str])] = &[
     ("timing", &["h", "horizon"]),
     ("initial", &["sigma", "q", "qd"]),
     ("plant", &["substeps"]),
+    ("plant.model", MODEL_KEYS),
     (
         "loop",
         &["mode", "late_command", "safe_command", "actuator_limit"],
@@ -199,6 +206,7 @@ const PLAUSIBLE_NUMBERS: &[&str] = &[
 const STRING_CHOICES: &[&str] = &[
     "\"chain\"",
     "\"crane\"",
+    "\"nchain\"",
     "\"absolute\"",
     "\"relative\"",
     "\"natural\"",
@@ -208,7 +216,9 @@ const STRING_CHOICES: &[&str] = &[
     "\"general\"",
     "\"cart-position\"",
     "\"payload-position\"",
+    "\"rod-top\"",
     "\"quintic\"",
+    "\"smooth\"",
     "\"sine\"",
     "\"constant\"",
     "\"backward-euler\"",
@@ -325,7 +335,7 @@ fn type_of(key: &str) -> Type {
             Type::Text
         }
         "q" | "qd" => Type::Array,
-        "substeps" | "newton_max_iterations" => Type::Integer,
+        "substeps" | "newton_max_iterations" | "masses" | "order" => Type::Integer,
         _ => Type::Number,
     }
 }
@@ -342,6 +352,29 @@ fn value_for(rng: &mut Rng, key: &str, hostility: f64) -> String {
         (Type::Text, false) if key == "name" => &["\"soak\"", "\"ünïcødé\"", "\"a b\""],
         (Type::Text, false) => STRING_CHOICES,
         (Type::Array, _) => ARRAYS,
+        (Type::Integer, true) if key == "masses" => &[
+            "-1",
+            "0",
+            "1",
+            "2",
+            "33",
+            "1000",
+            "9223372036854775807",
+            "-9223372036854775808",
+            "4.0",
+            "nan",
+        ],
+        (Type::Integer, false) if key == "masses" => &["3", "4", "6", "12", "32"],
+        (Type::Integer, true) if key == "order" => &[
+            "-1",
+            "0",
+            "11",
+            "4294967297",
+            "9223372036854775807",
+            "4.0",
+            "nan",
+        ],
+        (Type::Integer, false) if key == "order" => &["1", "2", "4", "10"],
         (Type::Integer, true) => &[
             "-1",
             "0",
@@ -369,15 +402,23 @@ fn generate(rng: &mut Rng) -> String {
             *table,
             "model" | "task" | "trajectory" | "controller" | "timing"
         );
-        if !rng.chance(if essential { 0.95 } else { 0.6 }) {
+        let p_table = match *table {
+            _ if essential => 0.95,
+            // Overrides are an extra: mostly absent, so that documents get through.
+            "plant.model" => 0.3,
+            _ => 0.6,
+        };
+        if !rng.chance(p_table) {
             continue;
         }
         if !table.is_empty() {
             out.push_str(&format!("[{table}]\n"));
         }
         for key in *keys {
-            let p = match *key {
-                "kind" | "method" | "h" | "horizon" | "kp" | "kd" => 0.9,
+            let p = match (*table, *key) {
+                // The plant's model may not set these (only parameters differ).
+                ("plant.model", "kind" | "coordinates" | "masses") => 0.05,
+                (_, "kind" | "method" | "h" | "horizon" | "kp" | "kd") => 0.9,
                 _ => 0.35,
             };
             if rng.chance(p) {
@@ -629,32 +670,64 @@ fn check_accepted(s: &Scenario, file: &str) -> Vec<String> {
 
     require(s.file == Path::new(file), format!("file = {:?}", s.file));
     require(!s.name.trim().is_empty(), format!("name = {:?}", s.name));
+    // The controller's model and the plant's (with its overrides): each
+    // with sane parameters.
+    for (table, spec) in [("model", s.model), ("plant.model", s.plant_model)] {
+        match spec {
+            ModelSpec::Chain { params: p, .. } => {
+                for (name, v) in [
+                    ("m1", p.m1),
+                    ("m2", p.m2),
+                    ("m3", p.m3),
+                    ("k", p.k),
+                    ("l23", p.l23),
+                ] {
+                    require(positive(v), format!("{table}.{name} = {v}"));
+                }
+                require(non_negative(p.d), format!("{table}.d = {}", p.d));
+                require(non_negative(p.g), format!("{table}.g = {}", p.g));
+            }
+            ModelSpec::Crane { params: p } => {
+                for (name, v) in [("mc", p.mc), ("mp", p.mp), ("length", p.length)] {
+                    require(positive(v), format!("{table}.{name} = {v}"));
+                }
+                require(non_negative(p.g), format!("{table}.g = {}", p.g));
+            }
+            ModelSpec::NChain { params: p } => {
+                require(
+                    (3..=MAX_N).contains(&p.masses),
+                    format!("{table}.masses = {}", p.masses),
+                );
+                for (name, v) in [("mass", p.mass), ("k", p.k), ("rod", p.rod)] {
+                    require(positive(v), format!("{table}.{name} = {v}"));
+                }
+                require(non_negative(p.d), format!("{table}.d = {}", p.d));
+                require(non_negative(p.g), format!("{table}.g = {}", p.g));
+            }
+        }
+    }
     match (s.model, s.task) {
-        (ModelSpec::Chain { params: p, .. }, Task::Chain(_)) => {
-            for (name, v) in [
-                ("m1", p.m1),
-                ("m2", p.m2),
-                ("m3", p.m3),
-                ("k", p.k),
-                ("l23", p.l23),
-            ] {
-                require(positive(v), format!("model.{name} = {v}"));
-            }
-            require(non_negative(p.d), format!("model.d = {}", p.d));
-            require(non_negative(p.g), format!("model.g = {}", p.g));
-            require(
-                s.coordinate_set() != CoordinateSet::Natural,
-                "a chain in natural coordinates".into(),
-            );
-        }
-        (ModelSpec::Crane { params: p }, Task::Crane(_)) => {
-            for (name, v) in [("mc", p.mc), ("mp", p.mp), ("length", p.length)] {
-                require(positive(v), format!("model.{name} = {v}"));
-            }
-            require(non_negative(p.g), format!("model.g = {}", p.g));
-        }
+        (ModelSpec::Chain { .. }, Task::Chain(_)) => require(
+            s.coordinate_set() != CoordinateSet::Natural,
+            "a chain in natural coordinates".into(),
+        ),
+        (ModelSpec::Crane { .. }, Task::Crane(_)) | (ModelSpec::NChain { .. }, Task::RodTop) => {}
         (model, task) => require(false, format!("task {task:?} on model {model:?}")),
     }
+    // The plant's model differs from the controller's in parameters only:
+    // the same kind, coordinate set and size (what the samples carry).
+    let same_shape = match (s.model, s.plant_model) {
+        (ModelSpec::Chain { coordinates: a, .. }, ModelSpec::Chain { coordinates: b, .. }) => {
+            a == b
+        }
+        (ModelSpec::Crane { .. }, ModelSpec::Crane { .. }) => true,
+        (ModelSpec::NChain { params: a }, ModelSpec::NChain { params: b }) => a.masses == b.masses,
+        _ => false,
+    };
+    require(
+        same_shape && s.plant_equations().sizes() == s.sizes(),
+        format!("plant.model = {:?} for model {:?}", s.plant_model, s.model),
+    );
     match s.trajectory {
         Trajectory::Quintic {
             from,
@@ -668,6 +741,25 @@ fn check_accepted(s: &Scenario, file: &str) -> Vec<String> {
             require(
                 positive(duration),
                 format!("trajectory.duration = {duration}"),
+            );
+        }
+        Trajectory::Smooth {
+            from,
+            to,
+            start,
+            duration,
+            order,
+        } => {
+            require(from.is_finite(), format!("trajectory.from = {from}"));
+            require(to.is_finite(), format!("trajectory.to = {to}"));
+            require(non_negative(start), format!("trajectory.start = {start}"));
+            require(
+                positive(duration),
+                format!("trajectory.duration = {duration}"),
+            );
+            require(
+                (1..=MAX_SMOOTH_ORDER).contains(&order),
+                format!("trajectory.order = {order}"),
             );
         }
         Trajectory::Sine {
@@ -692,6 +784,9 @@ fn check_accepted(s: &Scenario, file: &str) -> Vec<String> {
     // The reference the controller tracks is a number wherever it is used.
     let mut times = vec![0.0, s.h, 2.0 * s.h, s.horizon - s.h, s.horizon];
     if let Trajectory::Quintic {
+        start, duration, ..
+    }
+    | Trajectory::Smooth {
         start, duration, ..
     } = s.trajectory
     {
@@ -765,8 +860,18 @@ fn check_accepted(s: &Scenario, file: &str) -> Vec<String> {
         format!("initial.sigma = {}", s.initial.sigma),
     );
     let model = s.model();
+    let sizes = model.sizes();
     let (q, qd) = s.initial_state();
     let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+    require(
+        q.len() == sizes.n && qd.len() == sizes.n,
+        format!(
+            "the initial state has {} and {} entries, n = {}",
+            q.len(),
+            qd.len(),
+            sizes.n
+        ),
+    );
     require(
         finite(q.as_slice()) && finite(qd.as_slice()),
         format!(
@@ -775,9 +880,11 @@ fn check_accepted(s: &Scenario, file: &str) -> Vec<String> {
             qd.as_slice()
         ),
     );
-    if s.initial.q.is_some() {
+    let mut data = ModelData::new(&model);
+    if s.initial.q.is_some() && q.len() == sizes.n {
         // The loader's own rule: an explicit q satisfies the constraint to 1e-9.
-        let residual = model.constraint(&q).amax();
+        data.constraint(&model, &q);
+        let residual = data.constraint.amax();
         require(
             residual <= 1e-9,
             format!(
@@ -786,8 +893,10 @@ fn check_accepted(s: &Scenario, file: &str) -> Vec<String> {
             ),
         );
     }
-    if s.initial.qd.is_some() {
-        let residual = (model.constraint_jacobian(&q) * qd).amax();
+    if s.initial.qd.is_some() && q.len() == sizes.n && qd.len() == sizes.n {
+        data.constraint_jacobian(&model, &q);
+        let residual =
+            (&data.constraint_jacobian * nalgebra::DVector::from_column_slice(&qd)).amax();
         require(
             residual <= 1e-9,
             format!(
@@ -801,8 +910,33 @@ fn check_accepted(s: &Scenario, file: &str) -> Vec<String> {
     if gravity {
         let u = s.gravity_compensation();
         require(
-            finite(u.as_slice()),
+            u.len() == sizes.l && finite(u.as_slice()),
             format!("the gravity safe command is {:?}", u.as_slice()),
+        );
+    }
+    // The simulated plant (the plant's model, overrides and all) starts
+    // from a finite state on its own constraint manifold, within rounding
+    // of the state's magnitude: the loader's rule for an explicit initial.q,
+    // for the plant's model, which the initial state was not computed with.
+    if q.len() == sizes.n && qd.len() == sizes.n && finite(&q) && finite(&qd) {
+        let plant = Simulator::new(s);
+        let start = plant.measure();
+        let drift = plant.constraint_drift();
+        let scale = start
+            .q
+            .iter()
+            .chain(start.qd.iter())
+            .fold(1.0_f64, |a, x| a.max(x.abs()));
+        require(
+            start.q.len() == sizes.n
+                && start.qd.len() == sizes.n
+                && finite(&start.q)
+                && finite(&start.qd)
+                && drift <= 1e-9 * scale,
+            format!(
+                "the plant starts at q = {:?}, qd = {:?} with constraint drift {drift:e}",
+                start.q, start.qd
+            ),
         );
     }
     problems
@@ -938,9 +1072,16 @@ fn failure_report(failures: &[Failure], what: &str) -> String {
             .iter()
             .min_by_key(|f| f.document.len())
             .expect("a group has members");
+        let cases: Vec<String> = members
+            .iter()
+            .take(20)
+            .map(|m| format!("{}{}", m.case, m.label))
+            .collect();
         report.push_str(&format!(
-            "\n=== {rule}: {} documents, e.g. case {}{} (file `{}`): {}\n{}\n=== end of case {}\n",
+            "\n=== {rule}: {} documents (cases {}{}), e.g. case {}{} (file `{}`): {}\n{}\n=== end of case {}\n",
             members.len(),
+            cases.join(", "),
+            if members.len() > cases.len() { ", ..." } else { "" },
             f.case,
             f.label,
             f.file,
@@ -965,21 +1106,43 @@ fn shipped(file: &str) -> String {
     std::fs::read_to_string(scenario(file)).expect("shipped scenario")
 }
 
+/// What the fuzzer starts from: the shipped scenarios, and each with
+/// `[plant.model]` overrides (a plant that differs from what the controller
+/// believes), labelled for the check that every one of them loads.
+fn bases() -> Vec<(String, String)> {
+    let mut bases: Vec<(String, String)> = ["canonical.toml", "crane.toml", "nchain.toml"]
+        .iter()
+        .map(|f| (f.to_string(), shipped(f)))
+        .collect();
+    for (file, overrides) in [
+        ("canonical.toml", "m3 = 1.3\nk = 90.0"),
+        ("crane.toml", "mp = 1.3"),
+        ("nchain.toml", "mass = 1.3\nrod = 0.6\nd = 0.0"),
+    ] {
+        bases.push((
+            format!("{file} with [plant.model]"),
+            format!("{}\n[plant.model]\n{overrides}\n", shipped(file)),
+        ));
+    }
+    bases
+}
+
 #[test]
 fn hostile_scenario_files_never_panic_and_every_rejection_names_where() {
     install_quiet_hook();
     let seed: u64 = env_or("HOSTILE_SEED", DEFAULT_SEED);
     let cases: usize = env_or("HOSTILE_CASES", DEFAULT_CASES);
-    let bases: Vec<String> = ["canonical.toml", "crane.toml"]
-        .iter()
-        .map(|f| shipped(f))
-        .collect();
-    for (file, text) in ["canonical.toml", "crane.toml"].iter().zip(&bases) {
+    let bases = bases();
+    for (file, text) in &bases {
         let (outcome, problems) = examine(text, file);
         assert!(
             matches!(outcome, Outcome::Accepted) && problems.is_empty(),
             "{file}: {outcome:?} {problems:?}"
         );
+        let overridden = Scenario::from_toml(text, file)
+            .expect("accepted above")
+            .has_plant_overrides();
+        assert_eq!(overridden, file.contains("[plant.model]"), "{file}");
     }
 
     let mut rng = Rng(seed);
@@ -998,7 +1161,8 @@ fn hostile_scenario_files_never_panic_and_every_rejection_names_where() {
             // A shipped file with well-formed but hostile fields: these get
             // past TOML and serde to the loader's own checks.
             3..=5 => {
-                let mut lines: Vec<String> = rng.pick(&bases).lines().map(str::to_string).collect();
+                let mut lines: Vec<String> =
+                    rng.pick(&bases).1.lines().map(str::to_string).collect();
                 for _ in 0..1 + rng.below(3) {
                     let (table, keys) = rng.pick(SCHEMA);
                     let key = rng.pick(keys);
@@ -1009,7 +1173,7 @@ fn hostile_scenario_files_never_panic_and_every_rejection_names_where() {
             }
             // A shipped file, mutated one to three times in any way.
             _ => {
-                let mut doc = rng.pick(&bases).clone();
+                let mut doc = rng.pick(&bases).1.clone();
                 for _ in 0..1 + rng.below(3) {
                     doc = mutate(&mut rng, &doc);
                 }
@@ -1094,6 +1258,7 @@ fn edge_values_are_rejected_with_their_field_or_make_sense() {
     const MAX: &str = "1.7976931348623157e308";
     let canonical = shipped("canonical.toml");
     let crane = shipped("crane.toml");
+    let nchain = shipped("nchain.toml");
     let cases: Vec<(&str, &String, Vec<Edit>)> = vec![
         ("g at f64::MAX", &canonical, vec![("model", "g", Some(MAX))]),
         (
@@ -1214,6 +1379,161 @@ fn edge_values_are_rejected_with_their_field_or_make_sense() {
             "a name of one NUL",
             &canonical,
             vec![("", "name", Some("\"\\u0000\""))],
+        ),
+        (
+            "smooth of the highest order over a subnormal duration",
+            &canonical,
+            vec![
+                ("trajectory", "kind", Some("\"smooth\"")),
+                ("trajectory", "order", Some("10")),
+                ("trajectory", "duration", Some("5e-324")),
+            ],
+        ),
+        (
+            "smooth between -MAX and MAX",
+            &canonical,
+            vec![
+                ("trajectory", "kind", Some("\"smooth\"")),
+                ("trajectory", "order", Some("4")),
+                ("trajectory", "from", Some("-1.7976931348623157e308")),
+                ("trajectory", "to", Some(MAX)),
+            ],
+        ),
+        (
+            "nchain at the coordinate capacity",
+            &nchain,
+            vec![("model", "masses", Some("32"))],
+        ),
+        (
+            "nchain one mass beyond the capacity",
+            &nchain,
+            vec![("model", "masses", Some("33"))],
+        ),
+        (
+            "nchain of i64::MAX masses",
+            &nchain,
+            vec![("model", "masses", Some("9223372036854775807"))],
+        ),
+        (
+            "nchain mass at f64::MAX",
+            &nchain,
+            vec![("model", "mass", Some(MAX))],
+        ),
+        (
+            "nchain g at f64::MAX",
+            &nchain,
+            vec![("model", "g", Some(MAX))],
+        ),
+        (
+            "nchain rod of 1e300 m",
+            &nchain,
+            vec![("model", "rod", Some("1e300"))],
+        ),
+        (
+            "nchain with explicit q off the rod",
+            &nchain,
+            vec![
+                ("initial", "sigma", None),
+                ("initial", "q", Some("[0.0, 0.0, 0.0, 0.0, 0.0, 0.0]")),
+            ],
+        ),
+        (
+            "plant mass at f64::MAX",
+            &nchain,
+            vec![("plant.model", "mass", Some(MAX))],
+        ),
+        (
+            "plant rod of 1e300 m",
+            &nchain,
+            vec![("plant.model", "rod", Some("1e300"))],
+        ),
+        (
+            "plant with another number of masses",
+            &nchain,
+            vec![("plant.model", "masses", Some("7"))],
+        ),
+        (
+            "plant of another kind",
+            &canonical,
+            vec![("plant.model", "kind", Some("\"crane\""))],
+        ),
+        (
+            "plant in other coordinates",
+            &canonical,
+            vec![("plant.model", "coordinates", Some("\"absolute\""))],
+        ),
+        (
+            "plant with a field of another kind",
+            &canonical,
+            vec![("plant.model", "mp", Some("1.0"))],
+        ),
+        (
+            "plant m1 at the smallest subnormal",
+            &canonical,
+            vec![("plant.model", "m1", Some("5e-324"))],
+        ),
+        (
+            "plant g at f64::MAX",
+            &canonical,
+            vec![("plant.model", "g", Some(MAX))],
+        ),
+        (
+            "plant crane cable of 1e300 m",
+            &crane,
+            vec![("plant.model", "length", Some("1e300"))],
+        ),
+        (
+            "plant crane cable of 1e-300 m",
+            &crane,
+            vec![("plant.model", "length", Some("1e-300"))],
+        ),
+        (
+            "crane cable of 1e300 m",
+            &crane,
+            vec![("model", "length", Some("1e300"))],
+        ),
+        (
+            "crane cable of 1e-300 m",
+            &crane,
+            vec![("model", "length", Some("1e-300"))],
+        ),
+        (
+            "chain rod of f64::MAX",
+            &canonical,
+            vec![("model", "l23", Some(MAX))],
+        ),
+        (
+            "plant chain rod of f64::MAX",
+            &canonical,
+            vec![("plant.model", "l23", Some(MAX))],
+        ),
+        (
+            "plant chain rod of f64::MAX and a heavier m3",
+            &canonical,
+            vec![
+                ("plant.model", "l23", Some(MAX)),
+                ("plant.model", "m3", Some("1.3")),
+            ],
+        ),
+        (
+            "plant crane cable twice as long",
+            &crane,
+            vec![("plant.model", "length", Some("2.0"))],
+        ),
+        (
+            "plant crane cable 20 times shorter",
+            &crane,
+            vec![("plant.model", "length", Some("0.05"))],
+        ),
+        (
+            "plant crane cable of 1 cm",
+            &crane,
+            vec![("plant.model", "length", Some("0.01"))],
+        ),
+        (
+            "plant crane payload of NaN kg",
+            &crane,
+            vec![("plant.model", "mp", Some("nan"))],
         ),
     ];
     let mut failures = Vec::new();

@@ -104,6 +104,47 @@ fn lockstep_crane_backward_euler_is_bit_identical_to_in_process() {
 }
 
 #[test]
+fn lockstep_nchain_of_six_masses_is_bit_identical_to_in_process() {
+    // Issue 9: a model of another size (n = 6) through the same binaries.
+    // (Backward Euler on this deep chain ends early, in both runners alike:
+    // the byte comparison covers however far it gets.)
+    let doc = document("nchain.toml", &["timing.horizon=3.0"]);
+    assert_eq!(doc.scenario().sizes().n, 6);
+    let run = assert_lockstep_matches_in_process(doc, Wait::Event);
+    assert!(run.plant.steps > 0, "{:?}", run.plant);
+    // And a size that runs to the horizon: N = 4, an A.
+    let doc = document("nchain.toml", &["timing.horizon=3.0", "model.masses=4"]);
+    assert_eq!(doc.scenario().sizes().n, 4);
+    let run = assert_lockstep_matches_in_process(doc, Wait::Event);
+    assert_eq!(run.plant.steps, 3000);
+    assert_eq!(run.controller.cycles, 3000);
+}
+
+#[test]
+fn lockstep_with_plant_model_overrides_is_bit_identical_to_in_process() {
+    // The plant process integrates the [plant.model] parameters, as the
+    // in-process runner does; that they took effect shows against the run
+    // without them.
+    let assignments = ["timing.horizon=2.0", "loop.mode=lockstep"];
+    let plain = document("canonical.toml", &assignments);
+    let mut overridden = plain.clone();
+    overridden
+        .assign("plant.model.m3=1.3")
+        .expect("a plant-side override is valid");
+    assert!(overridden.scenario().has_plant_overrides());
+    assert!(!plain.scenario().has_plant_overrides());
+    assert_lockstep_matches_in_process(overridden.clone(), Wait::Event);
+    let nominal = ctc::run(plain.scenario());
+    let mismatched = ctc::run(overridden.scenario());
+    assert_eq!(nominal.trace.len(), mismatched.trace.len());
+    assert_ne!(
+        nominal.trace.last().map(|r| r.q),
+        mismatched.trace.last().map(|r| r.q),
+        "the plant-side override changed nothing"
+    );
+}
+
+#[test]
 fn two_loops_side_by_side_do_not_cross_talk() {
     // Different scenarios on different loops at the same time: each matches
     // its own reference, so no sample crossed over.

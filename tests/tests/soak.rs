@@ -9,8 +9,9 @@
 //! by their loop name in `/proc/*/cmdline` and samples their resident set
 //! every second: `VmRSS` from `/proc/<pid>/status` and, to say where any
 //! growth is, the part of `/proc/<pid>/smaps` in private anonymous mappings
-//! at least as large as a whole-run trace buffer (a plant that keeps one
-//! row per period for the CSV reserves one; without `--csv` it must not).
+//! at least as large as a whole-run trace column (a plant that keeps one
+//! row per period for the CSV reserves its columns, the smallest one u32
+//! per period; without `--csv` it must not).
 
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -20,7 +21,6 @@ use std::time::{Duration, Instant};
 
 use ctc::LaunchBuilder;
 use ctc_shared::scenario::LoopMode;
-use ctc_shared::trace::Row;
 use ctc_tests::{binaries, document, unique};
 
 /// The default and least number of cycles (h = 1 ms: a 1000 s horizon).
@@ -50,7 +50,7 @@ struct Reading {
     /// Sum of `Rss` over /proc/<pid>/smaps.
     smaps_rss: u64,
     /// `Rss` of the private anonymous mappings at least as large as the
-    /// plant's trace buffer (none in the controller).
+    /// plant's smallest trace column (none in the controller).
     trace_rss: u64,
 }
 
@@ -216,8 +216,10 @@ fn a_million_lockstep_cycles_lose_nothing_and_keep_memory_flat() {
     let doc = document("canonical.toml", &[&horizon, "loop.mode=lockstep"]);
     assert_eq!(doc.scenario().h, 0.001);
     assert_eq!(doc.scenario().steps() as u64, cycles);
-    // What a plant recording the trace reserves: a row per period and the final state.
-    let trace_bytes = (cycles + 1) * std::mem::size_of::<Row>() as u64;
+    // What a plant recording the trace reserves for its smallest column
+    // (the Newton iterations, a u32 per period and the final state); the
+    // others (t, sigma, u, the states) are at least as large.
+    let trace_bytes = (cycles + 1) * std::mem::size_of::<u32>() as u64;
     let loop_name = unique("soak");
 
     let done = Arc::new(AtomicBool::new(false));
@@ -328,7 +330,7 @@ fn a_million_lockstep_cycles_lose_nothing_and_keep_memory_flat() {
         assert!(
             grown < FLAT,
             "{role}: VmRSS grew by {grown} bytes (limit {FLAT}): {:+.3} MiB outside and \
-             {:+.3} MiB inside mappings of at least {trace_bytes} bytes (a trace buffer): \
+             {:+.3} MiB inside mappings of at least {trace_bytes} bytes (a trace column): \
              {readings:?}",
             growth(start.outside_trace(), end.outside_trace()),
             growth(start.trace_rss, end.trace_rss),
