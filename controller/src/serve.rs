@@ -8,6 +8,7 @@ use ctc_shared::rt::{monotonic_ns, stop_requested};
 use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample, MAX_N};
 use ctc_shared::system::{L, N};
 use ctc_shared::transport::{from_array, to_array, ControllerLink, SendError};
+use ctc_shared::wait::{Arrivals, WaitSummary, Waiter};
 use ctc_shared::Vector;
 
 use crate::command::{Controller, StepError};
@@ -30,6 +31,8 @@ pub struct ControllerReport {
     pub failed_steps: u64,
     pub compute: LatencySummary,
     pub wake_up: LatencySummary,
+    /// How the controller waited, and its CPU use.
+    pub waiting: WaitSummary,
 }
 
 pub struct ControllerLoop<'a, C: Controller<N, L>> {
@@ -44,6 +47,9 @@ pub struct ControllerLoop<'a, C: Controller<N, L>> {
     failed: u64,
     /// The sequence number of the last state served.
     last_seq: u64,
+    waiter: Waiter,
+    /// When the next state is due (known once the period is, see `period`).
+    arrivals: Option<Arrivals>,
 }
 
 impl<'a, C: Controller<N, L>> ControllerLoop<'a, C> {
@@ -62,15 +68,34 @@ impl<'a, C: Controller<N, L>> ControllerLoop<'a, C> {
             rejected: 0,
             failed: 0,
             last_seq: 0,
+            waiter: Waiter::new(link.wait(), None),
+            arrivals: None,
         }
+    }
+
+    /// The control period h (s): hybrid waits then sleep until shortly
+    /// before each state is due, and every wait paces itself to it.
+    pub fn period(mut self, h: f64) -> Self {
+        let period_ns = (h * 1e9).round() as u64;
+        self.waiter = Waiter::new(self.link.wait(), Some(period_ns));
+        self.arrivals = Some(Arrivals::new(period_ns));
+        self
+    }
+
+    /// What RT throttling means for this controller's waits (say it at start).
+    pub fn throttling_note(&self) -> String {
+        self.waiter.throttling_note()
     }
 
     /// Serves states until the plant finishes, goes silent, or a signal arrives.
     pub fn run(&mut self) -> Result<Exit, SendError> {
+        self.waiter.restart_cpu_meter();
+        let link = self.link;
         loop {
-            let Some(state) = self
-                .link
-                .receive_until(monotonic_ns() + self.state_timeout_ns)
+            let expected = self.arrivals.as_ref().and_then(Arrivals::expected_next);
+            let Some(state) =
+                self.waiter
+                    .receive(link, monotonic_ns() + self.state_timeout_ns, expected)
             else {
                 if stop_requested() {
                     self.shut_down()?;
@@ -84,6 +109,9 @@ impl<'a, C: Controller<N, L>> ControllerLoop<'a, C> {
             self.wake_up
                 .record(monotonic_ns().saturating_sub(state.sent_ns));
             self.serve(&state)?;
+            if let Some(arrivals) = &mut self.arrivals {
+                arrivals.observe(state.seq, state.sent_ns);
+            }
             self.last_seq = state.seq;
             if stop_requested() {
                 self.shut_down()?;
@@ -174,6 +202,7 @@ impl<'a, C: Controller<N, L>> ControllerLoop<'a, C> {
             failed_steps: self.failed,
             compute: self.compute.summary(),
             wake_up: self.wake_up.summary(),
+            waiting: self.waiter.summary(),
         }
     }
 }
@@ -186,6 +215,7 @@ impl std::fmt::Display for ControllerReport {
             self.cycles, self.rejected_inputs, self.failed_steps
         )?;
         writeln!(f, "  {}", self.compute)?;
-        writeln!(f, "  {}", self.wake_up)
+        writeln!(f, "  {}", self.wake_up)?;
+        writeln!(f, "  {}", self.waiting)
     }
 }

@@ -119,6 +119,7 @@ pub struct LaunchBuilder {
     rt_priority: Option<i32>,
     csv: Option<PathBuf>,
     hgrm_dir: Option<PathBuf>,
+    timeline: Option<PathBuf>,
     timeout: Option<Duration>,
 }
 
@@ -129,12 +130,13 @@ impl LaunchBuilder {
             document,
             loop_name: None,
             mode: None,
-            plant_wait: Wait::Event,
-            controller_wait: Wait::Event,
+            plant_wait: Wait::Hybrid,
+            controller_wait: Wait::Hybrid,
             cores: None,
             rt_priority: None,
             csv: None,
             hgrm_dir: None,
+            timeline: None,
             timeout: None,
         }
     }
@@ -184,6 +186,12 @@ impl LaunchBuilder {
         self
     }
 
+    /// Realtime: the plant writes its per-period deadline timeline here (CSV).
+    pub fn timeline(mut self, path: impl Into<PathBuf>) -> Self {
+        self.timeline = Some(path.into());
+        self
+    }
+
     /// Default: a minute plus four times the horizon.
     pub fn timeout(mut self, timeout: Duration) -> Self {
         self.timeout = Some(timeout);
@@ -215,6 +223,9 @@ impl LaunchBuilder {
         }
         if let Some(csv) = &self.csv {
             plant.arg("--csv").arg(csv);
+        }
+        if let Some(timeline) = &self.timeline {
+            plant.arg("--timeline").arg(timeline);
         }
         let mut controller = Command::new(&self.binaries.controller);
         controller
@@ -430,6 +441,9 @@ impl std::fmt::Display for LoopRun {
         for outage in &p.outages {
             writeln!(f, "  {outage}")?;
         }
+        if let Some(d) = &p.deadlines {
+            writeln!(f, "  {d}")?;
+        }
         writeln!(
             f,
             "  controller: {} cycles, {} rejected inputs, {} failed steps",
@@ -446,6 +460,12 @@ impl std::fmt::Display for LoopRun {
         .flatten()
         {
             writeln!(f, "    {summary}")?;
+        }
+        writeln!(f, "  plant {}", p.waiting)?;
+        writeln!(f, "  controller {}", c.waiting)?;
+        writeln!(f, "  plant: {}", p.waiting.throttling)?;
+        if c.waiting.throttling != p.waiting.throttling {
+            writeln!(f, "  controller: {}", c.waiting.throttling)?;
         }
         Ok(())
     }

@@ -4,13 +4,15 @@
 use std::time::Duration;
 
 use ctc_shared::classify::{classify, within_bounds, Ending, TAIL_FRACTION};
+use ctc_shared::deadline::{DeadlineRecord, DeadlineSummary};
 use ctc_shared::latency::{Latency, LatencySummary};
-use ctc_shared::rt::{monotonic_ns, sleep_until_ns, stop_requested};
+use ctc_shared::rt::{monotonic_ns, stop_requested};
 use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample, MAX_L};
 use ctc_shared::scenario::{Letter, LoopMode, SafeCommand, Scenario};
 use ctc_shared::system::L;
 use ctc_shared::trace::{Row, Trace};
 use ctc_shared::transport::{from_array, to_array, PlantLink, SendError};
+use ctc_shared::wait::{WaitSummary, Waiter};
 use ctc_shared::{ServoConstraint, Vector};
 
 use crate::driver::PlantDriver;
@@ -66,6 +68,10 @@ pub struct PlantReport {
     pub outages_not_itemised: u64,
     pub round_trip: LatencySummary,
     pub tick_jitter: Option<LatencySummary>,
+    /// Realtime: misses, machine stalls, the longest run, the periods of the misses.
+    pub deadlines: Option<DeadlineSummary>,
+    /// How the plant waited, and its CPU use.
+    pub waiting: WaitSummary,
 }
 
 /// One period of controller silence in a realtime run.
@@ -114,6 +120,8 @@ pub struct PlantLoop<'a, D: PlantDriver> {
     last_sigma: f64,
     last_u: Vector<L>,
     gravity_u: Vector<L>,
+    waiter: Waiter,
+    deadlines: DeadlineRecord,
 }
 
 #[derive(Default, Clone, Copy)]
@@ -154,7 +162,24 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
             misses_in_row: 0,
             last_u: Vector::zeros(),
             gravity_u: scenario.gravity_compensation(),
+            waiter: Waiter::new(link.wait(), Some(period_ns(scenario))),
+            deadlines: DeadlineRecord::new(period_ns(scenario)),
         }
+    }
+
+    /// Keeps a per-period timeline of tick lateness, round trip and misses
+    /// (reserved here for the whole run; `deadlines().write_timeline_csv`).
+    pub fn keep_timeline(&mut self) {
+        self.deadlines.keep_timeline(self.scenario.steps() + 1);
+    }
+
+    pub fn deadlines(&self) -> &DeadlineRecord {
+        &self.deadlines
+    }
+
+    /// What RT throttling means for this plant's waits (say it at start).
+    pub fn throttling_note(&self) -> String {
+        self.waiter.throttling_note()
     }
 
     /// Runs to the horizon, a failure, or a stop request; then tells the controller to finish.
@@ -162,7 +187,8 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
         let servo = self.scenario.servo();
         let steps = self.scenario.steps();
         let h = self.scenario.h;
-        let period_ns = (h * 1e9).round() as u64;
+        let period_ns = period_ns(self.scenario);
+        self.waiter.restart_cpu_meter();
         let tail_start = self.scenario.horizon * (1.0 - TAIL_FRACTION);
         let mut tail_max_sigma = 0.0_f64;
         let mut max_drift = 0.0_f64;
@@ -177,10 +203,12 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                 break;
             }
             let tick_ns = start_ns + seq * period_ns;
+            let mut woke_ns = 0;
             if self.options.mode == LoopMode::Realtime {
-                sleep_until_ns(tick_ns);
-                self.tick_jitter
-                    .record(monotonic_ns().saturating_sub(tick_ns));
+                woke_ns = self.waiter.tick(tick_ns);
+                let lateness = woke_ns.saturating_sub(tick_ns);
+                self.tick_jitter.record(lateness);
+                self.deadlines.tick(lateness);
             }
             let m = self.driver.read_state();
             let sigma = servo.sigma(&m.q, m.t)[0];
@@ -221,7 +249,18 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                 LoopMode::Lockstep => self.await_lockstep(seq, sent_ns),
                 LoopMode::Realtime => {
                     let deadline = tick_ns + (period_ns as f64 * DEADLINE_FRACTION) as u64;
-                    self.await_realtime(seq, sent_ns, deadline)
+                    let answer = self.await_realtime(seq, sent_ns, deadline);
+                    let answered_ns = answer.map(|_| monotonic_ns());
+                    self.deadlines.period(
+                        seq,
+                        m.t,
+                        tick_ns,
+                        woke_ns,
+                        sent_ns,
+                        deadline,
+                        answered_ns,
+                    );
+                    answer
                 }
             };
             if let Some(command) = answer.filter(|c| c.status == CommandStatus::Shutdown as u32) {
@@ -313,13 +352,16 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
             round_trip: self.round_trip.summary(),
             tick_jitter: (self.options.mode == LoopMode::Realtime)
                 .then(|| self.tick_jitter.summary()),
+            deadlines: (self.options.mode == LoopMode::Realtime).then(|| self.deadlines.summary()),
+            waiting: self.waiter.summary(),
         })
     }
 
     /// Lockstep: the command answering `seq`; duplicates and out-of-order ones are counted, never applied.
     fn await_lockstep(&mut self, seq: u64, sent_ns: u64) -> Option<CommandSample> {
         let deadline = sent_ns + self.options.command_timeout.as_nanos() as u64;
-        while let Some(command) = self.link.receive_until(deadline) {
+        let link = self.link;
+        while let Some(command) = self.waiter.receive(link, deadline, None) {
             if command.seq == seq {
                 self.round_trip.record(monotonic_ns() - sent_ns);
                 return Some(command);
@@ -334,7 +376,8 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
 
     /// Realtime: the command answering `seq` if it arrives before `deadline`.
     fn await_realtime(&mut self, seq: u64, sent_ns: u64, deadline: u64) -> Option<CommandSample> {
-        while let Some(command) = self.link.receive_until(deadline) {
+        let link = self.link;
+        while let Some(command) = self.waiter.receive(link, deadline, None) {
             if command.seq == seq {
                 self.round_trip.record(monotonic_ns() - sent_ns);
                 return Some(command);
@@ -450,6 +493,11 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
     }
 }
 
+/// The control period in nanoseconds.
+pub fn period_ns(scenario: &Scenario) -> u64 {
+    (scenario.h * 1e9).round() as u64
+}
+
 pub fn describe(ending: Ending) -> String {
     match ending {
         Ending::Completed => "completed".into(),
@@ -495,6 +543,10 @@ impl std::fmt::Display for PlantReport {
         if let Some(j) = &self.tick_jitter {
             writeln!(f, "  {j}")?;
         }
+        if let Some(d) = &self.deadlines {
+            writeln!(f, "  {d}")?;
+        }
+        writeln!(f, "  {}", self.waiting)?;
         Ok(())
     }
 }

@@ -28,33 +28,7 @@ pub type Ipc = ipc::Service;
 /// Longest event wait, so that a stop request is seen promptly.
 const MAX_EVENT_NAP_NS: u64 = 50_000_000;
 
-/// How a process waits for the peer's next sample.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Wait {
-    /// Busy-poll the subscriber (for pinned cores).
-    Spin,
-    /// Sleep on the iceoryx2 event until the peer notifies.
-    Event,
-}
-
-impl Wait {
-    pub fn key(self) -> &'static str {
-        match self {
-            Wait::Spin => "spin",
-            Wait::Event => "event",
-        }
-    }
-}
-
-impl std::str::FromStr for Wait {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Wait, String> {
-        [Wait::Spin, Wait::Event]
-            .into_iter()
-            .find(|w| w.key() == s)
-            .ok_or_else(|| format!("`{s}` is not a way of waiting (spin, event)"))
-    }
-}
+pub use crate::wait::Wait;
 
 /// Which end of the loop a process is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -159,6 +133,7 @@ pub struct Link<Tx: ZeroCopySend + Debug + 'static, Rx: ZeroCopySend + Debug + '
     notifier: Notifier<Ipc>,
     /// Only when waiting on events; the peer notifies only when it exists.
     listener: Option<Listener<Ipc>>,
+    wait: Wait,
     tx_event: iceoryx2::service::port_factory::event::PortFactory<Ipc>,
     tx_service: PortFactory<Ipc, Tx, ()>,
     rx_service: PortFactory<Ipc, Rx, ()>,
@@ -236,20 +211,22 @@ impl LinkBuilder {
             .map_err(|_| taken())?;
         let tx_event = event(&node, tx_event)?;
         let notifier = tx_event.notifier_builder().create().map_err(|_| taken())?;
-        let listener = match self.wait {
-            Wait::Event => Some(
+        let listener = if self.wait.uses_events() {
+            Some(
                 event(&node, rx_event)?
                     .listener_builder()
                     .create()
                     .map_err(|_| taken())?,
-            ),
-            Wait::Spin => None,
+            )
+        } else {
+            None
         };
         Ok(Link {
             publisher,
             subscriber,
             notifier,
             listener,
+            wait: self.wait,
             tx_event,
             tx_service,
             rx_service,
@@ -328,6 +305,11 @@ fn event(
 impl<Tx: ZeroCopySend + Debug + Copy + 'static, Rx: ZeroCopySend + Debug + Copy + 'static>
     Link<Tx, Rx>
 {
+    /// How this end waits (the link has a listener for event and hybrid waits).
+    pub fn wait(&self) -> Wait {
+        self.wait
+    }
+
     /// True while the peer's publisher and subscriber are attached.
     pub fn peer_connected(&self) -> bool {
         self.tx_service.dynamic_config().number_of_subscribers() > 0

@@ -19,8 +19,9 @@ struct Args {
     /// Loop name (service names derive from it); default: the scenario's name.
     #[arg(long)]
     loop_name: Option<String>,
-    /// How to wait for states: spin or event.
-    #[arg(long, default_value = "event")]
+    /// How to wait for states: hybrid (sleep until shortly before the next
+    /// state is due, spin, fall back to the event), spin or event.
+    #[arg(long, default_value = "hybrid")]
     wait: Wait,
     /// Pin to this core.
     #[arg(long)]
@@ -79,7 +80,9 @@ fn main() -> ExitCode {
         AnyController::new(&scenario),
         &link,
         Duration::from_secs_f64(args.state_timeout),
-    );
+    )
+    .period(scenario.h);
+    eprintln!("controller: {}", control_loop.throttling_note());
     let exit = control_loop.run();
     let report = control_loop.report();
     print!("{report}");
@@ -97,7 +100,10 @@ fn main() -> ExitCode {
         }
     }
     if let Some(path) = &args.report {
-        let text = toml::to_string(&report).unwrap_or_default();
+        let text = toml::to_string(&report).unwrap_or_else(|e| {
+            eprintln!("controller: error: the report does not serialise as TOML: {e}");
+            String::new()
+        });
         if let Err(e) = std::fs::write(path, text) {
             eprintln!("controller: error: {}: {e}", path.display());
             ok = false;

@@ -35,11 +35,12 @@ enum Command {
         /// Timing mode, lockstep or realtime (default: the scenario's loop.mode).
         #[arg(long)]
         mode: Option<LoopMode>,
-        /// How the controller waits for states: spin or event.
-        #[arg(long, default_value = "event")]
+        /// How the controller waits for states: hybrid (sleep until shortly
+        /// before the next state is due, then spin; the event when late), spin or event.
+        #[arg(long, default_value = "hybrid")]
         wait: Wait,
-        /// How the plant waits for commands: spin or event.
-        #[arg(long, default_value = "event")]
+        /// How the plant waits for its tick and the commands: hybrid, spin or event.
+        #[arg(long, default_value = "hybrid")]
         plant_wait: Wait,
         /// Loop name (default: unique, from the scenario's name).
         #[arg(long)]
@@ -56,6 +57,9 @@ enum Command {
         /// Write the latency histograms (.hgrm) into this folder.
         #[arg(long)]
         hgrm_dir: Option<PathBuf>,
+        /// Realtime: write the plant's per-period deadline timeline (CSV) for `ctc plot --timeline`.
+        #[arg(long)]
+        timeline: Option<PathBuf>,
     },
     /// Run one scenario in-process (no IPC): the reference the processes must match.
     Simulate {
@@ -107,6 +111,7 @@ fn main() -> ExitCode {
             rt_priority,
             csv,
             hgrm_dir,
+            timeline,
         } => {
             let document = match document(scenario, &set) {
                 Ok(d) => d,
@@ -144,6 +149,9 @@ fn main() -> ExitCode {
             if let Some(dir) = &hgrm_dir {
                 launch = launch.hgrm_dir(dir);
             }
+            if let Some(path) = &timeline {
+                launch = launch.timeline(path);
+            }
             match launch.run() {
                 Ok(run) => {
                     print!("{run}");
@@ -152,6 +160,9 @@ fn main() -> ExitCode {
                     }
                     if let Some(dir) = hgrm_dir {
                         println!("  histograms written to {}", dir.display());
+                    }
+                    if let Some(path) = timeline {
+                        println!("  deadline timeline written to {}", path.display());
                     }
                     ExitCode::SUCCESS
                 }

@@ -23,8 +23,9 @@ struct Args {
     /// Timing mode, lockstep or realtime; default: the scenario's loop.mode.
     #[arg(long)]
     mode: Option<LoopMode>,
-    /// How to wait for commands: spin or event.
-    #[arg(long, default_value = "event")]
+    /// How to wait for the tick and the commands: hybrid (sleep, then spin
+    /// to the tick; spin, then the event for the command), spin or event.
+    #[arg(long, default_value = "hybrid")]
     wait: Wait,
     /// Pin to this core.
     #[arg(long)]
@@ -47,6 +48,10 @@ struct Args {
     /// Write the report as TOML (for the launcher).
     #[arg(long)]
     report: Option<PathBuf>,
+    /// Realtime: write the per-period timeline (tick lateness, round trip,
+    /// misses, machine stalls) as CSV, for `ctc plot --timeline`.
+    #[arg(long)]
+    timeline: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -95,12 +100,22 @@ fn main() -> ExitCode {
         &link,
         options,
     );
+    if args.timeline.is_some() {
+        plant_loop.keep_timeline();
+    }
+    eprintln!("plant: {}", plant_loop.throttling_note());
     let result = plant_loop.run();
     // Whatever happened, what was recorded is written.
     let mut ok = true;
     if let Some(csv) = &args.csv {
         if let Err(e) = plant_loop.trace.write_csv(csv) {
             eprintln!("plant: error: {}: {e}", csv.display());
+            ok = false;
+        }
+    }
+    if let Some(path) = &args.timeline {
+        if let Err(e) = plant_loop.deadlines().write_timeline_csv(path) {
+            eprintln!("plant: error: {}: {e}", path.display());
             ok = false;
         }
     }
@@ -124,7 +139,10 @@ fn main() -> ExitCode {
         Ok(report) => {
             print!("{report}");
             if let Some(path) = &args.report {
-                let text = toml::to_string(&report).unwrap_or_default();
+                let text = toml::to_string(&report).unwrap_or_else(|e| {
+                    eprintln!("plant: error: the report does not serialise as TOML: {e}");
+                    String::new()
+                });
                 if let Err(e) = std::fs::write(path, text) {
                     eprintln!("plant: error: {}: {e}", path.display());
                     ok = false;

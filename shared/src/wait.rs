@@ -1,0 +1,631 @@
+//! How a loop process waits: for its own tick (the plant) and for the
+//! peer's next sample (both).
+//!
+//! - `Spin` busy-polls; `Event` sleeps on the iceoryx2 event;
+//! - `Hybrid` (the default) sleeps with an absolute `clock_nanosleep` until
+//!   shortly before the moment it expects (the plant's tick, the next state
+//!   for the controller), then spins to it; a sample that does not come is
+//!   awaited on the event. "Shortly" is the `Margin`: a running high
+//!   percentile of how late this process's own sleeps woke up.
+//!
+//! Under SCHED_FIFO/SCHED_RR with Linux RT throttling enabled, a spin that
+//! never sleeps would be stopped by the kernel for the rest of every
+//! throttling period (50 ms of every second by default). The `SpinGuard`
+//! makes every spinning wait sleep often enough to stay below that limit.
+//!
+//! Nothing here allocates after construction.
+
+use crate::cpu::{CpuMeter, CpuUse};
+use crate::latency::{Latency, LatencySummary};
+use crate::rt::{monotonic_ns, sleep_until_ns, stop_requested};
+use crate::throttling::{self, RtThrottling};
+use crate::transport::Link;
+use iceoryx2::prelude::ZeroCopySend;
+use std::fmt::Debug;
+
+/// How a process waits for the peer's next sample (and the plant for its tick).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Wait {
+    /// Busy-poll the subscriber (for pinned cores).
+    Spin,
+    /// Sleep on the iceoryx2 event until the peer notifies.
+    Event,
+    /// Sleep until shortly before the expected moment, spin to it, fall back to the event.
+    Hybrid,
+}
+
+impl Wait {
+    pub const ALL: [Wait; 3] = [Wait::Hybrid, Wait::Spin, Wait::Event];
+
+    pub fn key(self) -> &'static str {
+        match self {
+            Wait::Spin => "spin",
+            Wait::Event => "event",
+            Wait::Hybrid => "hybrid",
+        }
+    }
+
+    /// True when the link needs a listener (an event to fall back on).
+    pub fn uses_events(self) -> bool {
+        matches!(self, Wait::Event | Wait::Hybrid)
+    }
+}
+
+impl std::str::FromStr for Wait {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Wait, String> {
+        Wait::ALL
+            .into_iter()
+            .find(|w| w.key() == s)
+            .ok_or_else(|| format!("`{s}` is not a way of waiting (hybrid, spin, event)"))
+    }
+}
+
+impl std::fmt::Display for Wait {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.key())
+    }
+}
+
+/// Sleep overshoots kept for the running percentile.
+const WINDOW: usize = 4096;
+/// 1 us buckets; longer overshoots count in the last one.
+const BUCKETS: usize = 1024;
+const BUCKET_NS: u64 = 1000;
+/// The margin covers this quantile of the recent overshoots...
+const QUANTILE: f64 = 0.99;
+/// ...times this factor, plus `MARGIN_PAD_NS`.
+const MARGIN_FACTOR: f64 = 1.25;
+const MARGIN_PAD_NS: u64 = 3_000;
+/// Never less than this.
+pub const MIN_MARGIN_NS: u64 = 5_000;
+/// Never more than this fraction of the period...
+pub const MAX_MARGIN_FRACTION: f64 = 0.25;
+/// ...nor than this.
+pub const MAX_MARGIN_NS: u64 = 500_000;
+/// Until enough overshoots are known.
+const INITIAL_MARGIN_NS: u64 = 100_000;
+/// Overshoots before the first update, and between updates.
+const FIRST_UPDATE: usize = 64;
+const UPDATE_EVERY: usize = 32;
+
+/// How early a hybrid wait wakes up: a running high percentile of the
+/// process's own sleep overshoots, clamped to [`MIN_MARGIN_NS`, `max_ns`].
+pub struct Margin {
+    ring: Box<[u32]>,
+    buckets: Box<[u32]>,
+    filled: usize,
+    next: usize,
+    since_update: usize,
+    margin_ns: u64,
+    max_ns: u64,
+    widest_ns: u64,
+}
+
+impl Margin {
+    /// `max_ns`: the largest margin allowed (a fraction of the period).
+    pub fn new(max_ns: u64) -> Self {
+        let max_ns = max_ns.max(MIN_MARGIN_NS);
+        let margin_ns = INITIAL_MARGIN_NS.clamp(MIN_MARGIN_NS, max_ns);
+        Margin {
+            ring: vec![0; WINDOW].into_boxed_slice(),
+            buckets: vec![0; BUCKETS].into_boxed_slice(),
+            filled: 0,
+            next: 0,
+            since_update: 0,
+            margin_ns,
+            max_ns,
+            widest_ns: margin_ns,
+        }
+    }
+
+    pub fn get(&self) -> u64 {
+        self.margin_ns
+    }
+
+    /// The widest margin used so far.
+    pub fn widest(&self) -> u64 {
+        self.widest_ns
+    }
+
+    fn bucket(ns: u32) -> usize {
+        ((ns as u64 / BUCKET_NS) as usize).min(BUCKETS - 1)
+    }
+
+    /// One more overshoot (how late a sleep woke up).
+    pub fn observe(&mut self, overshoot_ns: u64) {
+        let v = overshoot_ns.min(u32::MAX as u64) as u32;
+        if self.filled == WINDOW {
+            let old = self.ring[self.next];
+            self.buckets[Self::bucket(old)] -= 1;
+        } else {
+            self.filled += 1;
+        }
+        self.ring[self.next] = v;
+        self.buckets[Self::bucket(v)] += 1;
+        self.next = (self.next + 1) % WINDOW;
+        self.since_update += 1;
+        if self.filled >= FIRST_UPDATE && self.since_update >= UPDATE_EVERY {
+            self.since_update = 0;
+            self.update();
+        }
+    }
+
+    /// The `QUANTILE` of the window (upper edge of its bucket), scaled and clamped.
+    fn update(&mut self) {
+        let allowed_above = ((1.0 - QUANTILE) * self.filled as f64) as u32;
+        let mut above = 0u32;
+        let mut edge_ns = BUCKET_NS;
+        for (i, count) in self.buckets.iter().enumerate().rev() {
+            above += count;
+            if above > allowed_above {
+                edge_ns = (i as u64 + 1) * BUCKET_NS;
+                break;
+            }
+        }
+        let m = (edge_ns as f64 * MARGIN_FACTOR) as u64 + MARGIN_PAD_NS;
+        self.margin_ns = m.clamp(MIN_MARGIN_NS, self.max_ns);
+        self.widest_ns = self.widest_ns.max(self.margin_ns);
+    }
+}
+
+/// Keeps a spinning process under SCHED_FIFO below the RT throttling limit:
+/// after `slice_ns` of spinning without a long enough sleep it sleeps for
+/// `busy * (1 - f) / f`, f the allowed busy fraction.
+pub struct SpinGuard {
+    active: bool,
+    busy_fraction: f64,
+    slice_ns: u64,
+    busy_since: u64,
+    sleeps: u64,
+    slept_ns: u64,
+}
+
+impl SpinGuard {
+    /// Active when `throttling` limits this process (real-time scheduled and a limit set).
+    pub fn new(throttling: &RtThrottling, rt_scheduled: bool, slice_ns: u64) -> Self {
+        SpinGuard {
+            active: rt_scheduled && (throttling.limits() || throttling.unknown()),
+            busy_fraction: throttling.safe_busy_fraction(),
+            slice_ns: slice_ns.max(10_000),
+            busy_since: monotonic_ns(),
+            sleeps: 0,
+            slept_ns: 0,
+        }
+    }
+
+    pub fn active(&self) -> bool {
+        self.active
+    }
+
+    fn owed_rest(&self, busy_ns: u64) -> u64 {
+        (busy_ns as f64 * (1.0 - self.busy_fraction) / self.busy_fraction) as u64
+    }
+
+    /// The process slept from `from` to `to`: counts as rest when long enough
+    /// for the busy time before it.
+    #[inline]
+    pub fn rested(&mut self, from: u64, to: u64) {
+        let busy = from.saturating_sub(self.busy_since);
+        if to.saturating_sub(from) >= self.owed_rest(busy) {
+            self.busy_since = to;
+        }
+    }
+
+    /// Called while spinning: sleeps when the slice is used up.
+    #[inline]
+    pub fn check(&mut self, now: u64) {
+        if !self.active {
+            return;
+        }
+        let busy = now.saturating_sub(self.busy_since);
+        if busy < self.slice_ns {
+            return;
+        }
+        let rest = self.owed_rest(busy).max(1_000);
+        sleep_until_ns(now + rest);
+        let woke = monotonic_ns();
+        self.sleeps += 1;
+        self.slept_ns += woke - now;
+        self.busy_since = woke;
+    }
+}
+
+/// When the controller expects the next state: the plant ticks at
+/// `phase + seq * h` and publishes right after its tick, so the earliest
+/// `sent_ns - seq * h` over a run of periodic states estimates the phase.
+/// States that come faster than half a period apart (lockstep, a plant
+/// catching up) or out of order reset the estimate.
+#[derive(Clone, Copy, Debug)]
+pub struct Arrivals {
+    period_ns: u64,
+    phase: Option<u64>,
+    last: Option<(u64, u64)>,
+    streak: u32,
+}
+
+impl Arrivals {
+    pub fn new(period_ns: u64) -> Self {
+        Arrivals {
+            period_ns,
+            phase: None,
+            last: None,
+            streak: 0,
+        }
+    }
+
+    /// A state `seq` published at `sent_ns` arrived.
+    pub fn observe(&mut self, seq: u64, sent_ns: u64) {
+        let periodic = self.last.is_some_and(|(last_seq, last_sent)| {
+            seq == last_seq + 1 && sent_ns.saturating_sub(last_sent) >= self.period_ns / 2
+        });
+        let candidate = seq
+            .checked_mul(self.period_ns)
+            .and_then(|offset| sent_ns.checked_sub(offset));
+        if periodic {
+            self.streak = self.streak.saturating_add(1);
+        } else {
+            self.streak = 0;
+            self.phase = None;
+        }
+        self.phase = match (self.phase, candidate) {
+            (Some(p), Some(c)) => Some(p.min(c)),
+            (None, c) => c,
+            (p, None) => p,
+        };
+        self.last = Some((seq, sent_ns));
+    }
+
+    /// When the next state should be published, once the states come periodically.
+    pub fn expected_next(&self) -> Option<u64> {
+        let (seq, _) = self.last?;
+        if self.streak < 2 {
+            return None;
+        }
+        Some(self.phase? + (seq + 1) * self.period_ns)
+    }
+}
+
+/// How a process waited over a run (part of both reports).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct WaitSummary {
+    pub wait: String,
+    /// CPU time over wall time since the loop started (100 = one core busy).
+    pub cpu_percent: f64,
+    pub cpu_seconds: f64,
+    pub wall_seconds: f64,
+    pub voluntary_switches: u64,
+    pub involuntary_switches: u64,
+    /// Running under SCHED_FIFO or SCHED_RR.
+    pub rt_scheduled: bool,
+    /// What the RT throttling setting means for these waits.
+    pub throttling: String,
+    /// Sleeps made by the spin guard to stay below the RT throttling limit, and their total.
+    pub guard_sleeps: u64,
+    pub guard_sleep_ms: f64,
+    /// Hybrid: the margin at the end and the widest used (us).
+    pub margin_us: f64,
+    pub widest_margin_us: f64,
+    /// Hybrid: waits that ran past the expected moment and fell back to the event.
+    pub event_fallbacks: u64,
+    /// How late the process's own timed sleeps woke up.
+    pub sleep_overshoot: LatencySummary,
+}
+
+/// One process's waiting strategy with its margin, guard and records.
+pub struct Waiter {
+    wait: Wait,
+    period_ns: Option<u64>,
+    margin: Margin,
+    guard: SpinGuard,
+    rt_scheduled: bool,
+    throttling: RtThrottling,
+    overshoot: Latency,
+    event_fallbacks: u64,
+    cpu: CpuMeter,
+}
+
+/// Without an expected moment, a hybrid wait spins this long (or the
+/// margin, if longer) before it blocks on the event.
+pub const SPIN_BEFORE_EVENT_NS: u64 = 50_000;
+
+impl Waiter {
+    /// `period_ns`: the control period, when known (None: the guard slices
+    /// at 1 ms and hybrid waits never sleep ahead).
+    pub fn new(wait: Wait, period_ns: Option<u64>) -> Self {
+        let throttling = RtThrottling::read();
+        let rt_scheduled = throttling::rt_scheduled();
+        let max_margin = period_ns.map_or(MAX_MARGIN_NS, |p| {
+            ((p as f64 * MAX_MARGIN_FRACTION) as u64).min(MAX_MARGIN_NS)
+        });
+        let slice = period_ns.map_or(1_000_000, |p| (p / 2).min(1_000_000));
+        Waiter {
+            wait,
+            period_ns,
+            margin: Margin::new(max_margin),
+            guard: SpinGuard::new(&throttling, rt_scheduled, slice),
+            rt_scheduled,
+            throttling,
+            overshoot: Latency::new("sleep overshoot"),
+            event_fallbacks: 0,
+            cpu: CpuMeter::start(),
+        }
+    }
+
+    pub fn wait(&self) -> Wait {
+        self.wait
+    }
+
+    pub fn period_ns(&self) -> Option<u64> {
+        self.period_ns
+    }
+
+    /// Starts the CPU-use measurement again (at the start of a run).
+    pub fn restart_cpu_meter(&mut self) {
+        self.cpu = CpuMeter::start();
+    }
+
+    /// What the throttling setting means for this process's waits (printed at start).
+    pub fn throttling_note(&self) -> String {
+        self.throttling.explain(self.wait, self.rt_scheduled)
+    }
+
+    /// Sleeps until `deadline_ns` with an absolute clock_nanosleep, records the overshoot.
+    #[inline]
+    fn sleep_to(&mut self, deadline_ns: u64) -> u64 {
+        let before = monotonic_ns();
+        if before >= deadline_ns {
+            return before;
+        }
+        sleep_until_ns(deadline_ns);
+        let woke = monotonic_ns();
+        let overshoot = woke.saturating_sub(deadline_ns);
+        self.overshoot.record(overshoot);
+        self.margin.observe(overshoot);
+        self.guard.rested(before, woke);
+        woke
+    }
+
+    #[inline]
+    fn spin_to(&mut self, deadline_ns: u64) -> u64 {
+        loop {
+            let now = monotonic_ns();
+            if now >= deadline_ns {
+                return now;
+            }
+            std::hint::spin_loop();
+        }
+    }
+
+    /// The plant's tick: returns when `tick_ns` is reached, with the time it
+    /// woke (hybrid: sleep to tick - margin, then spin; else a plain sleep).
+    #[inline]
+    pub fn tick(&mut self, tick_ns: u64) -> u64 {
+        match self.wait {
+            Wait::Hybrid => {
+                let woke = self.sleep_to(tick_ns.saturating_sub(self.margin.get()));
+                if woke >= tick_ns {
+                    woke
+                } else {
+                    self.spin_to(tick_ns)
+                }
+            }
+            Wait::Spin | Wait::Event => self.sleep_to(tick_ns),
+        }
+    }
+
+    /// The peer's next sample, or None at `deadline_ns` (or on a stop
+    /// request). `expected_ns`: when it should come, if known (hybrid
+    /// sleeps until shortly before).
+    #[inline]
+    pub fn receive<Tx, Rx>(
+        &mut self,
+        link: &Link<Tx, Rx>,
+        deadline_ns: u64,
+        expected_ns: Option<u64>,
+    ) -> Option<Rx>
+    where
+        Tx: ZeroCopySend + Debug + Copy + 'static,
+        Rx: ZeroCopySend + Debug + Copy + 'static,
+    {
+        match self.wait {
+            Wait::Event => link.receive_until(deadline_ns),
+            Wait::Spin => self.spin_receive(link, deadline_ns),
+            Wait::Hybrid => {
+                if let Some(sample) = link.try_receive() {
+                    return Some(sample);
+                }
+                let margin = self.margin.get();
+                let spin_end = match expected_ns {
+                    Some(expected) if expected > margin => {
+                        let wake = (expected - margin).min(deadline_ns);
+                        if wake > monotonic_ns() {
+                            self.sleep_to(wake);
+                        }
+                        // Spin past the expected moment by a margin too:
+                        // the peer's own wake-up may be late.
+                        expected + margin.max(SPIN_BEFORE_EVENT_NS / 2)
+                    }
+                    _ => monotonic_ns() + margin.max(SPIN_BEFORE_EVENT_NS),
+                };
+                if let Some(sample) = self.spin_receive(link, spin_end.min(deadline_ns)) {
+                    return Some(sample);
+                }
+                if monotonic_ns() >= deadline_ns || stop_requested() {
+                    return None;
+                }
+                self.event_fallbacks += 1;
+                let from = monotonic_ns();
+                let sample = link.receive_until(deadline_ns);
+                self.guard.rested(from, monotonic_ns());
+                sample
+            }
+        }
+    }
+
+    /// Busy-polls until a sample arrives or `deadline_ns`, the guard sleeping when due.
+    #[inline]
+    fn spin_receive<Tx, Rx>(&mut self, link: &Link<Tx, Rx>, deadline_ns: u64) -> Option<Rx>
+    where
+        Tx: ZeroCopySend + Debug + Copy + 'static,
+        Rx: ZeroCopySend + Debug + Copy + 'static,
+    {
+        loop {
+            if let Some(sample) = link.try_receive() {
+                return Some(sample);
+            }
+            let now = monotonic_ns();
+            if now >= deadline_ns || stop_requested() {
+                return None;
+            }
+            self.guard.check(now);
+            std::hint::spin_loop();
+        }
+    }
+
+    /// CPU use since the start of the run.
+    pub fn cpu_use(&self) -> CpuUse {
+        self.cpu.read()
+    }
+
+    pub fn summary(&self) -> WaitSummary {
+        let cpu = self.cpu.read();
+        WaitSummary {
+            wait: self.wait.key().to_string(),
+            cpu_percent: cpu.percent(),
+            cpu_seconds: cpu.cpu_seconds,
+            wall_seconds: cpu.wall_seconds,
+            voluntary_switches: cpu.voluntary_switches,
+            involuntary_switches: cpu.involuntary_switches,
+            rt_scheduled: self.rt_scheduled,
+            throttling: self.throttling_note(),
+            guard_sleeps: self.guard.sleeps,
+            guard_sleep_ms: self.guard.slept_ns as f64 / 1e6,
+            margin_us: self.margin.get() as f64 / 1000.0,
+            widest_margin_us: self.margin.widest() as f64 / 1000.0,
+            event_fallbacks: self.event_fallbacks,
+            sleep_overshoot: self.overshoot.summary(),
+        }
+    }
+}
+
+impl std::fmt::Display for WaitSummary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} waits: CPU {:.1} % ({:.2} s of {:.2} s), {} voluntary / {} involuntary context switches",
+            self.wait,
+            self.cpu_percent,
+            self.cpu_seconds,
+            self.wall_seconds,
+            self.voluntary_switches,
+            self.involuntary_switches
+        )?;
+        if self.wait == Wait::Hybrid.key() {
+            write!(
+                f,
+                "; margin {:.1} us (widest {:.1}), {} event fallbacks",
+                self.margin_us, self.widest_margin_us, self.event_fallbacks
+            )?;
+        }
+        if self.guard_sleeps > 0 {
+            write!(
+                f,
+                "; {} throttling-guard sleeps ({:.1} ms)",
+                self.guard_sleeps, self.guard_sleep_ms
+            )?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wait_names_parse_back() {
+        for w in Wait::ALL {
+            assert_eq!(w.key().parse::<Wait>(), Ok(w));
+        }
+        assert!("busy".parse::<Wait>().unwrap_err().contains("hybrid"));
+    }
+
+    #[test]
+    fn margin_follows_the_high_percentile_and_is_clamped() {
+        let mut m = Margin::new(200_000);
+        assert_eq!(m.get(), INITIAL_MARGIN_NS);
+        // 99 % at 10 us, 1 % at 40 us: the margin covers the 99th percentile.
+        for i in 0..WINDOW {
+            m.observe(if i % 100 == 0 { 40_000 } else { 10_000 });
+        }
+        let covered = m.get();
+        assert!((10_000..=60_000).contains(&covered), "{covered}");
+        // A slow machine: everything 1 ms late; the margin stops at its cap.
+        for _ in 0..WINDOW {
+            m.observe(1_000_000);
+        }
+        assert_eq!(m.get(), 200_000);
+        // A quiet one: down to the floor.
+        for _ in 0..WINDOW {
+            m.observe(0);
+        }
+        assert_eq!(
+            m.get(),
+            MIN_MARGIN_NS.max(BUCKET_NS * 5 / 4 + MARGIN_PAD_NS)
+        );
+        assert_eq!(m.widest(), 200_000);
+    }
+
+    #[test]
+    fn arrivals_predict_periodic_states_and_reset_on_lockstep() {
+        let h = 1_000_000;
+        let mut a = Arrivals::new(h);
+        assert_eq!(a.expected_next(), None);
+        // The plant publishes 5 us after each tick, 30 us late once.
+        let start = 10_000_000_000;
+        for seq in 0..10u64 {
+            let late = if seq == 4 { 30_000 } else { 5_000 };
+            a.observe(seq, start + seq * h + late);
+        }
+        assert_eq!(a.expected_next(), Some(start + 10 * h + 5_000));
+        // Back-to-back states (lockstep): no prediction.
+        a.observe(10, start + 10 * h + 5_000);
+        a.observe(11, start + 10 * h + 8_000);
+        assert_eq!(a.expected_next(), None);
+        // A restarted plant (sequence from 0 again) is learnt afresh.
+        let mut b = a;
+        for seq in 0..4u64 {
+            b.observe(seq, 2 * start + seq * h + 1_000);
+        }
+        assert_eq!(b.expected_next(), Some(2 * start + 4 * h + 1_000));
+    }
+
+    #[test]
+    fn guard_forces_rest_only_when_active() {
+        let limited = RtThrottling {
+            runtime_us: Some(950_000),
+            period_us: Some(1_000_000),
+        };
+        let mut idle = SpinGuard::new(&limited, false, 10_000);
+        idle.check(monotonic_ns() + 1_000_000_000);
+        assert_eq!(idle.sleeps, 0);
+        let mut guard = SpinGuard::new(&limited, true, 10_000);
+        let start = monotonic_ns();
+        guard.check(start + 1_000);
+        assert_eq!(guard.sleeps, 0, "within the slice");
+        let busy_from = guard.busy_since;
+        guard.check(busy_from + 100_000);
+        assert_eq!(guard.sleeps, 1);
+        // 100 us busy at a 90 % busy fraction owes 11 us of rest.
+        assert!(guard.slept_ns >= 11_000, "{}", guard.slept_ns);
+        // A sleep long enough for the busy time before it counts as rest.
+        let t = guard.busy_since + 50_000;
+        guard.rested(t, t + 10_000);
+        assert_eq!(guard.busy_since, t + 10_000);
+        // One too short does not.
+        let t2 = guard.busy_since + 500_000;
+        guard.rested(t2, t2 + 1_000);
+        assert_eq!(guard.busy_since, t + 10_000);
+    }
+}
