@@ -2,6 +2,7 @@
 //! run records, the paper's tables, and the launcher of the two processes.
 
 pub mod check;
+pub mod doctor;
 pub mod document;
 pub mod latency_plot;
 pub mod launch;

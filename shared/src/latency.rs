@@ -48,6 +48,20 @@ impl Latency {
         self.histogram.len()
     }
 
+    /// The smallest value recorded (ns; 0 when empty).
+    pub fn min_ns(&self) -> u64 {
+        if self.histogram.is_empty() {
+            0
+        } else {
+            self.histogram.min()
+        }
+    }
+
+    /// The mean of the values recorded (ns).
+    pub fn mean_ns(&self) -> f64 {
+        self.histogram.mean()
+    }
+
     pub fn summary(&self) -> LatencySummary {
         let us = |p: f64| self.histogram.value_at_percentile(p) as f64 / 1000.0;
         LatencySummary {

@@ -96,6 +96,25 @@ enum Command {
     /// Letters A/B/C over a grid of two scenario fields (default K_P and K_D), in
     /// parallel, written as CSV and a heat map.
     Sweep(SweepArgs),
+    /// Is this machine ready for a real-time run? Kernel, RT throttling,
+    /// governor, isolated cores, SMT siblings, limits, timer slack,
+    /// clocksource, each with what to change; then timer wake-up lateness on
+    /// the chosen cores (the floor the plant's tick can reach). Exit code 0
+    /// when it could measure, whatever it found.
+    Doctor {
+        /// The cores to check and measure on (plant, controller).
+        #[arg(long, value_delimiter = ',', default_value = "0,1")]
+        cores: Vec<usize>,
+        /// How long to measure (s).
+        #[arg(long, default_value_t = 5.0)]
+        seconds: f64,
+        /// Wake-up interval of the measurement (us).
+        #[arg(long, default_value_t = 1000)]
+        interval_us: u64,
+        /// Measure under SCHED_FIFO at this priority (as the loop with `--rt-priority`).
+        #[arg(long)]
+        rt_priority: Option<i32>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -204,6 +223,34 @@ fn main() -> ExitCode {
         }
         Command::Plot(args) => plot_command(args),
         Command::Sweep(args) => sweep_command(args),
+        Command::Doctor {
+            cores,
+            seconds,
+            interval_us,
+            rt_priority,
+        } => {
+            if !(seconds.is_finite() && seconds > 0.0) {
+                return fail(
+                    format!("--seconds {seconds}: must be a positive number of seconds"),
+                    2,
+                );
+            }
+            if interval_us == 0 {
+                return fail("--interval-us 0: must be at least 1 us", 2);
+            }
+            let options = ctc::doctor::FloorOptions {
+                interval: std::time::Duration::from_micros(interval_us),
+                duration: std::time::Duration::from_secs_f64(seconds),
+                rt_priority,
+            };
+            let diagnosis = ctc::doctor::diagnose(&cores, options);
+            print!("{diagnosis}");
+            if diagnosis.floors.is_ok() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            }
+        }
         Command::Table { tables, in_process } => {
             let path = tables.unwrap_or_else(|| PathBuf::from(SCENARIOS).join("paper_tables.toml"));
             let spec = match TableSpec::load(&path) {
