@@ -11,6 +11,7 @@ pub mod plot;
 pub mod runner;
 pub mod sweep;
 pub mod table;
+pub mod timeline_plot;
 
 pub use document::{DocumentError, ScenarioDocument};
 pub use launch::{Binaries, LaunchBuilder, LaunchError, LoopRun};

@@ -215,11 +215,24 @@ impl SpinGuard {
     /// Called while spinning: sleeps when the slice is used up.
     #[inline]
     pub fn check(&mut self, now: u64) {
+        self.rest_if_busy_for(now, self.slice_ns);
+    }
+
+    /// Called where a pause costs nothing (a cycle was just served and the
+    /// next sample is most of a period away): rests already after a quarter
+    /// slice, so that the mid-wait `check` rarely has to.
+    #[inline]
+    pub fn between_cycles(&mut self, now: u64) {
+        self.rest_if_busy_for(now, self.slice_ns / 4);
+    }
+
+    #[inline]
+    fn rest_if_busy_for(&mut self, now: u64, threshold_ns: u64) {
         if !self.active {
             return;
         }
         let busy = now.saturating_sub(self.busy_since);
-        if busy < self.slice_ns {
+        if busy < threshold_ns {
             return;
         }
         let rest = self.owed_rest(busy).max(1_000);
@@ -430,7 +443,19 @@ impl Waiter {
     {
         match self.wait {
             Wait::Event => link.receive_until(deadline_ns),
-            Wait::Spin => self.spin_receive(link, deadline_ns),
+            Wait::Spin => {
+                if let Some(sample) = link.try_receive() {
+                    return Some(sample);
+                }
+                // Pure spinning under SCHED_FIFO: the guard's rest, if one
+                // is due, now rather than while the sample may be arriving.
+                // With the period known the controller is here right after
+                // a cycle, the next state most of a period away.
+                if self.period_ns.is_some() && expected_ns.is_some() {
+                    self.guard.between_cycles(monotonic_ns());
+                }
+                self.spin_receive(link, deadline_ns)
+            }
             Wait::Hybrid => {
                 if let Some(sample) = link.try_receive() {
                     return Some(sample);

@@ -227,15 +227,18 @@ fn mark(window: &Rc<Cell<Window>>) {
 }
 
 /// Runs the real plant and controller loops in two threads of this process
-/// over iceoryx2, lockstep, and returns each side's steady-state window
+/// over iceoryx2 in `mode`, and returns each side's steady-state window
 /// (after `WARM_UP` cycles: connection set-up allocates inside iceoryx2).
-fn steady_state_of_loops(wait: Wait) -> (SteadyState, SteadyState) {
-    let scenario = document(
-        "canonical.toml",
-        &["timing.horizon=4.0", "loop.mode=lockstep"],
-    )
-    .scenario()
-    .clone();
+/// Realtime runs keep the deadline timeline, as `--timeline` does.
+fn steady_state_of_loops(wait: Wait, mode: LoopMode) -> (SteadyState, SteadyState) {
+    let (horizon, mode_key) = match mode {
+        LoopMode::Lockstep => ("timing.horizon=4.0", "loop.mode=lockstep"),
+        LoopMode::Realtime => ("timing.horizon=2.0", "loop.mode=realtime"),
+    };
+    let scenario = document("canonical.toml", &[horizon, mode_key])
+        .scenario()
+        .clone();
+    let h = scenario.h;
     let name = unique("alloc-loop");
     let controller_scenario = scenario.clone();
     let controller_name = name.clone();
@@ -248,7 +251,8 @@ fn steady_state_of_loops(wait: Wait) -> (SteadyState, SteadyState) {
         let window = Rc::new(Cell::new(Window::default()));
         let controller =
             MarkingController(AnyController::new(&controller_scenario), window.clone());
-        let mut control_loop = ControllerLoop::new(controller, &link, Duration::from_secs(5));
+        let mut control_loop =
+            ControllerLoop::new(controller, &link, Duration::from_secs(5)).period(h);
         assert!(control_loop.run().is_ok());
         window.get().steady_state()
     });
@@ -258,14 +262,20 @@ fn steady_state_of_loops(wait: Wait) -> (SteadyState, SteadyState) {
         .expect("plant link");
     assert!(link.wait_for_peer(Duration::from_secs(10)));
     let options = PlantOptions {
-        mode: LoopMode::Lockstep,
+        mode,
         command_timeout: Duration::from_secs(5),
         record_trace: true,
     };
     let window = Rc::new(Cell::new(Window::default()));
     let driver = MarkingPlant(SimulatedPlant(Simulator::new(&scenario)), window.clone());
     let mut plant_loop = PlantLoop::new(&scenario, driver, &link, options);
+    if mode == LoopMode::Realtime {
+        plant_loop.keep_timeline();
+    }
     let report = plant_loop.run().expect("plant loop runs");
+    if mode == LoopMode::Realtime {
+        assert_eq!(plant_loop.deadlines().timeline().len(), scenario.steps());
+    }
     assert_eq!(report.steps as usize, scenario.steps());
     (
         window.get().steady_state(),
@@ -278,15 +288,31 @@ fn steady_state_of_loops(wait: Wait) -> (SteadyState, SteadyState) {
 /// iceoryx2 publish allocates, measured in the same run: the loops add nothing.
 #[test]
 fn process_loops_allocate_nothing_beyond_the_transport() {
+    assert_loops_allocate_only_the_transport(LoopMode::Lockstep, 3000);
+}
+
+/// The same for the realtime loops: the plant's tick (hybrid sleep and
+/// spin), its deadline bookkeeping and timeline, the controller's paced
+/// waits, the spin guard, the event fallbacks and the late/safe-command
+/// paths a busy machine may take.
+#[test]
+fn realtime_process_loops_allocate_nothing_beyond_the_transport() {
+    assert_loops_allocate_only_the_transport(LoopMode::Realtime, 1500);
+}
+
+fn assert_loops_allocate_only_the_transport(mode: LoopMode, least_cycles: u64) {
     let (per_send_alloc, per_send_dealloc) = transport_cost_per_send();
-    for wait in [Wait::Event, Wait::Spin] {
-        let (plant, controller) = steady_state_of_loops(wait);
+    for wait in Wait::ALL {
+        let (plant, controller) = steady_state_of_loops(wait, mode);
         for (side, (cycles, counted)) in [("plant", plant), ("controller", controller)] {
-            assert!(cycles > 3000, "{side}: only {cycles} cycles after warm-up");
+            assert!(
+                cycles > least_cycles,
+                "{side} ({mode:?}, {wait:?}): only {cycles} cycles after warm-up"
+            );
             assert_eq!(
                 counted,
                 (cycles * per_send_alloc, cycles * per_send_dealloc),
-                "{side} loop ({wait:?}): (de)allocations over {cycles} cycles, \
+                "{side} loop ({mode:?}, {wait:?}): (de)allocations over {cycles} cycles, \
                  bare iceoryx2 publish costs ({per_send_alloc}, {per_send_dealloc})"
             );
         }

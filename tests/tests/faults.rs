@@ -220,7 +220,17 @@ fn killed_controller_gets_safe_command_and_a_new_one_takes_over() {
     assert!(end - outage.start_t > 0.5, "{outage:?}");
     assert!(outage.periods >= 500, "{outage:?}");
     assert_eq!(outage.safe_command, "gravity");
-    assert!(report.safe_applied >= outage.periods);
+    // The outage is the run's longest run of consecutive misses, counted
+    // apart by the deadline record; every missed period had a stand-in and
+    // nothing else did (the killed controller failed no step).
+    let deadlines = report.deadlines.as_ref().expect("realtime deadline record");
+    assert_eq!(deadlines.longest_miss_run, outage.periods, "{deadlines:?}");
+    assert_eq!(deadlines.misses, report.deadline_misses);
+    assert_eq!(
+        report.safe_applied,
+        report.deadline_misses + report.rejected_commands + report.failed_commands,
+        "{report:?}"
+    );
 
     // During the outage, after the first periods of the late-command policy,
     // the plant applied exactly the static gravity-compensating force.

@@ -168,7 +168,44 @@ fn realtime_at_one_khz_completes_and_records_every_cycle() {
     // Each period either got its command in time (a round-trip sample) or
     // counts as a deadline miss.
     assert_eq!(p.round_trip.count + p.deadline_misses, 3000, "{p:?}");
-    assert!(p.deadline_misses <= p.safe_applied);
+    // The safe command stood in for exactly the misses, the rejected and the
+    // failed commands (the canonical controller fails none): nothing else.
+    assert_eq!(
+        p.safe_applied,
+        p.deadline_misses + p.rejected_commands + p.failed_commands,
+        "{p:?}"
+    );
+    // The deadline record agrees with the counters and itemises every miss
+    // (fewer than its bound here) in period order.
+    let d = p.deadlines.as_ref().expect("realtime records deadlines");
+    assert_eq!(d.periods, 3000, "{d:?}");
+    assert_eq!(d.misses, p.deadline_misses, "{d:?}");
+    assert!(d.machine_stalls <= d.misses, "{d:?}");
+    assert_eq!(
+        d.misses_itemised.len() as u64 + d.misses_not_itemised,
+        d.misses
+    );
+    assert!(
+        d.misses_itemised.windows(2).all(|w| w[0].seq < w[1].seq),
+        "{d:?}"
+    );
+    assert!(d.misses_itemised.iter().all(|m| m.seq < 3000), "{d:?}");
+    assert_eq!(d.longest_miss_run == 0, d.misses == 0, "{d:?}");
+    assert!(d.longest_miss_run <= d.misses, "{d:?}");
+    // An outage is a run of at least OUTAGE_AFTER_MISSES misses, and only that.
+    let outage_after = ctc_plant::serve::OUTAGE_AFTER_MISSES;
+    assert_eq!(
+        p.outages.is_empty(),
+        d.longest_miss_run < outage_after,
+        "{d:?} {:?}",
+        p.outages
+    );
+    // Both processes waited the default way and measured their CPU use.
+    for w in [&p.waiting, &run.controller.waiting] {
+        assert_eq!(w.wait, "hybrid");
+        assert!(w.cpu_seconds > 0.0 && w.wall_seconds > 2.5, "{w:?}");
+        assert!(!w.throttling.is_empty());
+    }
     // One tick per period, plus the final measurement at the horizon.
     let jitter = p
         .tick_jitter

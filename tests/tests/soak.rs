@@ -1,9 +1,12 @@
-//! Issue 5 item 10, soak: a million lockstep cycles through the two real
-//! processes, with no lost or duplicated sample and flat memory.
+//! Soak: lockstep cycles through the two real processes, with no lost or
+//! duplicated sample and flat memory.
 //!
-//! Ignored by default (it takes a while); run it with
+//! In CI: 200 000 cycles (`SHORT_CYCLES`) with event waits, which at tens
+//! of microseconds a cycle give the memory sampler a run of 15 s or more.
+//! The long version, a million cycles (issue 5 item 10), is ignored by
+//! default; run it with
 //! `cargo test --release -p ctc-tests --test soak -- --ignored --nocapture`
-//! (`SOAK_CYCLES=<n>` for a longer one).
+//! (`SOAK_CYCLES=<n>` for a longer one, `SOAK_WAIT=hybrid|spin|event`, default event).
 //!
 //! `LaunchBuilder::run` blocks, so a second thread finds the two children
 //! by their loop name in `/proc/*/cmdline` and samples their resident set
@@ -21,10 +24,13 @@ use std::time::{Duration, Instant};
 use ctc::LaunchBuilder;
 use ctc_shared::scenario::LoopMode;
 use ctc_shared::trace::Row;
+use ctc_shared::transport::Wait;
 use ctc_tests::{binaries, document, unique};
 
-/// The default and least number of cycles (h = 1 ms: a 1000 s horizon).
+/// The default and least number of cycles of the long soak (h = 1 ms: a 1000 s horizon).
 const CYCLES: u64 = 1_000_000;
+/// The CI soak.
+const SHORT_CYCLES: u64 = 200_000;
 /// Samples before this (from when the process was first seen) are warm-up:
 /// connection, shared memory, first page faults of stacks and histograms.
 const WARM_UP: Duration = Duration::from_secs(2);
@@ -205,6 +211,11 @@ fn growth(start: u64, end: u64) -> f64 {
 }
 
 #[test]
+fn two_hundred_thousand_lockstep_cycles_lose_nothing_and_keep_memory_flat() {
+    soak(SHORT_CYCLES, Wait::Event);
+}
+
+#[test]
 #[ignore = "soak: a million lockstep cycles through both processes; run with --ignored"]
 fn a_million_lockstep_cycles_lose_nothing_and_keep_memory_flat() {
     let cycles: u64 = match std::env::var("SOAK_CYCLES") {
@@ -212,6 +223,14 @@ fn a_million_lockstep_cycles_lose_nothing_and_keep_memory_flat() {
         Err(_) => CYCLES,
     };
     assert!(cycles >= CYCLES, "a soak is at least {CYCLES} cycles");
+    let wait: Wait = match std::env::var("SOAK_WAIT") {
+        Ok(v) => v.parse().unwrap_or_else(|e| panic!("SOAK_WAIT: {e}")),
+        Err(_) => Wait::Event,
+    };
+    soak(cycles, wait);
+}
+
+fn soak(cycles: u64, wait: Wait) {
     let horizon = format!("timing.horizon={:.3}", cycles as f64 * 0.001);
     let doc = document("canonical.toml", &[&horizon, "loop.mode=lockstep"]);
     assert_eq!(doc.scenario().h, 0.001);
@@ -228,6 +247,8 @@ fn a_million_lockstep_cycles_lose_nothing_and_keep_memory_flat() {
     let result = LaunchBuilder::new(binaries(), doc)
         .loop_name(&loop_name)
         .mode(LoopMode::Lockstep)
+        .plant_wait(wait)
+        .controller_wait(wait)
         .timeout(Duration::from_secs(3600))
         .run();
     done.store(true, Ordering::Relaxed);
@@ -237,7 +258,7 @@ fn a_million_lockstep_cycles_lose_nothing_and_keep_memory_flat() {
 
     let wall = run.wall_time.as_secs_f64();
     println!(
-        "soak: loop `{}`, {} lockstep cycles",
+        "soak: loop `{}`, {} lockstep cycles, {wait} waits",
         run.loop_name, p.steps
     );
     println!(

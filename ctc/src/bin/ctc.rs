@@ -392,6 +392,10 @@ struct PlotArgs {
     /// Title of the latency picture.
     #[arg(long, requires = "hgrm")]
     title: Option<String>,
+    /// A realtime run's deadline timeline (`ctc run --timeline FILE`):
+    /// tick lateness, round trip and every missed deadline over time.
+    #[arg(long, conflicts_with_all = ["fig2", "hgrm", "csv"])]
+    timeline: Option<PathBuf>,
     /// Writes STEM.png and STEM.svg (default: fig2, latency, or the scenario's name).
     #[arg(long, value_name = "STEM")]
     out: Option<PathBuf>,
@@ -430,6 +434,33 @@ const SWEEP_Y: &str = "controller.kd=0.5:64:15:log";
 fn plot_command(args: PlotArgs) -> ExitCode {
     use ctc::plot::{coordinate_names, RunColumn};
 
+    if let Some(path) = &args.timeline {
+        let timeline = match ctc::timeline_plot::Timeline::load(path) {
+            Ok(t) => t,
+            Err(e) => return fail(e, 2),
+        };
+        // The deadline line needs the scenario's h: the given scenario, else the canonical one.
+        let document = match document(args.scenario.clone(), &args.set) {
+            Ok(d) => d,
+            Err(code) => return code,
+        };
+        let deadline_us = document.scenario().h * ctc_plant::serve::DEADLINE_FRACTION * 1e6;
+        let stem = args
+            .out
+            .unwrap_or_else(|| path.with_extension("").to_path_buf());
+        return match ctc::timeline_plot::write_timeline(&timeline, Some(deadline_us), &stem) {
+            Ok(written) => {
+                println!(
+                    "{} periods, {} missed ({} machine stalls); timeline written to {written}",
+                    timeline.points.len(),
+                    timeline.misses(),
+                    timeline.stalls()
+                );
+                ExitCode::SUCCESS
+            }
+            Err(e) => fail(e, 1),
+        };
+    }
     if !args.hgrm.is_empty() {
         let mut histograms = Vec::with_capacity(args.hgrm.len());
         for argument in &args.hgrm {

@@ -1,0 +1,397 @@
+//! Deadline benchmark: realtime runs of the real `plant` and `controller`
+//! binaries (pinned to two cores) at 1 kHz and 5 kHz, for event, spin and
+//! hybrid waits, with and without `--rt-priority`, on an idle machine and
+//! under a CPU load this benchmark starts itself (`stress-ng --cpu N` if it
+//! is installed, else its own busy threads); beside them, in the same
+//! report, the cyclictest-style timer floor of `ctc doctor` on the same
+//! cores, idle and loaded, with and without SCHED_FIFO.
+//!
+//! `cargo build --release --workspace && cargo run --release -p ctc-bench --bin deadlines -- [--seconds 60] [--out FILE]`
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use clap::Parser;
+use ctc::doctor::{measure_floor, Floor, FloorOptions};
+use ctc::launch::{unique_loop_name, Binaries, LaunchBuilder, LoopRun};
+use ctc::ScenarioDocument;
+use ctc_shared::scenario::LoopMode;
+use ctc_shared::transport::Wait;
+
+#[derive(Parser)]
+#[command(
+    about = "Deadline misses, tick lateness, CPU use and round trip of the realtime loop per wait, rate, priority and load, beside the timer floor"
+)]
+struct Args {
+    /// Length of each run (s).
+    #[arg(long, default_value_t = 60.0)]
+    seconds: f64,
+    /// Length of each floor measurement (s).
+    #[arg(long, default_value_t = 10.0)]
+    floor_seconds: f64,
+    /// Plant core, controller core.
+    #[arg(long, default_value = "0,1", value_delimiter = ',')]
+    cores: Vec<usize>,
+    /// Loop rates (Hz).
+    #[arg(long, default_value = "1000,5000", value_delimiter = ',')]
+    rates: Vec<u32>,
+    /// Waits to compare (both processes wait the same way).
+    #[arg(long, default_value = "event,spin,hybrid", value_delimiter = ',')]
+    waits: Vec<Wait>,
+    /// The SCHED_FIFO priority of the `--rt-priority` rows.
+    #[arg(long, default_value_t = 80)]
+    rt_priority: i32,
+    /// Loads: `idle` and/or `load`.
+    #[arg(long, default_value = "idle,load", value_delimiter = ',')]
+    loads: Vec<String>,
+    /// Scenario (default: scenarios/canonical.toml), made realtime with the
+    /// rate's h and the run's horizon.
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// Also write the markdown report here.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+const SCENARIOS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios");
+
+/// One row of the table.
+struct Row {
+    load: &'static str,
+    rate: u32,
+    wait: Wait,
+    rt: bool,
+    loadavg_before: String,
+    loadavg_after: String,
+    result: Result<LoopRun, String>,
+}
+
+/// A CPU load on every core, stopped when dropped.
+enum Load {
+    StressNg(Child),
+    Threads(Arc<AtomicBool>, Vec<std::thread::JoinHandle<()>>),
+}
+
+impl Load {
+    fn start(cpus: usize) -> (Load, String) {
+        let stress = Command::new("stress-ng")
+            .args(["--cpu", &cpus.to_string(), "--quiet"])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn();
+        match stress {
+            Ok(child) => (
+                Load::StressNg(child),
+                format!("`stress-ng --cpu {cpus}` (normal priority)"),
+            ),
+            Err(_) => {
+                let stop = Arc::new(AtomicBool::new(false));
+                let threads = (0..cpus)
+                    .map(|_| {
+                        let stop = stop.clone();
+                        std::thread::spawn(move || {
+                            let mut x = 1u64;
+                            while !stop.load(Ordering::Relaxed) {
+                                for _ in 0..10_000 {
+                                    x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
+                                }
+                                std::hint::black_box(x);
+                            }
+                        })
+                    })
+                    .collect();
+                (
+                    Load::Threads(stop, threads),
+                    format!("{cpus} busy threads of this benchmark (stress-ng not found)"),
+                )
+            }
+        }
+    }
+}
+
+impl Drop for Load {
+    fn drop(&mut self) {
+        match self {
+            Load::StressNg(child) => {
+                if let Ok(pid) = i32::try_from(child.id()) {
+                    // SAFETY: kill(2) on our own child; stress-ng stops its workers on SIGTERM.
+                    unsafe { libc::kill(pid, libc::SIGTERM) };
+                }
+                let _ = child.wait();
+            }
+            Load::Threads(stop, threads) => {
+                stop.store(true, Ordering::Relaxed);
+                for t in threads.drain(..) {
+                    let _ = t.join();
+                }
+            }
+        }
+    }
+}
+
+fn loadavg() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_else(|e| format!("(unreadable: {e})"))
+}
+
+fn document(args: &Args, rate: u32) -> Result<ScenarioDocument, String> {
+    let path = args
+        .scenario
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(SCENARIOS).join("canonical.toml"));
+    let mut doc = ScenarioDocument::load(&path).map_err(|e| e.to_string())?;
+    for assignment in [
+        format!("timing.h={:e}", 1.0 / rate as f64),
+        format!("timing.horizon={:e}", args.seconds),
+        "loop.mode=realtime".to_string(),
+    ] {
+        doc.assign(&assignment).map_err(|e| e.to_string())?;
+    }
+    Ok(doc)
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    if !(args.seconds.is_finite() && args.seconds > 0.0) {
+        eprintln!("error: --seconds {}: must be positive", args.seconds);
+        return ExitCode::from(2);
+    }
+    let [plant_core, controller_core] = args.cores[..] else {
+        eprintln!(
+            "error: --cores {:?}: expected two cores, plant then controller",
+            args.cores
+        );
+        return ExitCode::from(2);
+    };
+    if let Some(bad) = args.loads.iter().find(|l| *l != "idle" && *l != "load") {
+        eprintln!("error: --loads: `{bad}` is neither `idle` nor `load`");
+        return ExitCode::from(2);
+    }
+    let binaries = match Binaries::locate() {
+        Ok(b) => b,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let cpus = std::thread::available_parallelism().map_or(2, |n| n.get());
+    let floor_options = |rt: bool| FloorOptions {
+        interval: Duration::from_millis(1),
+        duration: Duration::from_secs_f64(args.floor_seconds),
+        rt_priority: rt.then_some(args.rt_priority),
+    };
+    let cores = [plant_core, controller_core];
+    let mut rows = Vec::new();
+    let mut floors: Vec<(&'static str, bool, Result<Vec<Floor>, String>, String)> = Vec::new();
+    let mut load_description = String::from("none");
+    for load in ["idle", "load"]
+        .into_iter()
+        .filter(|k| args.loads.iter().any(|l| l == k))
+    {
+        let _load = (load == "load").then(|| {
+            let (l, what) = Load::start(cpus);
+            load_description = what;
+            std::thread::sleep(Duration::from_secs(2));
+            l
+        });
+        for rt in [false, true] {
+            let before = loadavg();
+            eprintln!("deadlines: floor, {load}, rt {rt} (load average {before})");
+            let floor = measure_floor(&cores, floor_options(rt));
+            floors.push((load, rt, floor, before));
+        }
+        for &rate in &args.rates {
+            let doc = match document(&args, rate) {
+                Ok(d) => d,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            for &wait in &args.waits {
+                for rt in [false, true] {
+                    let loadavg_before = loadavg();
+                    eprintln!(
+                        "deadlines: {load}, {rate} Hz, {wait}, rt {rt}, {} s (load average {loadavg_before})",
+                        args.seconds
+                    );
+                    let mut launch = LaunchBuilder::new(binaries.clone(), doc.clone())
+                        .loop_name(unique_loop_name("deadlines"))
+                        .mode(LoopMode::Realtime)
+                        .plant_wait(wait)
+                        .controller_wait(wait)
+                        .cores(plant_core, controller_core);
+                    if rt {
+                        launch = launch.rt_priority(args.rt_priority);
+                    }
+                    let result = launch.run().map_err(|e| e.to_string());
+                    if let Err(e) = &result {
+                        eprintln!("  failed: {e}");
+                    }
+                    rows.push(Row {
+                        load,
+                        rate,
+                        wait,
+                        rt,
+                        loadavg_before,
+                        loadavg_after: loadavg(),
+                        result,
+                    });
+                }
+            }
+        }
+    }
+    let report = format_report(&args, &load_description, &floors, &rows);
+    print!("{report}");
+    if let Some(path) = &args.out {
+        if let Err(e) = std::fs::write(path, &report) {
+            eprintln!("error: {}: {e}", path.display());
+            return ExitCode::FAILURE;
+        }
+    }
+    ExitCode::SUCCESS
+}
+
+/// The floor p99 of the plant's core for a load and scheduling.
+fn floor_p99(
+    floors: &[(&'static str, bool, Result<Vec<Floor>, String>, String)],
+    load: &str,
+    rt: bool,
+    core: usize,
+) -> Option<f64> {
+    floors
+        .iter()
+        .find(|(l, r, _, _)| *l == load && *r == rt)
+        .and_then(|(_, _, f, _)| f.as_ref().ok())
+        .and_then(|f| f.iter().find(|x| x.core == core))
+        .map(|x| x.p99_us)
+}
+
+fn format_report(
+    args: &Args,
+    load_description: &str,
+    floors: &[(&'static str, bool, Result<Vec<Floor>, String>, String)],
+    rows: &[Row],
+) -> String {
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "# Deadline benchmark\n\n{} s per run, plant on core {}, controller on core {}, realtime, \
+         canonical scenario (backward Euler), both processes waiting the same way; \
+         load: {load_description}.\n",
+        args.seconds, args.cores[0], args.cores[1]
+    );
+    let _ = writeln!(
+        out,
+        "## Timer floor (clock_nanosleep absolute every 1 ms, {} s per core, both cores at once)\n",
+        args.floor_seconds
+    );
+    let _ = writeln!(
+        out,
+        "| load | scheduling | core | min us | avg us | p99 us | p99.9 us | max us | load average before |\n|---|---|---|---|---|---|---|---|---|"
+    );
+    for (load, rt, result, before) in floors {
+        let sched = if *rt {
+            format!("SCHED_FIFO {}", args.rt_priority)
+        } else {
+            "normal".into()
+        };
+        match result {
+            Ok(fs) => {
+                for f in fs {
+                    let granted = if *rt && !f.rt_scheduled {
+                        " (refused)"
+                    } else {
+                        ""
+                    };
+                    let _ = writeln!(
+                        out,
+                        "| {load} | {sched}{granted} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {before} |",
+                        f.core, f.min_us, f.avg_us, f.p99_us, f.p999_us, f.max_us
+                    );
+                }
+            }
+            Err(e) => {
+                let _ = writeln!(
+                    out,
+                    "| {load} | {sched} | - | not measured: {e} |||||| {before} |"
+                );
+            }
+        }
+    }
+    let _ = writeln!(
+        out,
+        "\n## Runs\n\nmisses: periods without a timely command, machine stalls included; stalls: \
+         misses in periods where the plant's own wake-up or publish was already past the deadline; \
+         loop %: misses without stalls over periods; tick p99: the plant's wake-up after its tick; \
+         floor p99: the timer floor's p99 on the plant's core under the same load and scheduling; \
+         CPU: CPU time over wall time per process; guard: the spin guard's sleeps (plant + controller).\n"
+    );
+    let _ = writeln!(
+        out,
+        "| load | rate | wait | rt | misses | stalls | miss % | loop % | misses/s | longest run | outages | worst tick us | tick p99 us | floor p99 us | round trip p50 / p99 us | CPU plant / controller % | guard | load average before -> after |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+    );
+    for r in rows {
+        let rt = if r.rt { "yes" } else { "no" };
+        match &r.result {
+            Ok(run) => {
+                let p = &run.plant;
+                let c = &run.controller;
+                let rt = if r.rt && !(p.waiting.rt_scheduled && c.waiting.rt_scheduled) {
+                    "refused"
+                } else {
+                    rt
+                };
+                let Some(d) = &p.deadlines else {
+                    let _ = writeln!(
+                        out,
+                        "| {} | {} Hz | {} | {rt} | no deadline record |",
+                        r.load, r.rate, r.wait
+                    );
+                    continue;
+                };
+                let tick_p99 = p.tick_jitter.as_ref().map_or(f64::NAN, |t| t.p99_us);
+                let floor = floor_p99(floors, r.load, r.rt, args.cores[0])
+                    .map_or("-".to_string(), |v| format!("{v:.1}"));
+                let _ = writeln!(
+                    out,
+                    "| {} | {} Hz | {} | {rt} | {} | {} | {:.4} | {:.4} | {:.2} | {} | {} | {:.0} | {:.1} | {floor} | {:.2} / {:.1} | {:.1} / {:.1} | {} | {} -> {} |",
+                    r.load,
+                    r.rate,
+                    r.wait,
+                    d.misses,
+                    d.machine_stalls,
+                    d.miss_percent,
+                    d.loop_miss_percent,
+                    d.misses_per_second,
+                    d.longest_miss_run,
+                    p.outages.len() as u64 + p.outages_not_itemised,
+                    d.worst_tick_lateness_us,
+                    tick_p99,
+                    p.round_trip.p50_us,
+                    p.round_trip.p99_us,
+                    p.waiting.cpu_percent,
+                    c.waiting.cpu_percent,
+                    p.waiting.guard_sleeps + c.waiting.guard_sleeps,
+                    r.loadavg_before,
+                    r.loadavg_after
+                );
+            }
+            Err(e) => {
+                let first = e.lines().next().unwrap_or_default();
+                let _ = writeln!(
+                    out,
+                    "| {} | {} Hz | {} | {rt} | failed: {first} ||||||||||||| {} -> {} |",
+                    r.load, r.rate, r.wait, r.loadavg_before, r.loadavg_after
+                );
+            }
+        }
+    }
+    out
+}
