@@ -336,6 +336,23 @@ pub struct Waiter {
     overshoot: Latency,
     event_fallbacks: u64,
     cpu: CpuMeter,
+    /// Hybrid, not pinned to one core: the peer may share this core, so
+    /// the spin phases yield it every `YIELD_EVERY_NS`.
+    yield_in_spin: bool,
+    last_yield: u64,
+}
+
+/// How often an unpinned hybrid spin yields the core (sched_yield).
+pub const YIELD_EVERY_NS: u64 = 20_000;
+
+/// True when the calling thread may run on one CPU only.
+pub fn pinned_to_one_cpu() -> bool {
+    // SAFETY: sched_getaffinity fills the zeroed set we own.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    // SAFETY: as above, with the set's size.
+    let rc = unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) };
+    // SAFETY: CPU_COUNT reads the set we own.
+    rc == 0 && unsafe { libc::CPU_COUNT(&set) } == 1
 }
 
 /// Without an expected moment, a hybrid wait spins this long (or the
@@ -362,6 +379,18 @@ impl Waiter {
             overshoot: Latency::new("sleep overshoot"),
             event_fallbacks: 0,
             cpu: CpuMeter::start(),
+            yield_in_spin: wait == Wait::Hybrid && !pinned_to_one_cpu(),
+            last_yield: 0,
+        }
+    }
+
+    /// In a spin loop at `now`: yields the core now and then when the peer may share it.
+    #[inline]
+    fn maybe_yield(&mut self, now: u64) {
+        if self.yield_in_spin && now.saturating_sub(self.last_yield) >= YIELD_EVERY_NS {
+            // SAFETY: plain syscall.
+            unsafe { libc::sched_yield() };
+            self.last_yield = monotonic_ns();
         }
     }
 
@@ -406,6 +435,7 @@ impl Waiter {
             if now >= deadline_ns {
                 return now;
             }
+            self.maybe_yield(now);
             std::hint::spin_loop();
         }
     }
@@ -504,6 +534,7 @@ impl Waiter {
                 return None;
             }
             self.guard.check(now);
+            self.maybe_yield(now);
             std::hint::spin_loop();
         }
     }
