@@ -440,7 +440,7 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
         }
         if self.misses_in_row == OUTAGE_AFTER_MISSES {
             let start_t = t - (OUTAGE_AFTER_MISSES - 1) as f64 * self.scenario.h;
-            eprintln!(
+            ctc_shared::say!(
                 "plant: no command for {OUTAGE_AFTER_MISSES} periods since t = {start_t:.3} s: \
                  the controller is taken as gone; applying the safe command ({})",
                 self.scenario.control_loop.safe_command.key()
@@ -465,7 +465,7 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
         if self.misses_in_row >= OUTAGE_AFTER_MISSES {
             if let Some(o) = self.outages.last_mut().filter(|o| o.end_t.is_none()) {
                 o.end_t = Some(t);
-                eprintln!(
+                ctc_shared::say!(
                     "plant: a controller answers again at t = {t:.3} s after {} periods",
                     o.periods
                 );

@@ -350,7 +350,8 @@ pub fn pinned_to_one_cpu() -> bool {
     // SAFETY: sched_getaffinity fills the zeroed set we own.
     let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
     // SAFETY: as above, with the set's size.
-    let rc = unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) };
+    let rc =
+        unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) };
     // SAFETY: CPU_COUNT reads the set we own.
     rc == 0 && unsafe { libc::CPU_COUNT(&set) } == 1
 }

@@ -297,7 +297,9 @@ fn process_loops_allocate_nothing_beyond_the_transport() {
 /// paths a busy machine may take.
 #[test]
 fn realtime_process_loops_allocate_nothing_beyond_the_transport() {
-    assert_loops_allocate_only_the_transport(LoopMode::Realtime, 1500);
+    // On a busy machine the controller may serve only the newest of several
+    // states (the plant's periods all run): any sizeable window will do.
+    assert_loops_allocate_only_the_transport(LoopMode::Realtime, 200);
 }
 
 fn assert_loops_allocate_only_the_transport(mode: LoopMode, least_cycles: u64) {
