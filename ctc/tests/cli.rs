@@ -56,3 +56,51 @@ fn bad_assignment_names_the_field() {
         "{stderr}"
     );
 }
+
+#[test]
+fn doctor_reports_findings_and_a_measured_floor() {
+    let out = ctc()
+        .args(["doctor", "--cores", "0", "--seconds", "0.2"])
+        .output()
+        .expect("ctc runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for topic in [
+        "kernel:",
+        "RT throttling:",
+        "CPU frequency governor:",
+        "isolated cores:",
+        "SMT siblings:",
+        "memlock limit:",
+        "rtprio limit:",
+        "timer slack:",
+        "clocksource:",
+        "core 0",
+        "p99.9",
+    ] {
+        assert!(stdout.contains(topic), "`{topic}` missing:\n{stdout}");
+    }
+    // Every warning says what to change.
+    let lines: Vec<&str> = stdout.lines().collect();
+    for (i, line) in lines.iter().enumerate() {
+        if line.starts_with("[WARN]") {
+            assert!(
+                lines
+                    .get(i + 1)
+                    .is_some_and(|next| next.trim_start().starts_with("->")),
+                "a warning without advice: {line}"
+            );
+        }
+    }
+    // A core that does not exist: nothing measured, exit code 1.
+    let out = ctc()
+        .args(["doctor", "--cores", "4096", "--seconds", "0.1"])
+        .output()
+        .expect("ctc runs");
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("not measured"));
+}

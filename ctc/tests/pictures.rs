@@ -490,3 +490,54 @@ fn ctc_plot_and_sweep_write_their_files() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("controller.kp=1:2"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn deadline_timeline_plots_with_its_misses_and_refuses_a_broken_file() {
+    use ctc::timeline_plot::{write_timeline, Timeline};
+    use ctc_shared::deadline::DeadlineRecord;
+    let dir = folder("timeline");
+    let h = 1_000_000;
+    let mut record = DeadlineRecord::new(h);
+    record.keep_timeline(2000);
+    for seq in 0..2000u64 {
+        let tick = 5_000_000_000 + seq * h;
+        let woke = tick
+            + if seq == 700 {
+                900_000
+            } else {
+                2_000 + seq % 7 * 1000
+            };
+        let answered = (!(1000..1012).contains(&seq) && seq != 700).then_some(woke + 10_000);
+        record.period(
+            seq,
+            seq as f64 * 1e-3,
+            tick,
+            woke,
+            woke + 500,
+            tick + 800_000,
+            answered,
+        );
+    }
+    let csv = dir.join("run.csv");
+    record.write_timeline_csv(&csv).expect("written");
+    let timeline = Timeline::load(&csv).expect("parses");
+    assert_eq!(timeline.points.len(), 2000);
+    assert_eq!((timeline.misses(), timeline.stalls()), (13, 1));
+    let written = write_timeline(&timeline, Some(800.0), &dir.join("run")).expect("drawn");
+    assert_eq!(png_size(&written.png), (1100, 560));
+    let texts = svg_texts(&written.svg).join("\n");
+    for expected in [
+        "2000 periods, 13 missed (1 machine stalls)",
+        "plant tick lateness",
+        "round trip",
+        "deadline (800 µs after the tick)",
+        "machine stall",
+    ] {
+        assert!(texts.contains(expected), "`{expected}` not in\n{texts}");
+    }
+    let broken = dir.join("broken.csv");
+    std::fs::write(&broken, "seq,t\n1,2\n").expect("temp dir is writable");
+    let e = Timeline::load(&broken).unwrap_err().to_string();
+    assert!(e.contains("broken.csv") && e.contains("header"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
