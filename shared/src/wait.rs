@@ -79,8 +79,12 @@ const MARGIN_FACTOR: f64 = 1.25;
 const MARGIN_PAD_NS: u64 = 3_000;
 /// Never less than this.
 pub const MIN_MARGIN_NS: u64 = 5_000;
-/// Never more than this fraction of the period...
+/// Never more than this fraction of the period under SCHED_FIFO/RR...
 pub const MAX_MARGIN_FRACTION: f64 = 0.25;
+/// ...and this one under normal scheduling, where wake-ups late by more are
+/// scheduling delays no margin covers, and the spinning would only cost
+/// the process its fair share of a busy core.
+pub const MAX_MARGIN_FRACTION_NORMAL: f64 = 0.1;
 /// ...nor than this.
 pub const MAX_MARGIN_NS: u64 = 500_000;
 /// Until enough overshoots are known.
@@ -366,8 +370,13 @@ impl Waiter {
     pub fn new(wait: Wait, period_ns: Option<u64>) -> Self {
         let throttling = RtThrottling::read();
         let rt_scheduled = throttling::rt_scheduled();
+        let fraction = if rt_scheduled {
+            MAX_MARGIN_FRACTION
+        } else {
+            MAX_MARGIN_FRACTION_NORMAL
+        };
         let max_margin = period_ns.map_or(MAX_MARGIN_NS, |p| {
-            ((p as f64 * MAX_MARGIN_FRACTION) as u64).min(MAX_MARGIN_NS)
+            ((p as f64 * fraction) as u64).min(MAX_MARGIN_NS)
         });
         let slice = period_ns.map_or(1_000_000, |p| (p / 2).min(1_000_000));
         Waiter {
