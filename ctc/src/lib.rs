@@ -6,6 +6,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod check;
+pub mod doctor;
 pub mod document;
 pub mod latency_plot;
 pub mod launch;
@@ -14,6 +15,7 @@ pub mod plot;
 pub mod runner;
 pub mod sweep;
 pub mod table;
+pub mod timeline_plot;
 
 pub use document::{DocumentError, ScenarioDocument};
 pub use launch::{Binaries, LaunchBuilder, LaunchError, LoopRun};

@@ -10,6 +10,8 @@
 
 pub mod capacity;
 pub mod classify;
+pub mod cpu;
+pub mod deadline;
 pub mod dense;
 pub mod fixed;
 pub mod latency;
@@ -19,9 +21,11 @@ pub mod rt;
 pub mod sample;
 pub mod scenario;
 pub mod servo;
+pub mod throttling;
 pub mod trace;
 pub mod trajectory;
 pub mod transport;
+pub mod wait;
 
 pub use fixed::{Coordinates, Inputs};
 pub use linalg::{Matrix, Vector};

@@ -35,11 +35,12 @@ enum Command {
         /// Timing mode, lockstep or realtime (default: the scenario's loop.mode).
         #[arg(long)]
         mode: Option<LoopMode>,
-        /// How the controller waits for states: spin or event.
-        #[arg(long, default_value = "event")]
+        /// How the controller waits for states: hybrid (sleep until shortly
+        /// before the next state is due, then spin; the event when late), spin or event.
+        #[arg(long, default_value = "hybrid")]
         wait: Wait,
-        /// How the plant waits for commands: spin or event.
-        #[arg(long, default_value = "event")]
+        /// How the plant waits for its tick and the commands: hybrid, spin or event.
+        #[arg(long, default_value = "hybrid")]
         plant_wait: Wait,
         /// Loop name (default: unique, from the scenario's name).
         #[arg(long)]
@@ -56,6 +57,9 @@ enum Command {
         /// Write the latency histograms (.hgrm) into this folder.
         #[arg(long)]
         hgrm_dir: Option<PathBuf>,
+        /// Realtime: write the plant's per-period deadline timeline (CSV) for `ctc plot --timeline`.
+        #[arg(long)]
+        timeline: Option<PathBuf>,
     },
     /// Run one scenario in-process (no IPC): the reference the processes must match.
     Simulate {
@@ -92,6 +96,25 @@ enum Command {
     /// Letters A/B/C over a grid of two scenario fields (default K_P and K_D), in
     /// parallel, written as CSV and a heat map.
     Sweep(SweepArgs),
+    /// Is this machine ready for a real-time run? Kernel, RT throttling,
+    /// governor, isolated cores, SMT siblings, limits, timer slack,
+    /// clocksource, each with what to change; then timer wake-up lateness on
+    /// the chosen cores (the floor the plant's tick can reach). Exit code 0
+    /// when it could measure, whatever it found.
+    Doctor {
+        /// The cores to check and measure on (plant, controller).
+        #[arg(long, value_delimiter = ',', default_value = "0,1")]
+        cores: Vec<usize>,
+        /// How long to measure (s).
+        #[arg(long, default_value_t = 5.0)]
+        seconds: f64,
+        /// Wake-up interval of the measurement (us).
+        #[arg(long, default_value_t = 1000)]
+        interval_us: u64,
+        /// Measure under SCHED_FIFO at this priority (as the loop with `--rt-priority`).
+        #[arg(long)]
+        rt_priority: Option<i32>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -107,6 +130,7 @@ fn main() -> ExitCode {
             rt_priority,
             csv,
             hgrm_dir,
+            timeline,
         } => {
             let document = match document(scenario, &set) {
                 Ok(d) => d,
@@ -144,6 +168,9 @@ fn main() -> ExitCode {
             if let Some(dir) = &hgrm_dir {
                 launch = launch.hgrm_dir(dir);
             }
+            if let Some(path) = &timeline {
+                launch = launch.timeline(path);
+            }
             match launch.run() {
                 Ok(run) => {
                     print!("{run}");
@@ -152,6 +179,9 @@ fn main() -> ExitCode {
                     }
                     if let Some(dir) = hgrm_dir {
                         println!("  histograms written to {}", dir.display());
+                    }
+                    if let Some(path) = timeline {
+                        println!("  deadline timeline written to {}", path.display());
                     }
                     ExitCode::SUCCESS
                 }
@@ -193,6 +223,34 @@ fn main() -> ExitCode {
         }
         Command::Plot(args) => plot_command(args),
         Command::Sweep(args) => sweep_command(args),
+        Command::Doctor {
+            cores,
+            seconds,
+            interval_us,
+            rt_priority,
+        } => {
+            if !(seconds.is_finite() && seconds > 0.0) {
+                return fail(
+                    format!("--seconds {seconds}: must be a positive number of seconds"),
+                    2,
+                );
+            }
+            if interval_us == 0 {
+                return fail("--interval-us 0: must be at least 1 us", 2);
+            }
+            let options = ctc::doctor::FloorOptions {
+                interval: std::time::Duration::from_micros(interval_us),
+                duration: std::time::Duration::from_secs_f64(seconds),
+                rt_priority,
+            };
+            let diagnosis = ctc::doctor::diagnose(&cores, options);
+            print!("{diagnosis}");
+            if diagnosis.floors.is_ok() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            }
+        }
         Command::Table { tables, in_process } => {
             let path = tables.unwrap_or_else(|| PathBuf::from(SCENARIOS).join("paper_tables.toml"));
             let spec = match TableSpec::load(&path) {
@@ -334,6 +392,10 @@ struct PlotArgs {
     /// Title of the latency picture.
     #[arg(long, requires = "hgrm")]
     title: Option<String>,
+    /// A realtime run's deadline timeline (`ctc run --timeline FILE`):
+    /// tick lateness, round trip and every missed deadline over time.
+    #[arg(long, conflicts_with_all = ["fig2", "hgrm", "csv"])]
+    timeline: Option<PathBuf>,
     /// Writes STEM.png and STEM.svg (default: fig2, latency, or the scenario's name).
     #[arg(long, value_name = "STEM")]
     out: Option<PathBuf>,
@@ -372,6 +434,33 @@ const SWEEP_Y: &str = "controller.kd=0.5:64:15:log";
 fn plot_command(args: PlotArgs) -> ExitCode {
     use ctc::plot::{coordinate_names, RunColumn};
 
+    if let Some(path) = &args.timeline {
+        let timeline = match ctc::timeline_plot::Timeline::load(path) {
+            Ok(t) => t,
+            Err(e) => return fail(e, 2),
+        };
+        // The deadline line needs the scenario's h: the given scenario, else the canonical one.
+        let document = match document(args.scenario.clone(), &args.set) {
+            Ok(d) => d,
+            Err(code) => return code,
+        };
+        let deadline_us = document.scenario().h * ctc_plant::serve::DEADLINE_FRACTION * 1e6;
+        let stem = args
+            .out
+            .unwrap_or_else(|| path.with_extension("").to_path_buf());
+        return match ctc::timeline_plot::write_timeline(&timeline, Some(deadline_us), &stem) {
+            Ok(written) => {
+                println!(
+                    "{} periods, {} missed ({} machine stalls); timeline written to {written}",
+                    timeline.points.len(),
+                    timeline.misses(),
+                    timeline.stalls()
+                );
+                ExitCode::SUCCESS
+            }
+            Err(e) => fail(e, 1),
+        };
+    }
     if !args.hgrm.is_empty() {
         let mut histograms = Vec::with_capacity(args.hgrm.len());
         for argument in &args.hgrm {
