@@ -1069,3 +1069,27 @@ fn smooth_trajectories_need_an_order_in_range_and_others_refuse_it() {
         "{message}"
     );
 }
+
+#[test]
+fn parameters_that_overflow_the_equations_or_the_plant_manifold_are_refused() {
+    // A 1e300 m cable: L^2 overflows in the constraint itself.
+    let text = replace(CRANE, "model", "length", "length = 1e300");
+    let error = load(&text, "huge-cable").expect_err("refused");
+    assert_eq!(error.field(), Some("model"), "{error}");
+    assert!(
+        error.to_string().contains("non-finite constraints"),
+        "{error}"
+    );
+    let text = format!("{CRANE}\n[plant.model]\nlength = 1e300\n");
+    let error = load(&text, "huge-plant-cable").expect_err("refused");
+    assert_eq!(error.field(), Some("plant.model"), "{error}");
+    // A plant rod no projection can reach from the model's initial state.
+    let text = format!("{CANONICAL}\n[plant.model]\nl23 = 1.7976931348623157e308\n");
+    let error = load(&text, "unreachable-plant-rod").expect_err("refused");
+    assert_eq!(error.field(), Some("plant.model"), "{error}");
+    assert!(error.to_string().contains("beyond 1e6"), "{error}");
+    // A plausible override is accepted.
+    let text = format!("{CANONICAL}\n[plant.model]\nl23 = 0.6\n");
+    let s = load(&text, "longer-plant-rod").expect("accepted");
+    assert!(s.has_plant_overrides());
+}

@@ -227,6 +227,11 @@ fn derived_values_are_finite(check: &Check, s: &Scenario) -> Result<()> {
             "these parameters give a non-finite initial state",
         ));
     }
+    equations_are_finite(check, "model", &s.model(), &q0, &qd0)?;
+    if s.has_plant_overrides() {
+        equations_are_finite(check, "plant.model", &s.plant_equations(), &q0, &qd0)?;
+        plant_manifold_is_reachable(check, s, &q0)?;
+    }
     let gravity = s.gravity_compensation();
     if !gravity.iter().all(|x| x.is_finite()) {
         return Err(check.invalid(
@@ -264,6 +269,81 @@ fn derived_values_are_finite(check: &Check, s: &Scenario) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// Every term of the equations at the initial state is finite (a cable of
+/// 1e300 m overflows in its own constraint).
+fn equations_are_finite(
+    check: &Check,
+    field: &str,
+    model: &AnyModel,
+    q: &[f64],
+    qd: &[f64],
+) -> Result<()> {
+    let mut data = ModelData::new(model);
+    data.dynamics(model, q, qd);
+    let terms = [
+        ("mass matrix", data.mass.as_slice()),
+        ("coupling forces", data.coupling.as_slice()),
+        ("applied forces", data.applied.as_slice()),
+        ("input matrix", data.input.as_slice()),
+        ("constraints", data.constraint.as_slice()),
+        ("constraint Jacobian", data.constraint_jacobian.as_slice()),
+    ];
+    for (what, values) in terms {
+        if !values.iter().all(|v| v.is_finite()) {
+            return Err(check.invalid(
+                field,
+                format!("{values:?} at the initial state"),
+                &format!("these parameters give a non-finite {what}"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The simulated plant starts at the initial state projected onto its own
+/// constraints: that projection (Gauss-Newton, as the plant does it) must
+/// land on them, with a finite state.
+fn plant_manifold_is_reachable(check: &Check, s: &Scenario, q0: &[f64]) -> Result<()> {
+    let model = s.plant_equations();
+    let mut data = ModelData::new(&model);
+    let mut q = nalgebra::DVector::from_column_slice(q0);
+    let scale = q0.iter().fold(1.0_f64, |m, v| m.max(v.abs()));
+    for _ in 0..32 {
+        data.constraint(&model, q.as_slice());
+        if crate::dense::amax(data.constraint.as_slice()) <= 1e-12 * scale {
+            if q.amax() > crate::classify::STATE_BOUND {
+                return Err(check.invalid(
+                    "plant.model",
+                    format!("{:?}", s.plant_model.parameters()),
+                    &format!(
+                        "the plant's constraints put the initial state beyond {:e} (outside any sensible range)",
+                        crate::classify::STATE_BOUND
+                    ),
+                ));
+            }
+            return Ok(());
+        }
+        data.constraint_jacobian(&model, q.as_slice());
+        let g = &data.constraint_jacobian;
+        let Some(step) = (g * g.transpose())
+            .lu()
+            .solve(&data.constraint)
+            .map(|y| g.transpose() * y)
+        else {
+            break;
+        };
+        q -= step;
+        if !q.iter().all(|v| v.is_finite()) {
+            break;
+        }
+    }
+    Err(check.invalid(
+        "plant.model",
+        format!("{:?}", s.plant_model.parameters()),
+        "the plant's constraints cannot be met near the initial state",
+    ))
 }
 
 /// The [model] table (or, with `prefix` = "plant.model", the plant's).
