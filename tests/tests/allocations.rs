@@ -1,6 +1,8 @@
 //! Nothing in the loop allocates: a counting global allocator (per thread,
 //! so concurrent threads of the test harness do not disturb the count)
-//! watches the controller and plant steps and the two process loops.
+//! watches the controller and plant steps and the two process loops, for
+//! every model (the chain in both coordinate sets, the crane, the N-mass
+//! chain at N = 3, 6, 12, 24 and 32, the capacity) and every method.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -9,15 +11,15 @@ use std::time::Duration;
 use ctc_controller::serve::ControllerLoop;
 use std::rc::Rc;
 
+use ctc_controller::serve::Exit;
 use ctc_controller::{AnyController, Command, Controller, StepError};
 use ctc_plant::driver::{PlantDriver, SimulatedPlant};
 use ctc_plant::serve::{PlantLoop, PlantOptions};
 use ctc_plant::{Measurement, Simulator};
-use ctc_shared::sample::{CommandSample, StateSample};
+use ctc_shared::rt::monotonic_ns;
+use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample};
 use ctc_shared::scenario::{LoopMode, Scenario};
-use ctc_shared::system::{L, N};
 use ctc_shared::transport::{LinkBuilder, LoopIdentity, Wait};
-use ctc_shared::Vector;
 use ctc_tests::{document, unique};
 
 struct CountingAllocator;
@@ -61,13 +63,47 @@ fn count<R>(f: impl FnOnce() -> R) -> ((u64, u64), R) {
 }
 
 const WARM_UP: usize = 200;
+
+/// How long either side of a loop waits for the other: generous, since
+/// what is counted here is allocations, not time, and the machine may be
+/// shared with SCHED_FIFO processes and load generators of other tests
+/// (a 5 s wait was seen to expire under that).
+const PEER_TIMEOUT: Duration = Duration::from_secs(60);
 const COUNTED: usize = 3000;
 
-/// Every method on both models and coordinate sets, including cases where
+/// The sizes of the N-mass chain counted: from the paper's n = 3 to the capacity.
+const NCHAIN_SIZES: [usize; 5] = [3, 6, 12, 24, 32];
+
+const METHODS: [&str; 3] = ["backward-euler", "two-step-mlm", "one-step-mlm"];
+
+/// The N-mass chain of `scenarios/nchain.toml` with N masses.
+fn nchain(masses: usize, method: &str, extra: &[&str]) -> Scenario {
+    let n = format!("model.masses={masses}");
+    let m = format!("controller.method={method}");
+    let mut assignments = vec![n.as_str(), m.as_str()];
+    assignments.extend_from_slice(extra);
+    let s = document("nchain.toml", &assignments).scenario().clone();
+    assert_eq!(s.sizes().n, masses);
+    s
+}
+
+/// A scenario's name in messages: model, coordinates, n, task, method.
+fn describe(scenario: &Scenario) -> String {
+    format!(
+        "{} {} n={} {} {}",
+        scenario.model_kind(),
+        scenario.coordinate_set().key(),
+        scenario.sizes().n,
+        scenario.task.key(),
+        scenario.controller.method.key()
+    )
+}
+
+/// Every method on every model and coordinate set, including cases where
 /// steps fail (singular 1-step MLM): the error path must not allocate either.
 fn step_cases() -> Vec<Scenario> {
     let mut cases = Vec::new();
-    for method in ["backward-euler", "two-step-mlm", "one-step-mlm"] {
+    for method in METHODS {
         for (coordinates, task) in [
             ("relative", "non-collocated-1"),
             ("absolute", "non-collocated-1"),
@@ -84,6 +120,9 @@ fn step_cases() -> Vec<Scenario> {
             let t = format!("task.kind={task}");
             cases.push(document("crane.toml", &[&m, &t]).scenario().clone());
         }
+        for masses in NCHAIN_SIZES {
+            cases.push(nchain(masses, method, &[]));
+        }
     }
     cases
 }
@@ -99,25 +138,24 @@ fn controller_and_plant_steps_do_not_allocate() {
         for step in 0..WARM_UP + COUNTED {
             let m = plant.measure();
             let (c, result) = count(|| controller.step(&m.q, &m.qd, m.t));
-            let u: Vector<1> = match result {
-                Ok(command) => command.u,
+            let command = match result {
+                Ok(command) => Some(command),
                 Err(_) => {
                     failed_steps += 1;
-                    safe
+                    None
                 }
             };
-            let (p, ()) = count(|| plant.advance(&u));
+            let u: &[f64] = command.as_ref().map_or(&safe, |c| &c.u);
+            let (p, ()) = count(|| plant.advance(u));
             if step >= WARM_UP {
                 controller_counts = (controller_counts.0 + c.0, controller_counts.1 + c.1);
                 plant_counts = (plant_counts.0 + p.0, plant_counts.1 + p.1);
             }
         }
-        let name = format!(
-            "{} {} {} {}",
-            scenario.model_kind(),
-            scenario.coordinate_set().key(),
-            scenario.task.key(),
-            scenario.controller.method.key()
+        let name = describe(&scenario);
+        println!(
+            "{name}: {failed_steps} of {} steps failed",
+            WARM_UP + COUNTED
         );
         assert_eq!(
             controller_counts,
@@ -201,17 +239,20 @@ impl PlantDriver for MarkingPlant {
     fn read_state(&mut self) -> Measurement {
         self.0.read_state()
     }
-    fn apply_command(&mut self, u: &Vector<1>) {
+    fn apply_command(&mut self, u: &[f64]) {
         mark(&self.1);
         self.0.apply_command(u);
+    }
+    fn constraint_drift(&self) -> f64 {
+        self.0.constraint_drift()
     }
 }
 
 /// A controller marking each step it is asked for.
 struct MarkingController(AnyController, Rc<Cell<Window>>);
 
-impl Controller<N, L> for MarkingController {
-    fn step(&mut self, q: &Vector<N>, qd: &Vector<N>, t: f64) -> Result<Command<L>, StepError> {
+impl Controller for MarkingController {
+    fn step(&mut self, q: &[f64], qd: &[f64], t: f64) -> Result<Command, StepError> {
         mark(&self.1);
         self.0.step(q, qd, t)
     }
@@ -226,16 +267,11 @@ fn mark(window: &Rc<Cell<Window>>) {
     window.set(w);
 }
 
-/// Runs the real plant and controller loops in two threads of this process
-/// over iceoryx2, lockstep, and returns each side's steady-state window
-/// (after `WARM_UP` cycles: connection set-up allocates inside iceoryx2).
-fn steady_state_of_loops(wait: Wait) -> (SteadyState, SteadyState) {
-    let scenario = document(
-        "canonical.toml",
-        &["timing.horizon=4.0", "loop.mode=lockstep"],
-    )
-    .scenario()
-    .clone();
+/// Runs the real plant and controller loops of `scenario` in two threads
+/// of this process over iceoryx2, lockstep, and returns each side's
+/// steady-state window (after `WARM_UP` cycles: connection set-up
+/// allocates inside iceoryx2).
+fn steady_state_of_loops(scenario: &Scenario, wait: Wait) -> (SteadyState, SteadyState) {
     let name = unique("alloc-loop");
     let controller_scenario = scenario.clone();
     let controller_name = name.clone();
@@ -244,51 +280,249 @@ fn steady_state_of_loops(wait: Wait) -> (SteadyState, SteadyState) {
             .wait(wait)
             .controller()
             .expect("controller link");
-        assert!(link.wait_for_peer(Duration::from_secs(10)));
+        assert!(link.wait_for_peer(PEER_TIMEOUT));
         let window = Rc::new(Cell::new(Window::default()));
         let controller =
             MarkingController(AnyController::new(&controller_scenario), window.clone());
-        let mut control_loop = ControllerLoop::new(controller, &link, Duration::from_secs(5));
-        assert!(control_loop.run().is_ok());
+        let mut control_loop =
+            ControllerLoop::new(controller, controller_scenario.sizes(), &link, PEER_TIMEOUT);
+        let exit = control_loop.run();
+        assert!(matches!(exit, Ok(Exit::Finished)), "{exit:?}");
         window.get().steady_state()
     });
-    let link = LinkBuilder::new(&name, LoopIdentity::of(&scenario))
+    let link = LinkBuilder::new(&name, LoopIdentity::of_plant(scenario))
         .wait(wait)
         .plant()
         .expect("plant link");
-    assert!(link.wait_for_peer(Duration::from_secs(10)));
+    assert!(link.wait_for_peer(PEER_TIMEOUT));
     let options = PlantOptions {
         mode: LoopMode::Lockstep,
-        command_timeout: Duration::from_secs(5),
+        command_timeout: PEER_TIMEOUT,
         record_trace: true,
     };
     let window = Rc::new(Cell::new(Window::default()));
-    let driver = MarkingPlant(SimulatedPlant(Simulator::new(&scenario)), window.clone());
-    let mut plant_loop = PlantLoop::new(&scenario, driver, &link, options);
+    let driver = MarkingPlant(SimulatedPlant(Simulator::new(scenario)), window.clone());
+    let mut plant_loop = PlantLoop::new(scenario, driver, &link, options);
     let report = plant_loop.run().expect("plant loop runs");
-    assert_eq!(report.steps as usize, scenario.steps());
+    assert_eq!(
+        report.steps as usize,
+        scenario.steps(),
+        "{}: the lockstep run must reach its horizon ({})",
+        describe(scenario),
+        report.ending
+    );
     (
         window.get().steady_state(),
         controller.join().expect("controller thread"),
     )
 }
 
+/// The controller loop alone, serving `CYCLES` copies of `scenario`'s
+/// initial state sent from a bare plant link in lockstep. For the cases
+/// where the plant loop cannot run to the horizon in lockstep, because it
+/// (like the in-process runner) ends a lockstep run at the first failed
+/// step. Every answer must carry the state's sequence number and be either
+/// a command (l inputs) or a failure reply (a failure status, no force).
+/// Returns the controller side's window and the last failure reply's
+/// status with the number of failure replies.
+fn steady_state_of_controller_loop(
+    scenario: &Scenario,
+    wait: Wait,
+) -> (SteadyState, (Option<CommandStatus>, u64)) {
+    const CYCLES: u64 = 4000;
+    let name = unique("alloc-controller");
+    let controller_scenario = scenario.clone();
+    let controller_name = name.clone();
+    let controller = std::thread::spawn(move || {
+        let link = LinkBuilder::new(&controller_name, LoopIdentity::of(&controller_scenario))
+            .wait(wait)
+            .controller()
+            .expect("controller link");
+        assert!(link.wait_for_peer(PEER_TIMEOUT));
+        let window = Rc::new(Cell::new(Window::default()));
+        let controller =
+            MarkingController(AnyController::new(&controller_scenario), window.clone());
+        let mut control_loop =
+            ControllerLoop::new(controller, controller_scenario.sizes(), &link, PEER_TIMEOUT);
+        let exit = control_loop.run();
+        assert!(matches!(exit, Ok(Exit::Finished)), "{exit:?}");
+        let report = control_loop.report();
+        assert_eq!((report.cycles, report.rejected_inputs), (CYCLES, 0));
+        window.get().steady_state()
+    });
+    let link = LinkBuilder::new(&name, LoopIdentity::of_plant(scenario))
+        .wait(wait)
+        .plant()
+        .expect("plant link");
+    assert!(link.wait_for_peer(PEER_TIMEOUT));
+    let (q, qd) = scenario.initial_state();
+    let sizes = scenario.sizes();
+    let mut failures = (None, 0);
+    for seq in 0..CYCLES {
+        link.send(StateSample::EMPTY, |s| {
+            s.seq = seq;
+            s.t = seq as f64 * scenario.h;
+            s.sent_ns = monotonic_ns();
+            s.n = sizes.n as u32;
+            s.m = sizes.m as u32;
+            s.l = sizes.l as u32;
+            s.q[..sizes.n].copy_from_slice(&q);
+            s.qd[..sizes.n].copy_from_slice(&qd);
+        })
+        .expect("state sent");
+        let answer = link
+            .receive_until(monotonic_ns() + PEER_TIMEOUT.as_nanos() as u64)
+            .expect("the controller answers");
+        assert_eq!(answer.seq, seq);
+        match CommandStatus::from_code(answer.status) {
+            Some(CommandStatus::Ok) => assert_eq!(answer.l as usize, sizes.l),
+            Some(
+                status @ (CommandStatus::Singular
+                | CommandStatus::NotConverged
+                | CommandStatus::SolverFailure),
+            ) => {
+                assert_eq!(
+                    answer.l,
+                    0,
+                    "{}: a failure reply carries no force",
+                    describe(scenario)
+                );
+                failures = (Some(status), failures.1 + 1);
+            }
+            other => panic!("{}: unexpected answer {other:?}", describe(scenario)),
+        }
+    }
+    link.send(StateSample::EMPTY, |s| {
+        s.seq = CYCLES;
+        s.status = PlantStatus::Finished as u32;
+    })
+    .expect("finish sent");
+    (controller.join().expect("controller thread"), failures)
+}
+
+/// How a loop case is counted.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Count {
+    /// The plant and the controller loop, run to the horizon in lockstep.
+    BothLoops,
+    /// The controller loop against a bare plant link (the lockstep run would
+    /// end at the first failed step).
+    ControllerLoop,
+}
+
+/// Every model with every method, each with a task it runs on: the chain in
+/// both coordinate sets (relative: the canonical non-collocated-1 cell for
+/// backward Euler and the 2-step MLM, which are A there, collocated for the
+/// 1-step MLM; absolute: collocated), the crane (cart task for every method;
+/// payload task for backward Euler, whose Newton iterates for real, and for
+/// the 2-step MLM, which completes with u = 0), and the N-mass chain. Its
+/// only task is non-collocated, so of its runs only the 2-step MLM's (B,
+/// completed) and backward Euler's at N = 3 (A) reach the horizon: the
+/// 1-step MLM is singular at every step by structure, and backward Euler's
+/// closed loop is unstable from N = 5 on (`ctc check`: spectral radius 1.53
+/// per period at N = 6; the run stops after 10 periods at N = 6, at the
+/// first at N = 12), so those two are counted on the controller loop alone.
+/// The plant loop at every N is counted with the 2-step MLM.
+fn loop_cases() -> Vec<(Scenario, Count)> {
+    let lockstep = "loop.mode=lockstep";
+    let horizon = "timing.horizon=4.0";
+    let mut cases = Vec::new();
+    for method in METHODS {
+        let m = format!("controller.method={method}");
+        let chain_task = if method == "one-step-mlm" {
+            "task.kind=collocated"
+        } else {
+            "task.kind=non-collocated-1"
+        };
+        let both = |file: &str, assignments: &[&str]| {
+            (
+                document(file, assignments).scenario().clone(),
+                Count::BothLoops,
+            )
+        };
+        cases.push(both(
+            "canonical.toml",
+            &[
+                lockstep,
+                horizon,
+                &m,
+                chain_task,
+                "model.coordinates=relative",
+            ],
+        ));
+        cases.push(both(
+            "canonical.toml",
+            &[
+                lockstep,
+                horizon,
+                &m,
+                "task.kind=collocated",
+                "model.coordinates=absolute",
+            ],
+        ));
+        cases.push(both(
+            "crane.toml",
+            &[lockstep, horizon, &m, "task.kind=cart-position"],
+        ));
+        if method != "one-step-mlm" {
+            cases.push(both(
+                "crane.toml",
+                &[lockstep, horizon, &m, "task.kind=payload-position"],
+            ));
+        }
+        for masses in NCHAIN_SIZES {
+            let full = method == "two-step-mlm" || (method == "backward-euler" && masses == 3);
+            let count = if full {
+                Count::BothLoops
+            } else {
+                Count::ControllerLoop
+            };
+            cases.push((nchain(masses, method, &[lockstep, horizon]), count));
+        }
+    }
+    cases
+}
+
 /// After warm-up, a cycle of either loop (receive, step, publish; the
 /// plant's integration and bookkeeping) allocates exactly what one bare
-/// iceoryx2 publish allocates, measured in the same run: the loops add nothing.
+/// iceoryx2 publish allocates, measured in the same run: the loops add
+/// nothing, for every model, size and method.
 #[test]
 fn process_loops_allocate_nothing_beyond_the_transport() {
     let (per_send_alloc, per_send_dealloc) = transport_cost_per_send();
+    let mut failures = Vec::new();
     for wait in [Wait::Event, Wait::Spin] {
-        let (plant, controller) = steady_state_of_loops(wait);
-        for (side, (cycles, counted)) in [("plant", plant), ("controller", controller)] {
-            assert!(cycles > 3000, "{side}: only {cycles} cycles after warm-up");
-            assert_eq!(
-                counted,
-                (cycles * per_send_alloc, cycles * per_send_dealloc),
-                "{side} loop ({wait:?}): (de)allocations over {cycles} cycles, \
-                 bare iceoryx2 publish costs ({per_send_alloc}, {per_send_dealloc})"
-            );
+        for (scenario, how) in loop_cases() {
+            let name = describe(&scenario);
+            let sides = match how {
+                Count::BothLoops => {
+                    let (plant, controller) = steady_state_of_loops(&scenario, wait);
+                    vec![("plant", plant), ("controller", controller)]
+                }
+                Count::ControllerLoop => {
+                    let (controller, (status, failed)) =
+                        steady_state_of_controller_loop(&scenario, wait);
+                    println!(
+                        "{name} ({wait:?}): controller loop alone, {failed} failure replies ({status:?})"
+                    );
+                    vec![("controller (alone)", controller)]
+                }
+            };
+            for (side, (cycles, counted)) in sides {
+                assert!(
+                    cycles > 3000,
+                    "{name}, {side}: only {cycles} cycles after warm-up"
+                );
+                let expected = (cycles * per_send_alloc, cycles * per_send_dealloc);
+                if counted != expected {
+                    failures.push(format!(
+                        "{name}, {side} loop ({wait:?}): {counted:?} (de)allocations over {cycles} cycles, \
+                         expected {expected:?} (bare iceoryx2 publish costs ({per_send_alloc}, {per_send_dealloc}))"
+                    ));
+                }
+            }
         }
     }
+    println!("bare iceoryx2 publish: ({per_send_alloc}, {per_send_dealloc}) (de)allocations");
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
 }

@@ -13,12 +13,13 @@ use ctc::table::{evaluate, format};
 use ctc_controller::backward_euler::BackwardEuler;
 use ctc_controller::{AnyController, Controller, StepError};
 use ctc_plant::Simulator;
-use ctc_shared::model::chain::{ChainCoordinates, ChainTask};
 use ctc_shared::classify::{Ending, SIGMA_TOLERANCE, STATE_BOUND, TAIL_FRACTION};
+use ctc_shared::model::chain::{ChainCoordinates, ChainTask};
 use ctc_shared::model::crane::{Crane, CraneTask};
+use ctc_shared::model::{Equations, Real, Sizes, Structure};
 use ctc_shared::scenario::{Letter, Method, ModelSpec, Scenario, TableSpec, Task};
 use ctc_shared::trajectory::Trajectory;
-use ctc_shared::{Matrix, Model, ServoConstraint, Vector};
+use ctc_shared::Vector;
 use ctc_tests::scenario;
 
 /// SPEC §4: the plant's constraint drift over a run.
@@ -74,8 +75,19 @@ fn max_rate(values: impl IntoIterator<Item = f64>, h: f64) -> f64 {
 fn chain_masses(s: &Scenario) -> (f64, f64, f64) {
     match s.model {
         ModelSpec::Chain { params, .. } => (params.m1, params.m2, params.m3),
-        ModelSpec::Crane { .. } => panic!("not the chain"),
+        _ => panic!("not the chain"),
     }
+}
+
+/// max |x_i| of a slice.
+fn amax(x: &[f64]) -> f64 {
+    x.iter().fold(0.0, |a, v| a.max(v.abs()))
+}
+
+/// max |a_i - b_i|.
+fn max_difference(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).fold(0.0, |m, (x, y)| m.max((x - y).abs()))
 }
 
 // --------------------------------------------------------- the paper's tables
@@ -133,11 +145,7 @@ fn all_24_cells_of_tables_1_and_2_match_the_paper() {
                 );
                 assert_eq!(report.steps, 0, "{d}");
                 assert!(
-                    report
-                        .trace
-                        .rows
-                        .iter()
-                        .all(|r| r.u.iter().all(|u| u.is_nan())),
+                    report.trace.rows().all(|r| r.u.iter().all(|u| u.is_nan())),
                     "{d}"
                 );
             }
@@ -188,18 +196,12 @@ fn sigma_error(base: &Scenario, case: (ChainCoordinates, ChainTask, Method), h: 
     assert_eq!(r.letter, Letter::A, "{}: {:?}", s.name, r.ending);
     let error = r
         .trace
-        .rows
-        .iter()
+        .rows()
         .map(|row| (row.sigma - analytic_sigma(s0, row.t)).abs())
         .fold(0.0, f64::max);
 
     let (m1, _, _) = chain_masses(&s);
-    let commands = r
-        .trace
-        .rows
-        .iter()
-        .map(|row| row.u[0])
-        .filter(|u| u.is_finite());
+    let commands = r.trace.rows().map(|row| row.u[0]).filter(|u| u.is_finite());
     let u_rate = max_rate(commands, h);
     let weight = s.servo().weights[0];
     let zd_acceleration = |i: usize| s.trajectory.acceleration(i as f64 * h);
@@ -289,8 +291,8 @@ fn relative_two_step_period_map(s: &Scenario) -> nalgebra::Matrix4<f64> {
     let one_period = |dx: &[f64; 4]| -> [f64; 4] {
         let mut plant = Simulator::new(s);
         let mut controller = AnyController::new(s);
-        let mut q = q0;
-        let mut qd = qd0;
+        let mut q = q0.clone();
+        let mut qd = qd0.clone();
         q[0] += dx[0];
         q[1] += dx[1];
         qd[0] += dx[2];
@@ -337,9 +339,9 @@ fn relative_two_step_non_collocated_diverges_with_kp_100_kd_20() {
             panic!("{task:?}: expected a diverged run, got {:?}", r.ending)
         };
         assert!(t < s.horizon, "{task:?}: stopped at {t}");
-        let last = r.trace.rows.last().expect("rows");
+        let last = r.trace.last().expect("rows");
         assert!(
-            last.q.amax().max(last.qd.amax()) > STATE_BOUND,
+            amax(&last.q).max(amax(&last.qd)) > STATE_BOUND,
             "{task:?}: stopped without diverging: {last:?}"
         );
 
@@ -355,8 +357,7 @@ fn relative_two_step_non_collocated_diverges_with_kp_100_kd_20() {
         let predicted = growth_rate_per_second(&relative_two_step_period_map(&linear), s.h);
         let window = |a: f64| {
             r.trace
-                .rows
-                .iter()
+                .rows()
                 .filter(|row| row.t >= a && row.t < a + 1.0)
                 .map(|row| row.sigma.abs())
                 .fold(0.0, f64::max)
@@ -408,7 +409,7 @@ fn backward_euler_and_one_step_mlm_give_the_same_command_on_the_collocated_task(
             one.controller.method = Method::OneStepMlm;
             let run = ctc::run(&be);
             assert_eq!(run.letter, Letter::A);
-            let rows = &run.trace.rows[..run.trace.rows.len() - 1];
+            let rows: Vec<_> = run.trace.rows().take(run.trace.len() - 1).collect();
             // The 1-step command at each state the plant went through.
             let mut mlm = AnyController::new(&one);
             let u_one: Vec<f64> = rows
@@ -429,12 +430,21 @@ fn backward_euler_and_one_step_mlm_give_the_same_command_on_the_collocated_task(
             // in q', so |u_BE,i - u_1,i+1| <= (h^2/2)(|du/dq|_1 max|q''| +
             // |du/dq'|_1 max|q'''|) to leading order; a factor 1.5 covers
             // the O(h^3) rest.
-            let (du_dq, du_dqd) = command_sensitivity(&one, rows[0].q, rows[0].qd);
-            let qdd: Vec<Vector<3>> = rows.windows(2).map(|w| (w[1].qd - w[0].qd) / h).collect();
-            let max_qdd = qdd.iter().map(|a| a.amax()).fold(0.0, f64::max);
+            let (du_dq, du_dqd) = command_sensitivity(&one, &rows[0].q, &rows[0].qd);
+            let qdd: Vec<Vec<f64>> = rows
+                .windows(2)
+                .map(|w| {
+                    w[1].qd
+                        .iter()
+                        .zip(w[0].qd.iter())
+                        .map(|(b, a)| (b - a) / h)
+                        .collect()
+                })
+                .collect();
+            let max_qdd = qdd.iter().map(|a| amax(a)).fold(0.0, f64::max);
             let max_jerk = qdd
                 .windows(2)
-                .map(|w| ((w[1] - w[0]) / h).amax())
+                .map(|w| max_difference(&w[1], &w[0]) / h)
                 .fold(0.0, f64::max);
             let shifted_bound = 1.5 * 0.5 * h * h * (du_dq * max_qdd + du_dqd * max_jerk);
             let shifted = u_be
@@ -474,17 +484,19 @@ fn backward_euler_and_one_step_mlm_give_the_same_command_on_the_collocated_task(
 
 /// |du/dq|_1 and |du/dq'|_1 of the 1-step MLM command (affine in the state
 /// for the chain), by finite differences.
-fn command_sensitivity(s: &Scenario, q: Vector<3>, qd: Vector<3>) -> (f64, f64) {
+fn command_sensitivity(s: &Scenario, q: &[f64], qd: &[f64]) -> (f64, f64) {
     let mut c = AnyController::new(s);
-    let mut u = |q: &Vector<3>, qd: &Vector<3>| c.step(q, qd, 0.0).expect("regular").u[0];
-    let u0 = u(&q, &qd);
+    let mut u = |q: &[f64], qd: &[f64]| c.step(q, qd, 0.0).expect("regular").u[0];
+    let u0 = u(q, qd);
     let eps = 1e-4;
     let (mut dq, mut dqd) = (0.0, 0.0);
-    for j in 0..3 {
-        let mut e = Vector::<3>::zeros();
-        e[j] = eps;
-        dq += ((u(&(q + e), &qd) - u0) / eps).abs();
-        dqd += ((u(&q, &(qd + e)) - u0) / eps).abs();
+    for j in 0..q.len() {
+        let mut shifted = q.to_vec();
+        shifted[j] += eps;
+        dq += ((u(&shifted, qd) - u0) / eps).abs();
+        let mut shifted = qd.to_vec();
+        shifted[j] += eps;
+        dqd += ((u(q, &shifted) - u0) / eps).abs();
     }
     (dq, dqd)
 }
@@ -514,13 +526,7 @@ struct NewtonRecord {
 
 /// Plant + a backward-Euler controller, stepped as the runner does, keeping
 /// every step's residual history.
-fn newton_run<Mo>(
-    s: &Scenario,
-    mut controller: BackwardEuler<Mo, ctc_shared::system::Servo, 3, 1, 1, 8>,
-) -> NewtonRecord
-where
-    Mo: Model<3, 1, 1>,
-{
+fn newton_run<Mo: Equations>(s: &Scenario, mut controller: BackwardEuler<Mo>) -> NewtonRecord {
     let mut plant = Simulator::new(s);
     let servo = s.servo();
     let mut record = NewtonRecord {
@@ -532,7 +538,7 @@ where
     };
     for i in 0..=s.steps() {
         let m = plant.measure();
-        record.sigma.push((m.t, servo.sigma(&m.q, m.t)[0]));
+        record.sigma.push((m.t, servo.error(&m.q, m.t)));
         record.max_drift = record.max_drift.max(plant.constraint_drift());
         if i == s.steps() {
             break;
@@ -554,10 +560,7 @@ where
     record
 }
 
-fn backward_euler_for<Mo: Model<3, 1, 1>>(
-    s: &Scenario,
-    model: Mo,
-) -> BackwardEuler<Mo, ctc_shared::system::Servo, 3, 1, 1, 8> {
+fn backward_euler_for<Mo: Equations>(s: &Scenario, model: Mo) -> BackwardEuler<Mo> {
     let c = &s.controller;
     BackwardEuler::new(model, s.servo(), c.kp, c.kd, s.h, c.newton)
 }
@@ -581,7 +584,7 @@ fn worst_quadratic_ratio(histories: &[Vec<f64>]) -> (usize, usize, f64) {
 fn crane_model(s: &Scenario) -> Crane {
     match s.model {
         ModelSpec::Crane { params } => Crane { p: params },
-        ModelSpec::Chain { .. } => panic!("not the crane"),
+        _ => panic!("not the crane"),
     }
 }
 
@@ -612,7 +615,7 @@ fn crane_backward_euler_drives_sigma_to_zero_with_quadratic_newton_on_both_tasks
         let record = newton_run(&s, backward_euler_for(&s, crane_model(&s)));
         assert!(record.failure.is_none(), "{task:?}: {:?}", record.failure);
         // The manual loop is the runner's loop: same sigma, bit for bit.
-        let runner_sigma: Vec<f64> = r.trace.rows.iter().map(|row| row.sigma).collect();
+        let runner_sigma: Vec<f64> = r.trace.sigmas().to_vec();
         let manual_sigma: Vec<f64> = record.sigma.iter().map(|(_, s)| *s).collect();
         assert_eq!(runner_sigma, manual_sigma, "{task:?}");
         let tail_start = s.horizon * (1.0 - TAIL_FRACTION);
@@ -663,6 +666,14 @@ fn crane_backward_euler_drives_sigma_to_zero_with_quadratic_newton_on_both_tasks
             // takes the residual from ~0.2 to the floor.
             assert!(max <= 2, "cart task: {max} iterations");
         }
+        let single = iterations.iter().filter(|&&k| k == 1).count();
+        println!(
+            "{task:?}: tail |sigma| {:.2e}, drift {:.1e}, {single} of {} steps in one iteration, {} histories longer than 3",
+            r.tail_max_sigma,
+            r.max_drift,
+            iterations.len(),
+            long.len()
+        );
         println!(
             "{task:?}: iterations max {max}, mean {mean:.4}, SVD fallback in {} steps, worst r_k+1/r_k^2 {ratio:.3e} (step {step}, k {k}), e.g. {:?}",
             record.svd_steps,
@@ -671,62 +682,53 @@ fn crane_backward_euler_drives_sigma_to_zero_with_quadratic_newton_on_both_tasks
     }
 }
 
-/// The crane model with the lambda-Hessian term of the Jacobian scaled:
-/// `factor` = 1 is the analytic Jacobian.
+/// The crane with the curvature of its cable constraint scaled by `factor`
+/// (1 is the crane). There are no hand-written derivatives to get wrong any
+/// more, so the error is put into the equations: phi_f(q) = phi(q) +
+/// (factor - 1) [(dx - dx*)^2 + (yp - yp*)^2], dx = xp - xc, with dx*, yp*
+/// the real parts of the argument. The added term and its gradient vanish
+/// at every point it is evaluated at, so phi, phi_q and hence backward
+/// Euler's residual and its solution are exactly the crane's; only the
+/// second derivatives scale: the lambda-Hessian term d(phi_q^T lambda)/dq
+/// of the Newton Jacobian (and gamma, which backward Euler does not use).
+/// The old test's 10 % error in the hand-written Hessian term, by AD.
 struct ScaledHessianCrane(Crane, f64);
 
-impl Model<3, 1, 1> for ScaledHessianCrane {
-    fn mass(&self, q: &Vector<3>) -> Matrix<3, 3> {
-        self.0.mass(q)
+impl Equations for ScaledHessianCrane {
+    fn sizes(&self) -> Sizes {
+        self.0.sizes()
     }
-    fn mass_times_derivative(&self, q: &Vector<3>, v: &Vector<3>) -> Matrix<3, 3> {
-        self.0.mass_times_derivative(q, v)
+    fn structure(&self) -> Structure {
+        self.0.structure()
     }
-    fn coupling_forces(&self, q: &Vector<3>, qd: &Vector<3>) -> Vector<3> {
-        self.0.coupling_forces(q, qd)
+    fn mass<T: Real>(&self, q: &[T], out: &mut [T]) {
+        self.0.mass(q, out)
     }
-    fn coupling_forces_derivatives(
-        &self,
-        q: &Vector<3>,
-        qd: &Vector<3>,
-    ) -> (Matrix<3, 3>, Matrix<3, 3>) {
-        self.0.coupling_forces_derivatives(q, qd)
+    fn coupling<T: Real>(&self, q: &[T], qd: &[T], out: &mut [T]) {
+        self.0.coupling(q, qd, out)
     }
-    fn applied_forces(&self, q: &Vector<3>) -> Vector<3> {
-        self.0.applied_forces(q)
+    fn applied<T: Real>(&self, q: &[T], out: &mut [T]) {
+        self.0.applied(q, out)
     }
-    fn applied_forces_derivative(&self, q: &Vector<3>) -> Matrix<3, 3> {
-        self.0.applied_forces_derivative(q)
+    fn input<T: Real>(&self, q: &[T], out: &mut [T]) {
+        self.0.input(q, out)
     }
-    fn input_matrix(&self, q: &Vector<3>) -> Matrix<3, 1> {
-        self.0.input_matrix(q)
-    }
-    fn input_times_derivative(&self, q: &Vector<3>, u: &Vector<1>) -> Matrix<3, 3> {
-        self.0.input_times_derivative(q, u)
-    }
-    fn input_matrix_is_constant(&self) -> bool {
-        self.0.input_matrix_is_constant()
-    }
-    fn constraint(&self, q: &Vector<3>) -> Vector<1> {
-        self.0.constraint(q)
-    }
-    fn constraint_jacobian(&self, q: &Vector<3>) -> Matrix<1, 3> {
-        self.0.constraint_jacobian(q)
-    }
-    fn constraint_bias(&self, q: &Vector<3>, qd: &Vector<3>) -> Vector<1> {
-        self.0.constraint_bias(q, qd)
-    }
-    fn constraint_force_derivative(&self, q: &Vector<3>, lambda: &Vector<1>) -> Matrix<3, 3> {
-        self.0.constraint_force_derivative(q, lambda) * self.1
+    fn constraint<T: Real>(&self, q: &[T], out: &mut [T]) {
+        self.0.constraint(q, out);
+        let dx = q[1] - q[0];
+        let ddx = dx - dx.re();
+        let dyp = q[2] - q[2].re();
+        out[0] += (ddx * ddx + dyp * dyp) * (self.1 - 1.0);
     }
 }
 
 #[test]
 fn newton_quadratic_check_rejects_an_inexact_jacobian() {
-    // The check above can fail: with the analytic Jacobian it passes, with
-    // a 10 % error in the lambda-Hessian term Newton converges only
-    // linearly (r_k+1/r_k^2 up to 7.6e7 measured), and without the term it
-    // does not converge at all on the first payload step.
+    // The check above can fail: with the AD Jacobian it passes (worst
+    // r_k+1/r_k^2 2.4e4), with a 10 % error in the lambda-Hessian term
+    // (`ScaledHessianCrane`) Newton converges only linearly (up to 7.6e7
+    // measured), and without the term it does not converge at all on the
+    // first payload step (20 iterations, residual 6.4e3 measured).
     let s = crane(CraneTask::PayloadPosition, Method::BackwardEuler);
     let exact = newton_run(
         &s,
@@ -740,6 +742,10 @@ fn newton_quadratic_check_rejects_an_inexact_jacobian() {
         backward_euler_for(&s, ScaledHessianCrane(crane_model(&s), 1.1)),
     );
     let worst = worst_quadratic_ratio(&off.histories);
+    println!(
+        "exact: worst {:?}; 10 % off: worst {worst:?}",
+        worst_quadratic_ratio(&exact.histories)
+    );
     assert!(
         worst.2 > QUADRATIC_CONSTANT,
         "10 % Hessian error not detected: {worst:?}"
@@ -749,6 +755,7 @@ fn newton_quadratic_check_rejects_an_inexact_jacobian() {
         &s,
         backward_euler_for(&s, ScaledHessianCrane(crane_model(&s), 0.0)),
     );
+    println!("no Hessian term: {:?}", none.failure);
     assert!(
         matches!(none.failure, Some((0, StepError::NotConverged { .. }))),
         "{:?}",
@@ -810,13 +817,17 @@ fn crane_payload_task_one_step_mlm_reports_singular_at_rest_never_nan() {
     );
     assert_eq!(r.steps, 0);
     // No command was produced, so none was applied.
-    assert!(r.trace.rows.iter().all(|row| row.u[0].is_nan()));
+    assert!(r.trace.rows().all(|row| row.u[0].is_nan()));
     // A tilted cable makes the matrix regular again (condition ~1.4e3).
     let tilt = 0.3_f64;
-    let tilted = Vector::<3>::new(0.0, tilt.sin(), -tilt.cos());
+    let tilted = [0.0, tilt.sin(), -tilt.cos()];
     let command = AnyController::new(&s)
-        .step(&tilted, &Vector::zeros(), 0.0)
+        .step(&tilted, &[0.0; 3], 0.0)
         .expect("regular");
+    println!(
+        "tilted cable: condition {:.3e}",
+        command.diagnostics.condition
+    );
     assert!(command.u[0].is_finite() && command.diagnostics.condition < 1e4);
 }
 
@@ -835,16 +846,17 @@ fn crane_payload_task_two_step_mlm_commands_nothing_at_rest() {
     assert_eq!(command.diagnostics.rank, 3);
     let r = ctc::run(&s);
     assert_eq!((r.letter, r.ending), (Letter::B, Ending::Completed));
-    assert!(r.trace.rows[..r.trace.rows.len() - 1]
-        .iter()
+    assert!(r
+        .trace
+        .rows()
+        .take(r.trace.len() - 1)
         .all(|row| row.u[0] == 0.0));
     // (Exactly at rest in the run measured; 1e-12 m leaves room for a
     // reordering of the plant's arithmetic.)
     let moved = r
         .trace
-        .rows
-        .iter()
-        .map(|row| (row.q - q).amax().max((row.qd - qd).amax()));
+        .rows()
+        .map(|row| max_difference(&row.q, &q).max(max_difference(&row.qd, &qd)));
     assert!(moved.fold(0.0, f64::max) < 1e-12);
     let zd_end = s.trajectory.position(s.horizon);
     assert!(
@@ -867,14 +879,14 @@ fn crane_payload_task_mlm_from_a_tilted_cable_escapes_in_finite_time() {
     // step is reported singular on the way. Backward Euler from the same
     // start drives sigma to zero.
     let tilt = 0.3_f64;
-    let q0 = Vector::<3>::new(0.0, tilt.sin(), -tilt.cos());
+    let q0 = vec![0.0, tilt.sin(), -tilt.cos()];
     for method in [Method::TwoStepMlm, Method::OneStepMlm] {
         let mut escape = Vec::new();
         for h in [1e-3, 1e-4] {
             let mut s = crane(CraneTask::PayloadPosition, method);
             s.h = h;
             s.horizon = 1.0;
-            s.initial.q = Some(q0);
+            s.initial.q = Some(q0.clone());
             let r = ctc::run(&s);
             assert_eq!(r.letter, Letter::B, "{method:?} h={h}: {:?}", r.ending);
             let Ending::Failed { t } = r.ending else {
@@ -883,14 +895,16 @@ fn crane_payload_task_mlm_from_a_tilted_cable_escapes_in_finite_time() {
             // The payload cannot reach the bottom of its circle (0.045 m
             // lower) much before free fall would take it there, 0.095 s.
             assert!((0.08..=0.2).contains(&t), "{method:?} h={h}: escape at {t}");
-            let applied = &r.trace.rows[..r.trace.rows.len() - 1];
             assert!(
-                applied.iter().all(|row| row.u[0].is_finite()),
+                r.trace
+                    .rows()
+                    .take(r.trace.len() - 1)
+                    .all(|row| row.u[0].is_finite()),
                 "{method:?}: a NaN command"
             );
             // Until then sigma follows the servo law (first order in h).
             let s0 = q0[1] - s.trajectory.position(0.0);
-            for row in r.trace.rows.iter().filter(|row| row.t <= 0.08) {
+            for row in r.trace.rows().filter(|row| row.t <= 0.08) {
                 let e = (row.sigma - analytic_sigma(s0, row.t)).abs();
                 assert!(
                     e <= 0.1 * h,
@@ -906,88 +920,138 @@ fn crane_payload_task_mlm_from_a_tilted_cable_escapes_in_finite_time() {
         );
     }
     let mut be = crane(CraneTask::PayloadPosition, Method::BackwardEuler);
-    be.initial.q = Some(q0);
+    be.initial.q = Some(q0.clone());
     let r = ctc::run(&be);
     assert_eq!((r.letter, r.ending), (Letter::A, Ending::Completed));
 }
 
 // ------------------------------------------------------------------ the plant
 
-/// d = 0 in the chain (F = 0 is applied by the tests).
+/// d = 0 in the chains (u = 0 is applied by the tests), for the controller's
+/// model and the plant's alike.
 fn undamped(s: &Scenario) -> Scenario {
     let mut s = s.clone();
-    if let ModelSpec::Chain {
-        params,
-        coordinates,
-    } = s.model
-    {
-        let mut params = params;
-        params.d = 0.0;
-        s.model = ModelSpec::Chain {
-            params,
+    let undamp = |spec: ModelSpec| match spec {
+        ModelSpec::Chain {
+            mut params,
             coordinates,
-        };
-    }
+        } => {
+            params.d = 0.0;
+            ModelSpec::Chain {
+                params,
+                coordinates,
+            }
+        }
+        ModelSpec::NChain { mut params } => {
+            params.d = 0.0;
+            ModelSpec::NChain { params }
+        }
+        crane => crane,
+    };
+    s.model = undamp(s.model);
+    s.plant_model = undamp(s.plant_model);
     s
 }
 
-/// A free run with u = 0: (final physical position, velocity), max |E - E0|,
-/// max constraint drift, max |E| seen (the energy scale).
+/// The potential energy of the plant's model at the descriptor position q.
+/// The springs have zero rest length in the models (force k (z_i -
+/// z_(i+1)), the static deflection is part of the rest configuration), so
+/// a spring stores 1/2 k (z_i - z_(i+1))^2; gravity m g z per mass. The
+/// chain's heights come from its coordinates (relative ones are summed).
+fn potential(s: &Scenario, q: &[f64]) -> f64 {
+    match s.plant_model {
+        ModelSpec::Chain {
+            params: p,
+            coordinates,
+        } => {
+            let z = coordinates.to_absolute(&Vector::<3>::from_column_slice(q));
+            0.5 * p.k * (z[0] - z[1]).powi(2) + p.g * (p.m1 * z[0] + p.m2 * z[1] + p.m3 * z[2])
+        }
+        ModelSpec::Crane { params: p } => p.mp * p.g * q[2],
+        ModelSpec::NChain { params: p } => {
+            let n = p.masses;
+            let springs: f64 = (0..n - 2)
+                .map(|i| 0.5 * p.k * (q[i] - q[i + 1]).powi(2))
+                .sum();
+            springs + p.mass * p.g * q.iter().sum::<f64>()
+        }
+    }
+}
+
+/// A descriptor state (q, q').
+type State = (Vec<f64>, Vec<f64>);
+
+/// A free run with u = 0: (final descriptor position, velocity), max
+/// |E - E0|, max constraint drift, max kinetic + |potential| seen (the
+/// energy scale). E is the simulator's kinetic energy 1/2 q'^T M(q) q' plus
+/// the model's potential computed here.
 fn free_run(
     s: &Scenario,
     h: f64,
     substeps: u32,
     horizon: f64,
-    start: (Vector<3>, Vector<3>),
-) -> (Vector<3>, Vector<3>, f64, f64, f64) {
+    start: &State,
+) -> (Vec<f64>, Vec<f64>, f64, f64, f64) {
     let mut s = s.clone();
     s.h = h;
     s.plant_substeps = substeps;
     let mut plant = Simulator::new(&s);
     plant.set_descriptor_state(&start.0, &start.1);
-    let masses = match s.model {
-        ModelSpec::Chain { params: p, .. } => [p.m1, p.m2, p.m3],
-        ModelSpec::Crane { params: p } => [p.mc, p.mp, p.mp],
+    let zero = vec![0.0; s.sizes().l];
+    let energy = |plant: &mut Simulator| {
+        let kinetic = plant.kinetic_energy();
+        let potential = potential(&s, plant.state().0);
+        (kinetic + potential, kinetic.abs() + potential.abs())
     };
-    let e0 = plant.energy();
-    let (mut de, mut drift, mut scale) = (0.0_f64, plant.constraint_drift(), e0.abs());
+    let (e0, scale0) = energy(&mut plant);
+    let (mut de, mut drift, mut scale) = (0.0_f64, plant.constraint_drift(), scale0);
     for _ in 0..(horizon / h).round() as usize {
-        plant.advance(&Vector::<1>::zeros());
-        de = de.max((plant.energy() - e0).abs());
+        plant.advance(&zero);
+        let (e, parts) = energy(&mut plant);
+        de = de.max((e - e0).abs());
         drift = drift.max(plant.constraint_drift());
         // Kinetic and potential parts separately: their sum can cancel.
-        let (_, v) = plant.physical_state();
-        let kinetic = 0.5 * (0..3).map(|i| masses[i] * v[i] * v[i]).sum::<f64>();
-        scale = scale.max(kinetic.abs() + (plant.energy() - kinetic).abs());
+        scale = scale.max(parts);
     }
-    let (x, v) = plant.physical_state();
-    (x, v, de, drift, scale)
+    let (x, v) = plant.state();
+    (x.to_vec(), v.to_vec(), de, drift, scale)
 }
 
-/// The chain from the canonical start and the crane swinging from 0.5 rad
-/// with the cart moving: the linear and the nonlinear constrained case.
-fn plant_cases() -> Vec<(&'static str, Scenario, (Vector<3>, Vector<3>))> {
-    let chain = undamped(&canonical());
-    let chain_start = chain.initial_state();
+/// The chain in both coordinate sets from the canonical start, the N-mass
+/// chain (N = 6) from its start, and the crane swinging from 0.5 rad with
+/// the cart moving: linear models with constant and with coupled mass
+/// matrices, and the nonlinear constrained case.
+fn plant_cases() -> Vec<(&'static str, Scenario, State)> {
+    let relative = undamped(&canonical());
+    let absolute = relative.with_cell(
+        ChainCoordinates::Absolute,
+        ChainTask::NonCollocated1,
+        Method::BackwardEuler,
+    );
+    let nchain = undamped(&Scenario::load(scenario("nchain.toml")).expect("nchain scenario loads"));
     let crane = crane(CraneTask::CartPosition, Method::BackwardEuler);
     let angle = 0.5_f64;
-    let crane_start = (
-        Vector::<3>::new(0.0, angle.sin(), -angle.cos()),
-        Vector::<3>::new(0.2, 0.2, 0.0),
-    );
-    vec![("chain", chain, chain_start), ("crane", crane, crane_start)]
+    let crane_start = (vec![0.0, angle.sin(), -angle.cos()], vec![0.2, 0.2, 0.0]);
+    vec![
+        ("chain relative", relative.clone(), relative.initial_state()),
+        ("chain absolute", absolute.clone(), absolute.initial_state()),
+        ("nchain N=6", nchain.clone(), nchain.initial_state()),
+        ("crane", crane, crane_start),
+    ]
 }
 
 #[test]
 fn plant_conserves_energy_without_damping_and_force() {
     for (name, s, start) in plant_cases() {
-        let (_, _, de, drift, scale) = free_run(&s, s.h, s.plant_substeps, s.horizon, start);
+        let (_, _, de, drift, scale) = free_run(&s, s.h, s.plant_substeps, s.horizon, &start);
         // RK4's energy error at the canonical sub-step h/4 = 2.5e-4 s is
         // ~C dt^5 ~ 1e-14 J (extrapolated from the convergence test below),
         // so what remains is rounding: a few ulps of the energy scale per
         // sub-step, a random walk over 6e4 sub-steps ~ 250 * 4 eps * scale
-        // ~ 2e-13 scale. Allow 1e-12 of the scale (the chain falls freely,
-        // its scale reaches 1e5 J; the crane's is ~10 J).
+        // ~ 2e-13 scale. Allow 1e-12 of the scale (the chains fall freely,
+        // their scales reach 6.5e4 J (3 masses) and 1.3e5 J (6); the crane's
+        // is ~10 J). Measured: 7e-15 to 1.5e-14 of the scale for the chains,
+        // 7e-15 for the crane.
         assert!(
             de <= 1e-12 * scale,
             "{name}: |dE| = {de:e}, scale {scale:e}"
@@ -1009,12 +1073,12 @@ fn halving_the_plant_sub_step_shows_fourth_order_convergence() {
     let h = 0.02;
     let horizon = 10.0;
     for (name, s, start) in plant_cases() {
-        let (xr, vr, _, _, _) = free_run(&s, h, 64, horizon, start);
+        let (xr, vr, _, _, _) = free_run(&s, h, 64, horizon, &start);
         let mut state_errors = Vec::new();
         let mut energy_errors = Vec::new();
         for substeps in [1, 2, 4] {
-            let (x, v, de, drift, _) = free_run(&s, h, substeps, horizon, start);
-            state_errors.push((x - xr).amax().max((v - vr).amax()));
+            let (x, v, de, drift, _) = free_run(&s, h, substeps, horizon, &start);
+            state_errors.push(max_difference(&x, &xr).max(max_difference(&v, &vr)));
             energy_errors.push(de);
             assert!(
                 drift < DRIFT_LIMIT,
@@ -1054,7 +1118,10 @@ fn crane_backward_euler_steps_take_the_lu_path() {
             worst = worst.max(command.diagnostics.condition);
             plant.advance(&command.u);
         }
-        // Measured: at most the cold first step; condition up to ~8e5.
+        // Measured on the reduced (y, u, lambda) system with the O(n^2)
+        // condition estimate: no SVD step on the cart task (condition up to
+        // 6.6), one on the payload task (the cold first step; up to 6.7e5).
+        println!("{task:?}: {svd_steps} SVD steps, worst condition {worst:.3e}");
         assert!(svd_steps <= 1, "{task:?}: {svd_steps} SVD steps");
         assert!(worst < 1e8, "{task:?}: condition {worst:.2e}");
     }
