@@ -1,32 +1,23 @@
 //! Straightforward heap-allocating baselines of the controller steps (SPEC §2)
-//! and of one plant period (SPEC §4), for comparison with the optimized,
-//! fixed-size code.
+//! and of one plant period, for comparison with the optimized,
+//! workspace-based code.
 //!
-//! Each baseline computes the same math as its optimized counterpart, from
-//! the same `ctc_shared::Model` / `ServoConstraint` (or plant `Physics`)
-//! evaluations, but the way a first implementation would: every term is
-//! converted to a `DMatrix`/`DVector`, every block matrix is a fresh heap
-//! allocation, and every solve is a fresh decomposition (`DMatrix::lu()`,
-//! `DMatrix::svd()`). The null space V of the 2-step method is recomputed
-//! by an SVD at every call. The unit tests check that each baseline gives the
-//! same u as the optimized code, so that the comparison is fair.
+//! Each baseline computes the same algorithm as its optimized counterpart
+//! from the same model terms (`ModelData`: the f64 equations and their
+//! automatic derivatives), but with the linear algebra written the way a
+//! first implementation would: every term is copied into a fresh
+//! `DMatrix`/`DVector`, every block matrix and right-hand side is a fresh
+//! heap allocation, every solve is a fresh nalgebra decomposition
+//! (`DMatrix::lu()`, `DMatrix::svd()`), the LU condition number is the
+//! exact one from the explicit inverse, and the 2-step method's null space
+//! V comes from a fresh SVD at each call. The unit tests check that each
+//! baseline gives the same u as the optimized code, so that the comparison
+//! is fair.
 
 use ctc_controller::StepError;
-use ctc_plant::physics::{Chain, CraneRig, Physics};
-use ctc_shared::scenario::{ModelSpec, NewtonSettings, Scenario};
-use ctc_shared::system::{AnyModel, Servo, L, M, N};
-use ctc_shared::{Matrix, Model, ServoConstraint, Vector};
+use ctc_shared::scenario::{NewtonSettings, Scenario};
+use ctc_shared::{AnyModel, Equations, LinearServo, ModelData, Sizes};
 use nalgebra::{DMatrix, DVector};
-
-/// A fixed-size matrix as a fresh heap matrix.
-pub fn dm<const R: usize, const C: usize>(a: &Matrix<R, C>) -> DMatrix<f64> {
-    DMatrix::from_column_slice(R, C, a.as_slice())
-}
-
-/// A fixed-size vector as a fresh heap vector.
-pub fn dv<const R: usize>(a: &Vector<R>) -> DVector<f64> {
-    DVector::from_column_slice(a.as_slice())
-}
 
 /// 1-norm of a heap matrix: the largest absolute column sum.
 pub fn norm1(a: &DMatrix<f64>) -> f64 {
@@ -42,7 +33,7 @@ pub struct BaselineCommand {
     pub u: DVector<f64>,
     /// Newton iterations (backward Euler), 0 for the direct methods.
     pub iterations: u32,
-    /// Condition estimate of the last solved matrix.
+    /// Condition number of the last solved matrix (exact for LU).
     pub condition: f64,
     /// Final residual (BE: Newton residual; 2-step: least-squares residual).
     pub residual: f64,
@@ -51,8 +42,8 @@ pub struct BaselineCommand {
     pub used_svd: bool,
 }
 
-/// LU solve with a fresh decomposition and the 1-norm condition estimate
-/// ||a||_1 ||a^-1||_1, as the optimized `SquareSolve::lu_solve` does.
+/// LU solve with a fresh decomposition and the exact 1-norm condition
+/// number ||a||_1 ||a^-1||_1 from the explicit inverse.
 fn lu_solve(a: &DMatrix<f64>, b: &DVector<f64>) -> (Option<DVector<f64>>, f64) {
     let lu = a.clone().lu();
     let Some(inverse) = lu.try_inverse() else {
@@ -62,7 +53,10 @@ fn lu_solve(a: &DMatrix<f64>, b: &DVector<f64>) -> (Option<DVector<f64>>, f64) {
     if !condition.is_finite() {
         return (None, f64::INFINITY);
     }
-    (Some(inverse * b), condition)
+    let Some(x) = a.clone().lu().solve(b) else {
+        return (None, f64::INFINITY);
+    };
+    (Some(x), condition)
 }
 
 /// Minimum-norm least squares by a fresh SVD: singular values at or below
@@ -72,10 +66,16 @@ fn svd_solve(
     b: &DVector<f64>,
     rank_tolerance: f64,
 ) -> Option<(DVector<f64>, f64)> {
+    if !a.iter().chain(b.iter()).all(|v| v.is_finite()) {
+        return None;
+    }
     let svd = a.clone().svd(true, true);
     let s_max = svd.singular_values.max();
     let s_min = svd.singular_values.min();
     let x = svd.solve(b, rank_tolerance * s_max).ok()?;
+    if !x.iter().all(|v| v.is_finite()) {
+        return None;
+    }
     let condition = if s_min > 0.0 {
         s_max / s_min
     } else {
@@ -84,17 +84,21 @@ fn svd_solve(
     Some((x, condition))
 }
 
-/// Row then column scaling by powers of two, as the optimized backward
-/// Euler does (`ctc_controller::backward_euler`): returns (D_r J D_c, D_r, D_c)
-/// as fresh heap values.
-fn equilibrate(j: &DMatrix<f64>) -> (DMatrix<f64>, DVector<f64>, DVector<f64>) {
-    let power_of_two = |max: f64| {
-        if max > 0.0 && max.is_finite() {
-            (-max.log2().ceil()).exp2()
-        } else {
-            1.0
+/// 2^-ceil(log2 max) by libm, the power of two the optimized code reads off
+/// the exponent bits (1 for zero, subnormal or non-finite).
+fn power_of_two(max: f64) -> f64 {
+    if max.is_normal() && max > 0.0 {
+        let s = (-max.log2().ceil()).exp2();
+        if s.is_normal() {
+            return s;
         }
-    };
+    }
+    1.0
+}
+
+/// Row then column scaling by powers of two, as the optimized backward
+/// Euler does: returns (D_r J D_c, D_r, D_c) as fresh heap values.
+fn equilibrate(j: &DMatrix<f64>) -> (DMatrix<f64>, DVector<f64>, DVector<f64>) {
     let rows = DVector::from_iterator(j.nrows(), j.row_iter().map(|r| power_of_two(r.amax())));
     let mut scaled = j.clone();
     for (i, mut row) in scaled.row_iter_mut().enumerate() {
@@ -110,76 +114,106 @@ fn equilibrate(j: &DMatrix<f64>) -> (DMatrix<f64>, DVector<f64>, DVector<f64>) {
     (scaled, rows, columns)
 }
 
-fn finite(q: &Vector<N>, qd: &Vector<N>, t: f64) -> bool {
-    q.iter().chain(qd.iter()).all(|x| x.is_finite()) && t.is_finite()
+fn finite(q: &[f64], qd: &[f64], t: f64, n: usize) -> bool {
+    q.len() == n
+        && qd.len() == n
+        && q.iter().chain(qd.iter()).all(|x| x.is_finite())
+        && t.is_finite()
 }
 
-/// The stabilized servo right-hand side
-/// -(sigma_q)' q' - c' - K_D sigma' - K_P sigma, as a heap vector.
-fn servo_rhs(
-    servo: &Servo,
-    kp: f64,
-    kd: f64,
-    q: &Vector<N>,
-    qd: &Vector<N>,
+/// sigma, sigma' and w zd'' of the servo, as fresh heap vectors.
+fn servo_terms(
+    servo: &LinearServo,
+    q: &[f64],
+    qd: &[f64],
     t: f64,
-) -> DVector<f64> {
-    let bias = dv(&servo.acceleration_bias(q, qd, t));
-    let rate = dv(&servo.rate(q, qd, t));
-    let sigma = dv(&servo.sigma(q, t));
-    -bias - rate * kd - sigma * kp
+) -> (DVector<f64>, DVector<f64>, DVector<f64>) {
+    let l = servo.rows();
+    let mut sigma = vec![0.0; l];
+    let mut rate = vec![0.0; l];
+    let mut acceleration = vec![0.0; l];
+    servo.sigma(q, t, &mut sigma);
+    servo.rate(qd, t, &mut rate);
+    servo.desired_acceleration(t, &mut acceleration);
+    (
+        DVector::from_vec(sigma),
+        DVector::from_vec(rate),
+        DVector::from_vec(acceleration),
+    )
 }
 
-/// 1-step MLM (paper 57): the (n+m+l) square system in (q'', lambda, u) by LU.
-#[derive(Clone, Debug)]
+/// The stabilized servo right-hand side w zd'' - K_D sigma' - K_P sigma.
+fn servo_rhs(servo: &LinearServo, kp: f64, kd: f64, q: &[f64], qd: &[f64], t: f64) -> DVector<f64> {
+    let (sigma, rate, acceleration) = servo_terms(servo, q, qd, t);
+    acceleration - rate * kd - sigma * kp
+}
+
+/// The model terms of `dynamics` at (q, q'), each copied to a fresh heap value.
+struct Terms {
+    mass: DMatrix<f64>,
+    coupling: DVector<f64>,
+    applied: DVector<f64>,
+    input: DMatrix<f64>,
+    phi_q: DMatrix<f64>,
+    gamma: DVector<f64>,
+}
+
+fn terms(model: &AnyModel, data: &mut ModelData, q: &[f64], qd: &[f64]) -> Terms {
+    data.dynamics(model, q, qd);
+    Terms {
+        mass: data.mass.clone(),
+        coupling: data.coupling.clone(),
+        applied: data.applied.clone(),
+        input: data.input.clone(),
+        phi_q: data.constraint_jacobian.clone(),
+        gamma: data.constraint_bias.clone(),
+    }
+}
+
+/// 1-step MLM (paper 57): the (n+m+l) square system in (q'', lambda, u) by
+/// a fresh LU, with the exact condition number.
 pub struct BaselineOneStep {
     pub model: AnyModel,
-    pub servo: Servo,
+    data: ModelData,
+    pub servo: LinearServo,
     pub kp: f64,
     pub kd: f64,
     pub singular_condition: f64,
 }
 
 impl BaselineOneStep {
-    pub fn new(scenario: &Scenario) -> Self {
+    pub fn new(scenario: &Scenario, servo: LinearServo) -> Self {
+        let model = scenario.model();
         Self {
-            model: scenario.model(),
-            servo: scenario.servo(),
+            data: ModelData::new(&model),
+            model,
+            servo,
             kp: scenario.controller.kp,
             kd: scenario.controller.kd,
             singular_condition: scenario.controller.singular_condition,
         }
     }
 
-    pub fn step(
-        &mut self,
-        q: &Vector<N>,
-        qd: &Vector<N>,
-        t: f64,
-    ) -> Result<BaselineCommand, StepError> {
-        if !finite(q, qd, t) {
+    pub fn step(&mut self, q: &[f64], qd: &[f64], t: f64) -> Result<BaselineCommand, StepError> {
+        let Sizes { n, m, l } = self.model.sizes();
+        if !finite(q, qd, t, n) {
             return Err(StepError::NonFiniteInput);
         }
-        let s = N + M + L;
-        let m = &self.model;
-        let mass = dm(&m.mass(q));
-        let phi_q = dm(&m.constraint_jacobian(q));
-        let h = dm(&m.input_matrix(q));
-        let sigma_q = dm(&self.servo.jacobian(q, t));
+        let s = n + m + l;
+        let k = terms(&self.model, &mut self.data, q, qd);
 
         let mut a = DMatrix::<f64>::zeros(s, s);
-        a.view_mut((0, 0), (N, N)).copy_from(&mass);
-        a.view_mut((0, N), (N, M)).copy_from(&phi_q.transpose());
-        a.view_mut((0, N + M), (N, L)).copy_from(&(-h));
-        a.view_mut((N, 0), (M, N)).copy_from(&phi_q);
-        a.view_mut((N + M, 0), (L, N)).copy_from(&sigma_q);
+        a.view_mut((0, 0), (n, n)).copy_from(&k.mass);
+        a.view_mut((0, n), (n, m)).copy_from(&k.phi_q.transpose());
+        a.view_mut((0, n + m), (n, l)).copy_from(&(-&k.input));
+        a.view_mut((n, 0), (m, n)).copy_from(&k.phi_q);
+        a.view_mut((n + m, 0), (l, n))
+            .copy_from(&self.servo.selection.clone());
 
         let mut b = DVector::<f64>::zeros(s);
-        let forces = dv(&m.applied_forces(q)) - dv(&m.coupling_forces(q, qd));
-        b.rows_mut(0, N).copy_from(&forces);
-        b.rows_mut(N, M)
-            .copy_from(&(-dv(&m.constraint_bias(q, qd))));
-        b.rows_mut(N + M, L)
+        b.rows_mut(0, n).copy_from(&(&k.applied - &k.coupling));
+        b.rows_mut(n, m).copy_from(&(-&k.gamma));
+        b.rows_mut(n + m, l)
             .copy_from(&servo_rhs(&self.servo, self.kp, self.kd, q, qd, t));
 
         let (x, condition) = lu_solve(&a, &b);
@@ -187,7 +221,7 @@ impl BaselineOneStep {
             Some(x) if condition <= self.singular_condition => x,
             _ => return Err(StepError::Singular { condition }),
         };
-        let u = x.rows(N + M, L).into_owned();
+        let u = x.rows(n + m, l).into_owned();
         if !u.iter().all(|v| v.is_finite()) {
             return Err(StepError::NonFiniteOutput);
         }
@@ -199,18 +233,6 @@ impl BaselineOneStep {
             used_svd: false,
         })
     }
-}
-
-/// 2-step MLM (paper 55, 56): V = null(H^T)^T from a fresh SVD, the
-/// (n-l+m+l) x (n+m) system by the SVD pseudo-inverse, then
-/// u = (H^T H)^-1 H^T (M q'' + C + phi_q^T lambda - Q).
-#[derive(Clone, Debug)]
-pub struct BaselineTwoStep {
-    pub model: AnyModel,
-    pub servo: Servo,
-    pub kp: f64,
-    pub kd: f64,
-    pub rank_tolerance: f64,
 }
 
 /// Orthonormal rows spanning null(H^T), from the SVD of H^T padded to n x n:
@@ -228,60 +250,70 @@ pub fn null_space_rows(h: &DMatrix<f64>) -> Option<DMatrix<f64>> {
     (rows.len() == n - l).then(|| v_t.select_rows(rows.iter()))
 }
 
+/// 2-step MLM (paper 55, 56): V = null(H^T)^T from a fresh SVD, the
+/// (n-l+m+l) x (n+m) system by a fresh SVD pseudo-inverse, then
+/// u = (H^T H)^-1 H^T (M q'' + C + phi_q^T lambda - Q).
+pub struct BaselineTwoStep {
+    pub model: AnyModel,
+    data: ModelData,
+    pub servo: LinearServo,
+    pub kp: f64,
+    pub kd: f64,
+    pub rank_tolerance: f64,
+}
+
 impl BaselineTwoStep {
-    pub fn new(scenario: &Scenario) -> Self {
+    pub fn new(scenario: &Scenario, servo: LinearServo) -> Self {
+        let model = scenario.model();
         Self {
-            model: scenario.model(),
-            servo: scenario.servo(),
+            data: ModelData::new(&model),
+            model,
+            servo,
             kp: scenario.controller.kp,
             kd: scenario.controller.kd,
             rank_tolerance: scenario.controller.rank_tolerance,
         }
     }
 
-    pub fn step(
-        &mut self,
-        q: &Vector<N>,
-        qd: &Vector<N>,
-        t: f64,
-    ) -> Result<BaselineCommand, StepError> {
-        if !finite(q, qd, t) {
+    pub fn step(&mut self, q: &[f64], qd: &[f64], t: f64) -> Result<BaselineCommand, StepError> {
+        let Sizes { n, m, l } = self.model.sizes();
+        if !finite(q, qd, t, n) {
             return Err(StepError::NonFiniteInput);
         }
-        let p = N - L;
-        let m = &self.model;
-        let h = dm(&m.input_matrix(q));
-        let v = null_space_rows(&h).ok_or(StepError::Singular {
+        let p = n - l;
+        let k = terms(&self.model, &mut self.data, q, qd);
+        let v = null_space_rows(&k.input).ok_or(StepError::Singular {
             condition: f64::INFINITY,
         })?;
-        let mass = dm(&m.mass(q));
-        let phi_q = dm(&m.constraint_jacobian(q));
-        let sigma_q = dm(&self.servo.jacobian(q, t));
-        let c = dv(&m.coupling_forces(q, qd));
-        let applied = dv(&m.applied_forces(q));
 
-        let mut a = DMatrix::<f64>::zeros(p + M + L, N + M);
-        a.view_mut((0, 0), (p, N)).copy_from(&(&v * &mass));
-        a.view_mut((0, N), (p, M))
-            .copy_from(&(&v * phi_q.transpose()));
-        a.view_mut((p, 0), (M, N)).copy_from(&phi_q);
-        a.view_mut((p + M, 0), (L, N)).copy_from(&sigma_q);
-        let mut b = DVector::<f64>::zeros(p + M + L);
-        b.rows_mut(0, p).copy_from(&(&v * (&applied - &c)));
-        b.rows_mut(p, M)
-            .copy_from(&(-dv(&m.constraint_bias(q, qd))));
-        b.rows_mut(p + M, L)
+        let mut a = DMatrix::<f64>::zeros(p + m + l, n + m);
+        a.view_mut((0, 0), (p, n)).copy_from(&(&v * &k.mass));
+        a.view_mut((0, n), (p, m))
+            .copy_from(&(&v * k.phi_q.transpose()));
+        a.view_mut((p, 0), (m, n)).copy_from(&k.phi_q);
+        a.view_mut((p + m, 0), (l, n))
+            .copy_from(&self.servo.selection.clone());
+        let mut b = DVector::<f64>::zeros(p + m + l);
+        b.rows_mut(0, p)
+            .copy_from(&(&v * (&k.applied - &k.coupling)));
+        b.rows_mut(p, m).copy_from(&(-&k.gamma));
+        b.rows_mut(p + m, l)
             .copy_from(&servo_rhs(&self.servo, self.kp, self.kd, q, qd, t));
 
         let (x, condition) =
             svd_solve(&a, &b, self.rank_tolerance).ok_or(StepError::NonFiniteOutput)?;
-        let qdd = x.rows(0, N).into_owned();
-        let lambda = x.rows(N, M).into_owned();
-        let hth_inv = h.tr_mul(&h).try_inverse().ok_or(StepError::Singular {
-            condition: f64::INFINITY,
-        })?;
-        let u =
-            hth_inv * h.transpose() * (&mass * qdd + &c + phi_q.transpose() * lambda - &applied);
+        let qdd = x.rows(0, n).into_owned();
+        let lambda = x.rows(n, m).into_owned();
+        let hth_inv = k
+            .input
+            .tr_mul(&k.input)
+            .try_inverse()
+            .ok_or(StepError::Singular {
+                condition: f64::INFINITY,
+            })?;
+        let u = hth_inv
+            * k.input.transpose()
+            * (&k.mass * qdd + &k.coupling + k.phi_q.transpose() * lambda - &k.applied);
         if !u.iter().all(|x| x.is_finite()) {
             return Err(StepError::NonFiniteOutput);
         }
@@ -297,15 +329,16 @@ impl BaselineTwoStep {
     }
 }
 
-/// Backward Euler direct discretization (paper 49-54) by Newton-Raphson
-/// with the analytic Jacobian, equilibrated by power-of-two row and column
-/// scaling as in the optimized code; every residual, Jacobian, scaling and
-/// LU is fresh.
-/// Warm start: q = q0 + h y0, y = y0, u and lambda of the previous step.
-#[derive(Clone, Debug)]
+/// Backward Euler direct discretization (paper 49-54) by Newton-Raphson on
+/// the reduced unknowns z = [y, u, lambda] (q = q0 + h y substituted), with
+/// the Jacobian from the model's automatic derivatives, equilibrated by
+/// power-of-two row and column scaling as in the optimized code; every
+/// residual, Jacobian, scaling and decomposition is fresh.
+/// Warm start: y = y0, u and lambda of the previous step.
 pub struct BaselineBackwardEuler {
     pub model: AnyModel,
-    pub servo: Servo,
+    data: ModelData,
+    pub servo: LinearServo,
     pub kp: f64,
     pub kd: f64,
     pub h: f64,
@@ -314,109 +347,120 @@ pub struct BaselineBackwardEuler {
     pub last_lambda: DVector<f64>,
 }
 
-/// Fixed-size copies of the parts of z = [q, y, u, lambda].
-fn split(z: &DVector<f64>) -> (Vector<N>, Vector<N>, Vector<L>, Vector<M>) {
-    (
-        Vector::<N>::from_column_slice(&z.as_slice()[0..N]),
-        Vector::<N>::from_column_slice(&z.as_slice()[N..2 * N]),
-        Vector::<L>::from_column_slice(&z.as_slice()[2 * N..2 * N + L]),
-        Vector::<M>::from_column_slice(&z.as_slice()[2 * N + L..2 * N + L + M]),
-    )
-}
-
 impl BaselineBackwardEuler {
-    pub fn new(scenario: &Scenario) -> Self {
+    pub fn new(scenario: &Scenario, servo: LinearServo) -> Self {
+        let model = scenario.model();
+        let Sizes { m, l, .. } = model.sizes();
         Self {
-            model: scenario.model(),
-            servo: scenario.servo(),
+            data: ModelData::new(&model),
+            model,
+            servo,
             kp: scenario.controller.kp,
             kd: scenario.controller.kd,
             h: scenario.h,
             settings: scenario.controller.newton,
-            last_u: DVector::zeros(L),
-            last_lambda: DVector::zeros(M),
+            last_u: DVector::zeros(l),
+            last_lambda: DVector::zeros(m),
         }
     }
 
-    fn residual(&self, z: &DVector<f64>, q0: &Vector<N>, y0: &Vector<N>, t: f64) -> DVector<f64> {
-        let (q, y, u, lambda) = split(z);
-        let (h, m) = (self.h, &self.model);
-        let (qh, yh, uh, lh) = (dv(&q), dv(&y), dv(&u), dv(&lambda));
-        let (q0h, y0h) = (dv(q0), dv(y0));
-        let sigma_q = dm(&self.servo.jacobian(&q, t));
-        let dy = &yh - &y0h;
-        let f1 = &qh - &q0h - &yh * h;
-        let f2 = dm(&m.mass(&q)) * &dy
-            - (dv(&m.applied_forces(&q)) + dm(&m.input_matrix(&q)) * uh
-                - dv(&m.coupling_forces(&q, &y))
-                - dm(&m.constraint_jacobian(&q)).transpose() * lh)
-                * h;
-        let f3 = dv(&m.constraint(&q));
-        let f4 = &sigma_q * &dy / h
-            + dv(&self.servo.acceleration_bias(&q, &y, t))
-            + (&sigma_q * &yh + dv(&self.servo.time_rate(&q, t))) * self.kd
-            + dv(&self.servo.sigma(&q, t)) * self.kp;
-        let mut r = DVector::<f64>::zeros(2 * N + L + M);
-        r.rows_mut(0, N).copy_from(&f1);
-        r.rows_mut(N, N).copy_from(&f2);
-        r.rows_mut(2 * N, M).copy_from(&f3);
-        r.rows_mut(2 * N + M, L).copy_from(&f4);
+    /// Splits z into fresh (y, u, lambda) and forms q = q0 + h y.
+    fn unknowns(
+        &self,
+        z: &DVector<f64>,
+        q0: &DVector<f64>,
+    ) -> (DVector<f64>, DVector<f64>, DVector<f64>, DVector<f64>) {
+        let Sizes { n, m, l } = self.model.sizes();
+        let y = z.rows(0, n).into_owned();
+        let u = z.rows(n, l).into_owned();
+        let lambda = z.rows(n + l, m).into_owned();
+        let q = q0 + &y * self.h;
+        (q, y, u, lambda)
+    }
+
+    fn residual(
+        &mut self,
+        z: &DVector<f64>,
+        q0: &DVector<f64>,
+        y0: &DVector<f64>,
+        t: f64,
+    ) -> DVector<f64> {
+        let Sizes { n, m, l } = self.model.sizes();
+        let h = self.h;
+        let (q, y, u, lambda) = self.unknowns(z, q0);
+        let k = terms(&self.model, &mut self.data, q.as_slice(), y.as_slice());
+        self.data.constraint(&self.model, q.as_slice());
+        let phi = self.data.constraint.clone();
+        let dy = &y - y0;
+        let f2 = &k.mass * &dy
+            - (&k.applied + &k.input * &u - &k.coupling - k.phi_q.transpose() * &lambda) * h;
+        let (sigma, rate, acceleration) = servo_terms(&self.servo, q.as_slice(), y.as_slice(), t);
+        let f4 = &self.servo.selection * &dy / h - acceleration + rate * self.kd + sigma * self.kp;
+        let mut r = DVector::<f64>::zeros(n + m + l);
+        r.rows_mut(0, n).copy_from(&f2);
+        r.rows_mut(n, m).copy_from(&phi);
+        r.rows_mut(n + m, l).copy_from(&f4);
         r
     }
 
-    fn jacobian(&self, z: &DVector<f64>, y0: &Vector<N>, t: f64) -> DMatrix<f64> {
-        let (q, y, u, lambda) = split(z);
-        let (h, m) = (self.h, &self.model);
-        let (c_q, c_y) = m.coupling_forces_derivatives(&q, &y);
-        let (c_q, c_y) = (dm(&c_q), dm(&c_y));
-        let phi_q = dm(&m.constraint_jacobian(&q));
-        let sigma_q = dm(&self.servo.jacobian(&q, t));
-        let w = (y - y0) / h + y * self.kd;
-        let (servo_q, servo_y) = self.servo.level_derivatives(&q, &y, &w, self.kd, t);
-        let identity = DMatrix::<f64>::identity(N, N);
-
-        let mut j = DMatrix::<f64>::zeros(2 * N + L + M, 2 * N + L + M);
-        j.view_mut((0, 0), (N, N)).copy_from(&identity);
-        j.view_mut((0, N), (N, N)).copy_from(&(&identity * -h));
-        let f2_q = dm(&m.mass_times_derivative(&q, &(y - y0)))
-            - (dm(&m.applied_forces_derivative(&q)) + dm(&m.input_times_derivative(&q, &u))
-                - c_q
-                - dm(&m.constraint_force_derivative(&q, &lambda)))
-                * h;
-        j.view_mut((N, 0), (N, N)).copy_from(&f2_q);
-        j.view_mut((N, N), (N, N))
-            .copy_from(&(dm(&m.mass(&q)) + c_y * h));
-        j.view_mut((N, 2 * N), (N, L))
-            .copy_from(&(dm(&m.input_matrix(&q)) * -h));
-        j.view_mut((N, 2 * N + L), (N, M))
-            .copy_from(&(phi_q.transpose() * h));
-        j.view_mut((2 * N, 0), (M, N)).copy_from(&phi_q);
-        j.view_mut((2 * N + M, 0), (L, N))
-            .copy_from(&(dm(&servo_q) + &sigma_q * self.kp));
-        j.view_mut((2 * N + M, N), (L, N))
-            .copy_from(&(&sigma_q / h + dm(&servo_y) + &sigma_q * self.kd));
+    /// d(F2, F3, F4)/d(y, u, lambda) with dq/dy = h I.
+    fn jacobian(&mut self, z: &DVector<f64>, q0: &DVector<f64>, y0: &DVector<f64>) -> DMatrix<f64> {
+        let Sizes { n, m, l } = self.model.sizes();
+        let h = self.h;
+        let (q, y, u, lambda) = self.unknowns(z, q0);
+        let dy = &y - y0;
+        let k = terms(&self.model, &mut self.data, q.as_slice(), y.as_slice());
+        let d = &mut self.data;
+        d.newton_derivatives(
+            &self.model,
+            q.as_slice(),
+            y.as_slice(),
+            dy.as_slice(),
+            u.as_slice(),
+            lambda.as_slice(),
+        );
+        let st = d.structure;
+        // dF2/dq (times h for dq/dy) and dF2/dy.
+        let mut f2_q = -(d.applied_q.clone() - d.coupling_q.clone()) * h;
+        if !st.constant_mass {
+            f2_q += d.mass_action_q.clone();
+        }
+        if !st.constant_input {
+            f2_q -= d.input_action_q.clone() * h;
+        }
+        if !st.affine_constraints {
+            f2_q += d.constraint_force_q.clone() * h;
+        }
+        let f2_y = &k.mass + d.coupling_qd.clone() * h + f2_q * h;
+        let s = n + m + l;
+        let mut j = DMatrix::<f64>::zeros(s, s);
+        j.view_mut((0, 0), (n, n)).copy_from(&f2_y);
+        j.view_mut((0, n), (n, l)).copy_from(&(&k.input * -h));
+        j.view_mut((0, n + l), (n, m))
+            .copy_from(&(k.phi_q.transpose() * h));
+        j.view_mut((n, 0), (m, n)).copy_from(&(&k.phi_q * h));
+        let servo_scale = 1.0 / h + self.kd + self.kp * h;
+        j.view_mut((n + m, 0), (l, n))
+            .copy_from(&(&self.servo.selection * servo_scale));
         j
     }
 
-    pub fn step(
-        &mut self,
-        q0: &Vector<N>,
-        y0: &Vector<N>,
-        t0: f64,
-    ) -> Result<BaselineCommand, StepError> {
-        if !finite(q0, y0, t0) {
+    pub fn step(&mut self, q0: &[f64], y0: &[f64], t0: f64) -> Result<BaselineCommand, StepError> {
+        let Sizes { n, m, l } = self.model.sizes();
+        if !finite(q0, y0, t0, n) {
             return Err(StepError::NonFiniteInput);
         }
         let t = t0 + self.h;
-        let z_len = 2 * N + L + M;
-        let mut z = DVector::<f64>::zeros(z_len);
-        z.rows_mut(0, N).copy_from(&dv(&(q0 + y0 * self.h)));
-        z.rows_mut(N, N).copy_from(&dv(y0));
-        z.rows_mut(2 * N, L).copy_from(&self.last_u);
-        z.rows_mut(2 * N + L, M).copy_from(&self.last_lambda);
+        let s = n + l + m;
+        let q0 = DVector::from_column_slice(q0);
+        let y0 = DVector::from_column_slice(y0);
+        let mut z = DVector::<f64>::zeros(s);
+        z.rows_mut(0, n).copy_from(&y0);
+        z.rows_mut(n, l).copy_from(&self.last_u);
+        z.rows_mut(n + l, m).copy_from(&self.last_lambda);
 
-        let mut residual = self.residual(&z, q0, y0, t);
-        let mut norm = residual.amax();
+        let mut residual = self.residual(&z, &q0, &y0, t);
+        let mut norm = amax_nan(&residual);
         let mut iterations = 0;
         let mut condition = 0.0;
         let mut used_svd = false;
@@ -428,9 +472,7 @@ impl BaselineBackwardEuler {
                     residual: norm,
                 });
             }
-            let j = self.jacobian(&z, y0, t);
-            // The same equilibration as the optimized controller, so that
-            // both take the LU or the SVD path on the same condition estimate.
+            let j = self.jacobian(&z, &q0, &y0);
             let (scaled, row_scale, column_scale) = equilibrate(&j);
             let rhs = -residual.component_mul(&row_scale);
             let (lu_step, lu_condition) = lu_solve(&scaled, &rhs);
@@ -440,7 +482,7 @@ impl BaselineBackwardEuler {
                     w.component_mul(&column_scale)
                 }
                 _ => {
-                    let (w, svd_condition) = svd_solve(&scaled, &rhs, f64::EPSILON * z_len as f64)
+                    let (w, svd_condition) = svd_solve(&scaled, &rhs, f64::EPSILON * s as f64)
                         .ok_or(StepError::NonFiniteOutput)?;
                     condition = svd_condition;
                     used_svd = true;
@@ -449,15 +491,15 @@ impl BaselineBackwardEuler {
             };
             z += step;
             iterations += 1;
-            residual = self.residual(&z, q0, y0, t);
-            norm = residual.amax();
+            residual = self.residual(&z, &q0, &y0, t);
+            norm = amax_nan(&residual);
         }
-        let u = z.rows(2 * N, L).into_owned();
+        let u = z.rows(n, l).into_owned();
         if !u.iter().all(|x| x.is_finite()) {
             return Err(StepError::NonFiniteOutput);
         }
         self.last_u = u.clone();
-        self.last_lambda = z.rows(2 * N + L, M).into_owned();
+        self.last_lambda = z.rows(n + l, m).into_owned();
         Ok(BaselineCommand {
             u,
             iterations,
@@ -468,129 +510,159 @@ impl BaselineBackwardEuler {
     }
 }
 
-/// The plant's physics (as in `ctc_plant::Simulator`), for the baseline plant.
-#[derive(Clone, Copy, Debug)]
-pub enum BaselineRig {
-    Chain(Chain),
-    Crane(CraneRig),
+/// Largest absolute entry, NaN if any entry is NaN (as the optimized `amax`).
+fn amax_nan(x: &DVector<f64>) -> f64 {
+    if x.iter().any(|v| v.is_nan()) {
+        f64::NAN
+    } else {
+        x.amax()
+    }
 }
 
-/// One plant period with heap-allocating linear algebra: the index-1
-/// constrained acceleration from a fresh (n+m) saddle-point LU at each RK4
-/// stage, RK4 sub-steps, and the mass-weighted projection onto G = 0 and
-/// G_x v = 0 by fresh LU solves of the Schur complement.
-///
-/// Works on the physical state (x, v) (the simulator's `physical_state()`).
-#[derive(Clone, Debug)]
+/// One plant period with heap-allocating linear algebra, the algorithm of
+/// `ctc_plant::integrator`: the index-1 constrained acceleration from a
+/// fresh (n+m) KKT LU at each RK4 stage, RK4 sub-steps, and the
+/// mass-weighted projection onto phi = 0 and phi_q q' = 0 by fresh KKT
+/// solves. The model terms come from `ModelData`, copied to fresh matrices.
 pub struct BaselinePlant {
-    pub rig: BaselineRig,
-    pub x: DVector<f64>,
-    pub v: DVector<f64>,
+    pub model: AnyModel,
+    data: ModelData,
+    pub q: DVector<f64>,
+    pub qd: DVector<f64>,
     pub h: f64,
     pub substeps: u32,
+}
+
+impl Clone for BaselinePlant {
+    fn clone(&self) -> Self {
+        Self {
+            data: ModelData::new(&self.model),
+            model: self.model.clone(),
+            q: self.q.clone(),
+            qd: self.qd.clone(),
+            h: self.h,
+            substeps: self.substeps,
+        }
+    }
 }
 
 /// Same stopping rule as the plant's projection.
 const POSITION_TOLERANCE: f64 = 1e-14;
 const PROJECTION_ITERATIONS: usize = 8;
 
-fn to3(x: &DVector<f64>) -> Vector<3> {
-    Vector::<3>::from_column_slice(x.as_slice())
+/// [M phi_q^T; phi_q 0], fresh.
+fn kkt(mass: &DMatrix<f64>, phi_q: &DMatrix<f64>) -> DMatrix<f64> {
+    let (n, m) = (mass.nrows(), phi_q.nrows());
+    let mut a = DMatrix::<f64>::zeros(n + m, n + m);
+    a.view_mut((0, 0), (n, n)).copy_from(mass);
+    a.view_mut((0, n), (n, m)).copy_from(&phi_q.transpose());
+    a.view_mut((n, 0), (m, n)).copy_from(phi_q);
+    a
 }
 
-fn plant_acceleration<Ph: Physics<3, 1, 1>>(
-    p: &Ph,
-    x: &DVector<f64>,
-    v: &DVector<f64>,
-    u: &Vector<1>,
-) -> DVector<f64> {
-    let (xs, vs) = (to3(x), to3(v));
-    let inv_m = dv(&p.masses()).map(|m| 1.0 / m);
-    let g = dm(&p.constraint_jacobian(&xs));
-    let f = dv(&p.forces(&xs, &vs, u));
-    let g_minv = DMatrix::from_fn(1, 3, |i, j| g[(i, j)] * inv_m[j]);
-    let schur = &g_minv * g.transpose();
-    let rhs = &g_minv * &f + dv(&p.constraint_bias(&xs, &vs));
-    let mu = schur.lu().solve(&rhs).unwrap_or_else(|| DVector::zeros(1));
-    (f - g.transpose() * mu).component_mul(&inv_m)
-}
-
-fn plant_correction(
-    g: &DMatrix<f64>,
-    inv_m: &DVector<f64>,
-    residual: &DVector<f64>,
-) -> Option<DVector<f64>> {
-    let g_minv = DMatrix::from_fn(g.nrows(), g.ncols(), |i, j| g[(i, j)] * inv_m[j]);
-    let schur = &g_minv * g.transpose();
-    let inverse = schur.lu().try_inverse()?;
-    Some(g_minv.transpose() * (inverse * residual))
-}
-
-fn plant_project<Ph: Physics<3, 1, 1>>(p: &Ph, x: &mut DVector<f64>, v: &mut DVector<f64>) {
-    let inv_m = dv(&p.masses()).map(|m| 1.0 / m);
-    for _ in 0..PROJECTION_ITERATIONS {
-        let phi = dv(&p.constraint(&to3(x)));
-        if phi.amax() <= POSITION_TOLERANCE {
-            break;
-        }
-        match plant_correction(&dm(&p.constraint_jacobian(&to3(x))), &inv_m, &phi) {
-            Some(dx) => *x -= dx,
-            None => break,
-        }
-    }
-    let g = dm(&p.constraint_jacobian(&to3(x)));
-    let gv = &g * &*v;
-    if let Some(dv) = plant_correction(&g, &inv_m, &gv) {
-        *v -= dv;
-    }
-}
-
-fn plant_rk4<Ph: Physics<3, 1, 1>>(
-    p: &Ph,
-    x: &mut DVector<f64>,
-    v: &mut DVector<f64>,
-    u: &Vector<1>,
-    dt: f64,
-) {
-    let a = |x: &DVector<f64>, v: &DVector<f64>| plant_acceleration(p, x, v, u);
-    let (x0, v0) = (x.clone(), v.clone());
-    let k1v = a(&x0, &v0);
-    let k1x = v0.clone();
-    let k2x = &v0 + &k1v * (0.5 * dt);
-    let k2v = a(&(&x0 + &k1x * (0.5 * dt)), &k2x);
-    let k3x = &v0 + &k2v * (0.5 * dt);
-    let k3v = a(&(&x0 + &k2x * (0.5 * dt)), &k3x);
-    let k4x = &v0 + &k3v * dt;
-    let k4v = a(&(&x0 + &k3x * dt), &k4x);
-    *x = &x0 + (k1x + k2x * 2.0 + k3x * 2.0 + k4x) * (dt / 6.0);
-    *v = &v0 + (k1v + k2v * 2.0 + k3v * 2.0 + k4v) * (dt / 6.0);
-    plant_project(p, x, v);
+/// Solves the KKT system by a fresh LU, by least squares when it is singular.
+fn kkt_solve(a: &DMatrix<f64>, b: &DVector<f64>) -> Option<DVector<f64>> {
+    let x = match a.clone().lu().solve(b) {
+        Some(x) => x,
+        None => svd_solve(a, b, 1e-12)?.0,
+    };
+    x.iter().all(|v| v.is_finite()).then_some(x)
 }
 
 impl BaselinePlant {
-    /// The plant of a scenario at the physical state (x, v).
-    pub fn new(scenario: &Scenario, x: &Vector<3>, v: &Vector<3>) -> Self {
-        let rig = match scenario.model {
-            ModelSpec::Chain { params, .. } => BaselineRig::Chain(Chain(params)),
-            ModelSpec::Crane { params } => BaselineRig::Crane(CraneRig(params)),
-        };
+    /// The plant of a scenario at the descriptor state (q, q') (already on
+    /// the constraint manifold: the simulator's `state()`).
+    pub fn new(scenario: &Scenario, q: &[f64], qd: &[f64]) -> Self {
+        let model = scenario.plant_equations();
         Self {
-            rig,
-            x: dv(x),
-            v: dv(v),
+            data: ModelData::new(&model),
+            model,
+            q: DVector::from_column_slice(q),
+            qd: DVector::from_column_slice(qd),
             h: scenario.h,
             substeps: scenario.plant_substeps,
         }
     }
 
+    fn acceleration(
+        &mut self,
+        q: &DVector<f64>,
+        qd: &DVector<f64>,
+        u: &DVector<f64>,
+    ) -> DVector<f64> {
+        let n = q.len();
+        let k = terms(&self.model, &mut self.data, q.as_slice(), qd.as_slice());
+        let m = k.phi_q.nrows();
+        let a = kkt(&k.mass, &k.phi_q);
+        let mut b = DVector::<f64>::zeros(n + m);
+        b.rows_mut(0, n)
+            .copy_from(&(&k.applied + &k.input * u - &k.coupling));
+        b.rows_mut(n, m).copy_from(&(-&k.gamma));
+        match kkt_solve(&a, &b) {
+            Some(x) => x.rows(0, n).into_owned(),
+            None => DVector::from_element(n, f64::NAN),
+        }
+    }
+
+    fn project(&mut self) {
+        let n = self.q.len();
+        let m = self.model.sizes().m;
+        if m == 0 {
+            return;
+        }
+        for _ in 0..PROJECTION_ITERATIONS {
+            self.data.constraint(&self.model, self.q.as_slice());
+            let phi = self.data.constraint.clone();
+            if phi.amax() <= POSITION_TOLERANCE {
+                break;
+            }
+            self.data.mass(&self.model, self.q.as_slice());
+            self.data
+                .constraint_jacobian(&self.model, self.q.as_slice());
+            let a = kkt(
+                &self.data.mass.clone(),
+                &self.data.constraint_jacobian.clone(),
+            );
+            let mut b = DVector::<f64>::zeros(n + m);
+            b.rows_mut(n, m).copy_from(&(-phi));
+            let Some(x) = kkt_solve(&a, &b) else {
+                break;
+            };
+            self.q += x.rows(0, n);
+        }
+        self.data.mass(&self.model, self.q.as_slice());
+        self.data
+            .constraint_jacobian(&self.model, self.q.as_slice());
+        let phi_q = self.data.constraint_jacobian.clone();
+        let a = kkt(&self.data.mass.clone(), &phi_q);
+        let mut b = DVector::<f64>::zeros(n + m);
+        b.rows_mut(n, m).copy_from(&(-(&phi_q * &self.qd)));
+        if let Some(x) = kkt_solve(&a, &b) {
+            self.qd += x.rows(0, n);
+        }
+    }
+
+    fn rk4(&mut self, u: &DVector<f64>, dt: f64) {
+        let (q0, v0) = (self.q.clone(), self.qd.clone());
+        let k1x = v0.clone();
+        let k1v = self.acceleration(&q0, &v0, u);
+        let k2x = &v0 + &k1v * (0.5 * dt);
+        let k2v = self.acceleration(&(&q0 + &k1x * (0.5 * dt)), &k2x, u);
+        let k3x = &v0 + &k2v * (0.5 * dt);
+        let k3v = self.acceleration(&(&q0 + &k2x * (0.5 * dt)), &k3x, u);
+        let k4x = &v0 + &k3v * dt;
+        let k4v = self.acceleration(&(&q0 + &k3x * dt), &k4x, u);
+        self.q = &q0 + (k1x + k2x * 2.0 + k3x * 2.0 + k4x) * (dt / 6.0);
+        self.qd = &v0 + (k1v + k2v * 2.0 + k3v * 2.0 + k4v) * (dt / 6.0);
+        self.project();
+    }
+
     /// One control period with u held.
-    pub fn advance(&mut self, u: &Vector<L>) {
+    pub fn advance(&mut self, u: &[f64]) {
+        let u = DVector::from_column_slice(u);
         let dt = self.h / self.substeps as f64;
         for _ in 0..self.substeps {
-            match &self.rig {
-                BaselineRig::Chain(p) => plant_rk4(p, &mut self.x, &mut self.v, u, dt),
-                BaselineRig::Crane(p) => plant_rk4(p, &mut self.x, &mut self.v, u, dt),
-            }
+            self.rk4(&u, dt);
         }
     }
 }

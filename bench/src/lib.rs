@@ -1,19 +1,23 @@
 //! Benchmark support code: the benchmark cases (scenario, method, model),
-//! realistic inputs taken from an actual in-process run, and heap-allocating
-//! baselines of every step ([`baseline`]).
+//! realistic inputs taken from an actual in-process run, heap-allocating
+//! baselines of every step ([`baseline`]) and the scaling figure ([`scaling`]).
 
 pub mod baseline;
 pub mod pingpong;
+pub mod scaling;
 
 use std::path::PathBuf;
 
+use ctc_controller::backward_euler::BackwardEuler;
+use ctc_controller::one_step::OneStepMlm;
+use ctc_controller::two_step::TwoStepMlm;
 use ctc_controller::{AnyController, Controller, StepError};
-use ctc_plant::{Measurement, Simulator};
+use ctc_plant::Simulator;
 use ctc_shared::model::chain::{ChainCoordinates, ChainTask};
 use ctc_shared::model::crane::CraneTask;
-use ctc_shared::scenario::{Method, Scenario, ScenarioError, Task};
-use ctc_shared::system::L;
-use ctc_shared::Vector;
+use ctc_shared::model::nchain::NChainParameters;
+use ctc_shared::scenario::{Method, ModelSpec, Scenario, ScenarioError, Task};
+use ctc_shared::LinearServo;
 
 use baseline::{BaselineBackwardEuler, BaselineCommand, BaselineOneStep, BaselineTwoStep};
 
@@ -36,99 +40,279 @@ pub fn crane_scenario(task: CraneTask, method: Method) -> Result<Scenario, Scena
     Ok(s)
 }
 
+/// The N-mass chain of issue 9 with `masses` masses (scenarios/nchain.toml,
+/// rod-top task), built directly so that N may exceed the loop capacity of
+/// 32 (the controllers and the simulator have no size limit).
+pub fn nchain_scenario(masses: usize, method: Method) -> Result<Scenario, ScenarioError> {
+    let mut s = Scenario::load(scenarios_dir().join("nchain.toml"))?;
+    let params = NChainParameters::canonical(masses);
+    s.model = ModelSpec::NChain { params };
+    s.plant_model = ModelSpec::NChain { params };
+    s.task = Task::RodTop;
+    s.controller.method = method;
+    s.name = format!("nchain-{masses}");
+    Ok(s)
+}
+
+/// The sizes of the N-mass chain in the scaling cases.
+pub const NCHAIN_SIZES: [usize; 5] = [3, 6, 12, 24, 48];
+
 /// Control periods run before the benchmarked state: 1.5 s, in the middle
-/// of both desired motions (the chain's 2 s move, the crane's 4 s move), so
+/// of the desired motions (the chains' 2 s move, the crane's 4 s move), so
 /// the trajectory's velocity and acceleration are non-zero and the crane's
 /// payload swings.
 pub const WARM_PERIODS: usize = 1500;
 
-/// One benchmark case: a (method, model) pair and its scenario.
+/// Which model family a case belongs to (for the scaling table).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Family {
+    Chain,
+    Crane,
+    NChain,
+}
+
+/// One benchmark case: a (method, model) pair, its scenario and the servo
+/// constraint the controller tracks.
 #[derive(Clone, Debug)]
 pub struct Case {
-    /// Criterion group name, e.g. `be/chain`.
-    pub name: &'static str,
+    /// Criterion group name, e.g. `be/chain`, `one-step/nchain-48`.
+    pub name: String,
+    pub family: Family,
     pub scenario: Scenario,
+    /// The scenario's own servo, except for the 1-step MLM on the N-mass
+    /// chain, which tracks the collocated task s = z1 (the rod-top task is
+    /// singular for it).
+    pub servo: LinearServo,
+}
+
+impl Case {
+    fn from_scenario(name: String, family: Family, scenario: Scenario) -> Self {
+        let servo = scenario.servo();
+        Case {
+            name,
+            family,
+            scenario,
+            servo,
+        }
+    }
+
+    /// n of the model.
+    pub fn n(&self) -> usize {
+        self.scenario.sizes().n
+    }
+
+    pub fn method(&self) -> Method {
+        self.scenario.controller.method
+    }
+
+    /// The optimized controller of the case (as `AnyController::new`, with
+    /// the case's servo).
+    pub fn controller(&self) -> AnyController {
+        let s = &self.scenario;
+        let (model, servo) = (s.model(), self.servo.clone());
+        let c = &s.controller;
+        match c.method {
+            Method::BackwardEuler => AnyController::BackwardEuler(BackwardEuler::new(
+                model, servo, c.kp, c.kd, s.h, c.newton,
+            )),
+            Method::TwoStepMlm => {
+                AnyController::TwoStep(TwoStepMlm::new(model, servo, c.kp, c.kd, c.rank_tolerance))
+            }
+            Method::OneStepMlm => AnyController::OneStep(OneStepMlm::new(
+                model,
+                servo,
+                c.kp,
+                c.kd,
+                c.singular_condition,
+            )),
+        }
+    }
+
+    /// The baseline of the case's method.
+    pub fn baseline(&self) -> AnyBaseline {
+        let (s, servo) = (&self.scenario, self.servo.clone());
+        match s.controller.method {
+            Method::BackwardEuler => {
+                AnyBaseline::BackwardEuler(BaselineBackwardEuler::new(s, servo))
+            }
+            Method::TwoStepMlm => AnyBaseline::TwoStep(BaselineTwoStep::new(s, servo)),
+            Method::OneStepMlm => AnyBaseline::OneStep(BaselineOneStep::new(s, servo)),
+        }
+    }
+}
+
+/// Short key of a method in case names.
+pub fn method_key(method: Method) -> &'static str {
+    match method {
+        Method::BackwardEuler => "be",
+        Method::TwoStepMlm => "two-step",
+        Method::OneStepMlm => "one-step",
+    }
+}
+
+/// The servo task of an N-mass chain case.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NChainTask {
+    /// The scenario's task s = z_(N-1), the upper end of the rod.
+    RodTop,
+    /// s = z1 (selection row e_1), where the input acts.
+    Collocated,
+}
+
+/// The N-mass chain case of `method` with `masses` masses on `task`. The
+/// collocated case starts at rest in static equilibrium translated rigidly
+/// to sigma(0) = 0.05 m, as the rod-top scenario does for its own task.
+/// Names: `be/nchain-12` (collocated), `two-step/nchain-12/rod-top`.
+pub fn nchain_case(masses: usize, method: Method, task: NChainTask) -> Result<Case, ScenarioError> {
+    let mut scenario = nchain_scenario(masses, method)?;
+    if task == NChainTask::RodTop {
+        let name = format!("{}/nchain-{masses}/rod-top", method_key(method));
+        return Ok(Case::from_scenario(name, Family::NChain, scenario));
+    }
+    let name = format!("{}/nchain-{masses}", method_key(method));
+    let params = NChainParameters::canonical(masses);
+    let mut row = vec![0.0; masses];
+    row[0] = 1.0;
+    let servo = LinearServo::single(&row, 1.0, scenario.trajectory);
+    let shift = scenario.initial.sigma;
+    let q: Vec<f64> = params
+        .rest_configuration()
+        .iter()
+        .map(|z| z + shift)
+        .collect();
+    scenario.initial.q = Some(q);
+    scenario.initial.qd = Some(vec![0.0; masses]);
+    scenario.name = format!("nchain-{masses}-collocated");
+    Ok(Case {
+        name,
+        family: Family::NChain,
+        scenario,
+        servo,
+    })
 }
 
 /// The controller cases: BE and 2-step MLM on the chain (relative,
 /// non-collocated type 1), 1-step MLM on the chain (relative, collocated:
 /// non-collocated is singular for it), BE on the crane (payload-position, as
-/// crane.toml), and both MLM methods on the crane with the cart-position
-/// task (non-singular while the payload swings).
+/// crane.toml), both MLM methods on the crane with the cart-position task
+/// (non-singular while the payload swings); then the N-mass chain: every
+/// method for every N of [`NCHAIN_SIZES`] on the collocated task s = z1
+/// (the rod-top task is singular for the 1-step MLM, and backward Euler
+/// fails on it from N = 5), the 2-step MLM also on the rod-top task, and
+/// backward Euler on the rod-top task for N = 3.
 pub fn controller_cases() -> Result<Vec<Case>, ScenarioError> {
-    Ok(vec![
-        Case {
-            name: "be/chain",
-            scenario: chain_scenario(ChainTask::NonCollocated1, Method::BackwardEuler)?,
-        },
-        Case {
-            name: "two-step/chain",
-            scenario: chain_scenario(ChainTask::NonCollocated1, Method::TwoStepMlm)?,
-        },
-        Case {
-            name: "one-step/chain",
-            scenario: chain_scenario(ChainTask::Collocated, Method::OneStepMlm)?,
-        },
-        Case {
-            name: "be/crane",
-            scenario: crane_scenario(CraneTask::PayloadPosition, Method::BackwardEuler)?,
-        },
-        Case {
-            name: "two-step/crane",
-            scenario: crane_scenario(CraneTask::CartPosition, Method::TwoStepMlm)?,
-        },
-        Case {
-            name: "one-step/crane",
-            scenario: crane_scenario(CraneTask::CartPosition, Method::OneStepMlm)?,
-        },
-    ])
+    let chain = |name: &str, task, method| -> Result<Case, ScenarioError> {
+        Ok(Case::from_scenario(
+            name.to_string(),
+            Family::Chain,
+            chain_scenario(task, method)?,
+        ))
+    };
+    let crane = |name: &str, task, method| -> Result<Case, ScenarioError> {
+        Ok(Case::from_scenario(
+            name.to_string(),
+            Family::Crane,
+            crane_scenario(task, method)?,
+        ))
+    };
+    let mut cases = vec![
+        chain("be/chain", ChainTask::NonCollocated1, Method::BackwardEuler)?,
+        chain(
+            "two-step/chain",
+            ChainTask::NonCollocated1,
+            Method::TwoStepMlm,
+        )?,
+        chain("one-step/chain", ChainTask::Collocated, Method::OneStepMlm)?,
+        crane(
+            "be/crane",
+            CraneTask::PayloadPosition,
+            Method::BackwardEuler,
+        )?,
+        crane(
+            "two-step/crane",
+            CraneTask::CartPosition,
+            Method::TwoStepMlm,
+        )?,
+        crane(
+            "one-step/crane",
+            CraneTask::CartPosition,
+            Method::OneStepMlm,
+        )?,
+    ];
+    // Backward Euler on the rod-top task: only N = 3 (the paper's chain in
+    // absolute coordinates, non-collocated type 1); from N = 5 on its Newton
+    // iteration stalls at a residual above the tolerance within 50 steps.
+    cases.push(nchain_case(3, Method::BackwardEuler, NChainTask::RodTop)?);
+    for masses in NCHAIN_SIZES {
+        for method in Method::ALL {
+            cases.push(nchain_case(masses, method, NChainTask::Collocated)?);
+        }
+        cases.push(nchain_case(masses, Method::TwoStepMlm, NChainTask::RodTop)?);
+    }
+    Ok(cases)
 }
 
 /// The plant cases: one control period of the chain (relative, the
-/// canonical cell) and of the crane.
+/// canonical cell), of the crane, and of the N-mass chain for every N of
+/// [`NCHAIN_SIZES`] (driven by backward Euler on the collocated task).
 pub fn plant_cases() -> Result<Vec<Case>, ScenarioError> {
-    Ok(vec![
-        Case {
-            name: "plant/chain",
-            scenario: chain_scenario(ChainTask::NonCollocated1, Method::BackwardEuler)?,
-        },
-        Case {
-            name: "plant/crane",
-            scenario: crane_scenario(CraneTask::PayloadPosition, Method::BackwardEuler)?,
-        },
-    ])
+    let mut cases = vec![
+        Case::from_scenario(
+            "plant/chain".to_string(),
+            Family::Chain,
+            chain_scenario(ChainTask::NonCollocated1, Method::BackwardEuler)?,
+        ),
+        Case::from_scenario(
+            "plant/crane".to_string(),
+            Family::Crane,
+            crane_scenario(CraneTask::PayloadPosition, Method::BackwardEuler)?,
+        ),
+    ];
+    for masses in NCHAIN_SIZES {
+        let mut case = nchain_case(masses, Method::BackwardEuler, NChainTask::Collocated)?;
+        case.name = format!("plant/nchain-{masses}");
+        cases.push(case);
+    }
+    Ok(cases)
 }
 
-/// State reached by an actual in-process run (plant and controller stepped
-/// alternately, as `ctc::run` does) after `periods` control periods.
+/// The state an actual in-process run reaches, and the last command applied.
 #[derive(Clone, Debug)]
 pub struct Reached {
-    pub measurement: Measurement,
-    /// The last command applied.
-    pub u: Vector<L>,
+    pub t: f64,
+    pub q: Vec<f64>,
+    pub qd: Vec<f64>,
+    pub u: Vec<f64>,
 }
 
-/// Runs `scenario` for `periods` periods; returns the warm controller, the
-/// plant and the state reached. Panics if a step fails (a benchmark case
-/// must be a non-singular one).
-pub fn run_to(scenario: &Scenario, periods: usize) -> (AnyController, Simulator, Reached) {
-    let mut plant = Simulator::new(scenario);
-    let mut controller = AnyController::new(scenario);
-    let mut u = Vector::<L>::zeros();
+/// The simulator's state as owned vectors (`Simulator::measure` holds at
+/// most the loop capacity of 32 coordinates; the benchmark goes beyond).
+pub fn state_of(plant: &Simulator) -> (Vec<f64>, Vec<f64>, f64) {
+    let (q, qd) = plant.state();
+    (q.to_vec(), qd.to_vec(), plant.time())
+}
+
+/// Runs the case (plant and controller stepped alternately, as `ctc::run`
+/// does) for `periods` periods; returns the warm controller, the plant and
+/// the state reached. Panics if a step fails (a benchmark case must be a
+/// non-singular one).
+pub fn run_to(case: &Case, periods: usize) -> (AnyController, Simulator, Reached) {
+    let mut plant = Simulator::new(&case.scenario);
+    let mut controller = case.controller();
+    let mut u = vec![0.0; case.scenario.sizes().l];
     for i in 0..periods {
-        let m = plant.measure();
-        u = controller
-            .step(&m.q, &m.qd, m.t)
-            .unwrap_or_else(|e| panic!("{}: step {i} failed: {e}", scenario.name))
-            .u;
+        let (q, qd, t) = state_of(&plant);
+        let command = controller
+            .step(&q, &qd, t)
+            .unwrap_or_else(|e| panic!("{}: step {i} failed: {e}", case.name));
+        u.copy_from_slice(&command.u);
         plant.advance(&u);
     }
-    let measurement = plant.measure();
-    (controller, plant, Reached { measurement, u })
+    let (q, qd, t) = state_of(&plant);
+    (controller, plant, Reached { t, q, qd, u })
 }
 
-/// The baseline of the scenario's method, behind one step call.
-#[derive(Clone, Debug)]
+/// The baseline of the case's method, behind one step call.
 pub enum AnyBaseline {
     BackwardEuler(BaselineBackwardEuler),
     TwoStep(BaselineTwoStep),
@@ -136,20 +320,7 @@ pub enum AnyBaseline {
 }
 
 impl AnyBaseline {
-    pub fn new(scenario: &Scenario) -> Self {
-        match scenario.controller.method {
-            Method::BackwardEuler => Self::BackwardEuler(BaselineBackwardEuler::new(scenario)),
-            Method::TwoStepMlm => Self::TwoStep(BaselineTwoStep::new(scenario)),
-            Method::OneStepMlm => Self::OneStep(BaselineOneStep::new(scenario)),
-        }
-    }
-
-    pub fn step(
-        &mut self,
-        q: &Vector<3>,
-        qd: &Vector<3>,
-        t: f64,
-    ) -> Result<BaselineCommand, StepError> {
+    pub fn step(&mut self, q: &[f64], qd: &[f64], t: f64) -> Result<BaselineCommand, StepError> {
         match self {
             Self::BackwardEuler(b) => b.step(q, qd, t),
             Self::TwoStep(b) => b.step(q, qd, t),
@@ -158,51 +329,73 @@ impl AnyBaseline {
     }
 }
 
-/// Everything a controller benchmark needs: the warm optimized controller,
-/// a baseline with the same warm start, and the input state.
-pub struct ControllerBench {
-    pub name: &'static str,
-    pub optimized: AnyController,
-    pub baseline: AnyBaseline,
-    pub q: Vector<3>,
-    pub qd: Vector<3>,
+/// One measured state (q, q', t).
+#[derive(Clone, Debug, PartialEq)]
+pub struct State {
+    pub q: Vec<f64>,
+    pub qd: Vec<f64>,
     pub t: f64,
 }
 
+/// Everything a controller benchmark needs: the warm optimized controller,
+/// a baseline with the same warm start, and two input states.
+///
+/// The timed calls alternate between the states of two consecutive periods
+/// (`states[i % 2]`), as a running loop sees a new state at every call:
+/// stepping on one state over and over would let the workspaces' reuse of
+/// an unchanged matrix (`ctc_shared::dense::Lu`, `Svd`) flatter the models
+/// whose matrices change with the state (the crane). For the linear models
+/// the matrices are constant in a real run as well.
+pub struct ControllerBench {
+    pub name: String,
+    pub optimized: AnyController,
+    pub baseline: AnyBaseline,
+    pub states: [State; 2],
+}
+
 impl ControllerBench {
-    /// Runs the case for [`WARM_PERIODS`] periods with the optimized
+    /// Runs the case for [`WARM_PERIODS`] + 1 periods with the optimized
     /// controller driving the plant and the baseline stepped on the same
-    /// measured states, so that both carry the same warm-start history
-    /// (backward Euler's u and lambda); then takes one step on the reached
-    /// state with both, as every timed call after it does.
+    /// states, so that both carry the same warm-start history (backward
+    /// Euler's u and lambda); the states of the last two periods are the
+    /// benchmark's inputs.
     pub fn new(case: &Case) -> Self {
-        let scenario = &case.scenario;
-        let mut plant = Simulator::new(scenario);
-        let mut optimized = AnyController::new(scenario);
-        let mut baseline = AnyBaseline::new(scenario);
-        for i in 0..=WARM_PERIODS {
-            let m = plant.measure();
-            let u = optimized
-                .step(&m.q, &m.qd, m.t)
-                .unwrap_or_else(|e| panic!("{}: optimized step {i} failed: {e}", case.name))
-                .u;
+        let mut plant = Simulator::new(&case.scenario);
+        let mut optimized = case.controller();
+        let mut baseline = case.baseline();
+        let mut u = vec![0.0; case.scenario.sizes().l];
+        let mut states = Vec::with_capacity(2);
+        for i in 0..=WARM_PERIODS + 1 {
+            let (q, qd, t) = state_of(&plant);
+            let command = optimized
+                .step(&q, &qd, t)
+                .unwrap_or_else(|e| panic!("{}: optimized step {i} failed: {e}", case.name));
             baseline
-                .step(&m.q, &m.qd, m.t)
+                .step(&q, &qd, t)
                 .unwrap_or_else(|e| panic!("{}: baseline step {i} failed: {e}", case.name));
-            if i < WARM_PERIODS {
-                plant.advance(&u);
+            if i >= WARM_PERIODS {
+                states.push(State { q, qd, t });
             }
+            u.copy_from_slice(&command.u);
+            plant.advance(&u);
         }
-        let Measurement { q, qd, t } = plant.measure();
+        let b = states.pop().expect("two states");
+        let a = states.pop().expect("two states");
         Self {
-            name: case.name,
+            name: case.name.clone(),
             optimized,
             baseline,
-            q,
-            qd,
-            t,
+            states: [a, b],
         }
     }
+}
+
+/// Largest relative difference between two commands.
+pub fn relative_difference(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs() / x.abs().max(y.abs()).max(f64::MIN_POSITIVE))
+        .fold(0.0, f64::max)
 }
 
 #[cfg(test)]
@@ -210,32 +403,33 @@ mod tests {
     use super::*;
     use baseline::BaselinePlant;
 
-    fn relative_error(a: f64, b: f64) -> f64 {
-        (a - b).abs() / a.abs().max(b.abs()).max(1e-300)
+    /// The small cases (n <= 12) for the step-by-step comparison; the
+    /// benchmarked-state test covers every case.
+    fn small_cases() -> Vec<Case> {
+        controller_cases()
+            .expect("the repository's scenarios load")
+            .into_iter()
+            .filter(|c| c.n() <= 12)
+            .collect()
     }
 
-    /// Along an actual run, the baseline, stepped on the same measured states
-    /// (so that backward Euler carries the same warm start), gives the same u
-    /// as the optimized controller at every step.
+    /// Along an actual run, the baseline, stepped on the same states (so
+    /// that backward Euler carries the same warm start), gives the same u as
+    /// the optimized controller at every step.
     #[test]
     fn baselines_give_the_same_u_as_the_controllers() {
-        for case in controller_cases().expect("the repository's scenarios load") {
+        for case in small_cases() {
             let mut plant = Simulator::new(&case.scenario);
-            let mut controller = AnyController::new(&case.scenario);
-            let mut baseline = AnyBaseline::new(&case.scenario);
+            let mut controller = case.controller();
+            let mut baseline = case.baseline();
             let mut worst = 0.0_f64;
             let mut svd_steps = 0;
             for i in 0..WARM_PERIODS + 200 {
-                let m = plant.measure();
-                let opt = controller.step(&m.q, &m.qd, m.t).expect("optimized step");
-                let base = baseline.step(&m.q, &m.qd, m.t).expect("baseline step");
+                let (q, qd, t) = state_of(&plant);
+                let opt = controller.step(&q, &qd, t).expect("optimized step");
+                let base = baseline.step(&q, &qd, t).expect("baseline step");
                 assert_eq!(base.u.len(), opt.u.len(), "{}", case.name);
-                let error = opt
-                    .u
-                    .iter()
-                    .zip(base.u.iter())
-                    .map(|(o, x)| relative_error(*o, *x))
-                    .fold(0.0, f64::max);
+                let error = relative_difference(&opt.u, base.u.as_slice());
                 assert!(
                     error < 1e-9,
                     "{} step {i}: u = {:?} (optimized) vs {:?} (baseline)",
@@ -260,28 +454,36 @@ mod tests {
         }
     }
 
-    /// One plant period of the baseline plant matches `Simulator::advance`.
+    /// Plant periods of the baseline plant match `Simulator::advance`.
     #[test]
     fn baseline_plant_matches_the_simulator() {
         for case in plant_cases().expect("the repository's scenarios load") {
-            let (_, mut plant, reached) = run_to(&case.scenario, 300);
-            let (x, v) = plant.physical_state();
-            let mut base = BaselinePlant::new(&case.scenario, &x, &v);
+            let (_, mut plant, reached) = run_to(&case, 300);
+            let (q, qd, _) = state_of(&plant);
+            let mut base = BaselinePlant::new(&case.scenario, &q, &qd);
             for k in 0..50 {
-                let u = reached.u * (1.0 + 0.01 * k as f64);
+                let u: Vec<f64> = reached
+                    .u
+                    .iter()
+                    .map(|u| u * (1.0 + 0.01 * k as f64))
+                    .collect();
                 plant.advance(&u);
                 base.advance(&u);
-                let (x, v) = plant.physical_state();
-                for i in 0..3 {
+                let (q, qd) = plant.state();
+                for i in 0..q.len() {
                     assert!(
-                        (x[i] - base.x[i]).abs() < 1e-12 * (1.0 + x[i].abs()),
-                        "{}",
-                        case.name
+                        (q[i] - base.q[i]).abs() < 1e-11 * (1.0 + q[i].abs()),
+                        "{} q[{i}]: {} vs {}",
+                        case.name,
+                        q[i],
+                        base.q[i]
                     );
                     assert!(
-                        (v[i] - base.v[i]).abs() < 1e-11 * (1.0 + v[i].abs()),
-                        "{}",
-                        case.name
+                        (qd[i] - base.qd[i]).abs() < 1e-10 * (1.0 + qd[i].abs()),
+                        "{} qd[{i}]: {} vs {}",
+                        case.name,
+                        qd[i],
+                        base.qd[i]
                     );
                 }
             }
@@ -291,26 +493,70 @@ mod tests {
     /// The benchmark inputs are valid, and the two implementations compute
     /// the same command on exactly the states the benchmarks time: every
     /// case steps Ok on its reached state, repeatedly (as the timed calls
-    /// do), with every entry of u and the Newton iteration count equal.
+    /// do), with u, the Newton iteration count and the LU/SVD path equal.
     #[test]
     fn baselines_give_the_same_u_on_the_benchmarked_states() {
         for case in controller_cases().expect("the repository's scenarios load") {
             let mut b = ControllerBench::new(&case);
-            for call in 0..3 {
-                let opt = b.optimized.step(&b.q, &b.qd, b.t).expect("optimized step");
-                let base = b.baseline.step(&b.q, &b.qd, b.t).expect("baseline step");
+            for call in 0..4 {
+                let State { q, qd, t } = &b.states[call % 2];
+                let opt = b.optimized.step(q, qd, *t).expect("optimized step");
+                let base = b.baseline.step(q, qd, *t).expect("baseline step");
                 assert_eq!(base.u.len(), opt.u.len(), "{}", case.name);
-                for (i, (o, x)) in opt.u.iter().zip(base.u.iter()).enumerate() {
-                    let error = relative_error(*o, *x);
-                    assert!(
-                        error < 1e-9,
-                        "{} call {call}: u[{i}] = {o} (optimized) vs {x} (baseline), relative {error:.1e}",
-                        case.name
-                    );
-                }
+                let error = relative_difference(&opt.u, base.u.as_slice());
+                assert!(
+                    error < 1e-9,
+                    "{} call {call}: u = {:?} (optimized) vs {:?} (baseline), relative {error:.1e}",
+                    case.name,
+                    opt.u.as_slice(),
+                    base.u.as_slice()
+                );
                 assert_eq!(opt.diagnostics.iterations, base.iterations, "{}", case.name);
                 assert_eq!(opt.diagnostics.used_svd, base.used_svd, "{}", case.name);
             }
         }
+    }
+
+    /// The rod-top task is singular for the 1-step MLM (which is why its
+    /// N-mass chain cases track the collocated task).
+    #[test]
+    fn rod_top_is_singular_for_the_one_step_mlm() {
+        for masses in [3, 6] {
+            let scenario =
+                nchain_scenario(masses, Method::OneStepMlm).expect("nchain scenario loads");
+            let mut c = AnyController::new(&scenario);
+            let (q, qd) = scenario.initial_state();
+            assert!(
+                matches!(c.step(&q, &qd, 0.0), Err(StepError::Singular { .. })),
+                "N = {masses}"
+            );
+        }
+    }
+
+    #[test]
+    fn fitted_exponent_of_a_power_law() {
+        let points: Vec<(f64, f64)> = [3.0, 6.0, 12.0, 24.0]
+            .iter()
+            .map(|n: &f64| (*n, 2.0 * n.powf(2.5)))
+            .collect();
+        let e = scaling::fitted_exponent(&points).expect("enough points");
+        assert!((e - 2.5).abs() < 1e-12, "{e}");
+        assert!(scaling::fitted_exponent(&points[..1]).is_none());
+    }
+
+    #[test]
+    fn scaling_csv_reads_back() {
+        let rows = vec![scaling::Timed {
+            case: "be/nchain-3".to_string(),
+            series: "BE",
+            n: 3,
+            optimized_ns: 512.5,
+            baseline_ns: 2048.0,
+            iterations: Some(1),
+            u_difference: Some(1e-16),
+        }];
+        let back = scaling::parse_csv(&scaling::csv(&rows)).expect("own output");
+        assert_eq!(back, rows);
+        assert!(scaling::parse_csv("header\nx,unknown,3,1,2\n").is_err());
     }
 }

@@ -1,5 +1,5 @@
-//! Ping-pong round trips with the loop's sample sizes (a 160 B
-//! `StateSample` one way, an 80 B `CommandSample` back) over the transports
+//! Ping-pong round trips with the loop's sample sizes (a 552 B
+//! `StateSample` one way, a 112 B `CommandSample` back) over the transports
 //! a loop could be built on: iceoryx2 (through the loop's own
 //! `ctc_shared::transport::Link`, and through bare publisher/subscriber
 //! ports), Unix datagram sockets and UDP on loopback.
@@ -170,6 +170,10 @@ pub fn echo<E: EchoEnd>(end: &mut E) -> Result<u64, String> {
 pub fn pingpong_identity() -> LoopIdentity {
     LoopIdentity {
         entries: vec![("kind", "ping-pong".to_string())],
+        // iceoryx2 refuses empty attribute values: one placeholder each.
+        parameters: vec![("ping-pong".to_string(), "1".to_string())],
+        parameter_hash: "0".to_string(),
+        allow_model_mismatch: false,
     }
 }
 
@@ -430,8 +434,17 @@ datagram!(UdpSocket);
 pub struct SocketEnd<S: Datagram> {
     socket: S,
     spin: bool,
-    buffer: [u8; 512],
+    /// Room for the larger sample and one byte more (a longer datagram is
+    /// then reported by its length, not truncated to the right size).
+    buffer: [u8; DATAGRAM_BUFFER],
 }
+
+/// Receive buffer: one byte more than the larger of the two samples.
+const DATAGRAM_BUFFER: usize = 1 + if size_of::<StateSample>() > size_of::<CommandSample>() {
+    size_of::<StateSample>()
+} else {
+    size_of::<CommandSample>()
+};
 
 impl<S: Datagram> SocketEnd<S> {
     /// `socket` must be connected to its peer.
@@ -445,7 +458,7 @@ impl<S: Datagram> SocketEnd<S> {
         Ok(SocketEnd {
             socket,
             spin,
-            buffer: [0; 512],
+            buffer: [0; DATAGRAM_BUFFER],
         })
     }
 
@@ -619,9 +632,13 @@ mod tests {
         let back: StateSample = from_bytes(as_bytes(&s)).expect("right length");
         assert_eq!(back.seq, 42);
         assert_eq!(back.q[2], 1.5);
-        assert_eq!(as_bytes(&s).len(), 160);
-        assert_eq!(as_bytes(&CommandSample::EMPTY).len(), 80);
+        assert_eq!(as_bytes(&s).len(), std::mem::size_of::<StateSample>());
+        assert_eq!(
+            as_bytes(&CommandSample::EMPTY).len(),
+            std::mem::size_of::<CommandSample>()
+        );
         assert!(from_bytes::<CommandSample>(&[0u8; 79]).is_none());
+        assert!(DATAGRAM_BUFFER > size_of::<StateSample>());
     }
 
     /// Both ends in threads of this process, over each socket kind and Link.

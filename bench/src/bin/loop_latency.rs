@@ -5,7 +5,7 @@
 //!   binaries, lockstep mode, `--wait spin` and `--wait event`), read from
 //!   the plant's report, with the controller's compute time from its report
 //!   and the loop's step rate;
-//! - an iceoryx2 ping-pong with the loop's sample sizes (160 B state, 80 B
+//! - an iceoryx2 ping-pong with the loop's sample sizes (552 B state, 112 B
 //!   command) through the loop's own `Link` (spin and event): the transport
 //!   floor; and through bare iceoryx2 publisher/subscriber ports (spin);
 //! - the same ping-pong over a Unix datagram socket and over UDP on

@@ -2,6 +2,12 @@
 //! condition estimate from its factors (Hager's method as refined by
 //! Higham, the estimator behind LAPACK's gecon): a few O(s^2) solves
 //! instead of the explicit inverse.
+//!
+//! A matrix bit-for-bit equal to the one last factored successfully is not
+//! factored again, and its condition estimate is computed once: the factors
+//! and the estimate are pure functions of the matrix, so the results are
+//! identical, and the constant KKT, 1-step and Newton matrices of linear
+//! models cost one O(s^2) comparison per step instead of an O(s^3) factorisation.
 
 /// Factors of one square matrix, reused for every solve of a step.
 pub struct Lu {
@@ -14,6 +20,16 @@ pub struct Lu {
     regular: bool,
     x: Vec<f64>,
     y: Vec<f64>,
+    /// The matrix of the last successful factorisation (when `cached`).
+    last: Vec<f64>,
+    cached: bool,
+    /// Its condition estimate, once computed.
+    condition_cache: Option<f64>,
+}
+
+/// Bit-for-bit equality (so that -0.0 and 0.0 differ and NaN never matches).
+fn same_bits(a: &[f64], b: &[f64]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
 }
 
 impl Lu {
@@ -27,6 +43,9 @@ impl Lu {
             regular: false,
             x: vec![0.0; capacity],
             y: vec![0.0; capacity],
+            last: vec![0.0; capacity * capacity],
+            cached: false,
+            condition_cache: None,
         }
     }
 
@@ -35,6 +54,11 @@ impl Lu {
     pub fn factor(&mut self, a: &[f64], size: usize) -> bool {
         assert!(a.len() == size * size && size <= self.pivots.len());
         let s = size;
+        if self.cached && self.size == s && same_bits(&self.last[..s * s], a) {
+            return true;
+        }
+        self.cached = false;
+        self.condition_cache = None;
         self.size = s;
         let f = &mut self.factors[..s * s];
         f.copy_from_slice(a);
@@ -77,6 +101,8 @@ impl Lu {
             }
         }
         self.regular = true;
+        self.last[..s * s].copy_from_slice(a);
+        self.cached = true;
         true
     }
 
@@ -84,23 +110,29 @@ impl Lu {
     pub fn solve(&self, b: &mut [f64]) {
         let s = self.size;
         let f = &self.factors[..s * s];
-        for k in 0..s {
-            b.swap(k, self.pivots[k]);
+        let b = &mut b[..s];
+        for (k, p) in self.pivots[..s].iter().enumerate() {
+            b.swap(k, *p);
         }
+        // Column-oriented substitutions on slices (no index checks in the
+        // inner loops); the same operations in the same order as indexing.
         for k in 0..s {
             let bk = b[k];
             if bk != 0.0 {
-                for i in k + 1..s {
-                    b[i] -= f[k * s + i] * bk;
+                let column = &f[k * s + k + 1..(k + 1) * s];
+                for (bi, lik) in b[k + 1..].iter_mut().zip(column) {
+                    *bi -= lik * bk;
                 }
             }
         }
         for k in (0..s).rev() {
-            b[k] /= f[k * s + k];
+            let column = &f[k * s..k * s + k + 1];
+            let (upper, diagonal) = column.split_at(k);
+            b[k] /= diagonal[0];
             let bk = b[k];
             if bk != 0.0 {
-                for i in 0..k {
-                    b[i] -= f[k * s + i] * bk;
+                for (bi, uik) in b[..k].iter_mut().zip(upper) {
+                    *bi -= uik * bk;
                 }
             }
         }
@@ -131,6 +163,15 @@ impl Lu {
         if !self.regular {
             return f64::INFINITY;
         }
+        if let Some(condition) = self.condition_cache {
+            return condition;
+        }
+        let condition = self.estimate_condition();
+        self.condition_cache = Some(condition);
+        condition
+    }
+
+    fn estimate_condition(&mut self) -> f64 {
         let s = self.size;
         if s == 0 {
             return 1.0;
@@ -240,6 +281,38 @@ mod tests {
             );
             assert!(estimate >= exact / 10.0, "size {s}: {estimate} << {exact}");
         }
+    }
+
+    #[test]
+    fn an_unchanged_matrix_reuses_its_factors_and_a_changed_one_does_not() {
+        let a = DMatrix::from_fn(4, 4, |i, j| {
+            1.0 / (i + j + 1) as f64 + if i == j { 1.0 } else { 0.0 }
+        });
+        let mut b = a.clone();
+        b[(2, 1)] += 0.25;
+        let mut lu = Lu::new(8);
+        let mut fresh = Lu::new(8);
+        for m in [&a, &a, &b, &b, &a] {
+            assert!(lu.factor(m.as_slice(), 4));
+            assert!(fresh.factor(m.as_slice(), 4));
+            let mut x = [1.0, -2.0, 0.5, 3.0];
+            let mut y = x;
+            lu.solve(&mut x);
+            fresh.solve(&mut y);
+            assert_eq!(x, y);
+            assert_eq!(lu.condition().to_bits(), fresh.condition().to_bits());
+            assert_eq!(lu.condition().to_bits(), fresh.condition().to_bits());
+            // A fresh workspace for every matrix: nothing cached.
+            fresh = Lu::new(8);
+        }
+        // A smaller matrix with the same leading entries is factored anew.
+        assert!(lu.factor(&a.as_slice()[..9], 3));
+        let mut reference = Lu::new(8);
+        assert!(reference.factor(&a.as_slice()[..9], 3));
+        assert_eq!(lu.condition().to_bits(), reference.condition().to_bits());
+        // A singular matrix after a regular one is reported.
+        assert!(!lu.factor(&[0.0; 9], 3));
+        assert_eq!(lu.condition(), f64::INFINITY);
     }
 
     #[test]

@@ -2,6 +2,12 @@
 //! columns of A V are rotated until orthogonal; their norms are the
 //! singular values. Accurate for the small, possibly rank-deficient
 //! systems of the 2-step method, and free of allocation once sized.
+//!
+//! A matrix bit-for-bit equal to the one of the previous solve is not
+//! rotated again: the rotated columns and the rotations are a pure function
+//! of the matrix, so the answer is identical, and the constant 2-step
+//! matrix of a linear model costs one O(rows cols) comparison per step
+//! instead of the Jacobi sweeps.
 
 /// What a least-squares solve found.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -18,6 +24,10 @@ pub struct Svd {
     w: Vec<f64>,
     /// The accumulated rotations V (cols x cols).
     v: Vec<f64>,
+    /// The matrix whose rotations `w` and `v` hold (when `cached`).
+    last: Vec<f64>,
+    last_shape: (usize, usize),
+    cached: bool,
 }
 
 /// Sweeps before giving up (Jacobi converges quadratically; 3-10 are typical).
@@ -28,6 +38,9 @@ impl Svd {
         Svd {
             w: vec![0.0; rows * cols],
             v: vec![0.0; cols * cols],
+            last: vec![0.0; rows * cols],
+            last_shape: (0, 0),
+            cached: false,
         }
     }
 
@@ -49,41 +62,21 @@ impl Svd {
             return None;
         }
         let (r, c) = (rows, cols);
-        let w = &mut self.w[..r * c];
-        let v = &mut self.v[..c * c];
-        w.copy_from_slice(a);
-        v.fill(0.0);
-        for j in 0..c {
-            v[j * c + j] = 1.0;
+        let hit = self.cached
+            && self.last_shape == (r, c)
+            && self.last[..r * c]
+                .iter()
+                .zip(a)
+                .all(|(x, y)| x.to_bits() == y.to_bits());
+        if !hit {
+            self.cached = false;
+            self.rotate_columns(a, r, c);
+            self.last[..r * c].copy_from_slice(a);
+            self.last_shape = (r, c);
+            self.cached = true;
         }
-        for _ in 0..MAX_SWEEPS {
-            let mut rotated = false;
-            for p in 0..c {
-                for q in p + 1..c {
-                    let (wp, wq) = column_pair(w, r, p, q);
-                    let (mut alpha, mut beta, mut gamma) = (0.0, 0.0, 0.0);
-                    for (a, b) in wp.iter().zip(wq.iter()) {
-                        alpha += a * a;
-                        beta += b * b;
-                        gamma += a * b;
-                    }
-                    if gamma == 0.0 || gamma.abs() <= f64::EPSILON * (alpha * beta).sqrt() {
-                        continue;
-                    }
-                    rotated = true;
-                    let zeta = (beta - alpha) / (2.0 * gamma);
-                    let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
-                    let cs = 1.0 / (1.0 + t * t).sqrt();
-                    let sn = cs * t;
-                    rotate(wp, wq, cs, sn);
-                    let (vp, vq) = column_pair(v, c, p, q);
-                    rotate(vp, vq, cs, sn);
-                }
-            }
-            if !rotated {
-                break;
-            }
-        }
+        let w = &self.w[..r * c];
+        let v = &self.v[..c * c];
         let norm = |j: usize| -> f64 {
             w[j * r..(j + 1) * r]
                 .iter()
@@ -122,6 +115,45 @@ impl Svd {
         };
         Some(LeastSquares { rank, condition })
     }
+
+    /// The one-sided Jacobi sweeps: `w` = A V with orthogonal columns, `v` = V.
+    fn rotate_columns(&mut self, a: &[f64], r: usize, c: usize) {
+        let w = &mut self.w[..r * c];
+        let v = &mut self.v[..c * c];
+        w.copy_from_slice(a);
+        v.fill(0.0);
+        for j in 0..c {
+            v[j * c + j] = 1.0;
+        }
+        for _ in 0..MAX_SWEEPS {
+            let mut rotated = false;
+            for p in 0..c {
+                for q in p + 1..c {
+                    let (wp, wq) = column_pair(w, r, p, q);
+                    let (mut alpha, mut beta, mut gamma) = (0.0, 0.0, 0.0);
+                    for (a, b) in wp.iter().zip(wq.iter()) {
+                        alpha += a * a;
+                        beta += b * b;
+                        gamma += a * b;
+                    }
+                    if gamma == 0.0 || gamma.abs() <= f64::EPSILON * (alpha * beta).sqrt() {
+                        continue;
+                    }
+                    rotated = true;
+                    let zeta = (beta - alpha) / (2.0 * gamma);
+                    let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
+                    let cs = 1.0 / (1.0 + t * t).sqrt();
+                    let sn = cs * t;
+                    rotate(wp, wq, cs, sn);
+                    let (vp, vq) = column_pair(v, c, p, q);
+                    rotate(vp, vq, cs, sn);
+                }
+            }
+            if !rotated {
+                break;
+            }
+        }
+    }
 }
 
 /// Columns p < q of a column-major matrix with `rows` rows, both mutable.
@@ -158,6 +190,31 @@ mod tests {
             "{x:?}"
         );
         assert_eq!(ls.condition, f64::INFINITY);
+    }
+
+    #[test]
+    fn an_unchanged_matrix_gives_the_same_answer_as_a_fresh_workspace() {
+        let a = DMatrix::from_fn(4, 4, |i, j| ((i * 5 + j * 7) % 13) as f64 - 6.0);
+        let mut b = a.clone();
+        b[(0, 3)] = 0.5;
+        let mut svd = Svd::new(4, 4);
+        for (m, rhs) in [
+            (&a, [1.0, 2.0, 3.0, 4.0]),
+            (&a, [0.5, -1.0, 0.0, 2.0]),
+            (&b, [1.0; 4]),
+            (&a, [1.0; 4]),
+        ] {
+            let mut x = [0.0; 4];
+            let mut y = [0.0; 4];
+            let ls = svd
+                .solve(m.as_slice(), 4, 4, &rhs, 1e-9, &mut x)
+                .expect("finite");
+            let fresh = Svd::new(4, 4)
+                .solve(m.as_slice(), 4, 4, &rhs, 1e-9, &mut y)
+                .expect("finite");
+            assert_eq!(ls, fresh);
+            assert_eq!(x, y);
+        }
     }
 
     #[test]
