@@ -16,6 +16,16 @@ use nalgebra::DMatrix;
 const POSITION_TOLERANCE: f64 = 1e-14;
 const PROJECTION_ITERATIONS: usize = 8;
 
+/// What the KKT workspace holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum KktState {
+    Unfactored,
+    /// LU factors of the assembled matrix.
+    Factored,
+    /// The assembled matrix is singular (redundant constraints): least squares.
+    Singular,
+}
+
 /// Workspace of the integrator, allocated once.
 pub struct Integrator {
     pub model: AnyModel,
@@ -25,6 +35,9 @@ pub struct Integrator {
     rhs_copy: Vec<f64>,
     lu: Lu,
     svd: Svd,
+    /// M and phi_q do not depend on q: the KKT matrix is factored once.
+    kkt_constant: bool,
+    kkt_state: KktState,
     /// RK4 stages: positions and velocities at the stage, and their rates.
     stage_q: Vec<f64>,
     stage_qd: Vec<f64>,
@@ -34,6 +47,7 @@ pub struct Integrator {
 
 impl Integrator {
     pub fn new(model: AnyModel) -> Self {
+        let structure = model.structure();
         let Sizes { n, m, .. } = model.sizes();
         let k = n + m;
         Integrator {
@@ -44,6 +58,8 @@ impl Integrator {
             rhs_copy: vec![0.0; k],
             lu: Lu::new(k),
             svd: Svd::new(k, k),
+            kkt_constant: structure.constant_mass && structure.affine_constraints,
+            kkt_state: KktState::Unfactored,
             stage_q: vec![0.0; n],
             stage_qd: vec![0.0; n],
             k_q: std::array::from_fn(|_| vec![0.0; n]),
@@ -55,34 +71,12 @@ impl Integrator {
         self.data.sizes
     }
 
-    /// Solves the KKT system in `kkt` and `rhs` in place (least squares
-    /// when the constraints are redundant). False when nothing finite came out.
-    fn solve_kkt(&mut self) -> bool {
-        let k = self.rhs.len();
-        if self.lu.factor(self.kkt.as_slice(), k) {
-            self.lu.solve(&mut self.rhs);
-        } else {
-            self.rhs_copy.copy_from_slice(&self.rhs);
-            if self
-                .svd
-                .solve(
-                    self.kkt.as_slice(),
-                    k,
-                    k,
-                    &self.rhs_copy,
-                    1e-12,
-                    &mut self.rhs,
-                )
-                .is_none()
-            {
-                return false;
-            }
+    /// Assembles and factors [M phi_q^T; phi_q 0] at the data's current M
+    /// and phi_q, once for a model where both are constant.
+    fn prepare_kkt(&mut self) {
+        if self.kkt_constant && self.kkt_state != KktState::Unfactored {
+            return;
         }
-        self.rhs.iter().all(|v| v.is_finite())
-    }
-
-    /// [M phi_q^T; phi_q 0] at the data's current M and phi_q.
-    fn assemble_kkt(&mut self) {
         let Sizes { n, m, .. } = self.data.sizes;
         self.kkt.fill(0.0);
         self.kkt.view_mut((0, 0), (n, n)).copy_from(&self.data.mass);
@@ -93,13 +87,50 @@ impl Integrator {
                 self.kkt[(n + c, i)] = v;
             }
         }
+        self.kkt_state = if self.lu.factor(self.kkt.as_slice(), n + m) {
+            KktState::Factored
+        } else {
+            KktState::Singular
+        };
+    }
+
+    /// Solves the prepared KKT system for `rhs` in place (least squares when
+    /// the constraints are redundant). False when nothing finite came out.
+    fn solve_kkt(&mut self) -> bool {
+        let k = self.rhs.len();
+        match self.kkt_state {
+            KktState::Factored => self.lu.solve(&mut self.rhs),
+            KktState::Singular | KktState::Unfactored => {
+                self.rhs_copy.copy_from_slice(&self.rhs);
+                if self
+                    .svd
+                    .solve(
+                        self.kkt.as_slice(),
+                        k,
+                        k,
+                        &self.rhs_copy,
+                        1e-12,
+                        &mut self.rhs,
+                    )
+                    .is_none()
+                {
+                    return false;
+                }
+            }
+        }
+        self.rhs.iter().all(|v| v.is_finite())
     }
 
     /// The constrained acceleration at (q, q') under u into `out`.
     pub fn acceleration(&mut self, q: &[f64], qd: &[f64], u: &[f64], out: &mut [f64]) {
         let Sizes { n, m, l } = self.data.sizes;
-        self.data.dynamics(&self.model, q, qd);
-        self.assemble_kkt();
+        let d = &mut self.data;
+        d.mass(&self.model, q);
+        d.forces(&self.model, q, qd);
+        d.input(&self.model, q);
+        d.constraint_jacobian(&self.model, q);
+        d.constraint_bias(&self.model, q, qd);
+        self.prepare_kkt();
         let d = &self.data;
         for i in 0..n {
             let mut f = d.applied[i] - d.coupling[i];
@@ -131,7 +162,7 @@ impl Integrator {
             }
             self.data.mass(&self.model, q);
             self.data.constraint_jacobian(&self.model, q);
-            self.assemble_kkt();
+            self.prepare_kkt();
             self.rhs[..n].fill(0.0);
             for c in 0..m {
                 self.rhs[n + c] = -self.data.constraint[c];
@@ -145,7 +176,7 @@ impl Integrator {
         }
         self.data.mass(&self.model, q);
         self.data.constraint_jacobian(&self.model, q);
-        self.assemble_kkt();
+        self.prepare_kkt();
         self.rhs[..n].fill(0.0);
         for c in 0..m {
             let row: f64 = (0..n)
