@@ -77,7 +77,7 @@ fn rlimit(resource: libc::__rlimit_resource_t) -> (Option<u64>, Option<u64>) {
     if unsafe { libc::getrlimit(resource, &mut r) } != 0 {
         return (Some(0), Some(0));
     }
-    let value = |v: libc::rlim_t| (v != libc::RLIM_INFINITY).then_some(v as u64);
+    let value = |v: libc::rlim_t| (v != libc::RLIM_INFINITY).then_some(v);
     (value(r.rlim_cur), value(r.rlim_max))
 }
 

@@ -313,8 +313,8 @@ mod tests {
             let tick = 1_000_000_000 + seq * h;
             let deadline = tick + 800_000;
             let (woke, answered) = match seq {
-                2 | 3 | 4 => (tick + 10_000, None), // the controller is late three times
-                7 => (tick + 900_000, None),        // the plant itself woke after the deadline
+                2..=4 => (tick + 10_000, None), // the controller is late three times
+                7 => (tick + 900_000, None),    // the plant itself woke after the deadline
                 _ => (tick + 5_000, Some(tick + 20_000)),
             };
             r.tick(woke - tick);

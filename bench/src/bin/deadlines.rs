@@ -70,6 +70,9 @@ struct Row {
     result: Result<LoopRun, String>,
 }
 
+/// One floor measurement: load, SCHED_FIFO or not, the result, the load average before.
+type FloorRow = (&'static str, bool, Result<Vec<Floor>, String>, String);
+
 /// A CPU load on every core, stopped when dropped.
 enum Load {
     StressNg(Child),
@@ -188,7 +191,7 @@ fn main() -> ExitCode {
     };
     let cores = [plant_core, controller_core];
     let mut rows = Vec::new();
-    let mut floors: Vec<(&'static str, bool, Result<Vec<Floor>, String>, String)> = Vec::new();
+    let mut floors: Vec<FloorRow> = Vec::new();
     let mut load_description = String::from("none");
     for load in ["idle", "load"]
         .into_iter()
@@ -259,12 +262,7 @@ fn main() -> ExitCode {
 }
 
 /// The floor p99 of the plant's core for a load and scheduling.
-fn floor_p99(
-    floors: &[(&'static str, bool, Result<Vec<Floor>, String>, String)],
-    load: &str,
-    rt: bool,
-    core: usize,
-) -> Option<f64> {
+fn floor_p99(floors: &[FloorRow], load: &str, rt: bool, core: usize) -> Option<f64> {
     floors
         .iter()
         .find(|(l, r, _, _)| *l == load && *r == rt)
@@ -273,12 +271,7 @@ fn floor_p99(
         .map(|x| x.p99_us)
 }
 
-fn format_report(
-    args: &Args,
-    load_description: &str,
-    floors: &[(&'static str, bool, Result<Vec<Floor>, String>, String)],
-    rows: &[Row],
-) -> String {
+fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows: &[Row]) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
