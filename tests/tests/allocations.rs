@@ -273,10 +273,17 @@ fn steady_state_of_loops(wait: Wait, mode: LoopMode) -> (SteadyState, SteadyStat
         plant_loop.keep_timeline();
     }
     let report = plant_loop.run().expect("plant loop runs");
-    if mode == LoopMode::Realtime {
-        assert_eq!(plant_loop.deadlines().timeline().len(), scenario.steps());
+    match mode {
+        LoopMode::Lockstep => assert_eq!(report.steps as usize, scenario.steps()),
+        // A realtime run on a busy machine may miss enough deadlines to
+        // leave the model's bounds and end early: the record must still
+        // hold one timeline point per period run.
+        LoopMode::Realtime => assert_eq!(
+            plant_loop.deadlines().timeline().len() as u64,
+            report.steps,
+            "{report:?}"
+        ),
     }
-    assert_eq!(report.steps as usize, scenario.steps());
     (
         window.get().steady_state(),
         controller.join().expect("controller thread"),
@@ -303,6 +310,10 @@ fn realtime_process_loops_allocate_nothing_beyond_the_transport() {
 }
 
 fn assert_loops_allocate_only_the_transport(mode: LoopMode, least_cycles: u64) {
+    // One pair of loops at a time: spinning lockstep loops beside a
+    // realtime pair would make the realtime one miss most of its deadlines.
+    static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
     let (per_send_alloc, per_send_dealloc) = transport_cost_per_send();
     for wait in Wait::ALL {
         let (plant, controller) = steady_state_of_loops(wait, mode);
