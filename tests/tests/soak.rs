@@ -33,16 +33,18 @@ const CYCLES: u64 = 1_000_000;
 const SHORT_CYCLES: u64 = 200_000;
 /// Samples before this (from when the process was first seen) are warm-up:
 /// connection, shared memory, first page faults of stacks and histograms.
-const WARM_UP: Duration = Duration::from_secs(2);
-const SAMPLE_EVERY: Duration = Duration::from_secs(1);
+/// Sampled often, because a lockstep cycle takes 3 to 100 us depending on
+/// the waits and on how busy the machine is: the CI soak may last 1 s or 30.
+const WARM_UP: Duration = Duration::from_millis(500);
+const SAMPLE_EVERY: Duration = Duration::from_millis(50);
 /// Allowed growth of the resident set between the first reading after the
-/// warm-up and the last one. Those are ~70 % of the default run apart
-/// (7e5 cycles), so one leaked allocation per cycle (glibc's smallest
-/// chunk is 32 bytes) would add ~21 MiB, and even a single leaked byte per
-/// cycle ~0.7 MiB. What may legitimately still be touched after the
+/// warm-up and the last one. Those are most of the run apart (at least
+/// ~1.4e5 of the CI soak's 2e5 cycles when it lasts 2 s or more), so one
+/// leaked allocation per cycle (glibc's smallest chunk is 32 bytes) would
+/// add more than 4 MiB. What may legitimately still be touched after the
 /// warm-up is bounded by the latency histograms, whose buckets fault in as
 /// new latencies appear (hdrhistogram 1 ns..10 s at 3 significant digits:
-/// 25 600 u64 counters = 200 KiB each, two per process). 1 MiB sits
+/// 25 600 u64 counters = 200 KiB each, up to three per process). 1 MiB sits
 /// between the two.
 const FLAT: u64 = 1024 * 1024;
 
