@@ -9,6 +9,16 @@ use ctc_shared::scenario::LoopMode;
 use ctc_shared::transport::Wait;
 use ctc_tests::{binaries, document, unique, TempFile};
 
+/// One test at a time: on two cores, spinning lockstep loops beside the
+/// realtime ones made those miss so many deadlines that the plant left the
+/// model's bounds, and a second controller's 1 s connect timeout ran out.
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    SERIAL
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
 /// Runs `doc` through the processes in lockstep and in-process, and checks
 /// that the CSV records (states, sigma, u, Newton diagnostics) are identical
 /// byte for byte.
@@ -41,6 +51,7 @@ fn assert_lockstep_matches_in_process(doc: ScenarioDocument, wait: Wait) -> Loop
 
 #[test]
 fn lockstep_backward_euler_is_bit_identical_to_in_process() {
+    let _serial = serial();
     let run = assert_lockstep_matches_in_process(
         document("canonical.toml", &["timing.horizon=3.0"]),
         Wait::Event,
@@ -51,6 +62,7 @@ fn lockstep_backward_euler_is_bit_identical_to_in_process() {
 
 #[test]
 fn lockstep_two_step_mlm_is_bit_identical_to_in_process() {
+    let _serial = serial();
     assert_lockstep_matches_in_process(
         document(
             "canonical.toml",
@@ -62,6 +74,7 @@ fn lockstep_two_step_mlm_is_bit_identical_to_in_process() {
 
 #[test]
 fn lockstep_one_step_mlm_is_bit_identical_to_in_process() {
+    let _serial = serial();
     assert_lockstep_matches_in_process(
         document(
             "canonical.toml",
@@ -77,6 +90,7 @@ fn lockstep_one_step_mlm_is_bit_identical_to_in_process() {
 
 #[test]
 fn lockstep_singular_one_step_mlm_ends_like_in_process() {
+    let _serial = serial();
     // Absolute coordinates, non-collocated: the paper's C. The plant stops
     // on the controller's Singular status exactly where the runner does.
     let run = assert_lockstep_matches_in_process(
@@ -99,12 +113,14 @@ fn lockstep_singular_one_step_mlm_ends_like_in_process() {
 
 #[test]
 fn lockstep_crane_backward_euler_is_bit_identical_to_in_process() {
+    let _serial = serial();
     let run = assert_lockstep_matches_in_process(document("crane.toml", &[]), Wait::Event);
     assert_eq!(run.plant.letter, "A");
 }
 
 #[test]
 fn two_loops_side_by_side_do_not_cross_talk() {
+    let _serial = serial();
     // Different scenarios on different loops at the same time: each matches
     // its own reference, so no sample crossed over.
     let a = std::thread::spawn(|| {
@@ -148,6 +164,7 @@ fn hgrm_total_count(path: &std::path::Path) -> u64 {
 
 #[test]
 fn realtime_at_one_khz_completes_and_records_every_cycle() {
+    let _serial = serial();
     let hgrm = TempFile::new("realtime-hgrm", "d");
     std::fs::create_dir_all(&hgrm.0).expect("temp dir is writable");
     let doc = document(
@@ -278,6 +295,7 @@ fn connect_mismatched(
 
 #[test]
 fn controller_with_another_scenario_is_refused_with_what_differs() {
+    let _serial = serial();
     let plant = document("canonical.toml", &[]);
     let other = document(
         "canonical.toml",
@@ -299,6 +317,7 @@ fn controller_with_another_scenario_is_refused_with_what_differs() {
 
 #[test]
 fn second_controller_or_plant_on_a_running_loop_is_refused() {
+    let _serial = serial();
     let doc = document("canonical.toml", &["timing.horizon=3.0"]);
     let file = TempFile::new("second-controller", "toml");
     doc.write(&file.0).expect("temp dir is writable");
