@@ -314,16 +314,23 @@ fn steady_state_of_loops(
         plant_loop.keep_timeline();
     }
     let report = plant_loop.run().expect("plant loop runs");
-    if mode == LoopMode::Realtime {
-        assert_eq!(plant_loop.deadlines().timeline().len(), scenario.steps());
+    match mode {
+        LoopMode::Lockstep => assert_eq!(
+            report.steps as usize,
+            scenario.steps(),
+            "{}: the lockstep run must reach its horizon ({})",
+            describe(scenario),
+            report.ending
+        ),
+        // A realtime run on a busy machine may miss enough deadlines to
+        // leave the model's bounds and end early: the record must still
+        // hold one timeline point per period run.
+        LoopMode::Realtime => assert_eq!(
+            plant_loop.deadlines().timeline().len() as u64,
+            report.steps,
+            "{report:?}"
+        ),
     }
-    assert_eq!(
-        report.steps as usize,
-        scenario.steps(),
-        "{}: the lockstep run must reach its horizon ({})",
-        describe(scenario),
-        report.ending
-    );
     (
         window.get().steady_state(),
         controller.join().expect("controller thread"),
@@ -500,8 +507,16 @@ fn loop_cases() -> Vec<(Scenario, Count)> {
 /// plant's integration and bookkeeping) allocates exactly what one bare
 /// iceoryx2 publish allocates, measured in the same run: the loops add
 /// nothing, for every model, size and method.
+/// One pair of loops at a time: spinning lockstep loops beside a realtime
+/// pair would make the realtime one miss most of its deadlines.
+fn one_pair_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    SERIAL.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 #[test]
 fn process_loops_allocate_nothing_beyond_the_transport() {
+    let _serial = one_pair_at_a_time();
     let (per_send_alloc, per_send_dealloc) = transport_cost_per_send();
     let mut failures = Vec::new();
     for wait in Wait::ALL {
@@ -548,6 +563,7 @@ fn process_loops_allocate_nothing_beyond_the_transport() {
 /// the chain, the crane and the N-mass chain.
 #[test]
 fn realtime_process_loops_allocate_nothing_beyond_the_transport() {
+    let _serial = one_pair_at_a_time();
     let (per_send_alloc, per_send_dealloc) = transport_cost_per_send();
     let realtime = ["timing.horizon=2.0", "loop.mode=realtime"];
     let cases = [
