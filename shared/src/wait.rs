@@ -340,25 +340,14 @@ pub struct Waiter {
     overshoot: Latency,
     event_fallbacks: u64,
     cpu: CpuMeter,
-    /// Hybrid, not pinned to one core: the peer may share this core, so
-    /// the spin phases yield it every `YIELD_EVERY_NS`.
-    yield_in_spin: bool,
-    last_yield: u64,
 }
 
-/// How often an unpinned hybrid spin yields the core (sched_yield).
-pub const YIELD_EVERY_NS: u64 = 20_000;
-
-/// True when the calling thread may run on one CPU only.
-pub fn pinned_to_one_cpu() -> bool {
-    // SAFETY: sched_getaffinity fills the zeroed set we own.
-    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
-    // SAFETY: as above, with the set's size.
-    let rc =
-        unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) };
-    // SAFETY: CPU_COUNT reads the set we own.
-    rc == 0 && unsafe { libc::CPU_COUNT(&set) } == 1
-}
+// No sched_yield in the spin phases: under EEVDF every yield pushes the
+// task's virtual deadline a slice further, and a process yielding every few
+// microseconds beside CPU-bound work starved (0.5 % CPU, 97 % of its
+// deadlines missed, while event waits kept up). A plant and a controller
+// sharing one core instead hold each other off for at most a margin
+// (h/10 under normal scheduling) and a spin before the event fallback.
 
 /// Without an expected moment, a hybrid wait spins this long (or the
 /// margin, if longer) before it blocks on the event.
@@ -389,18 +378,6 @@ impl Waiter {
             overshoot: Latency::new("sleep overshoot"),
             event_fallbacks: 0,
             cpu: CpuMeter::start(),
-            yield_in_spin: wait == Wait::Hybrid && !pinned_to_one_cpu(),
-            last_yield: 0,
-        }
-    }
-
-    /// In a spin loop at `now`: yields the core now and then when the peer may share it.
-    #[inline]
-    fn maybe_yield(&mut self, now: u64) {
-        if self.yield_in_spin && now.saturating_sub(self.last_yield) >= YIELD_EVERY_NS {
-            // SAFETY: plain syscall.
-            unsafe { libc::sched_yield() };
-            self.last_yield = monotonic_ns();
         }
     }
 
@@ -445,7 +422,6 @@ impl Waiter {
             if now >= deadline_ns {
                 return now;
             }
-            self.maybe_yield(now);
             std::hint::spin_loop();
         }
     }
@@ -544,7 +520,6 @@ impl Waiter {
                 return None;
             }
             self.guard.check(now);
-            self.maybe_yield(now);
             std::hint::spin_loop();
         }
     }
