@@ -8,9 +8,6 @@ pub mod scaling;
 
 use std::path::PathBuf;
 
-use ctc_controller::backward_euler::BackwardEuler;
-use ctc_controller::one_step::OneStepMlm;
-use ctc_controller::two_step::TwoStepMlm;
 use ctc_controller::{AnyController, Controller, StepError};
 use ctc_plant::Simulator;
 use ctc_shared::model::chain::{ChainCoordinates, ChainTask};
@@ -108,24 +105,7 @@ impl Case {
     /// The optimized controller of the case (as `AnyController::new`, with
     /// the case's servo).
     pub fn controller(&self) -> AnyController {
-        let s = &self.scenario;
-        let (model, servo) = (s.model(), self.servo.clone());
-        let c = &s.controller;
-        match c.method {
-            Method::BackwardEuler => AnyController::BackwardEuler(BackwardEuler::new(
-                model, servo, c.kp, c.kd, s.h, c.newton,
-            )),
-            Method::TwoStepMlm => {
-                AnyController::TwoStep(TwoStepMlm::new(model, servo, c.kp, c.kd, c.rank_tolerance))
-            }
-            Method::OneStepMlm => AnyController::OneStep(OneStepMlm::new(
-                model,
-                servo,
-                c.kp,
-                c.kd,
-                c.singular_condition,
-            )),
-        }
+        AnyController::with_servo(&self.scenario, self.servo.clone())
     }
 
     /// The baseline of the case's method.

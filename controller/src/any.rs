@@ -1,6 +1,7 @@
 //! The controller a scenario selects, for the scenario's model at its own size.
 
 use ctc_shared::scenario::{Method, Scenario};
+use ctc_shared::LinearServo;
 
 use crate::backward_euler::BackwardEuler;
 use crate::command::{Command, Controller, StepError};
@@ -19,7 +20,13 @@ pub enum AnyController {
 
 impl AnyController {
     pub fn new(scenario: &Scenario) -> Self {
-        let (model, servo) = (scenario.model(), scenario.servo());
+        Self::with_servo(scenario, scenario.servo())
+    }
+
+    /// The scenario's controller with another servo constraint (a task the
+    /// scenario format does not name, as the benchmarks use).
+    pub fn with_servo(scenario: &Scenario, servo: LinearServo) -> Self {
+        let model = scenario.model();
         let c = &scenario.controller;
         match c.method {
             Method::BackwardEuler => AnyController::BackwardEuler(BackwardEuler::new(

@@ -52,7 +52,7 @@ impl<Mo: Equations> OneStepMlm<Mo> {
     fn assemble(&mut self, q: &[f64], qd: &[f64], t: f64) {
         let Sizes { n, m, l } = self.data.sizes;
         let d = &mut self.data;
-        d.dynamics(&self.model, q, qd);
+        d.acceleration_terms(&self.model, q, qd);
         let a = &mut self.a;
         a.fill(0.0);
         a.view_mut((0, 0), (n, n)).copy_from(&d.mass);

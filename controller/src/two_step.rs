@@ -71,7 +71,7 @@ impl<Mo: Equations> Controller for TwoStepMlm<Mo> {
             return Err(StepError::NonFiniteInput);
         }
         let d = &mut self.data;
-        d.dynamics(&self.model, q, qd);
+        d.acceleration_terms(&self.model, q, qd);
         if !d.structure.constant_input && !self.projection.update(&d.input) {
             return Err(StepError::Singular {
                 condition: f64::INFINITY,

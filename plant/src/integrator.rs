@@ -124,12 +124,7 @@ impl Integrator {
     /// The constrained acceleration at (q, q') under u into `out`.
     pub fn acceleration(&mut self, q: &[f64], qd: &[f64], u: &[f64], out: &mut [f64]) {
         let Sizes { n, m, l } = self.data.sizes;
-        let d = &mut self.data;
-        d.mass(&self.model, q);
-        d.forces(&self.model, q, qd);
-        d.input(&self.model, q);
-        d.constraint_jacobian(&self.model, q);
-        d.constraint_bias(&self.model, q, qd);
+        self.data.acceleration_terms(&self.model, q, qd);
         self.prepare_kkt();
         let d = &self.data;
         for i in 0..n {

@@ -162,14 +162,19 @@ impl ModelData {
         }
     }
 
-    /// Everything the acceleration-level methods and the plant need at
-    /// (q, q'): M, C, Q, H, phi_q and gamma.
-    pub fn dynamics(&mut self, model: &impl Equations, q: &[f64], qd: &[f64]) {
+    /// What the acceleration-level methods and the plant need at (q, q'):
+    /// M, C, Q, H, phi_q and gamma.
+    pub fn acceleration_terms(&mut self, model: &impl Equations, q: &[f64], qd: &[f64]) {
         self.mass(model, q);
         self.forces(model, q, qd);
         self.input(model, q);
         self.constraint_jacobian(model, q);
         self.constraint_bias(model, q, qd);
+    }
+
+    /// Every term at (q, q'): the acceleration terms and phi itself.
+    pub fn dynamics(&mut self, model: &impl Equations, q: &[f64], qd: &[f64]) {
+        self.acceleration_terms(model, q, qd);
         self.constraint(model, q);
     }
 
