@@ -56,6 +56,10 @@ pub struct BackwardEuler<Mo: Equations = AnyModel> {
     last_lambda: Vec<f64>,
     history: [f64; RESIDUAL_HISTORY],
     history_len: usize,
+    /// M, H, phi_q and the force derivatives are constant (a linear model):
+    /// so is the Jacobian, evaluated and equilibrated once.
+    jacobian_constant: bool,
+    jacobian_ready: bool,
 }
 
 impl<Mo: Equations> BackwardEuler<Mo> {
@@ -69,7 +73,13 @@ impl<Mo: Equations> BackwardEuler<Mo> {
     ) -> Self {
         let Sizes { n, m, l } = model.sizes();
         let s = n + l + m;
+        let st = model.structure();
         BackwardEuler {
+            jacobian_constant: st.constant_mass
+                && st.constant_input
+                && st.affine_constraints
+                && st.linear_forces,
+            jacobian_ready: false,
             data: ModelData::new(&model),
             model,
             servo,
@@ -131,17 +141,19 @@ impl<Mo: Equations> BackwardEuler<Mo> {
         d.constraint(model, &self.q);
         d.constraint_jacobian(model, &self.q);
         let r = self.residual.as_mut_slice();
+        let (mass, input) = (d.mass.as_slice(), d.input.as_slice());
+        let jacobian = d.constraint_jacobian.as_slice();
         for i in 0..n {
             let mut inertia = 0.0;
-            for j in 0..n {
-                inertia += d.mass[(i, j)] * self.dy[j];
+            for (j, dyj) in self.dy.iter().enumerate() {
+                inertia += mass[j * n + i] * dyj;
             }
             let mut force = d.applied[i] - d.coupling[i];
-            for k in 0..l {
-                force += d.input[(i, k)] * u[k];
+            for (k, uk) in u.iter().enumerate() {
+                force += input[k * n + i] * uk;
             }
-            for c in 0..m {
-                force -= d.constraint_jacobian[(c, i)] * lambda[c];
+            for (c, lc) in lambda.iter().enumerate() {
+                force -= jacobian[i * m + c] * lc;
             }
             r[i] = inertia - h * force;
         }
@@ -151,11 +163,11 @@ impl<Mo: Equations> BackwardEuler<Mo> {
         self.servo.sigma(&self.q, t, sigma);
         self.servo.rate(y, t, rate);
         self.servo.desired_acceleration(t, acceleration);
-        let s = &self.servo.selection;
+        let s = self.servo.selection.as_slice();
         for k in 0..l {
             let mut sdy = 0.0;
-            for j in 0..n {
-                sdy += s[(k, j)] * self.dy[j];
+            for (j, dyj) in self.dy.iter().enumerate() {
+                sdy += s[j * l + k] * dyj;
             }
             r[n + m + k] = sdy / h - acceleration[k] + self.kd * rate[k] + self.kp * sigma[k];
         }
@@ -168,42 +180,48 @@ impl<Mo: Equations> BackwardEuler<Mo> {
         let (u, lambda) = rest.split_at(l);
         let d = &mut self.data;
         d.newton_derivatives(&self.model, &self.q, y, &self.dy, u, lambda);
-        let j = &mut self.jacobian;
+        // Column-major s x s on slices: column c starts at c * s.
+        let s = n + l + m;
+        let j = self.jacobian.as_mut_slice();
         j.fill(0.0);
         let h2 = h * h;
         let st = d.structure;
+        let (mass, coupling_qd) = (d.mass.as_slice(), d.coupling_qd.as_slice());
+        let (applied_q, coupling_q) = (d.applied_q.as_slice(), d.coupling_q.as_slice());
         for c in 0..n {
             for r in 0..n {
-                let mut v = d.mass[(r, c)] + h * d.coupling_qd[(r, c)]
-                    - h2 * (d.applied_q[(r, c)] - d.coupling_q[(r, c)]);
+                let e = c * n + r;
+                let mut v = mass[e] + h * coupling_qd[e] - h2 * (applied_q[e] - coupling_q[e]);
                 if !st.constant_mass {
-                    v += h * d.mass_action_q[(r, c)];
+                    v += h * d.mass_action_q.as_slice()[e];
                 }
                 if !st.constant_input {
-                    v -= h2 * d.input_action_q[(r, c)];
+                    v -= h2 * d.input_action_q.as_slice()[e];
                 }
                 if !st.affine_constraints {
-                    v += h2 * d.constraint_force_q[(r, c)];
+                    v += h2 * d.constraint_force_q.as_slice()[e];
                 }
-                j[(r, c)] = v;
+                j[c * s + r] = v;
             }
         }
-        for k in 0..l {
-            for r in 0..n {
-                j[(r, n + k)] = -h * d.input[(r, k)];
+        for (k, input) in d.input.as_slice().chunks_exact(n).enumerate() {
+            for (v, hik) in j[(n + k) * s..(n + k) * s + n].iter_mut().zip(input) {
+                *v = -h * hik;
             }
         }
+        let jacobian = d.constraint_jacobian.as_slice();
         for c in 0..m {
             for i in 0..n {
-                let v = d.constraint_jacobian[(c, i)];
-                j[(i, n + l + c)] = h * v;
-                j[(n + c, i)] = h * v;
+                let v = jacobian[i * m + c];
+                j[(n + l + c) * s + i] = h * v;
+                j[i * s + n + c] = h * v;
             }
         }
         let servo_scale = 1.0 / h + self.kd + self.kp * h;
+        let selection = self.servo.selection.as_slice();
         for k in 0..l {
             for i in 0..n {
-                j[(n + m + k, i)] = self.servo.selection[(k, i)] * servo_scale;
+                j[i * s + n + m + k] = selection[i * l + k] * servo_scale;
             }
         }
     }
@@ -218,20 +236,22 @@ impl<Mo: Equations> BackwardEuler<Mo> {
     /// Row then column equilibration of the Jacobian into `scaled`.
     fn equilibrate(&mut self) {
         let s = self.jacobian.nrows();
-        self.scaled.copy_from(&self.jacobian);
+        let a = self.scaled.as_mut_slice();
+        a.copy_from_slice(self.jacobian.as_slice());
         for i in 0..s {
-            let row_max = (0..s).fold(0.0_f64, |a, j| a.max(self.scaled[(i, j)].abs()));
+            let row_max = (0..s).fold(0.0_f64, |x, j| x.max(a[j * s + i].abs()));
             let scale = power_of_two_scale(row_max);
             self.row_scale[i] = scale;
             for j in 0..s {
-                self.scaled[(i, j)] *= scale;
+                a[j * s + i] *= scale;
             }
         }
-        for j in 0..s {
-            let mut column = self.scaled.column_mut(j);
-            let scale = power_of_two_scale(column.amax());
-            self.column_scale[j] = scale;
-            column.scale_mut(scale);
+        for (column, scale) in a.chunks_exact_mut(s).zip(&mut self.column_scale) {
+            let column_max = column.iter().fold(0.0_f64, |x, v| x.max(v.abs()));
+            *scale = power_of_two_scale(column_max);
+            for v in column {
+                *v *= *scale;
+            }
         }
     }
 }
@@ -262,11 +282,14 @@ impl<Mo: Equations> Controller for BackwardEuler<Mo> {
                     residual: norm,
                 });
             }
-            self.evaluate_jacobian();
-            // Equilibrate: the rows mix units (momenta per h, the constraint,
-            // the servo per h^2), which inflates the condition estimate by
-            // orders of magnitude and would send regular steps to the SVD path.
-            self.equilibrate();
+            if !(self.jacobian_constant && self.jacobian_ready) {
+                self.evaluate_jacobian();
+                // Equilibrate: the rows mix units (momenta per h, the constraint,
+                // the servo per h^2), which inflates the condition estimate by
+                // orders of magnitude and would send regular steps to the SVD path.
+                self.equilibrate();
+                self.jacobian_ready = true;
+            }
             for i in 0..s {
                 self.newton_step[i] = -self.residual[i] * self.row_scale[i];
             }

@@ -53,28 +53,40 @@ impl<Mo: Equations> OneStepMlm<Mo> {
         let Sizes { n, m, l } = self.data.sizes;
         let d = &mut self.data;
         d.acceleration_terms(&self.model, q, qd);
-        let a = &mut self.a;
+        // Column-major s x s, written by columns on slices.
+        let s = n + m + l;
+        let a = self.a.as_mut_slice();
         a.fill(0.0);
-        a.view_mut((0, 0), (n, n)).copy_from(&d.mass);
-        for i in 0..m {
-            for j in 0..n {
-                let v = d.constraint_jacobian[(i, j)];
-                a[(j, n + i)] = v;
-                a[(n + i, j)] = v;
+        let (mass, jacobian) = (d.mass.as_slice(), d.constraint_jacobian.as_slice());
+        let selection = self.servo.selection.as_slice();
+        for j in 0..n {
+            let column = &mut a[j * s..(j + 1) * s];
+            column[..n].copy_from_slice(&mass[j * n..(j + 1) * n]);
+            column[n..n + m].copy_from_slice(&jacobian[j * m..(j + 1) * m]);
+            column[n + m..].copy_from_slice(&selection[j * l..(j + 1) * l]);
+        }
+        for c in 0..m {
+            let column = &mut a[(n + c) * s..(n + c) * s + n];
+            for (i, v) in column.iter_mut().enumerate() {
+                *v = jacobian[i * m + c];
             }
         }
-        for k in 0..l {
-            for i in 0..n {
-                a[(i, n + m + k)] = -d.input[(i, k)];
+        for (k, h) in d.input.as_slice().chunks_exact(n).enumerate() {
+            let column = &mut a[(n + m + k) * s..(n + m + k) * s + n];
+            for (v, hik) in column.iter_mut().zip(h) {
+                *v = -hik;
             }
         }
-        a.view_mut((n + m, 0), (l, n))
-            .copy_from(&self.servo.selection);
-        for i in 0..n {
-            self.b[i] = d.applied[i] - d.coupling[i];
+        let b = self.b.as_mut_slice();
+        for ((bi, applied), coupling) in b[..n]
+            .iter_mut()
+            .zip(d.applied.as_slice())
+            .zip(d.coupling.as_slice())
+        {
+            *bi = applied - coupling;
         }
-        for i in 0..m {
-            self.b[n + i] = -d.constraint_bias[i];
+        for (bi, gamma) in b[n..n + m].iter_mut().zip(d.constraint_bias.as_slice()) {
+            *bi = -gamma;
         }
         self.servo.target_acceleration(
             q,

@@ -12,6 +12,8 @@ use ctc_shared::dense::{Lu, Svd};
 use ctc_shared::{AnyModel, Equations, ModelData, Sizes};
 use nalgebra::DMatrix;
 
+use crate::schur::{ConstantKkt, MassSchur};
+
 /// Position projection stops below this |phi(q)|.
 const POSITION_TOLERANCE: f64 = 1e-14;
 const PROJECTION_ITERATIONS: usize = 8;
@@ -26,6 +28,35 @@ enum KktState {
     Singular,
 }
 
+/// How the KKT system is solved: by constant maps (constant M, affine phi),
+/// by the Schur complement of a constant M, or assembled and factored
+/// (a q-dependent M; and whenever the Schur complement is singular).
+enum Solver {
+    Constant(ConstantKkt),
+    Schur(MassSchur),
+    Assembled,
+}
+
+impl Solver {
+    fn for_model(data: &ModelData, structure: ctc_shared::model::Structure) -> Self {
+        if !structure.constant_mass {
+            return Solver::Assembled;
+        }
+        let m = data.sizes.m;
+        let Some(mut schur) = MassSchur::new(&data.mass, m, structure.affine_constraints) else {
+            return Solver::Assembled;
+        };
+        if !structure.affine_constraints {
+            return Solver::Schur(schur);
+        }
+        if schur.prepare(&data.constraint_jacobian) {
+            Solver::Constant(ConstantKkt::new(&mut schur, &data.constraint_jacobian))
+        } else {
+            Solver::Assembled
+        }
+    }
+}
+
 /// Workspace of the integrator, allocated once.
 pub struct Integrator {
     pub model: AnyModel,
@@ -33,11 +64,15 @@ pub struct Integrator {
     kkt: DMatrix<f64>,
     rhs: Vec<f64>,
     rhs_copy: Vec<f64>,
+    /// The constraint residual a projection removes (m).
+    residual: Vec<f64>,
     lu: Lu,
     svd: Svd,
     /// M and phi_q do not depend on q: the KKT matrix is factored once.
     kkt_constant: bool,
     kkt_state: KktState,
+    /// How the KKT system is solved.
+    solver: Solver,
     /// RK4 stages: positions and velocities at the stage, and their rates.
     stage_q: Vec<f64>,
     stage_qd: Vec<f64>,
@@ -50,16 +85,20 @@ impl Integrator {
         let structure = model.structure();
         let Sizes { n, m, .. } = model.sizes();
         let k = n + m;
+        let data = ModelData::new(&model);
+        let solver = Solver::for_model(&data, structure);
         Integrator {
-            data: ModelData::new(&model),
+            data,
             model,
             kkt: DMatrix::zeros(k, k),
             rhs: vec![0.0; k],
             rhs_copy: vec![0.0; k],
+            residual: vec![0.0; m],
             lu: Lu::new(k),
             svd: Svd::new(k, k),
             kkt_constant: structure.constant_mass && structure.affine_constraints,
             kkt_state: KktState::Unfactored,
+            solver,
             stage_q: vec![0.0; n],
             stage_qd: vec![0.0; n],
             k_q: std::array::from_fn(|_| vec![0.0; n]),
@@ -69,6 +108,13 @@ impl Integrator {
 
     pub fn sizes(&self) -> Sizes {
         self.data.sizes
+    }
+
+    /// Every equation is affine in (q, q', u): constant M and H, affine
+    /// phi, C and Q. The RK4 sub-steps and projections are then affine maps.
+    pub fn is_affine(&self) -> bool {
+        let s = self.data.structure;
+        s.constant_mass && s.constant_input && s.affine_constraints && s.linear_forces
     }
 
     /// Assembles and factors [M phi_q^T; phi_q 0] at the data's current M
@@ -125,18 +171,46 @@ impl Integrator {
     pub fn acceleration(&mut self, q: &[f64], qd: &[f64], u: &[f64], out: &mut [f64]) {
         let Sizes { n, m, l } = self.data.sizes;
         self.data.acceleration_terms(&self.model, q, qd);
-        self.prepare_kkt();
         let d = &self.data;
-        for i in 0..n {
-            let mut f = d.applied[i] - d.coupling[i];
-            for k in 0..l {
-                f += d.input[(i, k)] * u[k];
+        let (f, g) = self.rhs.split_at_mut(n);
+        for ((fi, a), c) in f
+            .iter_mut()
+            .zip(d.applied.as_slice())
+            .zip(d.coupling.as_slice())
+        {
+            *fi = a - c;
+        }
+        for (column, uk) in d.input.as_slice().chunks_exact(n).zip(&u[..l]) {
+            for (fi, h) in f.iter_mut().zip(column) {
+                *fi += h * uk;
             }
-            self.rhs[i] = f;
         }
-        for c in 0..m {
-            self.rhs[n + c] = -d.constraint_bias[c];
+        for (gc, bias) in g[..m].iter_mut().zip(d.constraint_bias.as_slice()) {
+            *gc = -bias;
         }
+        let solved = match &mut self.solver {
+            Solver::Constant(kkt) => {
+                kkt.acceleration(&self.rhs[..n], out);
+                true
+            }
+            Solver::Schur(schur) => {
+                let regular = schur.prepare(&d.constraint_jacobian);
+                if regular {
+                    let (x, g) = self.rhs.split_at_mut(n);
+                    schur.solve(&d.constraint_jacobian, x, g);
+                    out.copy_from_slice(x);
+                }
+                regular
+            }
+            Solver::Assembled => false,
+        };
+        if solved {
+            if !out.iter().all(|v| v.is_finite()) {
+                out.fill(f64::NAN);
+            }
+            return;
+        }
+        self.prepare_kkt();
         if self.solve_kkt() {
             out.copy_from_slice(&self.rhs[..n]);
         } else {
@@ -157,12 +231,9 @@ impl Integrator {
             }
             self.data.mass(&self.model, q);
             self.data.constraint_jacobian(&self.model, q);
-            self.prepare_kkt();
-            self.rhs[..n].fill(0.0);
-            for c in 0..m {
-                self.rhs[n + c] = -self.data.constraint[c];
-            }
-            if !self.solve_kkt() {
+            self.residual
+                .copy_from_slice(self.data.constraint.as_slice());
+            if !self.solve_correction() {
                 break;
             }
             for (qi, dq) in q.iter_mut().zip(&self.rhs[..n]) {
@@ -171,19 +242,43 @@ impl Integrator {
         }
         self.data.mass(&self.model, q);
         self.data.constraint_jacobian(&self.model, q);
-        self.prepare_kkt();
-        self.rhs[..n].fill(0.0);
         for c in 0..m {
-            let row: f64 = (0..n)
+            self.residual[c] = (0..n)
                 .map(|i| self.data.constraint_jacobian[(c, i)] * qd[i])
                 .sum();
-            self.rhs[n + c] = -row;
         }
-        if self.solve_kkt() {
+        if self.solve_correction() {
             for (v, dv) in qd.iter_mut().zip(&self.rhs[..n]) {
                 *v += dv;
             }
         }
+    }
+
+    /// The mass-weighted least correction x with phi_q x = -r into
+    /// `rhs[..n]`, for r in `residual` (phi, or phi_q q' at velocity
+    /// level). False when nothing finite came out.
+    fn solve_correction(&mut self) -> bool {
+        let Sizes { n, m, .. } = self.data.sizes;
+        let x = &mut self.rhs[..n];
+        match &mut self.solver {
+            Solver::Constant(kkt) => {
+                kkt.correction(&self.residual, x);
+                return x.iter().all(|v| v.is_finite());
+            }
+            Solver::Schur(schur) => {
+                if schur.prepare(&self.data.constraint_jacobian) {
+                    schur.correction(&self.residual, x);
+                    return x.iter().all(|v| v.is_finite());
+                }
+            }
+            Solver::Assembled => {}
+        }
+        self.prepare_kkt();
+        self.rhs[..n].fill(0.0);
+        for c in 0..m {
+            self.rhs[n + c] = -self.residual[c];
+        }
+        self.solve_kkt()
     }
 
     /// max(|phi(q)|, |phi_q q'|).

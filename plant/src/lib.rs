@@ -9,6 +9,8 @@
 
 pub mod driver;
 pub mod integrator;
+mod period_map;
+mod schur;
 pub mod serve;
 pub mod simulator;
 

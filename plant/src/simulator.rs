@@ -7,6 +7,7 @@ use ctc_shared::scenario::Scenario;
 use ctc_shared::{Coordinates, Sizes};
 
 use crate::integrator::Integrator;
+use crate::period_map::PeriodMap;
 
 /// Descriptor state as measured: (q, q') at time t.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -19,6 +20,8 @@ pub struct Measurement {
 /// Further projections of a starting state still off its manifold by more than `START_DRIFT`.
 const START_PROJECTIONS: usize = 16;
 const START_DRIFT: f64 = 1e-12;
+/// Above this drift after a period of the affine map, the state is projected.
+const MAP_DRIFT: f64 = 1e-12;
 
 pub struct Simulator {
     integrator: Integrator,
@@ -30,13 +33,21 @@ pub struct Simulator {
     substeps: u32,
     /// max(|phi|, |phi_q q'|) after the last period.
     drift: f64,
+    /// The period as one affine map, for a model whose equations are affine.
+    period_map: Option<PeriodMap>,
 }
 
 impl Simulator {
     /// The plant of a scenario, at the scenario's initial state.
     pub fn new(scenario: &Scenario) -> Self {
-        let integrator = Integrator::new(scenario.plant_equations());
+        let mut integrator = Integrator::new(scenario.plant_equations());
         let n = integrator.sizes().n;
+        let dt = scenario.h / scenario.plant_substeps as f64;
+        let period_map = if integrator.is_affine() {
+            PeriodMap::new(&mut integrator, dt, scenario.plant_substeps)
+        } else {
+            None
+        };
         let mut sim = Simulator {
             integrator,
             q: vec![0.0; n],
@@ -45,6 +56,7 @@ impl Simulator {
             h: scenario.h,
             substeps: scenario.plant_substeps,
             drift: 0.0,
+            period_map,
         };
         let (q, qd) = scenario.initial_state();
         sim.set_descriptor_state(&q, &qd);
@@ -90,12 +102,23 @@ impl Simulator {
 
     /// Advances one control period with u held (zero-order hold).
     pub fn advance(&mut self, u: &[f64]) {
-        let dt = self.h / self.substeps as f64;
-        for _ in 0..self.substeps {
-            self.integrator.rk4_step(&mut self.q, &mut self.qd, u, dt);
+        if let Some(map) = self.period_map.as_mut() {
+            map.advance(&mut self.q, &mut self.qd, u);
+            self.drift = self.integrator.drift(&self.q, &self.qd);
+            // The map's rounding grows with the state: a state far from the
+            // origin (a diverging run) is put back onto the manifold.
+            if self.drift > MAP_DRIFT {
+                self.integrator.project(&mut self.q, &mut self.qd);
+                self.drift = self.integrator.drift(&self.q, &self.qd);
+            }
+        } else {
+            let dt = self.h / self.substeps as f64;
+            for _ in 0..self.substeps {
+                self.integrator.rk4_step(&mut self.q, &mut self.qd, u, dt);
+            }
+            self.drift = self.integrator.drift(&self.q, &self.qd);
         }
         self.step += 1;
-        self.drift = self.integrator.drift(&self.q, &self.qd);
     }
 
     /// max(|phi(q)|, |phi_q q'|) now: how far the state is from the constraint manifold.

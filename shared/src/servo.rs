@@ -87,13 +87,13 @@ impl LinearServo {
         worst
     }
 
-    fn combine(&self, x: &[f64], t: f64, out: &mut [f64], zd: fn(&Trajectory, f64) -> f64) {
+    fn combine(&self, x: &[f64], t: f64, out: &mut [f64], zd: impl Fn(&Trajectory, f64) -> f64) {
         for (i, o) in out.iter_mut().enumerate() {
-            *o = self.row_value(i, x, t, zd);
+            *o = self.row_value(i, x, t, &zd);
         }
     }
 
-    fn row_value(&self, i: usize, x: &[f64], t: f64, zd: fn(&Trajectory, f64) -> f64) -> f64 {
+    fn row_value(&self, i: usize, x: &[f64], t: f64, zd: impl Fn(&Trajectory, f64) -> f64) -> f64 {
         let s = &self.selection;
         let mut v = 0.0;
         for (j, xj) in x.iter().enumerate() {

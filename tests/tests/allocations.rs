@@ -220,8 +220,12 @@ impl Window {
         }
         self.latest = now;
     }
-    /// Cycles and (de)allocations between the two marks.
+    /// Cycles and (de)allocations between the two marks (no cycles when
+    /// the run ended before the warm-up did).
     fn steady_state(&self) -> SteadyState {
+        if self.calls < WARM_UP {
+            return (0, (0, 0));
+        }
         (
             (self.calls - WARM_UP) as u64,
             (

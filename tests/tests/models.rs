@@ -478,14 +478,15 @@ fn finite_differences_catch_a_false_structure_claim() {
     for what in ["phi_q", "gamma", "d(phi_q^T lambda)/dq"] {
         assert!(shows(&failures, what), "{what} not caught: {failures:?}");
     }
-    // The arm's mass and input matrices claimed constant.
+    // The arm's mass and input matrices claimed constant, its forces linear.
     let lie = Structure {
         constant_mass: true,
         constant_input: true,
         affine_constraints: false,
+        linear_forces: true,
     };
     let failures = check_model(&Claiming(ARM, lie), 3, STATES);
-    for what in ["M at", "H at", "d(M v)/dq", "d(H u)/dq"] {
+    for what in ["M at", "H at", "d(M v)/dq", "d(H u)/dq", "dC/dq", "dQ/dq"] {
         assert!(shows(&failures, what), "{what} not caught: {failures:?}");
     }
 }

@@ -1126,3 +1126,43 @@ fn crane_backward_euler_steps_take_the_lu_path() {
         assert!(worst < 1e8, "{task:?}: condition {worst:.2e}");
     }
 }
+
+/// A linear model's plant period is one affine map (plant/src/period_map.rs),
+/// taken from the RK4 sub-steps and projections: under a varying input it
+/// gives what those sub-steps give, to rounding, in both coordinate sets.
+#[test]
+fn the_affine_period_map_equals_the_rk4_substeps_it_was_taken_from() {
+    let absolute = canonical().with_cell(
+        ChainCoordinates::Absolute,
+        ChainTask::Collocated,
+        Method::OneStepMlm,
+    );
+    for s in [canonical(), absolute] {
+        let mut plant = Simulator::new(&s);
+        let mut integrator = ctc_plant::integrator::Integrator::new(s.plant_equations());
+        let (q, qd) = plant.state();
+        let (mut q, mut qd) = (q.to_vec(), qd.to_vec());
+        let dt = s.h / s.plant_substeps as f64;
+        let mut worst = 0.0_f64;
+        for i in 0..2000 {
+            let u = [20.0 * (i as f64 * 0.01).sin() - 30.0];
+            plant.advance(&u);
+            for _ in 0..s.plant_substeps {
+                integrator.rk4_step(&mut q, &mut qd, &u, dt);
+            }
+            let (pq, pqd) = plant.state();
+            let scale = 1.0 + amax(&q).max(amax(&qd));
+            worst = worst.max(max_difference(pq, &q).max(max_difference(pqd, &qd)) / scale);
+        }
+        assert!(
+            worst < 1e-12,
+            "{}: the period map departs from its sub-steps by {worst:e}",
+            s.name
+        );
+        assert!(
+            plant.constraint_drift() < 1e-12,
+            "{}",
+            plant.constraint_drift()
+        );
+    }
+}

@@ -32,6 +32,24 @@ fn same_bits(a: &[f64], b: &[f64]) -> bool {
     a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
 }
 
+/// Sizes up to 8 get the kernels compiled for their size (loops unrolled,
+/// bounds checks gone); the arithmetic is the same for every size.
+macro_rules! by_size {
+    ($s:expr, $kernel:ident($($arg:expr),*)) => {
+        match $s {
+            1 => $kernel($($arg,)* 1),
+            2 => $kernel($($arg,)* 2),
+            3 => $kernel($($arg,)* 3),
+            4 => $kernel($($arg,)* 4),
+            5 => $kernel($($arg,)* 5),
+            6 => $kernel($($arg,)* 6),
+            7 => $kernel($($arg,)* 7),
+            8 => $kernel($($arg,)* 8),
+            s => $kernel($($arg,)* s),
+        }
+    };
+}
+
 impl Lu {
     /// A workspace for matrices up to `capacity` x `capacity`.
     pub fn new(capacity: usize) -> Self {
@@ -66,39 +84,8 @@ impl Lu {
             .map(|j| f[j * s..(j + 1) * s].iter().map(|v| v.abs()).sum::<f64>())
             .fold(0.0, f64::max);
         self.regular = false;
-        for k in 0..s {
-            let mut p = k;
-            let mut best = f[k * s + k].abs();
-            for i in k + 1..s {
-                let v = f[k * s + i].abs();
-                if v > best {
-                    best = v;
-                    p = i;
-                }
-            }
-            self.pivots[k] = p;
-            if best == 0.0 || !best.is_finite() {
-                return false;
-            }
-            if p != k {
-                for j in 0..s {
-                    f.swap(j * s + k, j * s + p);
-                }
-            }
-            let inv = 1.0 / f[k * s + k];
-            for i in k + 1..s {
-                f[k * s + i] *= inv;
-            }
-            for j in k + 1..s {
-                let akj = f[j * s + k];
-                if akj != 0.0 {
-                    let (left, right) = f.split_at_mut(j * s);
-                    let lk = &left[k * s + k + 1..k * s + s];
-                    for (aij, lik) in right[k + 1..s].iter_mut().zip(lk) {
-                        *aij -= lik * akj;
-                    }
-                }
-            }
+        if !by_size!(s, decompose(f, &mut self.pivots[..s])) {
+            return false;
         }
         self.regular = true;
         self.last[..s * s].copy_from_slice(a);
@@ -109,52 +96,19 @@ impl Lu {
     /// Solves A x = b in place (after a successful `factor`).
     pub fn solve(&self, b: &mut [f64]) {
         let s = self.size;
-        let f = &self.factors[..s * s];
-        let b = &mut b[..s];
-        for (k, p) in self.pivots[..s].iter().enumerate() {
-            b.swap(k, *p);
-        }
-        // Column-oriented substitutions on slices (no index checks in the
-        // inner loops); the same operations in the same order as indexing.
-        for k in 0..s {
-            let bk = b[k];
-            if bk != 0.0 {
-                let column = &f[k * s + k + 1..(k + 1) * s];
-                for (bi, lik) in b[k + 1..].iter_mut().zip(column) {
-                    *bi -= lik * bk;
-                }
-            }
-        }
-        for k in (0..s).rev() {
-            let column = &f[k * s..k * s + k + 1];
-            let (upper, diagonal) = column.split_at(k);
-            b[k] /= diagonal[0];
-            let bk = b[k];
-            if bk != 0.0 {
-                for (bi, uik) in b[..k].iter_mut().zip(upper) {
-                    *bi -= uik * bk;
-                }
-            }
-        }
+        by_size!(
+            s,
+            substitute(&self.factors[..s * s], &self.pivots[..s], &mut b[..s])
+        );
     }
 
     /// Solves A^T x = b in place.
     pub fn solve_transpose(&self, b: &mut [f64]) {
         let s = self.size;
-        let f = &self.factors[..s * s];
-        for k in 0..s {
-            let column = &f[k * s..k * s + k];
-            let dot: f64 = column.iter().zip(&b[..k]).map(|(u, y)| u * y).sum();
-            b[k] = (b[k] - dot) / f[k * s + k];
-        }
-        for k in (0..s).rev() {
-            let column = &f[k * s + k + 1..k * s + s];
-            let dot: f64 = column.iter().zip(&b[k + 1..s]).map(|(l, z)| l * z).sum();
-            b[k] -= dot;
-        }
-        for k in (0..s).rev() {
-            b.swap(k, self.pivots[k]);
-        }
+        by_size!(
+            s,
+            substitute_transpose(&self.factors[..s * s], &self.pivots[..s], &mut b[..s])
+        );
     }
 
     /// Estimated 1-norm condition number ||A||_1 ||A^-1||_1 of the matrix
@@ -231,6 +185,99 @@ impl Lu {
         } else {
             f64::INFINITY
         }
+    }
+}
+
+/// In-place LU with partial pivoting of the s x s column-major `f`. False
+/// when a pivot is zero or not finite.
+#[inline(always)]
+fn decompose(f: &mut [f64], pivots: &mut [usize], s: usize) -> bool {
+    let f = &mut f[..s * s];
+    let pivots = &mut pivots[..s];
+    for k in 0..s {
+        let mut p = k;
+        let mut best = f[k * s + k].abs();
+        for i in k + 1..s {
+            let v = f[k * s + i].abs();
+            if v > best {
+                best = v;
+                p = i;
+            }
+        }
+        pivots[k] = p;
+        if best == 0.0 || !best.is_finite() {
+            return false;
+        }
+        if p != k {
+            for j in 0..s {
+                f.swap(j * s + k, j * s + p);
+            }
+        }
+        let inv = 1.0 / f[k * s + k];
+        for i in k + 1..s {
+            f[k * s + i] *= inv;
+        }
+        for j in k + 1..s {
+            let akj = f[j * s + k];
+            if akj != 0.0 {
+                let (left, right) = f.split_at_mut(j * s);
+                let lk = &left[k * s + k + 1..k * s + s];
+                for (aij, lik) in right[k + 1..s].iter_mut().zip(lk) {
+                    *aij -= lik * akj;
+                }
+            }
+        }
+    }
+    true
+}
+
+/// Solves A x = b in place from the factors.
+#[inline(always)]
+fn substitute(f: &[f64], pivots: &[usize], b: &mut [f64], s: usize) {
+    let (f, pivots, b) = (&f[..s * s], &pivots[..s], &mut b[..s]);
+    for (k, p) in pivots.iter().enumerate() {
+        b.swap(k, *p);
+    }
+    // Column-oriented substitutions on slices (no index checks in the
+    // inner loops); the same operations in the same order as indexing.
+    for k in 0..s {
+        let bk = b[k];
+        if bk != 0.0 {
+            let column = &f[k * s + k + 1..(k + 1) * s];
+            for (bi, lik) in b[k + 1..].iter_mut().zip(column) {
+                *bi -= lik * bk;
+            }
+        }
+    }
+    for k in (0..s).rev() {
+        let column = &f[k * s..k * s + k + 1];
+        let (upper, diagonal) = column.split_at(k);
+        b[k] /= diagonal[0];
+        let bk = b[k];
+        if bk != 0.0 {
+            for (bi, uik) in b[..k].iter_mut().zip(upper) {
+                *bi -= uik * bk;
+            }
+        }
+    }
+}
+
+/// Solves A^T x = b in place from the factors.
+#[inline(always)]
+fn substitute_transpose(f: &[f64], pivots: &[usize], b: &mut [f64], s: usize) {
+    let (f, pivots, b) = (&f[..s * s], &pivots[..s], &mut b[..s]);
+    for k in 0..s {
+        let column = &f[k * s..k * s + k];
+        let dot: f64 = column.iter().zip(&b[..k]).map(|(u, y)| u * y).sum();
+        b[k] = (b[k] - dot) / f[k * s + k];
+    }
+    for k in (0..s).rev() {
+        let column = &f[k * s + k + 1..k * s + s];
+        let dot: f64 = column.iter().zip(&b[k + 1..s]).map(|(l, z)| l * z).sum();
+        b[k] -= dot;
+    }
+    for k in (0..s).rev() {
+        b.swap(k, pivots[k]);
     }
 }
 

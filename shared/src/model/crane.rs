@@ -60,6 +60,8 @@ impl Equations for Crane {
             constant_mass: true,
             constant_input: true,
             affine_constraints: false,
+            // No coupling forces; gravity is constant.
+            linear_forces: true,
         }
     }
     fn mass<T: Real>(&self, _q: &[T], out: &mut [T]) {

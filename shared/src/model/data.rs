@@ -108,6 +108,9 @@ impl ModelData {
         if s.affine_constraints {
             data.evaluate_constraint_jacobian(model, &origin);
         }
+        if s.linear_forces {
+            data.force_derivatives(model, &origin, &origin);
+        }
         data
     }
 
@@ -157,7 +160,12 @@ impl ModelData {
         let out = &mut self.s_out;
         out.fill(S0);
         model.constraint(&self.s_q, out);
-        for (g, o) in self.constraint_bias.iter_mut().zip(out.iter()) {
+        for (g, o) in self
+            .constraint_bias
+            .as_mut_slice()
+            .iter_mut()
+            .zip(out.iter())
+        {
             *g = o.v2;
         }
     }
@@ -191,9 +199,46 @@ impl ModelData {
         lambda: &[f64],
     ) {
         let Sizes { n, l, .. } = self.sizes;
+        let st = self.structure;
+        if !st.linear_forces {
+            self.force_derivatives(model, q, qd);
+        }
+        if !(st.constant_mass && st.constant_input) {
+            // d(M v)/dq and d(H u)/dq: one pass per coordinate.
+            seed(&mut self.d_q, q);
+            for j in 0..n {
+                self.d_q[j].eps = 1.0;
+                if !st.constant_mass {
+                    let out = &mut self.d_out[..n * n];
+                    out.fill(D0);
+                    model.mass(&self.d_q, out);
+                    for i in 0..n {
+                        self.mass_action_q[(i, j)] =
+                            (0..n).map(|k| out[k * n + i].eps * v[k]).sum();
+                    }
+                }
+                if !st.constant_input {
+                    let out = &mut self.d_out[..n * l];
+                    out.fill(D0);
+                    model.input(&self.d_q, out);
+                    for i in 0..n {
+                        self.input_action_q[(i, j)] =
+                            (0..l).map(|k| out[k * n + i].eps * u[k]).sum();
+                    }
+                }
+                self.d_q[j].eps = 0.0;
+            }
+        }
+        if !self.structure.affine_constraints {
+            self.constraint_hessian(model, q, lambda);
+        }
+    }
+
+    /// dC/dq, dQ/dq and dC/dq' at (q, q') (once, for linear forces).
+    fn force_derivatives(&mut self, model: &impl Equations, q: &[f64], qd: &[f64]) {
+        let n = self.sizes.n;
         seed(&mut self.d_q, q);
         seed(&mut self.d_qd, qd);
-        // dC/dq, dQ/dq and, when they vary, d(M v)/dq and d(H u)/dq: one pass per coordinate.
         for j in 0..n {
             self.d_q[j].eps = 1.0;
             let out = &mut self.d_out[..n];
@@ -203,25 +248,8 @@ impl ModelData {
             out.fill(D0);
             model.applied(&self.d_q, out);
             column_from_eps(&mut self.applied_q, j, out);
-            if !self.structure.constant_mass {
-                let out = &mut self.d_out[..n * n];
-                out.fill(D0);
-                model.mass(&self.d_q, out);
-                for i in 0..n {
-                    self.mass_action_q[(i, j)] = (0..n).map(|k| out[k * n + i].eps * v[k]).sum();
-                }
-            }
-            if !self.structure.constant_input {
-                let out = &mut self.d_out[..n * l];
-                out.fill(D0);
-                model.input(&self.d_q, out);
-                for i in 0..n {
-                    self.input_action_q[(i, j)] = (0..l).map(|k| out[k * n + i].eps * u[k]).sum();
-                }
-            }
             self.d_q[j].eps = 0.0;
         }
-        // dC/dq'.
         for j in 0..n {
             self.d_qd[j].eps = 1.0;
             let out = &mut self.d_out[..n];
@@ -229,9 +257,6 @@ impl ModelData {
             model.coupling(&self.d_q, &self.d_qd, out);
             column_from_eps(&mut self.coupling_qd, j, out);
             self.d_qd[j].eps = 0.0;
-        }
-        if !self.structure.affine_constraints {
-            self.constraint_hessian(model, q, lambda);
         }
     }
 
@@ -293,7 +318,9 @@ fn seed(duals: &mut [Dual64], x: &[f64]) {
 }
 
 fn column_from_eps(matrix: &mut DMatrix<f64>, j: usize, out: &[Dual64]) {
-    for (i, o) in out.iter().enumerate() {
-        matrix[(i, j)] = o.eps;
+    let rows = matrix.nrows();
+    let column = &mut matrix.as_mut_slice()[j * rows..(j + 1) * rows];
+    for (c, o) in column.iter_mut().zip(out) {
+        *c = o.eps;
     }
 }

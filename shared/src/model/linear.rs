@@ -92,6 +92,7 @@ impl Equations for LinearModel {
             constant_mass: true,
             constant_input: true,
             affine_constraints: true,
+            linear_forces: true,
         }
     }
     fn mass<T: Real>(&self, _q: &[T], out: &mut [T]) {
@@ -109,7 +110,7 @@ impl Equations for LinearModel {
         }
     }
     fn applied<T: Real>(&self, _q: &[T], out: &mut [T]) {
-        for (o, v) in out.iter_mut().zip(self.applied.iter()) {
+        for (o, v) in out.iter_mut().zip(self.applied.as_slice()) {
             *o = T::from(*v);
         }
     }
@@ -120,7 +121,7 @@ impl Equations for LinearModel {
         }
     }
     fn constraint<T: Real>(&self, q: &[T], out: &mut [T]) {
-        for (o, b) in out.iter_mut().zip(self.constraint_offset.iter()) {
+        for (o, b) in out.iter_mut().zip(self.constraint_offset.as_slice()) {
             *o = T::from(*b);
         }
         for &(i, j, v) in &self.sparse.constraint {

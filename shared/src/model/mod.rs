@@ -49,6 +49,9 @@ pub struct Structure {
     pub constant_input: bool,
     /// phi is affine in q: phi_q is constant, gamma and the Hessian vanish.
     pub affine_constraints: bool,
+    /// C is affine in (q, q') and Q in q: dC/dq, dC/dq' and dQ/dq are
+    /// constant (taken once).
+    pub linear_forces: bool,
 }
 
 /// A model's equations. Every output slice arrives zeroed; a model writes
