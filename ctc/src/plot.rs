@@ -8,7 +8,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use ctc_shared::model::chain::{ChainCoordinates, ChainTask};
-use ctc_shared::scenario::{CoordinateSet, Method, Scenario};
+use ctc_shared::scenario::{CoordinateSet, Method, ModelSpec, Scenario};
 use ctc_shared::trace::{Row, Trace};
 use ctc_shared::{Coordinates, Inputs};
 
@@ -62,16 +62,17 @@ pub fn describe(s: &Scenario) -> String {
         CoordinateSet::Absolute => "absolute coordinates",
         CoordinateSet::Relative => "relative coordinates",
         CoordinateSet::Natural => "crane",
+        CoordinateSet::File => "",
     };
-    let coordinates = if s.model_kind() == "nchain" {
-        "N-mass chain"
-    } else {
-        coordinates
+    let coordinates = match &s.model {
+        ModelSpec::NChain { .. } => "N-mass chain".to_string(),
+        ModelSpec::File { model } => model.name.clone(),
+        _ => coordinates.to_string(),
     };
     format!(
         "{coordinates}, {}, {}",
         s.controller.method.label(),
-        s.task.key()
+        s.task_key()
     )
 }
 
@@ -85,6 +86,12 @@ pub fn coordinate_names(s: &Scenario) -> Vec<String> {
         CoordinateSet::Absolute => &["z1", "z2", "z3"],
         CoordinateSet::Relative => &["z1", "ẑ2 = z2 − z1", "ẑ3 = z3 − z2"],
         CoordinateSet::Natural => &["xc", "xp", "yp"],
+        CoordinateSet::File => {
+            return match &s.model {
+                ModelSpec::File { model } => model.coordinate_names.clone(),
+                _ => (1..=n).map(|i| format!("q{i}")).collect(),
+            }
+        }
     };
     names.iter().map(|s| s.to_string()).collect()
 }

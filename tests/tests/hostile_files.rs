@@ -672,8 +672,8 @@ fn check_accepted(s: &Scenario, file: &str) -> Vec<String> {
     require(!s.name.trim().is_empty(), format!("name = {:?}", s.name));
     // The controller's model and the plant's (with its overrides): each
     // with sane parameters.
-    for (table, spec) in [("model", s.model), ("plant.model", s.plant_model)] {
-        match spec {
+    for (table, spec) in [("model", &s.model), ("plant.model", &s.plant_model)] {
+        match *spec {
             ModelSpec::Chain { params: p, .. } => {
                 for (name, v) in [
                     ("m1", p.m1),
@@ -704,24 +704,33 @@ fn check_accepted(s: &Scenario, file: &str) -> Vec<String> {
                 require(non_negative(p.d), format!("{table}.d = {}", p.d));
                 require(non_negative(p.g), format!("{table}.g = {}", p.g));
             }
+            ModelSpec::File { ref model } => {
+                require(
+                    model.tasks.iter().all(|t| t.outputs.len() == s.sizes().l),
+                    format!("{table}: a task without one output per input"),
+                );
+            }
         }
     }
-    match (s.model, s.task) {
+    match (&s.model, s.task) {
         (ModelSpec::Chain { .. }, Task::Chain(_)) => require(
             s.coordinate_set() != CoordinateSet::Natural,
             "a chain in natural coordinates".into(),
         ),
-        (ModelSpec::Crane { .. }, Task::Crane(_)) | (ModelSpec::NChain { .. }, Task::RodTop) => {}
+        (ModelSpec::Crane { .. }, Task::Crane(_))
+        | (ModelSpec::NChain { .. }, Task::RodTop)
+        | (ModelSpec::File { .. }, Task::File(_)) => {}
         (model, task) => require(false, format!("task {task:?} on model {model:?}")),
     }
     // The plant's model differs from the controller's in parameters only:
     // the same kind, coordinate set and size (what the samples carry).
-    let same_shape = match (s.model, s.plant_model) {
+    let same_shape = match (&s.model, &s.plant_model) {
         (ModelSpec::Chain { coordinates: a, .. }, ModelSpec::Chain { coordinates: b, .. }) => {
             a == b
         }
         (ModelSpec::Crane { .. }, ModelSpec::Crane { .. }) => true,
         (ModelSpec::NChain { params: a }, ModelSpec::NChain { params: b }) => a.masses == b.masses,
+        (ModelSpec::File { .. }, ModelSpec::File { .. }) => true,
         _ => false,
     };
     require(

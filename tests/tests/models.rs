@@ -583,7 +583,7 @@ fn a_plant_that_differs_from_the_controller_model_shows_in_the_letter() {
             };
             let m1 = |spec: ModelSpec| chain(spec).m1;
             assert_eq!(
-                (m1(mismatched.model), m1(mismatched.plant_model)),
+                (m1(mismatched.model.clone()), m1(mismatched.plant_model.clone())),
                 (3.0, 1.0)
             );
 
@@ -603,7 +603,10 @@ fn a_plant_that_differs_from_the_controller_model_shows_in_the_letter() {
             );
             // The offset is the one the wrong weight explains (1.63-1.64 m
             // measured over the tail, the last 3 s: settled within 0.5 %).
-            let (believed, real) = (m1(mismatched.model), m1(mismatched.plant_model));
+            let (believed, real) = (
+                m1(mismatched.model.clone()),
+                m1(mismatched.plant_model.clone()),
+            );
             let g = chain(mismatched.plant_model).g;
             let offset = (believed - real) * g / (mismatched.controller.kp * believed);
             assert!(

@@ -948,8 +948,8 @@ fn undamped(s: &Scenario) -> Scenario {
         }
         crane => crane,
     };
-    s.model = undamp(s.model);
-    s.plant_model = undamp(s.plant_model);
+    s.model = undamp(s.model.clone());
+    s.plant_model = undamp(s.plant_model.clone());
     s
 }
 
@@ -959,8 +959,8 @@ fn undamped(s: &Scenario) -> Scenario {
 /// a spring stores 1/2 k (z_i - z_(i+1))^2; gravity m g z per mass. The
 /// chain's heights come from its coordinates (relative ones are summed).
 fn potential(s: &Scenario, q: &[f64]) -> f64 {
-    match s.plant_model {
-        ModelSpec::Chain {
+    match &s.plant_model {
+        &ModelSpec::Chain {
             params: p,
             coordinates,
         } => {
@@ -968,6 +968,7 @@ fn potential(s: &Scenario, q: &[f64]) -> f64 {
             0.5 * p.k * (z[0] - z[1]).powi(2) + p.g * (p.m1 * z[0] + p.m2 * z[1] + p.m3 * z[2])
         }
         ModelSpec::Crane { params: p } => p.mp * p.g * q[2],
+        ModelSpec::File { .. } => unreachable!("the free-run tests use the built-in models"),
         ModelSpec::NChain { params: p } => {
             let n = p.masses;
             let springs: f64 = (0..n - 2)

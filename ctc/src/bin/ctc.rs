@@ -359,7 +359,7 @@ fn summary(s: &Scenario, r: &ctc::RunReport) -> String {
         s.name,
         s.model_kind(),
         s.coordinate_set().key(),
-        s.task.key(),
+        s.task_key(),
         s.controller.method.key(),
         r.letter,
         detail(r),

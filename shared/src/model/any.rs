@@ -1,9 +1,14 @@
 //! The model a scenario selects, behind one type: a linear model (the
-//! paper's chain in either coordinate set, the N-mass chain) or the crane.
+//! paper's chain in either coordinate set, the N-mass chain), the crane, or
+//! a model file's natural-coordinate machine (shared: cloning it for each
+//! controller and plant allocates nothing).
 //! An enum, not a trait object: the equations are generic over the scalar.
+
+use std::sync::Arc;
 
 use super::crane::Crane;
 use super::linear::LinearModel;
+use super::natural::NaturalModel;
 use super::{Equations, Real, Sizes, Structure};
 
 // Built once per controller and evaluated every step: kept inline (no Box,
@@ -13,6 +18,7 @@ use super::{Equations, Real, Sizes, Structure};
 pub enum AnyModel {
     Linear(LinearModel),
     Crane(Crane),
+    Natural(Arc<NaturalModel>),
 }
 
 macro_rules! delegate {
@@ -20,6 +26,7 @@ macro_rules! delegate {
         match $self {
             AnyModel::Linear($m) => $e,
             AnyModel::Crane($m) => $e,
+            AnyModel::Natural($m) => $e,
         }
     };
 }

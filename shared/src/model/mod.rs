@@ -17,7 +17,9 @@ pub mod any;
 pub mod chain;
 pub mod crane;
 mod data;
+pub mod file;
 pub mod linear;
+pub mod natural;
 pub mod nchain;
 
 pub use any::AnyModel;

@@ -7,11 +7,13 @@ mod table;
 mod validate;
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use nalgebra::{DMatrix, DVector};
 
 use crate::model::chain::{rest_configuration, ChainCoordinates, ChainParameters, ChainTask};
 use crate::model::crane::{Crane, CraneParameters, CraneTask};
+use crate::model::file::FileModel;
 use crate::model::nchain::NChainParameters;
 use crate::model::{AnyModel, Equations, ModelData, Sizes};
 use crate::servo::LinearServo;
@@ -55,7 +57,7 @@ impl Method {
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub enum ModelSpec {
     Chain {
         params: ChainParameters,
@@ -68,6 +70,8 @@ pub enum ModelSpec {
     NChain {
         params: NChainParameters,
     },
+    /// A model file (`[model] file = "models/x.toml"`).
+    File { model: Arc<FileModel> },
 }
 
 impl ModelSpec {
@@ -80,14 +84,16 @@ impl ModelSpec {
             } => AnyModel::Linear(coordinates.model(&params)),
             ModelSpec::Crane { params } => AnyModel::Crane(Crane { p: params }),
             ModelSpec::NChain { params } => AnyModel::Linear(params.model()),
+            ModelSpec::File { ref model } => AnyModel::Natural(model.equations.clone()),
         }
     }
 
     /// Every parameter by its scenario key (`model.m1`, ...): what the loop's
     /// identity check compares and what a plant-side override may change.
-    pub fn parameters(&self) -> Vec<(&'static str, f64)> {
+    pub fn parameters(&self) -> Vec<(String, f64)> {
+        let named = |list: &[(&str, f64)]| list.iter().map(|(k, v)| (k.to_string(), *v)).collect();
         match *self {
-            ModelSpec::Chain { params: p, .. } => vec![
+            ModelSpec::Chain { params: p, .. } => named(&[
                 ("m1", p.m1),
                 ("m2", p.m2),
                 ("m3", p.m3),
@@ -95,18 +101,19 @@ impl ModelSpec {
                 ("d", p.d),
                 ("l23", p.l23),
                 ("g", p.g),
-            ],
+            ]),
             ModelSpec::Crane { params: p } => {
-                vec![("mc", p.mc), ("mp", p.mp), ("length", p.length), ("g", p.g)]
+                named(&[("mc", p.mc), ("mp", p.mp), ("length", p.length), ("g", p.g)])
             }
-            ModelSpec::NChain { params: p } => vec![
+            ModelSpec::NChain { params: p } => named(&[
                 ("masses", p.masses as f64),
                 ("mass", p.mass),
                 ("k", p.k),
                 ("d", p.d),
                 ("rod", p.rod),
                 ("g", p.g),
-            ],
+            ]),
+            ModelSpec::File { ref model } => model.parameters.clone(),
         }
     }
 
@@ -133,6 +140,8 @@ pub enum Task {
     Crane(CraneTask),
     /// The N-mass chain: s = z_(N-1), the upper end of the rod.
     RodTop,
+    /// Task `i` of the scenario's model file.
+    File(usize),
 }
 
 impl Task {
@@ -145,6 +154,7 @@ impl Task {
             Task::Crane(CraneTask::CartPosition) => "cart-position",
             Task::Crane(CraneTask::PayloadPosition) => "payload-position",
             Task::RodTop => "rod-top",
+            Task::File(_) => "model-file task",
         }
     }
 }
@@ -269,6 +279,8 @@ pub enum CoordinateSet {
     Absolute,
     Relative,
     Natural,
+    /// A model file's (natural coordinates, or its `[coordinates]` change).
+    File,
 }
 
 impl CoordinateSet {
@@ -277,6 +289,7 @@ impl CoordinateSet {
             CoordinateSet::Absolute => "absolute",
             CoordinateSet::Relative => "relative",
             CoordinateSet::Natural => "natural",
+            CoordinateSet::File => "file",
         }
     }
 }
@@ -302,6 +315,18 @@ impl Scenario {
             ModelSpec::Chain { .. } => "chain",
             ModelSpec::Crane { .. } => "crane",
             ModelSpec::NChain { .. } => "nchain",
+            ModelSpec::File { .. } => "file",
+        }
+    }
+
+    /// The task's name: its key, or its name in the model file.
+    pub fn task_key(&self) -> String {
+        match (&self.model, self.task) {
+            (ModelSpec::File { model }, Task::File(i)) => model
+                .tasks
+                .get(i)
+                .map_or_else(|| "?".to_string(), |t| t.name.clone()),
+            _ => self.task.key().to_string(),
         }
     }
 
@@ -317,6 +342,7 @@ impl Scenario {
                 ..
             } => CoordinateSet::Relative,
             ModelSpec::Crane { .. } => CoordinateSet::Natural,
+            ModelSpec::File { .. } => CoordinateSet::File,
         }
     }
 
@@ -347,9 +373,12 @@ impl Scenario {
 
     /// The servo constraint of the task.
     pub fn servo(&self) -> LinearServo {
-        let (row, weight) = match (self.task, self.model) {
+        if let (Task::File(i), ModelSpec::File { model }) = (self.task, &self.model) {
+            return model.servo(i, self.trajectory);
+        }
+        let (row, weight) = match (self.task, &self.model) {
             (Task::Chain(task), ModelSpec::Chain { coordinates, .. }) => {
-                let (row, w) = task.servo_row(coordinates);
+                let (row, w) = task.servo_row(*coordinates);
                 (row.to_vec(), w)
             }
             (Task::Crane(task), _) => {
@@ -357,6 +386,7 @@ impl Scenario {
                 (row.to_vec(), w)
             }
             (_, ModelSpec::NChain { params }) => (params.task_row(), 1.0),
+            (Task::File(_), _) => (vec![1.0; self.sizes().n], 1.0),
             // Validation only builds matching pairs.
             (Task::Chain(task), _) => {
                 let (row, w) = task.servo_row(ChainCoordinates::Absolute);
@@ -408,7 +438,13 @@ impl Scenario {
         let (base, direction) = self.rest_and_translation();
         let servo = self.servo();
         let slope: f64 = (0..n).map(|j| servo.selection[(0, j)] * direction[j]).sum();
-        let shift = (self.initial.sigma - servo.error(&base, 0.0)) / slope;
+        // A model that cannot translate starts at its reference (validation
+        // requires sigma(0) to be the reference's then).
+        let shift = if slope == 0.0 {
+            0.0
+        } else {
+            (self.initial.sigma - first_sigma(&servo, &base)) / slope
+        };
         let q = base
             .iter()
             .zip(&direction)
@@ -420,6 +456,7 @@ impl Scenario {
     /// Rest configuration in descriptor coordinates and the direction of a rigid translation.
     pub(crate) fn rest_and_translation(&self) -> (Vec<f64>, Vec<f64>) {
         match self.model {
+            ModelSpec::File { ref model } => (model.reference.clone(), model.translation.clone()),
             ModelSpec::Chain {
                 params,
                 coordinates,
@@ -459,6 +496,14 @@ impl Scenario {
             .unwrap_or_else(|| DVector::zeros(l + m));
         x.rows(0, l).iter().copied().collect()
     }
+}
+
+/// sigma of the servo constraint's first row at q, t = 0 (the row the
+/// initial translation sets).
+pub(crate) fn first_sigma(servo: &LinearServo, q: &[f64]) -> f64 {
+    let mut sigma = vec![0.0; servo.rows()];
+    servo.sigma(q, 0.0, &mut sigma);
+    sigma[0]
 }
 
 pub(crate) fn coordinates_key(c: ChainCoordinates) -> &'static str {

@@ -23,6 +23,8 @@ pub struct RawScenario {
 #[derive(Clone)]
 pub struct RawModel {
     pub kind: Option<String>,
+    /// A model file, relative to the scenario's folder or one above it.
+    pub file: Option<String>,
     pub coordinates: Option<String>,
     // chain
     pub m1: Option<f64>,

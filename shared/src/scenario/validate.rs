@@ -147,7 +147,7 @@ pub(super) fn scenario(text: &str, file: &Path) -> Result<Scenario> {
     let raw_model = check.required(raw.model, "model", "the [model] table")?;
     let model = model(&check, &raw_model, "model")?;
     let plant_model = match raw.plant.as_ref().and_then(|p| p.model.as_ref()) {
-        None => model,
+        None => model.clone(),
         Some(overrides) => plant_model(&check, &raw_model, overrides)?,
     };
     let task = task(
@@ -349,10 +349,13 @@ fn plant_manifold_is_reachable(check: &Check, s: &Scenario, q0: &[f64]) -> Resul
 /// The [model] table (or, with `prefix` = "plant.model", the plant's).
 fn model(check: &Check, m: &RawModel, prefix: &str) -> Result<ModelSpec> {
     let field = |name: &str| format!("{prefix}.{name}");
+    if m.file.is_some() || m.kind.as_deref() == Some("file") {
+        return file_model(check, m, prefix);
+    }
     let kind = check.required(
         m.kind.as_deref(),
         &field("kind"),
-        "\"chain\", \"nchain\" or \"crane\"",
+        "\"chain\", \"nchain\" or \"crane\" (or `file`, a model file)",
     )?;
     // The value as written, for a field the kind does not have.
     let unused = |fields: &[(Option<String>, &str)], what: &str| -> Result<()> {
@@ -478,6 +481,71 @@ fn model(check: &Check, m: &RawModel, prefix: &str) -> Result<ModelSpec> {
     }
 }
 
+/// `[model] file = "models/x.toml"`: the path is looked up in the
+/// scenario's folder, then in each folder above it (nearest first), so a
+/// scenario in `scenarios/` finds `models/x.toml` of the project; an
+/// absolute path is taken as it is.
+fn file_model(check: &Check, m: &RawModel, prefix: &str) -> Result<ModelSpec> {
+    let field = |name: &str| format!("{prefix}.{name}");
+    if let Some(kind) = m.kind.as_deref() {
+        check.choice(kind, &field("kind"), &[("file", ())])?;
+    }
+    let path_given = check.required(m.file.as_deref(), &field("file"), "the path of a model file")?;
+    let others = [
+        (given_str(&m.coordinates), "coordinates"),
+        (given(&m.m1), "m1"),
+        (given(&m.m2), "m2"),
+        (given(&m.m3), "m3"),
+        (given(&m.k), "k"),
+        (given(&m.d), "d"),
+        (given(&m.l23), "l23"),
+        (given(&m.masses), "masses"),
+        (given(&m.mass), "mass"),
+        (given(&m.rod), "rod"),
+        (given(&m.mc), "mc"),
+        (given(&m.mp), "mp"),
+        (given(&m.length), "length"),
+        (given(&m.g), "g"),
+    ];
+    for (value, name) in others {
+        if let Some(v) = value {
+            return Err(check.invalid(
+                &field(name),
+                v,
+                "not a field of a model file's [model]: the model file gives every parameter",
+            ));
+        }
+    }
+    let path = resolve_model_file(&check.file, path_given).ok_or_else(|| {
+        check.invalid(
+            &field("file"),
+            format!("\"{path_given}\""),
+            "no such file in the scenario's folder or any folder above it",
+        )
+    })?;
+    let model = crate::model::file::FileModel::load(&path)?;
+    Ok(ModelSpec::File {
+        model: Arc::new(model),
+    })
+}
+
+fn resolve_model_file(scenario: &Path, given: &str) -> Option<PathBuf> {
+    let given = Path::new(given);
+    if given.is_absolute() {
+        return given.is_file().then(|| given.to_path_buf());
+    }
+    let folder = scenario.parent().unwrap_or(Path::new(""));
+    folder
+        .ancestors()
+        .map(|a| a.join(given))
+        .find(|candidate| candidate.is_file())
+        .map(|found| std::fs::canonicalize(&found).unwrap_or(found))
+}
+
+fn given_str(value: &Option<String>) -> Option<String> {
+    value.as_ref().map(|v| format!("\"{v}\""))
+}
+
 /// `Some(value as written)` when a field is present.
 fn given<T: std::fmt::Debug>(value: &Option<T>) -> Option<String> {
     value.as_ref().map(|v| format!("{v:?}"))
@@ -486,6 +554,40 @@ fn given<T: std::fmt::Debug>(value: &Option<T>) -> Option<String> {
 /// [plant.model]: numbers that replace the model's in the simulated plant.
 /// The kind, the coordinates and the size stay the model's.
 fn plant_model(check: &Check, model: &RawModel, overrides: &RawModel) -> Result<ModelSpec> {
+    if model.file.is_some() || model.kind.as_deref() == Some("file") {
+        // A model file's plant is another model file of the same size.
+        let base = self::model(check, model, "model")?;
+        let Some(file) = &overrides.file else {
+            return Err(check.missing(
+                "plant.model.file",
+                "the plant of a model file is another model file (its parameters are in the file)",
+            ));
+        };
+        let merged = RawModel {
+            file: Some(file.clone()),
+            ..overrides.clone()
+        };
+        let plant = self::model(check, &merged, "plant.model")?;
+        if plant.equations().sizes() != base.equations().sizes() {
+            return Err(check.invalid(
+                "plant.model.file",
+                format!("\"{file}\""),
+                &format!(
+                    "has sizes {:?}, the model {:?}: the plant's model must have the size of [model]",
+                    plant.equations().sizes(),
+                    base.equations().sizes()
+                ),
+            ));
+        }
+        return Ok(plant);
+    }
+    if let Some(file) = &overrides.file {
+        return Err(check.invalid(
+            "plant.model.file",
+            format!("\"{file}\""),
+            "a model file's plant needs [model] to be a model file too",
+        ));
+    }
     for (present, name) in [
         (overrides.kind.is_some(), "kind"),
         (overrides.coordinates.is_some(), "coordinates"),
@@ -541,6 +643,15 @@ fn task(check: &Check, t: &RawTask, model: &ModelSpec) -> Result<Task> {
             ],
         ),
         ModelSpec::NChain { .. } => check.choice(kind, "task.kind", &[("rod-top", Task::RodTop)]),
+        ModelSpec::File { model } => {
+            let names: Vec<(&str, Task)> = model
+                .tasks
+                .iter()
+                .enumerate()
+                .map(|(i, t)| (t.name.as_str(), Task::File(i)))
+                .collect();
+            check.choice(kind, "task.kind", &names)
+        }
     }
 }
 
@@ -756,7 +867,17 @@ fn initial(check: &Check, i: &RawInitial, s: &Scenario) -> Result<InitialSpec> {
     } else {
         let servo = s.servo();
         let slope: f64 = (0..n).map(|j| servo.selection[(0, j)] * direction[j]).sum();
-        if slope.abs() < 1e-12 {
+        let at_reference = first_sigma(&servo, &base);
+        if slope == 0.0 && (sigma - at_reference).abs() > 1e-12 {
+            return Err(check.invalid(
+                "initial.sigma",
+                sigma,
+                &format!(
+                    "the task does not change under the model's rigid translation (a model file without `translation` cannot translate): the reference configuration gives sigma(0) = {at_reference}"
+                ),
+            ));
+        }
+        if slope != 0.0 && slope.abs() < 1e-12 {
             return Err(check.invalid(
                 "initial.sigma",
                 sigma,

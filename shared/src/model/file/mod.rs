@@ -1,0 +1,109 @@
+//! Model files: a planar machine in natural coordinates described in TOML
+//! (`models/*.toml`), checked field by field into a `NaturalModel` and what
+//! a scenario needs around it (the reference configuration, the rigid
+//! translation `initial.sigma` shifts along, the servo outputs and tasks).
+//! Errors name the model file, the field and the value.
+
+mod build;
+mod raw;
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use nalgebra::DMatrix;
+
+use super::natural::{NaturalModel, Pair};
+use crate::scenario::ScenarioError;
+use crate::servo::LinearServo;
+use crate::trajectory::Trajectory;
+
+/// One servo output: sigma = row q - weight z_d(t), or row q - hold.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Output {
+    pub name: String,
+    /// In descriptor coordinates, n.
+    pub row: Vec<f64>,
+    pub weight: f64,
+    pub hold: Option<f64>,
+}
+
+/// A task: l outputs, one per input.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FileTask {
+    pub name: String,
+    pub outputs: Vec<Output>,
+}
+
+/// A checked model file.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FileModel {
+    /// Where it was read from.
+    pub path: PathBuf,
+    pub name: String,
+    pub description: String,
+    pub equations: Arc<NaturalModel>,
+    pub point_names: Vec<String>,
+    /// Rigid bars (for the sketch): name and points.
+    pub bars: Vec<(String, Pair)>,
+    pub actuator_names: Vec<String>,
+    /// Names of the descriptor coordinates q.
+    pub coordinate_names: Vec<String>,
+    /// The reference configuration in descriptor coordinates.
+    pub reference: Vec<f64>,
+    /// The descriptor direction of the rigid translation (zero when the file declares none).
+    pub translation: Vec<f64>,
+    pub tasks: Vec<FileTask>,
+    /// Every number of the file by its field (the loop identity compares them).
+    pub parameters: Vec<(String, f64)>,
+}
+
+impl FileModel {
+    /// Reads and checks a model file.
+    pub fn load(path: impl AsRef<Path>) -> Result<FileModel, ScenarioError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+            file: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml(&text, path)
+    }
+
+    /// Checks a model file given as TOML text; `file` names it in messages.
+    pub fn from_toml(text: &str, file: impl AsRef<Path>) -> Result<FileModel, ScenarioError> {
+        build::model_file(text, file.as_ref())
+    }
+
+    pub fn task(&self, name: &str) -> Option<usize> {
+        self.tasks.iter().position(|t| t.name == name)
+    }
+
+    /// The servo constraint of task `index` following `desired`.
+    pub fn servo(&self, index: usize, desired: Trajectory) -> LinearServo {
+        let task = &self.tasks[index.min(self.tasks.len().saturating_sub(1))];
+        let n = self.reference.len();
+        let l = task.outputs.len();
+        let mut selection = DMatrix::zeros(l, n);
+        let mut weights = Vec::with_capacity(l);
+        let mut trajectories = Vec::with_capacity(l);
+        for (i, o) in task.outputs.iter().enumerate() {
+            for (j, v) in o.row.iter().enumerate() {
+                selection[(i, j)] = *v;
+            }
+            match o.hold {
+                Some(value) => {
+                    weights.push(1.0);
+                    trajectories.push(Trajectory::Constant { value });
+                }
+                None => {
+                    weights.push(o.weight);
+                    trajectories.push(desired);
+                }
+            }
+        }
+        LinearServo {
+            selection,
+            weights,
+            desired: trajectories,
+        }
+    }
+}
