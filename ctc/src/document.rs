@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use ctc_shared::scenario::{Scenario, ScenarioError};
+use ctc_shared::scenario::{ModelSpec, Scenario, ScenarioError};
 
 /// Why a scenario document could not be read, changed or written.
 #[derive(Debug, thiserror::Error)]
@@ -110,12 +110,51 @@ impl ScenarioDocument {
         }
     }
 
+    /// Replaces `[model]` (and any `[plant.model]`) by a model file, and
+    /// re-checks the scenario.
+    pub fn set_model_file(&mut self, model: &Path) -> Result<(), DocumentError> {
+        let mut table = self.table.clone();
+        let mut model_table = toml::Table::new();
+        model_table.insert(
+            "file".into(),
+            toml::Value::String(model.display().to_string()),
+        );
+        table.insert("model".into(), toml::Value::Table(model_table));
+        if let Some(plant) = table.get_mut("plant").and_then(|p| p.as_table_mut()) {
+            plant.remove("model");
+        }
+        self.scenario =
+            Scenario::from_toml(&toml::to_string(&table).unwrap_or_default(), &self.file)?;
+        self.table = table;
+        Ok(())
+    }
+
     /// Writes the document to `path`; the processes load it from there.
+    /// A model file is named by the absolute path it was found at, so the
+    /// copy loads it from any folder.
     pub fn write(&self, path: &Path) -> Result<(), DocumentError> {
+        let mut table = self.table.clone();
+        for (spec, keys) in [
+            (&self.scenario.model, &["model"][..]),
+            (&self.scenario.plant_model, &["plant", "model"][..]),
+        ] {
+            if let ModelSpec::File { model } = spec {
+                let mut node = Some(&mut table);
+                for key in keys {
+                    node = node.and_then(|t| t.get_mut(*key)).and_then(|v| v.as_table_mut());
+                }
+                if let Some(t) = node.filter(|t| t.contains_key("file")) {
+                    t.insert(
+                        "file".into(),
+                        toml::Value::String(model.path.display().to_string()),
+                    );
+                }
+            }
+        }
         let text = format!(
             "# Written by ctc from {}\n{}",
             self.file.display(),
-            toml::to_string(&self.table).unwrap_or_default()
+            toml::to_string(&table).unwrap_or_default()
         );
         std::fs::write(path, text).map_err(|source| DocumentError::Write {
             file: path.to_path_buf(),

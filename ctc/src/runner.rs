@@ -99,3 +99,12 @@ pub fn run(scenario: &Scenario) -> RunReport {
         trace,
     }
 }
+
+/// How a run ended, in a few words.
+pub fn describe(r: &RunReport) -> String {
+    match r.ending {
+        Ending::Completed => format!("tail max |sigma| {:.2e}", r.tail_max_sigma),
+        Ending::Singular { t, condition } => format!("singular at t = {t} (cond {condition:.1e})"),
+        Ending::Failed { t } => format!("failed at t = {t}"),
+    }
+}

@@ -2,8 +2,15 @@
 
 use std::fmt::Write;
 
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
 use ctc_shared::model::chain::{ChainCoordinates, ChainTask};
-use ctc_shared::scenario::{Cell, Letter, LoopMode, Method, Scenario, TableSpec};
+use ctc_shared::model::file::FileModel;
+use ctc_shared::scenario::{
+    Cell, CoordinateSet, Letter, LoopMode, Method, ModelSpec, Scenario, ScenarioError, TableSpec,
+    Task,
+};
 
 use crate::document::ScenarioDocument;
 use crate::launch::{Binaries, LaunchBuilder, LaunchError};
@@ -44,21 +51,82 @@ pub fn evaluate<E>(
         .collect()
 }
 
+/// The model file of the chain in `coordinates` (`models/chain-absolute.toml`
+/// or `models/chain-relative.toml` in `folder`).
+pub fn chain_file(folder: &Path, coordinates: ChainCoordinates) -> PathBuf {
+    folder.join(match coordinates {
+        ChainCoordinates::Absolute => "chain-absolute.toml",
+        ChainCoordinates::Relative => "chain-relative.toml",
+    })
+}
+
+/// A cell of the tables with the chain described by its model file in
+/// `folder` instead of the built-in model: the same base scenario, the
+/// task of the same name.
+pub fn file_cell(spec: &TableSpec, cell: &Cell, folder: &Path) -> Result<Scenario, ScenarioError> {
+    let path = chain_file(folder, cell.coordinates);
+    let model = Arc::new(FileModel::load(&path)?);
+    let mut s = spec.base.with_cell(cell.coordinates, cell.task, cell.method);
+    let key = s.task.key();
+    let index = model.task(key).ok_or_else(|| ScenarioError::Missing {
+        file: path.clone(),
+        field: "outputs".into(),
+        reason: format!("an output named `{key}` (a task of the paper's tables)"),
+    })?;
+    s.model = ModelSpec::File {
+        model: model.clone(),
+    };
+    s.plant_model = ModelSpec::File { model };
+    s.task = Task::File(index);
+    Ok(s)
+}
+
+/// Every cell in-process with the chain of the model files in `folder`.
+pub fn evaluate_files(
+    spec: &TableSpec,
+    folder: &Path,
+    mut run_cell: impl FnMut(&Scenario) -> (Letter, String),
+) -> Result<Vec<CellResult>, ScenarioError> {
+    spec.cells
+        .iter()
+        .map(|cell| {
+            let (got, detail) = run_cell(&file_cell(spec, cell, folder)?);
+            Ok(CellResult {
+                cell: *cell,
+                got,
+                detail,
+            })
+        })
+        .collect()
+}
+
 /// Every cell through the `plant` and `controller` processes in lockstep,
-/// one after the other, each on its own loop.
+/// one after the other, each on its own loop; with `model_files`, the chain
+/// described by the model files in that folder.
 pub fn evaluate_through_processes(
     spec: &TableSpec,
     binaries: &Binaries,
+    model_files: Option<&Path>,
 ) -> Result<Vec<CellResult>, LaunchError> {
     let base = ScenarioDocument::load(&spec.base_file)?;
     evaluate(spec, |cell| {
         let mut document = base.clone();
+        if let Some(folder) = model_files {
+            let coordinates = match cell.coordinate_set() {
+                CoordinateSet::Relative => ChainCoordinates::Relative,
+                _ => ChainCoordinates::Absolute,
+            };
+            document.set_model_file(&chain_file(folder, coordinates))?;
+        }
         for (key, value) in [
             ("name", cell.name.as_str()),
             ("model.coordinates", cell.coordinate_set().key()),
             ("task.kind", cell.task.key()),
             ("controller.method", cell.controller.method.key()),
         ] {
+            if model_files.is_some() && key == "model.coordinates" {
+                continue;
+            }
             document.set(key, &format!("{value:?}"))?;
         }
         let run = LaunchBuilder::new(binaries.clone(), document)

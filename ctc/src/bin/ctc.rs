@@ -4,7 +4,6 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use ctc::classify::Ending;
 use ctc::launch::{Binaries, LaunchBuilder};
 use ctc::ScenarioDocument;
 use ctc_shared::scenario::{Letter, LoopMode, Scenario, TableSpec};
@@ -12,6 +11,8 @@ use ctc_shared::transport::Wait;
 
 /// Shipped scenarios, found next to the workspace when no path is given.
 const SCENARIOS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios");
+/// Shipped model files.
+const MODELS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models");
 
 #[derive(Parser)]
 #[command(
@@ -89,6 +90,24 @@ enum Command {
         /// Run the cells in-process instead (no IPC).
         #[arg(long)]
         in_process: bool,
+        /// The chain described by the model files `chain-absolute.toml` and
+        /// `chain-relative.toml` in this folder (default: models/) instead of the built-in model.
+        #[arg(long, value_name = "FOLDER", num_args = 0..=1, default_missing_value = MODELS)]
+        model_files: Option<PathBuf>,
+    },
+    /// The library of machines (scenarios/machines/*.toml, each naming a model
+    /// file): every task with all three methods, the letters, and `check`'s
+    /// prediction with its reason.
+    Machines {
+        /// The folder of machine scenarios (default: scenarios/machines).
+        #[arg(long)]
+        dir: Option<PathBuf>,
+    },
+    /// Writes a model file of the N-mass chain (issue 9's machine) to stdout.
+    Nchain {
+        /// N, the number of masses (3 to 32).
+        #[arg(long, default_value_t = 5)]
+        masses: usize,
     },
     /// Pictures (PNG and SVG) of a run in the paper's Fig. 2 layout, of Fig. 2
     /// itself (`--fig2`), or of latency distributions (`--hgrm`).
@@ -251,19 +270,45 @@ fn main() -> ExitCode {
                 ExitCode::FAILURE
             }
         }
-        Command::Table { tables, in_process } => {
+        Command::Machines { dir } => {
+            let dir = dir.unwrap_or_else(|| PathBuf::from(SCENARIOS).join("machines"));
+            let scenarios = match ctc::machines::load(&dir) {
+                Ok(s) => s,
+                Err(e) => return fail(e, 2),
+            };
+            let cells: Vec<_> = scenarios.iter().flat_map(ctc::machines::evaluate).collect();
+            print!("{}", ctc::machines::format(&cells));
+            ExitCode::SUCCESS
+        }
+        Command::Nchain { masses } => {
+            match ctc_shared::model::file::nchain::model_file(&ctc_shared::model::nchain::NChainParameters::canonical(masses)) {
+                Ok(text) => {
+                    print!("{text}");
+                    ExitCode::SUCCESS
+                }
+                Err(e) => fail(e, 2),
+            }
+        }
+        Command::Table {
+            tables,
+            in_process,
+            model_files,
+        } => {
             let path = tables.unwrap_or_else(|| PathBuf::from(SCENARIOS).join("paper_tables.toml"));
             let spec = match TableSpec::load(&path) {
                 Ok(s) => s,
                 Err(e) => return fail(e, 2),
             };
-            let results = if in_process {
-                ctc::table::evaluate(&spec, |s| Ok(in_process_cell(s)))
-            } else {
-                match Binaries::locate() {
-                    Ok(binaries) => ctc::table::evaluate_through_processes(&spec, &binaries),
+            let results = match (in_process, &model_files) {
+                (true, Some(folder)) => ctc::table::evaluate_files(&spec, folder, in_process_cell)
+                    .map_err(|e| ctc::LaunchError::from(ctc::DocumentError::from(e))),
+                (true, None) => ctc::table::evaluate(&spec, |s| Ok(in_process_cell(s))),
+                (false, _) => match Binaries::locate() {
+                    Ok(binaries) => {
+                        ctc::table::evaluate_through_processes(&spec, &binaries, model_files.as_deref())
+                    }
                     Err(e) => Err(e),
-                }
+                },
             };
             let results = match results {
                 Ok(r) => r,
@@ -346,11 +391,7 @@ fn in_process_cell(s: &Scenario) -> (Letter, String) {
 }
 
 fn detail(r: &ctc::RunReport) -> String {
-    match r.ending {
-        Ending::Completed => format!("tail max |sigma| {:.2e}", r.tail_max_sigma),
-        Ending::Singular { t, condition } => format!("singular at t = {t} (cond {condition:.1e})"),
-        Ending::Failed { t } => format!("failed at t = {t}"),
-    }
+    ctc::runner::describe(r)
 }
 
 fn summary(s: &Scenario, r: &ctc::RunReport) -> String {
@@ -396,7 +437,10 @@ struct PlotArgs {
     /// tick lateness, round trip and every missed deadline over time.
     #[arg(long, conflicts_with_all = ["fig2", "hgrm", "csv"])]
     timeline: Option<PathBuf>,
-    /// Writes STEM.png and STEM.svg (default: fig2, latency, or the scenario's name).
+    /// A sketch of a model file's machine in its reference configuration.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["fig2", "hgrm", "csv", "timeline", "scenario", "set"])]
+    model: Option<PathBuf>,
+    /// Writes STEM.png and STEM.svg (default: fig2, latency, the model's or the scenario's name).
     #[arg(long, value_name = "STEM")]
     out: Option<PathBuf>,
 }
@@ -434,6 +478,22 @@ const SWEEP_Y: &str = "controller.kd=0.5:64:15:log";
 fn plot_command(args: PlotArgs) -> ExitCode {
     use ctc::plot::{coordinate_names, RunColumn};
 
+    if let Some(path) = &args.model {
+        let model = match ctc_shared::model::file::FileModel::load(path) {
+            Ok(m) => m,
+            Err(e) => return fail(e, 2),
+        };
+        let stem = args
+            .out
+            .unwrap_or_else(|| PathBuf::from(path.file_stem().unwrap_or_default()));
+        return match ctc::sketch::write_sketch(&model, &stem) {
+            Ok(written) => {
+                println!("{}: sketch written to {written}", model.name);
+                ExitCode::SUCCESS
+            }
+            Err(e) => fail(e, 1),
+        };
+    }
     if let Some(path) = &args.timeline {
         let timeline = match ctc::timeline_plot::Timeline::load(path) {
             Ok(t) => t,

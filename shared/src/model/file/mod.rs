@@ -5,6 +5,7 @@
 //! Errors name the model file, the field and the value.
 
 mod build;
+pub mod nchain;
 mod raw;
 
 use std::path::{Path, PathBuf};
