@@ -194,10 +194,11 @@ fn check_method(scenario: &Scenario, q0: &[f64], qd0: &[f64], samples: &[State])
             Letter::B,
             format!("the null-space projection loses the servo constraint at t = {t} s: {lost}"),
         )
-    } else if matches!(
-        scenario.model,
-        ModelSpec::Chain { .. } | ModelSpec::NChain { .. }
-    ) {
+    } else if match &scenario.model {
+        ModelSpec::Chain { .. } | ModelSpec::NChain { .. } => true,
+        ModelSpec::File { model } => model.equations.is_linear(),
+        ModelSpec::Crane { .. } => false,
+    } {
         let (letter, reason, values) = closed_loop(scenario, q0, qd0);
         eigenvalues = values;
         (letter, reason)

@@ -18,9 +18,9 @@ use ctc_plant::serve::{PlantLoop, PlantOptions};
 use ctc_plant::{Measurement, Simulator};
 use ctc_shared::rt::monotonic_ns;
 use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample};
-use ctc_shared::scenario::{LoopMode, Scenario};
+use ctc_shared::scenario::{LoopMode, Method, Scenario};
 use ctc_shared::transport::{LinkBuilder, LoopIdentity, Wait};
-use ctc_tests::{document, unique};
+use ctc_tests::{document, scenario, unique};
 
 struct CountingAllocator;
 
@@ -94,7 +94,7 @@ fn describe(scenario: &Scenario) -> String {
         scenario.model_kind(),
         scenario.coordinate_set().key(),
         scenario.sizes().n,
-        scenario.task.key(),
+        scenario.task_key(),
         scenario.controller.method.key()
     )
 }
@@ -122,6 +122,26 @@ fn step_cases() -> Vec<Scenario> {
         }
         for masses in NCHAIN_SIZES {
             cases.push(nchain(masses, method, &[]));
+        }
+        // Every model file: the machines' scenarios with each task of their
+        // model file, and the chains and the crane described by files.
+        let m = format!("controller.method={method}");
+        let mut machines = ctc::machines::load(&scenario("machines")).expect("machines load");
+        machines.push(document("crane-file.toml", &[]).scenario().clone());
+        for base in machines {
+            for mut s in ctc::machines::tasks(&base) {
+                s.controller.method = Method::ALL
+                    .into_iter()
+                    .find(|x| x.key() == method)
+                    .expect("a method key");
+                cases.push(s);
+            }
+        }
+        for coordinates in ["absolute", "relative"] {
+            let mut doc = document("canonical.toml", &[&m]);
+            let file = scenario(&format!("../models/chain-{coordinates}.toml"));
+            doc.set_model_file(&file).expect("the chain's model file loads");
+            cases.push(doc.scenario().clone());
         }
     }
     cases

@@ -413,6 +413,43 @@ fn shipped_models() -> Vec<(&'static str, AnyModel)> {
     ]
 }
 
+/// Every model file of `models/` (chains, cranes, the library of
+/// machines), as the scenario loader builds it.
+fn model_files() -> Vec<(String, AnyModel)> {
+    let folder = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models");
+    let mut files: Vec<_> = std::fs::read_dir(&folder)
+        .expect("models/ exists")
+        .map(|e| e.expect("a directory entry").path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 8, "{files:?}");
+    files
+        .into_iter()
+        .map(|path| {
+            let file = ctc_shared::model::file::FileModel::load(&path)
+                .unwrap_or_else(|e| panic!("{e}"));
+            (file.name.clone(), AnyModel::Natural(file.equations.clone()))
+        })
+        .collect()
+}
+
+#[test]
+fn every_derivative_of_every_model_file_matches_finite_differences() {
+    let mut failures = Vec::new();
+    for (seed, (name, model)) in model_files().into_iter().enumerate() {
+        let Sizes { n, m, l } = model.sizes();
+        let (found, worst) = check_model_with_margin(&model, 2000 + seed as u64, STATES);
+        println!(
+            "{name}: worst derivative error {worst:.2e} of the scale (tolerance {TOLERANCE:e})"
+        );
+        for f in found {
+            failures.push(format!("{name} (n={n}, m={m}, l={l}): {f}"));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
 const STATES: usize = 20;
 
 #[test]

@@ -143,6 +143,27 @@ impl NaturalModel {
         }
     }
 
+    /// True when every equation is linear in (q, q'): constant M and H,
+    /// affine constraints, and forces that are linear (zero-length springs,
+    /// coordinate springs and dampers, dampers between points that move
+    /// along one common axis only).
+    pub fn is_linear(&self) -> bool {
+        let s = self.structure();
+        let axis = |p: usize| match self.points[p] {
+            [Coord::Free(_), Coord::Fixed(_)] => Some(0),
+            [Coord::Fixed(_), Coord::Free(_)] => Some(1),
+            _ => None,
+        };
+        s.constant_input
+            && s.affine_constraints
+            && self.forces.iter().all(|f| match f {
+                Force::Spring { length, .. } => *length == 0.0,
+                Force::CoordinateSpring { .. } | Force::CoordinateDamper { .. } => true,
+                Force::Damper { points: (a, b), .. } => axis(*a).is_some() && axis(*a) == axis(*b),
+                Force::TorsionSpring { .. } | Force::TorsionDamper { .. } => false,
+            })
+    }
+
     /// The natural coordinates of descriptor coordinates q (f64).
     pub fn natural(&self, q: &[f64]) -> Vec<f64> {
         let mut out = vec![0.0; self.n_natural];

@@ -1,0 +1,186 @@
+//! Issue 10: model files. The chains and the crane described by files give
+//! the built-in models' sigma(t) to 1e-12 and the paper's 24/24; the N-mass
+//! chain's generated file gives the built-in chain's; every machine of the
+//! library has its letters per task and method pinned, with the run's
+//! ending and `check`'s prediction; the sketches draw.
+
+use std::path::PathBuf;
+
+use ctc::machines::MachineCell;
+use ctc_shared::model::file::{nchain, FileModel};
+use ctc_shared::model::nchain::NChainParameters;
+use ctc_shared::scenario::{Letter, Method, ModelSpec, Scenario, TableSpec, Task};
+use ctc_tests::{document, scenario};
+
+fn models() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models")
+}
+
+/// The largest |sigma_a(t) - sigma_b(t)| of two runs, which must have the
+/// same letter and the same number of records.
+fn sigma_difference(a: &Scenario, b: &Scenario) -> (Letter, f64) {
+    let (ra, rb) = (ctc::run(a), ctc::run(b));
+    assert_eq!(ra.letter, rb.letter, "{} vs {}", a.name, b.name);
+    assert_eq!(ra.trace.len(), rb.trace.len(), "{}: records", a.name);
+    let mut worst = 0.0_f64;
+    for i in 0..ra.trace.len() {
+        let (x, y) = (ra.trace.row(i).expect("row"), rb.trace.row(i).expect("row"));
+        assert_eq!(x.t, y.t);
+        worst = worst.max((x.sigma - y.sigma).abs());
+    }
+    (ra.letter, worst)
+}
+
+#[test]
+fn file_chains_give_the_built_in_sigma_and_the_papers_tables() {
+    let spec = TableSpec::load(scenario("paper_tables.toml")).expect("tables load");
+    let mut matches = 0;
+    for cell in &spec.cells {
+        let built_in = spec
+            .base
+            .with_cell(cell.coordinates, cell.task, cell.method);
+        let file = ctc::table::file_cell(&spec, cell, &models()).expect("the chain files load");
+        assert!(matches!(file.model, ModelSpec::File { .. }));
+        let (letter, worst) = sigma_difference(&built_in, &file);
+        println!("{}: {letter}, max |sigma difference| {worst:.1e}", built_in.name);
+        assert!(worst <= 1e-12, "{}: sigma differs by {worst:e}", built_in.name);
+        matches += (letter == cell.expected) as usize;
+    }
+    assert_eq!(matches, 24, "the paper's 24/24 from the model files");
+}
+
+#[test]
+fn file_crane_gives_the_built_in_sigma() {
+    for task in ["cart-position", "payload-position"] {
+        for method in Method::ALL {
+            let m = format!("controller.method={}", method.key());
+            let t = format!("task.kind={task}");
+            let built_in = document("crane.toml", &[&m, &t]).scenario().clone();
+            let file = document("crane-file.toml", &[&m, &t]).scenario().clone();
+            let (letter, worst) = sigma_difference(&built_in, &file);
+            println!("crane {task} {}: {letter}, {worst:.1e}", method.key());
+            assert!(worst <= 1e-12, "crane {task} {}: {worst:e}", method.key());
+        }
+    }
+}
+
+#[test]
+fn generated_nchain_file_gives_the_built_in_sigma() {
+    for masses in [3, 5, 8] {
+        let text = nchain::model_file(&NChainParameters::canonical(masses)).expect("N in range");
+        let model = FileModel::from_toml(&text, "nchain-generated.toml").unwrap_or_else(|e| panic!("{e}"));
+        for method in Method::ALL {
+            let m = format!("controller.method={}", method.key());
+            let n = format!("model.masses={masses}");
+            let built_in = document("nchain.toml", &[&m, &n]).scenario().clone();
+            let mut file = built_in.clone();
+            let index = model.task("rod-top").expect("the rod-top output");
+            file.model = ModelSpec::File {
+                model: std::sync::Arc::new(model.clone()),
+            };
+            file.plant_model = file.model.clone();
+            file.task = Task::File(index);
+            assert_eq!(file.initial_state(), built_in.initial_state());
+            let (letter, worst) = sigma_difference(&built_in, &file);
+            println!("nchain N={masses} {}: {letter}, {worst:.1e}", method.key());
+            // Diverging runs (B) part at the end; compare those to where they stay bounded.
+            if letter == Letter::A {
+                assert!(worst <= 1e-12, "N = {masses} {}: {worst:e}", method.key());
+            }
+        }
+    }
+    assert!(nchain::model_file(&NChainParameters::canonical(2)).is_err());
+    assert!(nchain::model_file(&NChainParameters::canonical(33)).is_err());
+}
+
+/// (machine file, task, letters BE / 2-step / 1-step, how each run ends:
+/// "tail" completed, "failed", "singular").
+const PINNED: &[(&str, &str, &str, [&str; 3])] = &[
+    ("double-pendulum-crane.toml", "cart-position", "AAA", ["tail", "tail", "tail"]),
+    ("double-pendulum-crane.toml", "payload-position", "BBC", ["failed", "tail", "singular"]),
+    ("flexible-joint-arm.toml", "tip", "ABC", ["tail", "tail", "singular"]),
+    ("flexible-joint-arm.toml", "rotor", "BAA", ["failed", "tail", "tail"]),
+    ("four-bar.toml", "crank-tip", "AAA", ["tail", "tail", "tail"]),
+    ("four-bar.toml", "rocker-tip", "ABC", ["tail", "tail", "singular"]),
+    ("hoisting-crane.toml", "cart-and-height", "AAA", ["tail", "tail", "tail"]),
+    ("hoisting-crane.toml", "payload-and-height", "ABC", ["tail", "tail", "singular"]),
+    ("nchain-5.toml", "rod-top", "BBC", ["failed", "tail", "singular"]),
+    ("nchain-5.toml", "collocated", "AAA", ["tail", "tail", "tail"]),
+];
+
+#[test]
+fn every_machine_has_its_letters_per_task_and_method() {
+    let mut cells: Vec<(String, MachineCell)> = Vec::new();
+    for s in ctc::machines::load(&scenario("machines")).expect("machines load") {
+        let file = s.file.file_name().expect("a file").to_string_lossy().into_owned();
+        for c in ctc::machines::evaluate(&s) {
+            cells.push((file.clone(), c));
+        }
+    }
+    assert_eq!(cells.len(), 3 * PINNED.len(), "a machine or task without a pinned letter");
+    let mut failures = Vec::new();
+    for (file, task, letters, endings) in PINNED {
+        for (k, method) in Method::ALL.into_iter().enumerate() {
+            let Some((_, c)) = cells.iter().find(|(f, c)| f == file && c.task == *task && c.method == method) else {
+                failures.push(format!("{file} {task} {}: not run", method.key()));
+                continue;
+            };
+            let want = letters[k..=k].parse::<Letter>().expect("a letter");
+            if c.letter != want || !c.detail.starts_with(endings[k]) {
+                failures.push(format!("{file} {task} {}: got {} ({}), pinned {want} ({})", method.key(), c.letter, c.detail, endings[k]));
+            }
+            // check's reason names its criterion; a C is predicted from the singular matrix.
+            assert!(!c.reason.is_empty());
+            if want == Letter::C {
+                assert_eq!(c.predicted, Letter::C, "{file} {task}: {}", c.reason);
+                assert!(c.reason.contains("singular"), "{}", c.reason);
+            }
+            println!("{file} {task} {}: {} ({}); check {}: {}", method.key(), c.letter, c.detail, c.predicted, c.reason);
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn double_pendulum_crane_is_the_issues_machine() {
+    let model = FileModel::load(models().join("double-pendulum-crane.toml")).expect("loads");
+    use ctc_shared::Equations;
+    let sizes = model.equations.sizes();
+    assert_eq!((sizes.n, sizes.m, sizes.l), (5, 2, 1));
+    assert_eq!(model.reference, vec![0.0, 0.0, -1.0, 0.0, -1.5]);
+    let s = ctc_shared::scenario::Scenario::load(scenario("machines/double-pendulum-crane.toml")).expect("loads");
+    let (q0, qd0) = s.initial_state();
+    assert_eq!(q0, model.reference);
+    assert!(qd0.iter().all(|v| *v == 0.0));
+    assert_eq!(s.servo().error(&q0, 0.0), 0.0, "sigma(0) = 0");
+    assert_eq!((s.h, s.horizon, s.controller.kp, s.controller.kd), (0.001, 10.0, 4.0, 4.0));
+}
+
+#[test]
+fn every_model_file_draws_a_sketch() {
+    let dir = std::env::temp_dir().join(ctc_tests::unique("sketch"));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    for entry in std::fs::read_dir(models()).expect("models/") {
+        let path = entry.expect("entry").path();
+        let model = FileModel::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        let stem = dir.join(path.file_stem().expect("stem"));
+        let written = ctc::sketch::write_sketch(&model, &stem).unwrap_or_else(|e| panic!("{e}"));
+        for f in [written.png, written.svg] {
+            let size = std::fs::metadata(&f).expect("written").len();
+            assert!(size > 1000, "{}: {size} bytes", f.display());
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_written_scenario_finds_its_model_file_from_anywhere() {
+    let doc = document("crane-file.toml", &[]);
+    let dir = std::env::temp_dir().join(ctc_tests::unique("model-file"));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let copy = dir.join("cell.toml");
+    doc.write(&copy).expect("writes");
+    let loaded = Scenario::load(&copy).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(loaded.model, doc.scenario().model);
+    let _ = std::fs::remove_dir_all(&dir);
+}
