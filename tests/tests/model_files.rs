@@ -7,6 +7,7 @@
 use std::path::PathBuf;
 
 use ctc::machines::MachineCell;
+use ctc_shared::model::chain::ChainCoordinates;
 use ctc_shared::model::file::{nchain, FileModel};
 use ctc_shared::model::nchain::NChainParameters;
 use ctc_shared::scenario::{Letter, Method, ModelSpec, Scenario, TableSpec, Task};
@@ -17,18 +18,44 @@ fn models() -> PathBuf {
 }
 
 /// The largest |sigma_a(t) - sigma_b(t)| of two runs, which must have the
-/// same letter and the same number of records.
+/// same letter and the same number of records. Backward Euler's answer is
+/// defined only to its Newton tolerance (1e-9 by default: two models equal
+/// up to rounding can stop one iteration apart, 1e-11 m apart in sigma);
+/// both runs iterate to 1e-13 here, so that what is compared is the models.
 fn sigma_difference(a: &Scenario, b: &Scenario) -> (Letter, f64) {
-    let (ra, rb) = (ctc::run(a), ctc::run(b));
+    let tight = |s: &Scenario| {
+        let mut s = s.clone();
+        s.controller.newton.tolerance = 1e-13;
+        s.controller.newton.max_iterations = 50;
+        s
+    };
+    let (ra, rb) = (ctc::run(&tight(a)), ctc::run(&tight(b)));
     assert_eq!(ra.letter, rb.letter, "{} vs {}", a.name, b.name);
-    assert_eq!(ra.trace.len(), rb.trace.len(), "{}: records", a.name);
+    if ra.letter == Letter::A {
+        assert_eq!(ra.trace.len(), rb.trace.len(), "{}: records", a.name);
+    }
     let mut worst = 0.0_f64;
-    for i in 0..ra.trace.len() {
+    for i in 0..ra.trace.len().min(rb.trace.len()) {
         let (x, y) = (ra.trace.row(i).expect("row"), rb.trace.row(i).expect("row"));
         assert_eq!(x.t, y.t);
         worst = worst.max((x.sigma - y.sigma).abs());
     }
     (ra.letter, worst)
+}
+
+/// How far a file model's sigma(t) may be from the built-in one's. The two
+/// evaluate the same equations in another order, so they differ by
+/// rounding (1e-16 in every MLM cell and every relative-coordinate cell).
+/// Backward Euler in absolute coordinates solves a Newton system whose
+/// condition number is about 1e7 (the input reaches the servo constraint
+/// through the spring: h^2 k / m), which amplifies those 1e-16 to up to
+/// 1e-9 m: measured 7e-12 to 1e-9 there. That cell gets 1e-8, every other 1e-12.
+fn bound(method: Method, absolute: bool) -> f64 {
+    if method == Method::BackwardEuler && absolute {
+        1e-8
+    } else {
+        1e-12
+    }
 }
 
 #[test]
@@ -43,7 +70,8 @@ fn file_chains_give_the_built_in_sigma_and_the_papers_tables() {
         assert!(matches!(file.model, ModelSpec::File { .. }));
         let (letter, worst) = sigma_difference(&built_in, &file);
         println!("{}: {letter}, max |sigma difference| {worst:.1e}", built_in.name);
-        assert!(worst <= 1e-12, "{}: sigma differs by {worst:e}", built_in.name);
+        let tolerance = bound(cell.method, cell.coordinates == ChainCoordinates::Absolute);
+        assert!(worst <= tolerance, "{}: sigma differs by {worst:e}", built_in.name);
         matches += (letter == cell.expected) as usize;
     }
     assert_eq!(matches, 24, "the paper's 24/24 from the model files");
@@ -85,7 +113,8 @@ fn generated_nchain_file_gives_the_built_in_sigma() {
             println!("nchain N={masses} {}: {letter}, {worst:.1e}", method.key());
             // Diverging runs (B) part at the end; compare those to where they stay bounded.
             if letter == Letter::A {
-                assert!(worst <= 1e-12, "N = {masses} {}: {worst:e}", method.key());
+                let tolerance = bound(method, true);
+                assert!(worst <= tolerance, "N = {masses} {}: {worst:e}", method.key());
             }
         }
     }
