@@ -153,9 +153,24 @@ fn check_model(model: &impl Equations, seed: u64, states: usize) -> Vec<String> 
     check_model_with_margin(model, seed, states).0
 }
 
+/// `check_model_with_margin` at states within `radius` of `center`.
+fn check_model_with_margin(model: &impl Equations, seed: u64, states: usize) -> (Vec<String>, f64) {
+    let n = model.sizes().n;
+    check_model_around(model, &vec![0.0; n], 1.0, seed, states)
+}
+
 /// `check_model`, and the largest max |AD - FD| / scale of a derivative
 /// (not of the values) over all states: the margin left below `TOLERANCE`.
-fn check_model_with_margin(model: &impl Equations, seed: u64, states: usize) -> (Vec<String>, f64) {
+/// The positions are drawn within `radius` of `center` (a machine with
+/// bars and torques is singular where a bar's two points meet: a finite
+/// difference there measures the singularity, not the derivative).
+fn check_model_around(
+    model: &impl Equations,
+    center: &[f64],
+    radius: f64,
+    seed: u64,
+    states: usize,
+) -> (Vec<String>, f64) {
     let Sizes { n, m, l } = model.sizes();
     let mut rng = Lcg(seed);
     let mut data = ModelData::new(model);
@@ -179,7 +194,12 @@ fn check_model_with_margin(model: &impl Equations, seed: u64, states: usize) -> 
         }
     };
     for state in 0..states {
-        let q = rng.vector(n, 1.0);
+        let q: Vec<f64> = rng
+            .vector(n, radius)
+            .iter()
+            .zip(center)
+            .map(|(d, c)| c + d)
+            .collect();
         let qd = rng.vector(n, 1.0);
         let v = rng.vector(n, 1.0);
         let u = rng.vector(l, 1.0);
@@ -415,7 +435,7 @@ fn shipped_models() -> Vec<(&'static str, AnyModel)> {
 
 /// Every model file of `models/` (chains, cranes, the library of
 /// machines), as the scenario loader builds it.
-fn model_files() -> Vec<(String, AnyModel)> {
+fn model_files() -> Vec<(String, AnyModel, Vec<f64>)> {
     let folder = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models");
     let mut files: Vec<_> = std::fs::read_dir(&folder)
         .expect("models/ exists")
@@ -429,7 +449,11 @@ fn model_files() -> Vec<(String, AnyModel)> {
         .map(|path| {
             let file = ctc_shared::model::file::FileModel::load(&path)
                 .unwrap_or_else(|e| panic!("{e}"));
-            (file.name.clone(), AnyModel::Natural(file.equations.clone()))
+            (
+                file.name.clone(),
+                AnyModel::Natural(file.equations.clone()),
+                file.reference.clone(),
+            )
         })
         .collect()
 }
@@ -437,9 +461,10 @@ fn model_files() -> Vec<(String, AnyModel)> {
 #[test]
 fn every_derivative_of_every_model_file_matches_finite_differences() {
     let mut failures = Vec::new();
-    for (seed, (name, model)) in model_files().into_iter().enumerate() {
+    for (seed, (name, model, reference)) in model_files().into_iter().enumerate() {
         let Sizes { n, m, l } = model.sizes();
-        let (found, worst) = check_model_with_margin(&model, 2000 + seed as u64, STATES);
+        // Within 3 cm of the reference configuration: no bar shorter than 5 cm there.
+        let (found, worst) = check_model_around(&model, &reference, 0.03, 2000 + seed as u64, STATES);
         println!(
             "{name}: worst derivative error {worst:.2e} of the scale (tolerance {TOLERANCE:e})"
         );
