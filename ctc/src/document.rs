@@ -141,7 +141,9 @@ impl ScenarioDocument {
             if let ModelSpec::File { model } = spec {
                 let mut node = Some(&mut table);
                 for key in keys {
-                    node = node.and_then(|t| t.get_mut(*key)).and_then(|v| v.as_table_mut());
+                    node = node
+                        .and_then(|t| t.get_mut(*key))
+                        .and_then(|v| v.as_table_mut());
                 }
                 if let Some(t) = node.filter(|t| t.contains_key("file")) {
                     t.insert(

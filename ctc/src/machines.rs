@@ -120,7 +120,11 @@ pub fn format(cells: &[MachineCell]) -> String {
             c.letter,
             c.detail,
             c.predicted,
-            if c.predicted == c.letter { "" } else { " (DISAGREES)" },
+            if c.predicted == c.letter {
+                ""
+            } else {
+                " (DISAGREES)"
+            },
             c.reason
         );
     }

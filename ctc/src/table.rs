@@ -66,7 +66,9 @@ pub fn chain_file(folder: &Path, coordinates: ChainCoordinates) -> PathBuf {
 pub fn file_cell(spec: &TableSpec, cell: &Cell, folder: &Path) -> Result<Scenario, ScenarioError> {
     let path = chain_file(folder, cell.coordinates);
     let model = Arc::new(FileModel::load(&path)?);
-    let mut s = spec.base.with_cell(cell.coordinates, cell.task, cell.method);
+    let mut s = spec
+        .base
+        .with_cell(cell.coordinates, cell.task, cell.method);
     let key = s.task.key();
     let index = model.task(key).ok_or_else(|| ScenarioError::Missing {
         file: path.clone(),

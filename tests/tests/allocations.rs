@@ -140,7 +140,8 @@ fn step_cases() -> Vec<Scenario> {
         for coordinates in ["absolute", "relative"] {
             let mut doc = document("canonical.toml", &[&m]);
             let file = scenario(&format!("../models/chain-{coordinates}.toml"));
-            doc.set_model_file(&file).expect("the chain's model file loads");
+            doc.set_model_file(&file)
+                .expect("the chain's model file loads");
             cases.push(doc.scenario().clone());
         }
     }

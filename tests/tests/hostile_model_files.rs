@@ -29,10 +29,36 @@ impl Rng {
 
 /// Values that a number, a name or a list in a model file may be replaced with.
 const HOSTILE: &[&str] = &[
-    "-1.0", "0.0", "nan", "inf", "-inf", "1e308", "-1e308", "1e-320", "\"\"", "\"x\"", "[]",
-    "[0.0]", "[1.0, 2.0, 3.0]", "[\"nowhere\", \"m1\"]", "[\"m1\", \"m1\"]", "{}", "true",
-    "\"cart.y\"", "\"m1.x\"", "\"nowhere.y\"", "[[1.0]]", "1", "[nan, 0.0]", "[\"x\", \"x\"]",
-    "[\"z\"]", "{ \"m1.y\" = 0.0 }", "{ \"bad\" = 1.0 }", "1e10", "-0.0", "3.0",
+    "-1.0",
+    "0.0",
+    "nan",
+    "inf",
+    "-inf",
+    "1e308",
+    "-1e308",
+    "1e-320",
+    "\"\"",
+    "\"x\"",
+    "[]",
+    "[0.0]",
+    "[1.0, 2.0, 3.0]",
+    "[\"nowhere\", \"m1\"]",
+    "[\"m1\", \"m1\"]",
+    "{}",
+    "true",
+    "\"cart.y\"",
+    "\"m1.x\"",
+    "\"nowhere.y\"",
+    "[[1.0]]",
+    "1",
+    "[nan, 0.0]",
+    "[\"x\", \"x\"]",
+    "[\"z\"]",
+    "{ \"m1.y\" = 0.0 }",
+    "{ \"bad\" = 1.0 }",
+    "1e10",
+    "-0.0",
+    "3.0",
 ];
 
 fn shipped() -> Vec<(PathBuf, String)> {
@@ -83,8 +109,14 @@ fn mutate(text: &str, rng: &mut Rng) -> String {
 
 #[test]
 fn hostile_model_files_are_refused_with_file_and_field_never_a_panic() {
-    let seed = std::env::var("HOSTILE_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(0x5eed_0010);
-    let cases: usize = std::env::var("HOSTILE_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(3000);
+    let seed = std::env::var("HOSTILE_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0x5eed_0010);
+    let cases: usize = std::env::var("HOSTILE_CASES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(3000);
     let files = shipped();
     let mut rng = Rng(seed);
     let (mut accepted, mut refused) = (0, 0);
@@ -103,7 +135,11 @@ fn hostile_model_files_are_refused_with_file_and_field_never_a_panic() {
                 let mut data = ModelData::new(eq.as_ref());
                 data.dynamics(eq.as_ref(), &model.reference, &vec![0.0; eq.sizes().n]);
                 assert!(
-                    data.mass.iter().chain(data.coupling.iter()).chain(data.input.iter()).all(|v| v.is_finite()),
+                    data.mass
+                        .iter()
+                        .chain(data.coupling.iter())
+                        .chain(data.input.iter())
+                        .all(|v| v.is_finite()),
                     "case {case}: accepted with non-finite equations:\n{doc}"
                 );
                 assert!(!model.tasks.is_empty());
@@ -111,18 +147,33 @@ fn hostile_model_files_are_refused_with_file_and_field_never_a_panic() {
             Err(e) => {
                 refused += 1;
                 let message = e.to_string();
-                assert!(message.starts_with(&name), "case {case}: {message} does not name {name}");
+                assert!(
+                    message.starts_with(&name),
+                    "case {case}: {message} does not name {name}"
+                );
                 let located = match &e {
-                    ScenarioError::Invalid { .. } | ScenarioError::Missing { .. } => e.field().is_some_and(|f| !f.is_empty()),
-                    ScenarioError::Parse { message, .. } => message.contains("line") || message.contains("field `"),
+                    ScenarioError::Invalid { .. } | ScenarioError::Missing { .. } => {
+                        e.field().is_some_and(|f| !f.is_empty())
+                    }
+                    ScenarioError::Parse { message, .. } => {
+                        message.contains("line") || message.contains("field `")
+                    }
                     ScenarioError::Read { .. } => false,
                 };
-                assert!(located, "case {case}: {message} names no field or line:\n{doc}");
+                assert!(
+                    located,
+                    "case {case}: {message} names no field or line:\n{doc}"
+                );
             }
         }
     }
-    println!("{cases} mutated model files: {accepted} accepted, {refused} refused with file and field");
-    assert!(refused > cases / 3 && accepted > 0, "{accepted} accepted, {refused} refused");
+    println!(
+        "{cases} mutated model files: {accepted} accepted, {refused} refused with file and field"
+    );
+    assert!(
+        refused > cases / 3 && accepted > 0,
+        "{accepted} accepted, {refused} refused"
+    );
 }
 
 #[test]
@@ -136,10 +187,16 @@ fn scenario_naming_a_missing_or_broken_model_file_names_it() {
         )
     };
     let path = dir.join("s.toml");
-    let e = ctc_shared::scenario::Scenario::from_toml(&scenario("models/none.toml"), &path).expect_err("no such file");
+    let e = ctc_shared::scenario::Scenario::from_toml(&scenario("models/none.toml"), &path)
+        .expect_err("no such file");
     assert_eq!(e.field(), Some("model.file"), "{e}");
-    std::fs::write(dir.join("models/bad.toml"), "name = \"bad\"\n[[points]]\nname = \"a\"\nat = [0.0]\n").expect("write");
-    let e = ctc_shared::scenario::Scenario::from_toml(&scenario("models/bad.toml"), &path).expect_err("bad file");
+    std::fs::write(
+        dir.join("models/bad.toml"),
+        "name = \"bad\"\n[[points]]\nname = \"a\"\nat = [0.0]\n",
+    )
+    .expect("write");
+    let e = ctc_shared::scenario::Scenario::from_toml(&scenario("models/bad.toml"), &path)
+        .expect_err("bad file");
     assert!(e.to_string().contains("bad.toml"), "{e}");
     assert_eq!(e.field(), Some("points[0].at"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);

@@ -69,9 +69,16 @@ fn file_chains_give_the_built_in_sigma_and_the_papers_tables() {
         let file = ctc::table::file_cell(&spec, cell, &models()).expect("the chain files load");
         assert!(matches!(file.model, ModelSpec::File { .. }));
         let (letter, worst) = sigma_difference(&built_in, &file);
-        println!("{}: {letter}, max |sigma difference| {worst:.1e}", built_in.name);
+        println!(
+            "{}: {letter}, max |sigma difference| {worst:.1e}",
+            built_in.name
+        );
         let tolerance = bound(cell.method, cell.coordinates == ChainCoordinates::Absolute);
-        assert!(worst <= tolerance, "{}: sigma differs by {worst:e}", built_in.name);
+        assert!(
+            worst <= tolerance,
+            "{}: sigma differs by {worst:e}",
+            built_in.name
+        );
         matches += (letter == cell.expected) as usize;
     }
     assert_eq!(matches, 24, "the paper's 24/24 from the model files");
@@ -96,7 +103,8 @@ fn file_crane_gives_the_built_in_sigma() {
 fn generated_nchain_file_gives_the_built_in_sigma() {
     for masses in [3, 5, 8] {
         let text = nchain::model_file(&NChainParameters::canonical(masses)).expect("N in range");
-        let model = FileModel::from_toml(&text, "nchain-generated.toml").unwrap_or_else(|e| panic!("{e}"));
+        let model =
+            FileModel::from_toml(&text, "nchain-generated.toml").unwrap_or_else(|e| panic!("{e}"));
         for method in Method::ALL {
             let m = format!("controller.method={}", method.key());
             let n = format!("model.masses={masses}");
@@ -114,7 +122,11 @@ fn generated_nchain_file_gives_the_built_in_sigma() {
             // Diverging runs (B) part at the end; compare those to where they stay bounded.
             if letter == Letter::A {
                 let tolerance = bound(method, true);
-                assert!(worst <= tolerance, "N = {masses} {}: {worst:e}", method.key());
+                assert!(
+                    worst <= tolerance,
+                    "N = {masses} {}: {worst:e}",
+                    method.key()
+                );
             }
         }
     }
@@ -125,38 +137,106 @@ fn generated_nchain_file_gives_the_built_in_sigma() {
 /// (machine file, task, letters BE / 2-step / 1-step, how each run ends:
 /// "tail" completed, "failed", "singular").
 const PINNED: &[(&str, &str, &str, [&str; 3])] = &[
-    ("double-pendulum-crane.toml", "cart-position", "AAA", ["tail", "tail", "tail"]),
-    ("double-pendulum-crane.toml", "payload-position", "BBC", ["failed", "tail", "singular"]),
-    ("flexible-joint-arm.toml", "tip", "ABC", ["tail", "tail", "singular"]),
-    ("flexible-joint-arm.toml", "rotor", "BAA", ["failed", "tail", "tail"]),
-    ("four-bar.toml", "crank-tip", "AAA", ["tail", "tail", "tail"]),
-    ("four-bar.toml", "rocker-tip", "ABC", ["tail", "tail", "singular"]),
-    ("hoisting-crane.toml", "cart-and-height", "AAA", ["tail", "tail", "tail"]),
-    ("hoisting-crane.toml", "payload-and-height", "ABC", ["tail", "tail", "singular"]),
-    ("nchain-5.toml", "rod-top", "BBC", ["failed", "tail", "singular"]),
-    ("nchain-5.toml", "collocated", "AAA", ["tail", "tail", "tail"]),
+    (
+        "double-pendulum-crane.toml",
+        "cart-position",
+        "AAA",
+        ["tail", "tail", "tail"],
+    ),
+    (
+        "double-pendulum-crane.toml",
+        "payload-position",
+        "BBC",
+        ["failed", "tail", "singular"],
+    ),
+    (
+        "flexible-joint-arm.toml",
+        "tip",
+        "ABC",
+        ["tail", "tail", "singular"],
+    ),
+    (
+        "flexible-joint-arm.toml",
+        "rotor",
+        "BAA",
+        ["failed", "tail", "tail"],
+    ),
+    (
+        "four-bar.toml",
+        "crank-tip",
+        "AAA",
+        ["tail", "tail", "tail"],
+    ),
+    (
+        "four-bar.toml",
+        "rocker-tip",
+        "ABC",
+        ["tail", "tail", "singular"],
+    ),
+    (
+        "hoisting-crane.toml",
+        "cart-and-height",
+        "AAA",
+        ["tail", "tail", "tail"],
+    ),
+    (
+        "hoisting-crane.toml",
+        "payload-and-height",
+        "ABC",
+        ["tail", "tail", "singular"],
+    ),
+    (
+        "nchain-5.toml",
+        "rod-top",
+        "BBC",
+        ["failed", "tail", "singular"],
+    ),
+    (
+        "nchain-5.toml",
+        "collocated",
+        "AAA",
+        ["tail", "tail", "tail"],
+    ),
 ];
 
 #[test]
 fn every_machine_has_its_letters_per_task_and_method() {
     let mut cells: Vec<(String, MachineCell)> = Vec::new();
     for s in ctc::machines::load(&scenario("machines")).expect("machines load") {
-        let file = s.file.file_name().expect("a file").to_string_lossy().into_owned();
+        let file = s
+            .file
+            .file_name()
+            .expect("a file")
+            .to_string_lossy()
+            .into_owned();
         for c in ctc::machines::evaluate(&s) {
             cells.push((file.clone(), c));
         }
     }
-    assert_eq!(cells.len(), 3 * PINNED.len(), "a machine or task without a pinned letter");
+    assert_eq!(
+        cells.len(),
+        3 * PINNED.len(),
+        "a machine or task without a pinned letter"
+    );
     let mut failures = Vec::new();
     for (file, task, letters, endings) in PINNED {
         for (k, method) in Method::ALL.into_iter().enumerate() {
-            let Some((_, c)) = cells.iter().find(|(f, c)| f == file && c.task == *task && c.method == method) else {
+            let Some((_, c)) = cells
+                .iter()
+                .find(|(f, c)| f == file && c.task == *task && c.method == method)
+            else {
                 failures.push(format!("{file} {task} {}: not run", method.key()));
                 continue;
             };
             let want = letters[k..=k].parse::<Letter>().expect("a letter");
             if c.letter != want || !c.detail.starts_with(endings[k]) {
-                failures.push(format!("{file} {task} {}: got {} ({}), pinned {want} ({})", method.key(), c.letter, c.detail, endings[k]));
+                failures.push(format!(
+                    "{file} {task} {}: got {} ({}), pinned {want} ({})",
+                    method.key(),
+                    c.letter,
+                    c.detail,
+                    endings[k]
+                ));
             }
             // check's reason names its criterion; a C is predicted from the singular matrix.
             assert!(!c.reason.is_empty());
@@ -164,7 +244,14 @@ fn every_machine_has_its_letters_per_task_and_method() {
                 assert_eq!(c.predicted, Letter::C, "{file} {task}: {}", c.reason);
                 assert!(c.reason.contains("singular"), "{}", c.reason);
             }
-            println!("{file} {task} {}: {} ({}); check {}: {}", method.key(), c.letter, c.detail, c.predicted, c.reason);
+            println!(
+                "{file} {task} {}: {} ({}); check {}: {}",
+                method.key(),
+                c.letter,
+                c.detail,
+                c.predicted,
+                c.reason
+            );
         }
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
@@ -177,12 +264,16 @@ fn double_pendulum_crane_is_the_issues_machine() {
     let sizes = model.equations.sizes();
     assert_eq!((sizes.n, sizes.m, sizes.l), (5, 2, 1));
     assert_eq!(model.reference, vec![0.0, 0.0, -1.0, 0.0, -1.5]);
-    let s = ctc_shared::scenario::Scenario::load(scenario("machines/double-pendulum-crane.toml")).expect("loads");
+    let s = ctc_shared::scenario::Scenario::load(scenario("machines/double-pendulum-crane.toml"))
+        .expect("loads");
     let (q0, qd0) = s.initial_state();
     assert_eq!(q0, model.reference);
     assert!(qd0.iter().all(|v| *v == 0.0));
     assert_eq!(s.servo().error(&q0, 0.0), 0.0, "sigma(0) = 0");
-    assert_eq!((s.h, s.horizon, s.controller.kp, s.controller.kd), (0.001, 10.0, 4.0, 4.0));
+    assert_eq!(
+        (s.h, s.horizon, s.controller.kp, s.controller.kd),
+        (0.001, 10.0, 4.0, 4.0)
+    );
 }
 
 #[test]

@@ -447,8 +447,8 @@ fn model_files() -> Vec<(String, AnyModel, Vec<f64>)> {
     files
         .into_iter()
         .map(|path| {
-            let file = ctc_shared::model::file::FileModel::load(&path)
-                .unwrap_or_else(|e| panic!("{e}"));
+            let file =
+                ctc_shared::model::file::FileModel::load(&path).unwrap_or_else(|e| panic!("{e}"));
             (
                 file.name.clone(),
                 AnyModel::Natural(file.equations.clone()),
@@ -464,7 +464,8 @@ fn every_derivative_of_every_model_file_matches_finite_differences() {
     for (seed, (name, model, reference)) in model_files().into_iter().enumerate() {
         let Sizes { n, m, l } = model.sizes();
         // Within 3 cm of the reference configuration: no bar shorter than 5 cm there.
-        let (found, worst) = check_model_around(&model, &reference, 0.03, 2000 + seed as u64, STATES);
+        let (found, worst) =
+            check_model_around(&model, &reference, 0.03, 2000 + seed as u64, STATES);
         println!(
             "{name}: worst derivative error {worst:.2e} of the scale (tolerance {TOLERANCE:e})"
         );
@@ -645,7 +646,10 @@ fn a_plant_that_differs_from_the_controller_model_shows_in_the_letter() {
             };
             let m1 = |spec: ModelSpec| chain(spec).m1;
             assert_eq!(
-                (m1(mismatched.model.clone()), m1(mismatched.plant_model.clone())),
+                (
+                    m1(mismatched.model.clone()),
+                    m1(mismatched.plant_model.clone())
+                ),
                 (3.0, 1.0)
             );
 

@@ -281,7 +281,9 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Command::Nchain { masses } => {
-            match ctc_shared::model::file::nchain::model_file(&ctc_shared::model::nchain::NChainParameters::canonical(masses)) {
+            match ctc_shared::model::file::nchain::model_file(
+                &ctc_shared::model::nchain::NChainParameters::canonical(masses),
+            ) {
                 Ok(text) => {
                     print!("{text}");
                     ExitCode::SUCCESS
@@ -304,9 +306,11 @@ fn main() -> ExitCode {
                     .map_err(|e| ctc::LaunchError::from(ctc::DocumentError::from(e))),
                 (true, None) => ctc::table::evaluate(&spec, |s| Ok(in_process_cell(s))),
                 (false, _) => match Binaries::locate() {
-                    Ok(binaries) => {
-                        ctc::table::evaluate_through_processes(&spec, &binaries, model_files.as_deref())
-                    }
+                    Ok(binaries) => ctc::table::evaluate_through_processes(
+                        &spec,
+                        &binaries,
+                        model_files.as_deref(),
+                    ),
                     Err(e) => Err(e),
                 },
             };

@@ -32,21 +32,45 @@ pub enum Constraint {
     /// (p - a) x (b - a): the point on the line through a and b.
     Slider { point: usize, line: Pair },
     /// sum c_i q_natural_i - value.
-    Linear { terms: Vec<(usize, f64)>, value: f64 },
+    Linear {
+        terms: Vec<(usize, f64)>,
+        value: f64,
+    },
 }
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum Force {
     /// k (|p_a - p_b| - length) along the line; length 0 is k (p_a - p_b).
-    Spring { points: Pair, k: f64, length: f64 },
+    Spring {
+        points: Pair,
+        k: f64,
+        length: f64,
+    },
     /// k (q_i - rest) on one natural coordinate.
-    CoordinateSpring { coordinate: usize, k: f64, rest: f64 },
+    CoordinateSpring {
+        coordinate: usize,
+        k: f64,
+        rest: f64,
+    },
     /// c times the rate of change of the distance, along the line.
-    Damper { points: Pair, c: f64 },
-    CoordinateDamper { coordinate: usize, c: f64 },
+    Damper {
+        points: Pair,
+        c: f64,
+    },
+    CoordinateDamper {
+        coordinate: usize,
+        c: f64,
+    },
     /// k (theta - angle), theta the angle from bar a to bar b.
-    TorsionSpring { bars: [Pair; 2], k: f64, angle: f64 },
-    TorsionDamper { bars: [Pair; 2], c: f64 },
+    TorsionSpring {
+        bars: [Pair; 2],
+        k: f64,
+        angle: f64,
+    },
+    TorsionDamper {
+        bars: [Pair; 2],
+        c: f64,
+    },
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -270,12 +294,19 @@ impl NaturalModel {
         let angle = cross.atan2(dot);
         let (du, dv) = (self.rate(qdn, bars[0]), self.rate(qdn, bars[1]));
         // d(angle)/dt = d(angle of v)/dt - d(angle of u)/dt.
-        let spin = |w: [T; 2], dw: [T; 2]| (w[0] * dw[1] - w[1] * dw[0]) / (w[0] * w[0] + w[1] * w[1]);
+        let spin =
+            |w: [T; 2], dw: [T; 2]| (w[0] * dw[1] - w[1] * dw[0]) / (w[0] * w[0] + w[1] * w[1]);
         (angle, spin(v, dv) - spin(u, du), [u, v])
     }
 
     /// Adds s * d(angle from bar a to bar b)/dq.
-    fn add_relative_gradient<T: Real>(&self, out: &mut [T], bars: [Pair; 2], uv: [[T; 2]; 2], s: T) {
+    fn add_relative_gradient<T: Real>(
+        &self,
+        out: &mut [T],
+        bars: [Pair; 2],
+        uv: [[T; 2]; 2],
+        s: T,
+    ) {
         self.add_angle_gradient(out, bars[1], uv[1], s);
         self.add_angle_gradient(out, bars[0], uv[0], -s);
     }
@@ -335,7 +366,11 @@ impl Equations for NaturalModel {
                     self.add(&mut f, points.1, [d[0] * scale, d[1] * scale]);
                     self.add(&mut f, points.0, [-d[0] * scale, -d[1] * scale]);
                 }
-                Force::CoordinateSpring { coordinate, k, rest } => {
+                Force::CoordinateSpring {
+                    coordinate,
+                    k,
+                    rest,
+                } => {
                     f[coordinate] += (qn[coordinate] - rest) * k;
                 }
                 Force::Damper { points, c } => {

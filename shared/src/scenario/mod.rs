@@ -71,7 +71,9 @@ pub enum ModelSpec {
         params: NChainParameters,
     },
     /// A model file (`[model] file = "models/x.toml"`).
-    File { model: Arc<FileModel> },
+    File {
+        model: Arc<FileModel>,
+    },
 }
 
 impl ModelSpec {

@@ -490,7 +490,11 @@ fn file_model(check: &Check, m: &RawModel, prefix: &str) -> Result<ModelSpec> {
     if let Some(kind) = m.kind.as_deref() {
         check.choice(kind, &field("kind"), &[("file", ())])?;
     }
-    let path_given = check.required(m.file.as_deref(), &field("file"), "the path of a model file")?;
+    let path_given = check.required(
+        m.file.as_deref(),
+        &field("file"),
+        "the path of a model file",
+    )?;
     let others = [
         (given_str(&m.coordinates), "coordinates"),
         (given(&m.m1), "m1"),

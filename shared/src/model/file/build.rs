@@ -178,7 +178,9 @@ pub(super) fn model_file(text: &str, file: &Path) -> Result<FileModel> {
         message,
     })?;
     let name = match &raw.name {
-        Some(n) if n.trim().is_empty() => return Err(check.invalid("name", "\"\"", "must not be empty")),
+        Some(n) if n.trim().is_empty() => {
+            return Err(check.invalid("name", "\"\"", "must not be empty"))
+        }
         Some(n) => n.clone(),
         None => file
             .file_stem()
@@ -250,7 +252,13 @@ pub(super) fn model_file(text: &str, file: &Path) -> Result<FileModel> {
         actuators,
     );
     let natural_reference: Vec<f64> = natural_reference(&names);
-    let reference = descriptor(&check, &equations, &natural_reference, "coordinates.t", true)?;
+    let reference = descriptor(
+        &check,
+        &equations,
+        &natural_reference,
+        "coordinates.t",
+        true,
+    )?;
     reference_is_consistent(&check, &equations, &reference)?;
     let translation = translation(&mut check, &raw, &names, &equations, &reference)?;
     let outputs = outputs(&mut check, &raw, &names, &equations, &coordinate_names)?;
@@ -286,13 +294,24 @@ fn points(check: &mut Check, raw: &RawModelFile) -> Result<Names> {
         let field = |f: &str| format!("points[{p}].{f}");
         let name = check.name(point.name.as_ref(), &field("name"), &names.points)?;
         if name.contains('.') {
-            return Err(check.invalid(&field("name"), format!("\"{name}\""), "must not contain a dot"));
+            return Err(check.invalid(
+                &field("name"),
+                format!("\"{name}\""),
+                "must not contain a dot",
+            ));
         }
-        let at = check.required(point.at.as_ref(), &field("at"), "the position [x, y] in the reference configuration")?;
+        let at = check.required(
+            point.at.as_ref(),
+            &field("at"),
+            "the position [x, y] in the reference configuration",
+        )?;
         if at.len() != 2 {
             return Err(check.invalid(&field("at"), format!("{at:?}"), "expected [x, y]"));
         }
-        let at = [check.number(at[0], &field("at"))?, check.number(at[1], &field("at"))?];
+        let at = [
+            check.number(at[0], &field("at"))?,
+            check.number(at[1], &field("at"))?,
+        ];
         let free = point
             .free
             .clone()
@@ -302,10 +321,20 @@ fn points(check: &mut Check, raw: &RawModelFile) -> Result<Names> {
             let axis = match f.as_str() {
                 "x" => 0,
                 "y" => 1,
-                _ => return Err(check.invalid(&field("free"), format!("{free:?}"), "expected a list of \"x\" and \"y\"")),
+                _ => {
+                    return Err(check.invalid(
+                        &field("free"),
+                        format!("{free:?}"),
+                        "expected a list of \"x\" and \"y\"",
+                    ))
+                }
             };
             if matches!(coords[axis], Coord::Free(_)) {
-                return Err(check.invalid(&field("free"), format!("{free:?}"), "names a coordinate twice"));
+                return Err(check.invalid(
+                    &field("free"),
+                    format!("{free:?}"),
+                    "names a coordinate twice",
+                ));
             }
             coords[axis] = Coord::Free(usize::MAX);
         }
@@ -320,7 +349,11 @@ fn points(check: &mut Check, raw: &RawModelFile) -> Result<Names> {
         names.coords.push(coords);
     }
     if names.natural.is_empty() {
-        return Err(check.invalid("points", "every point fixed", "nothing moves: free at least one coordinate"));
+        return Err(check.invalid(
+            "points",
+            "every point fixed",
+            "nothing moves: free at least one coordinate",
+        ));
     }
     Ok(names)
 }
@@ -354,26 +387,45 @@ fn bars(
             return Err(check.invalid(&field("points"), format!("{:?}", bar.points), &format!("the two points are {length} m apart in the reference configuration: a bar needs a length")));
         }
         if names.fixed(pair.0) && names.fixed(pair.1) {
-            return Err(check.invalid(&field("points"), format!("{:?}", bar.points), "both points are fixed: the bar cannot move"));
+            return Err(check.invalid(
+                &field("points"),
+                format!("{:?}", bar.points),
+                "both points are fixed: the bar cannot move",
+            ));
         }
-        let m = check.non_negative(check_required_f64(check, bar.mass, &field("mass"), "the bar's mass in kg")?, &field("mass"))?;
+        let m = check.non_negative(
+            check_required_f64(check, bar.mass, &field("mass"), "the bar's mass in kg")?,
+            &field("mass"),
+        )?;
         let center = check.number(bar.center.unwrap_or(0.5), &field("center"))?;
-        let inertia = check.non_negative(bar.inertia.unwrap_or(m * length * length / 12.0), &field("inertia"))?;
+        let inertia = check.non_negative(
+            bar.inertia.unwrap_or(m * length * length / 12.0),
+            &field("inertia"),
+        )?;
         let block = bar_mass(m, inertia, center, length);
         if !block.iter().flatten().all(|v| v.is_finite()) {
-            return Err(check.invalid(&field("mass"), m, "gives a non-finite mass matrix with this length, centre and inertia"));
+            return Err(check.invalid(
+                &field("mass"),
+                m,
+                "gives a non-finite mass matrix with this length, centre and inertia",
+            ));
         }
         let ends = [pair.0, pair.1];
         for axis in 0..2 {
             for (r, pr) in ends.iter().enumerate() {
                 for (c, pc) in ends.iter().enumerate() {
-                    if let (Coord::Free(i), Coord::Free(j)) = (names.coords[*pr][axis], names.coords[*pc][axis]) {
+                    if let (Coord::Free(i), Coord::Free(j)) =
+                        (names.coords[*pr][axis], names.coords[*pc][axis])
+                    {
                         mass[(i, j)] += block[r][c];
                     }
                 }
             }
         }
-        constraints.push(Constraint::Distance { points: pair, length });
+        constraints.push(Constraint::Distance {
+            points: pair,
+            length,
+        });
         names.bars.push((name, pair));
     }
     Ok(())
@@ -394,7 +446,9 @@ fn bar_gravity_through_fixed(raw: &RawModelFile, names: &Names, gravity: f64, ou
         let ends = [pair.0, pair.1];
         for (r, pr) in ends.iter().enumerate() {
             for (c, pc) in ends.iter().enumerate() {
-                if let (Coord::Free(i), Coord::Fixed(_)) = (names.coords[*pr][1], names.coords[*pc][1]) {
+                if let (Coord::Free(i), Coord::Fixed(_)) =
+                    (names.coords[*pr][1], names.coords[*pc][1])
+                {
                     out[i] -= gravity * block[r][c];
                 }
             }
@@ -414,23 +468,39 @@ fn other_constraints(
         let reference = names.distance(pair);
         let length = check.positive(d.length.unwrap_or(reference), &field("length"))?;
         if (length - reference).abs() > TOLERANCE * length.max(1.0) {
-            return Err(check.invalid(&field("length"), length, &format!("the points are {reference} m apart in the reference configuration")));
+            return Err(check.invalid(
+                &field("length"),
+                length,
+                &format!("the points are {reference} m apart in the reference configuration"),
+            ));
         }
-        constraints.push(Constraint::Distance { points: pair, length });
+        constraints.push(Constraint::Distance {
+            points: pair,
+            length,
+        });
     }
     for (k, s) in raw.sliders.iter().enumerate() {
         let field = |f: &str| format!("sliders[{k}].{f}");
-        let point_name = check.required(s.point.as_ref(), &field("point"), "the point that slides")?;
+        let point_name =
+            check.required(s.point.as_ref(), &field("point"), "the point that slides")?;
         let point = names.point(check, point_name, &field("point"))?;
         let line = names.pair(check, s.line.as_ref(), &field("line"))?;
         let span = names.distance(line);
         if !(span > 0.0) {
-            return Err(check.invalid(&field("line"), format!("{:?}", s.line), "the two points coincide: no line"));
+            return Err(check.invalid(
+                &field("line"),
+                format!("{:?}", s.line),
+                "the two points coincide: no line",
+            ));
         }
         let (a, b, p) = (names.at[line.0], names.at[line.1], names.at[point]);
         let off = ((p[0] - a[0]) * (b[1] - a[1]) - (p[1] - a[1]) * (b[0] - a[0])) / span;
         if off.abs() > TOLERANCE * span.max(1.0) {
-            return Err(check.invalid(&field("point"), format!("\"{point_name}\""), &format!("is {off:.3e} m off its guide line in the reference configuration")));
+            return Err(check.invalid(
+                &field("point"),
+                format!("\"{point_name}\""),
+                &format!("is {off:.3e} m off its guide line in the reference configuration"),
+            ));
         }
         constraints.push(Constraint::Slider { point, line });
     }
@@ -441,7 +511,11 @@ fn other_constraints(
         let at_reference: f64 = terms.iter().map(|(i, v)| reference[*i] * v).sum();
         let value = check.number(c.value.unwrap_or(at_reference), &field("value"))?;
         if (value - at_reference).abs() > TOLERANCE * value.abs().max(1.0) {
-            return Err(check.invalid(&field("value"), value, &format!("the reference configuration gives {at_reference}")));
+            return Err(check.invalid(
+                &field("value"),
+                value,
+                &format!("the reference configuration gives {at_reference}"),
+            ));
         }
         constraints.push(Constraint::Linear { terms, value });
     }
@@ -455,7 +529,11 @@ fn combination(
     field: &str,
     names: &Names,
 ) -> Result<Vec<(usize, f64)>> {
-    let combination = check.required(combination, field, "coefficients by coordinate, e.g. { \"p.y\" = 1.0 }")?;
+    let combination = check.required(
+        combination,
+        field,
+        "coefficients by coordinate, e.g. { \"p.y\" = 1.0 }",
+    )?;
     let mut terms = Vec::new();
     for (name, v) in combination {
         let i = names.natural(check, name, field)?;
@@ -465,7 +543,11 @@ fn combination(
         }
     }
     if terms.is_empty() {
-        return Err(check.invalid(field, format!("{combination:?}"), "has no non-zero coefficient"));
+        return Err(check.invalid(
+            field,
+            format!("{combination:?}"),
+            "has no non-zero coefficient",
+        ));
     }
     Ok(terms)
 }
@@ -475,33 +557,62 @@ fn forces(check: &mut Check, raw: &RawModelFile, names: &Names) -> Result<Vec<Fo
     let reference = natural_reference(names);
     for (k, s) in raw.springs.iter().enumerate() {
         let field = |f: &str| format!("springs[{k}].{f}");
-        let stiffness = check.non_negative(check.required(s.k, &field("k"), "the stiffness in N/m")?, &field("k"))?;
+        let stiffness = check.non_negative(
+            check.required(s.k, &field("k"), "the stiffness in N/m")?,
+            &field("k"),
+        )?;
         match (&s.points, &s.coordinate) {
             (Some(_), None) => {
                 if s.rest.is_some() {
-                    return Err(check.invalid(&field("rest"), format!("{:?}", s.rest), "not a field of a spring between points (its natural length is `length`)"));
+                    return Err(check.invalid(
+                        &field("rest"),
+                        format!("{:?}", s.rest),
+                        "not a field of a spring between points (its natural length is `length`)",
+                    ));
                 }
                 let pair = names.pair(check, s.points.as_ref(), &field("points"))?;
-                let length = check.non_negative(s.length.unwrap_or(names.distance(pair)), &field("length"))?;
+                let length = check
+                    .non_negative(s.length.unwrap_or(names.distance(pair)), &field("length"))?;
                 if length > 0.0 && !(names.distance(pair) > 0.0) {
                     return Err(check.invalid(&field("points"), format!("{:?}", s.points), "coincide in the reference configuration: the spring's direction is undefined"));
                 }
-                forces.push(Force::Spring { points: pair, k: stiffness, length });
+                forces.push(Force::Spring {
+                    points: pair,
+                    k: stiffness,
+                    length,
+                });
             }
             (None, Some(c)) => {
                 if s.length.is_some() {
-                    return Err(check.invalid(&field("length"), format!("{:?}", s.length), "not a field of a coordinate spring (its relaxed value is `rest`)"));
+                    return Err(check.invalid(
+                        &field("length"),
+                        format!("{:?}", s.length),
+                        "not a field of a coordinate spring (its relaxed value is `rest`)",
+                    ));
                 }
                 let i = names.natural(check, c, &field("coordinate"))?;
                 let rest = check.number(s.rest.unwrap_or(reference[i]), &field("rest"))?;
-                forces.push(Force::CoordinateSpring { coordinate: i, k: stiffness, rest });
+                forces.push(Force::CoordinateSpring {
+                    coordinate: i,
+                    k: stiffness,
+                    rest,
+                });
             }
-            _ => return Err(check.invalid(&field("points"), format!("points = {:?}, coordinate = {:?}", s.points, s.coordinate), "give either `points` (two points) or `coordinate` (one coordinate)")),
+            _ => {
+                return Err(check.invalid(
+                    &field("points"),
+                    format!("points = {:?}, coordinate = {:?}", s.points, s.coordinate),
+                    "give either `points` (two points) or `coordinate` (one coordinate)",
+                ))
+            }
         }
     }
     for (k, d) in raw.dampers.iter().enumerate() {
         let field = |f: &str| format!("dampers[{k}].{f}");
-        let c = check.non_negative(check.required(d.c, &field("c"), "the damping in N s/m")?, &field("c"))?;
+        let c = check.non_negative(
+            check.required(d.c, &field("c"), "the damping in N s/m")?,
+            &field("c"),
+        )?;
         match (&d.points, &d.coordinate) {
             (Some(_), None) => {
                 let pair = names.pair(check, d.points.as_ref(), &field("points"))?;
@@ -514,15 +625,28 @@ fn forces(check: &mut Check, raw: &RawModelFile, names: &Names) -> Result<Vec<Fo
                 let i = names.natural(check, coordinate, &field("coordinate"))?;
                 forces.push(Force::CoordinateDamper { coordinate: i, c });
             }
-            _ => return Err(check.invalid(&field("points"), format!("points = {:?}, coordinate = {:?}", d.points, d.coordinate), "give either `points` (two points) or `coordinate` (one coordinate)")),
+            _ => {
+                return Err(check.invalid(
+                    &field("points"),
+                    format!("points = {:?}, coordinate = {:?}", d.points, d.coordinate),
+                    "give either `points` (two points) or `coordinate` (one coordinate)",
+                ))
+            }
         }
     }
     let bar_pair = |check: &Check, bars: Option<&Vec<String>>, field: &str| -> Result<[Pair; 2]> {
         let bars = check.required(bars, field, "two bar names")?;
         if bars.len() != 2 || bars[0] == bars[1] {
-            return Err(check.invalid(field, format!("{bars:?}"), "expected two different bar names"));
+            return Err(check.invalid(
+                field,
+                format!("{bars:?}"),
+                "expected two different bar names",
+            ));
         }
-        Ok([names.bar(check, &bars[0], field)?, names.bar(check, &bars[1], field)?])
+        Ok([
+            names.bar(check, &bars[0], field)?,
+            names.bar(check, &bars[1], field)?,
+        ])
     };
     let reference_angle = |bars: [Pair; 2]| {
         let a = names.angle(bars[1]) - names.angle(bars[0]);
@@ -531,25 +655,43 @@ fn forces(check: &mut Check, raw: &RawModelFile, names: &Names) -> Result<Vec<Fo
     for (k, s) in raw.torsion_springs.iter().enumerate() {
         let field = |f: &str| format!("torsion_springs[{k}].{f}");
         let bars = bar_pair(check, s.bars.as_ref(), &field("bars"))?;
-        let stiffness = check.non_negative(check.required(s.k, &field("k"), "the stiffness in N m/rad")?, &field("k"))?;
+        let stiffness = check.non_negative(
+            check.required(s.k, &field("k"), "the stiffness in N m/rad")?,
+            &field("k"),
+        )?;
         let angle = check.number(s.angle.unwrap_or(reference_angle(bars)), &field("angle"))?;
-        forces.push(Force::TorsionSpring { bars, k: stiffness, angle });
+        forces.push(Force::TorsionSpring {
+            bars,
+            k: stiffness,
+            angle,
+        });
     }
     for (k, d) in raw.torsion_dampers.iter().enumerate() {
         let field = |f: &str| format!("torsion_dampers[{k}].{f}");
         let bars = bar_pair(check, d.bars.as_ref(), &field("bars"))?;
-        let c = check.non_negative(check.required(d.c, &field("c"), "the damping in N m s/rad")?, &field("c"))?;
+        let c = check.non_negative(
+            check.required(d.c, &field("c"), "the damping in N m s/rad")?,
+            &field("c"),
+        )?;
         forces.push(Force::TorsionDamper { bars, c });
     }
     Ok(forces)
 }
 
-fn actuators(check: &mut Check, raw: &RawModelFile, names: &Names) -> Result<(Vec<Actuator>, Vec<String>)> {
+fn actuators(
+    check: &mut Check,
+    raw: &RawModelFile,
+    names: &Names,
+) -> Result<(Vec<Actuator>, Vec<String>)> {
     if raw.actuators.is_empty() {
         return Err(check.missing("actuators", "at least one [[actuators]] table"));
     }
     if raw.actuators.len() > MAX_L {
-        return Err(check.invalid("actuators", raw.actuators.len(), &format!("more inputs than the capacity of {MAX_L}")));
+        return Err(check.invalid(
+            "actuators",
+            raw.actuators.len(),
+            &format!("more inputs than the capacity of {MAX_L}"),
+        ));
     }
     let mut actuators = Vec::new();
     let mut labels = Vec::new();
@@ -574,32 +716,63 @@ fn actuators(check: &mut Check, raw: &RawModelFile, names: &Names) -> Result<(Ve
     Ok((actuators, labels))
 }
 
-fn transform(check: &mut Check, raw: &RawModelFile, names: &Names) -> Result<(Option<Transform>, Vec<String>)> {
+fn transform(
+    check: &mut Check,
+    raw: &RawModelFile,
+    names: &Names,
+) -> Result<(Option<Transform>, Vec<String>)> {
     let Some(c) = &raw.coordinates else {
         return Ok((None, names.natural.clone()));
     };
     let n_natural = names.natural.len();
-    let labels = check.required(c.names.as_ref(), "coordinates.names", "the names of the descriptor coordinates q")?;
+    let labels = check.required(
+        c.names.as_ref(),
+        "coordinates.names",
+        "the names of the descriptor coordinates q",
+    )?;
     let mut taken: Vec<String> = Vec::new();
     for (j, label) in labels.iter().enumerate() {
         let l = check.name(Some(label), &format!("coordinates.names[{j}]"), &taken)?;
         if names.natural.contains(&l) && names.natural.iter().position(|x| *x == l) != Some(j) {
-            return Err(check.invalid(&format!("coordinates.names[{j}]"), format!("\"{l}\""), "is the name of another natural coordinate"));
+            return Err(check.invalid(
+                &format!("coordinates.names[{j}]"),
+                format!("\"{l}\""),
+                "is the name of another natural coordinate",
+            ));
         }
         taken.push(l);
     }
     let n = labels.len();
     if n == 0 || n > MAX_N {
-        return Err(check.invalid("coordinates.names", format!("{labels:?}"), &format!("expected 1 to {MAX_N} names")));
+        return Err(check.invalid(
+            "coordinates.names",
+            format!("{labels:?}"),
+            &format!("expected 1 to {MAX_N} names"),
+        ));
     }
-    let rows = check.required(c.t.as_ref(), "coordinates.t", "the matrix T of q_file = T q + c, one row per natural coordinate")?;
+    let rows = check.required(
+        c.t.as_ref(),
+        "coordinates.t",
+        "the matrix T of q_file = T q + c, one row per natural coordinate",
+    )?;
     if rows.len() != n_natural {
-        return Err(check.invalid("coordinates.t", format!("{} rows", rows.len()), &format!("expected one row per natural coordinate ({n_natural}: {})", names.natural.join(", "))));
+        return Err(check.invalid(
+            "coordinates.t",
+            format!("{} rows", rows.len()),
+            &format!(
+                "expected one row per natural coordinate ({n_natural}: {})",
+                names.natural.join(", ")
+            ),
+        ));
     }
     let mut t = DMatrix::zeros(n_natural, n);
     for (i, row) in rows.iter().enumerate() {
         if row.len() != n {
-            return Err(check.invalid(&format!("coordinates.t[{i}]"), format!("{row:?}"), &format!("expected {n} entries, one per name in coordinates.names")));
+            return Err(check.invalid(
+                &format!("coordinates.t[{i}]"),
+                format!("{row:?}"),
+                &format!("expected {n} entries, one per name in coordinates.names"),
+            ));
         }
         for (j, v) in row.iter().enumerate() {
             t[(i, j)] = check.number(*v, &format!("coordinates.t[{i}]"))?;
@@ -613,19 +786,35 @@ fn transform(check: &mut Check, raw: &RawModelFile, names: &Names) -> Result<(Op
             }
             v.clone()
         }
-        Some(v) => return Err(check.invalid("coordinates.c", format!("{v:?}"), &format!("expected {n_natural} entries, one per natural coordinate"))),
+        Some(v) => {
+            return Err(check.invalid(
+                "coordinates.c",
+                format!("{v:?}"),
+                &format!("expected {n_natural} entries, one per natural coordinate"),
+            ))
+        }
     };
     let svd = t.clone().svd(false, false);
     let (max, min) = (svd.singular_values.max(), svd.singular_values.min());
     if !(min > 1e-12 * max) {
-        return Err(check.invalid("coordinates.t", format!("{rows:?}"), "is rank deficient: q is not determined by the natural coordinates"));
+        return Err(check.invalid(
+            "coordinates.t",
+            format!("{rows:?}"),
+            "is rank deficient: q is not determined by the natural coordinates",
+        ));
     }
     Ok((Some(Transform { t, c: offset }), labels.clone()))
 }
 
 /// The descriptor coordinates of natural coordinates `natural` (with the
 /// offset c when `position`), which must be T q (+ c) for some q.
-fn descriptor(check: &Check, model: &NaturalModel, natural: &[f64], field: &str, position: bool) -> Result<Vec<f64>> {
+fn descriptor(
+    check: &Check,
+    model: &NaturalModel,
+    natural: &[f64],
+    field: &str,
+    position: bool,
+) -> Result<Vec<f64>> {
     let Some(tr) = &model.transform else {
         return Ok(natural.to_vec());
     };
@@ -639,7 +828,14 @@ fn descriptor(check: &Check, model: &NaturalModel, natural: &[f64], field: &str,
         .ok_or_else(|| check.invalid(field, "T", "T^T T is singular"))?;
     let residual = (&tr.t * &q - &rhs).amax();
     if !(residual <= TOLERANCE * rhs.amax().max(1.0)) {
-        return Err(check.invalid(field, format!("{natural:?}"), &format!("no q gives these natural coordinates as T q{} (residual {residual:.3e})", if position { " + c" } else { "" })));
+        return Err(check.invalid(
+            field,
+            format!("{natural:?}"),
+            &format!(
+                "no q gives these natural coordinates as T q{} (residual {residual:.3e})",
+                if position { " + c" } else { "" }
+            ),
+        ));
     }
     Ok(q.iter().copied().collect())
 }
@@ -659,12 +855,20 @@ fn reference_is_consistent(check: &Check, model: &NaturalModel, q: &[f64]) -> Re
         data.constraint_jacobian.as_slice(),
     ];
     if !values.iter().all(|v| v.iter().all(|x| x.is_finite())) {
-        return Err(check.invalid("points", format!("{q:?}"), "the equations are not finite in the reference configuration"));
+        return Err(check.invalid(
+            "points",
+            format!("{q:?}"),
+            "the equations are not finite in the reference configuration",
+        ));
     }
     let scale = q.iter().fold(1.0_f64, |m, v| m.max(v.abs()));
     let residual = crate::dense::amax(data.constraint.as_slice());
     if residual > TOLERANCE * scale * scale {
-        return Err(check.invalid("points", format!("{q:?}"), &format!("the reference configuration violates the constraints by {residual:.3e}")));
+        return Err(check.invalid(
+            "points",
+            format!("{q:?}"),
+            &format!("the reference configuration violates the constraints by {residual:.3e}"),
+        ));
     }
     let (n, m) = (sizes.n, sizes.m);
     if m > 0 {
@@ -675,8 +879,10 @@ fn reference_is_consistent(check: &Check, model: &NaturalModel, q: &[f64]) -> Re
     }
     let mut kkt = DMatrix::<f64>::zeros(n + m, n + m);
     kkt.view_mut((0, 0), (n, n)).copy_from(&data.mass);
-    kkt.view_mut((0, n), (n, m)).copy_from(&data.constraint_jacobian.transpose());
-    kkt.view_mut((n, 0), (m, n)).copy_from(&data.constraint_jacobian);
+    kkt.view_mut((0, n), (n, m))
+        .copy_from(&data.constraint_jacobian.transpose());
+    kkt.view_mut((n, 0), (m, n))
+        .copy_from(&data.constraint_jacobian);
     let s = kkt.singular_values();
     if !(s.min() > 1e-12 * s.max()) {
         return Err(check.invalid("points", "the masses", "leave a motion of the machine without inertia (the constrained mass matrix is singular): give the moving points mass"));
@@ -684,7 +890,13 @@ fn reference_is_consistent(check: &Check, model: &NaturalModel, q: &[f64]) -> Re
     Ok(())
 }
 
-fn translation(check: &mut Check, raw: &RawModelFile, names: &Names, model: &NaturalModel, reference: &[f64]) -> Result<Vec<f64>> {
+fn translation(
+    check: &mut Check,
+    raw: &RawModelFile,
+    names: &Names,
+    model: &NaturalModel,
+    reference: &[f64],
+) -> Result<Vec<f64>> {
     let n = reference.len();
     let Some(t) = &raw.translation else {
         return Ok(vec![0.0; n]);
@@ -692,7 +904,10 @@ fn translation(check: &mut Check, raw: &RawModelFile, names: &Names, model: &Nat
     if t.len() != 2 {
         return Err(check.invalid("translation", format!("{t:?}"), "expected [dx, dy]"));
     }
-    let d = [check.number(t[0], "translation")?, check.number(t[1], "translation")?];
+    let d = [
+        check.number(t[0], "translation")?,
+        check.number(t[1], "translation")?,
+    ];
     let mut natural = vec![0.0; names.natural.len()];
     for coords in &names.coords {
         for (axis, c) in coords.iter().enumerate() {
@@ -702,7 +917,11 @@ fn translation(check: &mut Check, raw: &RawModelFile, names: &Names, model: &Nat
         }
     }
     let direction = descriptor(check, model, &natural, "translation", false)?;
-    let moved: Vec<f64> = reference.iter().zip(&direction).map(|(r, d)| r + d).collect();
+    let moved: Vec<f64> = reference
+        .iter()
+        .zip(&direction)
+        .map(|(r, d)| r + d)
+        .collect();
     let mut data = ModelData::new(model);
     data.constraint(model, &moved);
     let residual = crate::dense::amax(data.constraint.as_slice());
@@ -712,7 +931,13 @@ fn translation(check: &mut Check, raw: &RawModelFile, names: &Names, model: &Nat
     Ok(direction)
 }
 
-fn outputs(check: &mut Check, raw: &RawModelFile, names: &Names, model: &NaturalModel, coordinate_names: &[String]) -> Result<Vec<Output>> {
+fn outputs(
+    check: &mut Check,
+    raw: &RawModelFile,
+    names: &Names,
+    model: &NaturalModel,
+    coordinate_names: &[String],
+) -> Result<Vec<Output>> {
     if raw.outputs.is_empty() {
         return Err(check.missing("outputs", "at least one [[outputs]] table (a servo output)"));
     }
@@ -729,7 +954,16 @@ fn outputs(check: &mut Check, raw: &RawModelFile, names: &Names, model: &Natural
                 (&single, field("coordinate"))
             }
             (None, Some(c)) => (c, field("combination")),
-            _ => return Err(check.invalid(&field("coordinate"), format!("coordinate = {:?}, combination = {:?}", o.coordinate, o.combination), "give either `coordinate` or `combination`")),
+            _ => {
+                return Err(check.invalid(
+                    &field("coordinate"),
+                    format!(
+                        "coordinate = {:?}, combination = {:?}",
+                        o.coordinate, o.combination
+                    ),
+                    "give either `coordinate` or `combination`",
+                ))
+            }
         };
         let mut row = vec![0.0; n];
         for (label, v) in combination {
@@ -749,9 +983,16 @@ fn outputs(check: &mut Check, raw: &RawModelFile, names: &Names, model: &Natural
             }
         }
         if row.iter().all(|v| *v == 0.0) {
-            return Err(check.invalid(&cfield, format!("{combination:?}"), "has no non-zero coefficient"));
+            return Err(check.invalid(
+                &cfield,
+                format!("{combination:?}"),
+                "has no non-zero coefficient",
+            ));
         }
-        let hold = o.hold.map(|h| check.number(h, &field("hold"))).transpose()?;
+        let hold = o
+            .hold
+            .map(|h| check.number(h, &field("hold")))
+            .transpose()?;
         if hold.is_some() && o.weight.is_some() {
             return Err(check.invalid(&field("weight"), format!("{:?}", o.weight), "an output that holds a value follows no trajectory: give `hold` or `weight`, not both"));
         }
@@ -759,41 +1000,85 @@ fn outputs(check: &mut Check, raw: &RawModelFile, names: &Names, model: &Natural
         if weight == 0.0 {
             return Err(check.invalid(&field("weight"), weight, "must not be zero"));
         }
-        outputs.push(Output { name, row, weight, hold });
+        outputs.push(Output {
+            name,
+            row,
+            weight,
+            hold,
+        });
     }
     Ok(outputs)
 }
 
-fn tasks(check: &Check, raw: &RawModelFile, outputs: Vec<Output>, l: usize) -> Result<Vec<FileTask>> {
+fn tasks(
+    check: &Check,
+    raw: &RawModelFile,
+    outputs: Vec<Output>,
+    l: usize,
+) -> Result<Vec<FileTask>> {
     if raw.tasks.is_empty() {
         if l != 1 {
-            return Err(check.missing("tasks", &format!("[[tasks]] tables of {l} outputs each (the machine has {l} inputs)")));
+            return Err(check.missing(
+                "tasks",
+                &format!("[[tasks]] tables of {l} outputs each (the machine has {l} inputs)"),
+            ));
         }
-        return Ok(outputs.into_iter().map(|o| FileTask { name: o.name.clone(), outputs: vec![o] }).collect());
+        return Ok(outputs
+            .into_iter()
+            .map(|o| FileTask {
+                name: o.name.clone(),
+                outputs: vec![o],
+            })
+            .collect());
     }
     let mut tasks: Vec<FileTask> = Vec::new();
     for (k, t) in raw.tasks.iter().enumerate() {
         let field = |f: &str| format!("tasks[{k}].{f}");
         let taken: Vec<String> = tasks.iter().map(|t| t.name.clone()).collect();
         let name = check.name(t.name.as_ref(), &field("name"), &taken)?;
-        let list = check.required(t.outputs.as_ref(), &field("outputs"), "the names of its outputs")?;
+        let list = check.required(
+            t.outputs.as_ref(),
+            &field("outputs"),
+            "the names of its outputs",
+        )?;
         if list.len() != l {
-            return Err(check.invalid(&field("outputs"), format!("{list:?}"), &format!("expected {l} outputs, one per input")));
+            return Err(check.invalid(
+                &field("outputs"),
+                format!("{list:?}"),
+                &format!("expected {l} outputs, one per input"),
+            ));
         }
         let mut chosen: Vec<Output> = Vec::new();
         for o in list {
-            let output = outputs.iter().find(|x| &x.name == o).ok_or_else(|| check.invalid(&field("outputs"), format!("\"{o}\""), "no output of that name"))?;
+            let output = outputs.iter().find(|x| &x.name == o).ok_or_else(|| {
+                check.invalid(
+                    &field("outputs"),
+                    format!("\"{o}\""),
+                    "no output of that name",
+                )
+            })?;
             if chosen.iter().any(|c| &c.name == o) {
-                return Err(check.invalid(&field("outputs"), format!("{list:?}"), "names an output twice"));
+                return Err(check.invalid(
+                    &field("outputs"),
+                    format!("{list:?}"),
+                    "names an output twice",
+                ));
             }
             chosen.push(output.clone());
         }
         let rows = DMatrix::from_fn(l, chosen[0].row.len(), |i, j| chosen[i].row[j]);
         let s = rows.singular_values();
         if !(s.min() > 1e-12 * s.max()) {
-            return Err(check.invalid(&field("outputs"), format!("{list:?}"), "are linearly dependent"));
+            return Err(check.invalid(
+                &field("outputs"),
+                format!("{list:?}"),
+                "are linearly dependent",
+            ));
         }
-        tasks.push(FileTask { name, outputs: chosen });
+        tasks.push(FileTask {
+            name,
+            outputs: chosen,
+        });
     }
     Ok(tasks)
 }
