@@ -85,7 +85,7 @@ fn mutate(text: &str, rng: &mut Rng) -> String {
         let i = rng.below(lines.len());
         let line = lines[i].clone();
         match rng.below(6) {
-            0 | 1 | 2 => {
+            0..=2 => {
                 if let Some((key, _)) = line.split_once(" = ") {
                     lines[i] = format!("{key} = {}", HOSTILE[rng.below(HOSTILE.len())]);
                 }

@@ -1,6 +1,9 @@
 //! From the raw model file to a checked `FileModel`: every rule names its
 //! field (`points[1].mass`, indices from 0) and the value.
 
+// `!(x > 0.0)` on purpose: a NaN must fail every check, as it does there.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
