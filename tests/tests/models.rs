@@ -153,9 +153,24 @@ fn check_model(model: &impl Equations, seed: u64, states: usize) -> Vec<String> 
     check_model_with_margin(model, seed, states).0
 }
 
+/// `check_model_with_margin` at states within `radius` of `center`.
+fn check_model_with_margin(model: &impl Equations, seed: u64, states: usize) -> (Vec<String>, f64) {
+    let n = model.sizes().n;
+    check_model_around(model, &vec![0.0; n], 1.0, seed, states)
+}
+
 /// `check_model`, and the largest max |AD - FD| / scale of a derivative
 /// (not of the values) over all states: the margin left below `TOLERANCE`.
-fn check_model_with_margin(model: &impl Equations, seed: u64, states: usize) -> (Vec<String>, f64) {
+/// The positions are drawn within `radius` of `center` (a machine with
+/// bars and torques is singular where a bar's two points meet: a finite
+/// difference there measures the singularity, not the derivative).
+fn check_model_around(
+    model: &impl Equations,
+    center: &[f64],
+    radius: f64,
+    seed: u64,
+    states: usize,
+) -> (Vec<String>, f64) {
     let Sizes { n, m, l } = model.sizes();
     let mut rng = Lcg(seed);
     let mut data = ModelData::new(model);
@@ -179,7 +194,12 @@ fn check_model_with_margin(model: &impl Equations, seed: u64, states: usize) -> 
         }
     };
     for state in 0..states {
-        let q = rng.vector(n, 1.0);
+        let q: Vec<f64> = rng
+            .vector(n, radius)
+            .iter()
+            .zip(center)
+            .map(|(d, c)| c + d)
+            .collect();
         let qd = rng.vector(n, 1.0);
         let v = rng.vector(n, 1.0);
         let u = rng.vector(l, 1.0);
@@ -413,6 +433,49 @@ fn shipped_models() -> Vec<(&'static str, AnyModel)> {
     ]
 }
 
+/// Every model file of `models/` (chains, cranes, the library of
+/// machines), as the scenario loader builds it.
+fn model_files() -> Vec<(String, AnyModel, Vec<f64>)> {
+    let folder = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models");
+    let mut files: Vec<_> = std::fs::read_dir(&folder)
+        .expect("models/ exists")
+        .map(|e| e.expect("a directory entry").path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 8, "{files:?}");
+    files
+        .into_iter()
+        .map(|path| {
+            let file =
+                ctc_shared::model::file::FileModel::load(&path).unwrap_or_else(|e| panic!("{e}"));
+            (
+                file.name.clone(),
+                AnyModel::Natural(file.equations.clone()),
+                file.reference.clone(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn every_derivative_of_every_model_file_matches_finite_differences() {
+    let mut failures = Vec::new();
+    for (seed, (name, model, reference)) in model_files().into_iter().enumerate() {
+        let Sizes { n, m, l } = model.sizes();
+        // Within 3 cm of the reference configuration: no bar shorter than 5 cm there.
+        let (found, worst) =
+            check_model_around(&model, &reference, 0.03, 2000 + seed as u64, STATES);
+        println!(
+            "{name}: worst derivative error {worst:.2e} of the scale (tolerance {TOLERANCE:e})"
+        );
+        for f in found {
+            failures.push(format!("{name} (n={n}, m={m}, l={l}): {f}"));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
 const STATES: usize = 20;
 
 #[test]
@@ -584,7 +647,10 @@ fn a_plant_that_differs_from_the_controller_model_shows_in_the_letter() {
             };
             let m1 = |spec: ModelSpec| chain(spec).m1;
             assert_eq!(
-                (m1(mismatched.model), m1(mismatched.plant_model)),
+                (
+                    m1(mismatched.model.clone()),
+                    m1(mismatched.plant_model.clone())
+                ),
                 (3.0, 1.0)
             );
 
@@ -604,7 +670,10 @@ fn a_plant_that_differs_from_the_controller_model_shows_in_the_letter() {
             );
             // The offset is the one the wrong weight explains (1.63-1.64 m
             // measured over the tail, the last 3 s: settled within 0.5 %).
-            let (believed, real) = (m1(mismatched.model), m1(mismatched.plant_model));
+            let (believed, real) = (
+                m1(mismatched.model.clone()),
+                m1(mismatched.plant_model.clone()),
+            );
             let g = chain(mismatched.plant_model).g;
             let offset = (believed - real) * g / (mismatched.controller.kp * believed);
             assert!(
