@@ -173,19 +173,29 @@ impl NaturalModel {
     /// along one common axis only).
     pub fn is_linear(&self) -> bool {
         let s = self.structure();
+        s.constant_input && s.affine_constraints && s.linear_forces
+    }
+
+    /// The one axis (0: x, 1: y) along which both points move, if any.
+    fn common_axis(&self, (a, b): Pair) -> Option<usize> {
         let axis = |p: usize| match self.points[p] {
             [Coord::Free(_), Coord::Fixed(_)] => Some(0),
             [Coord::Fixed(_), Coord::Free(_)] => Some(1),
             _ => None,
         };
-        s.constant_input
-            && s.affine_constraints
-            && self.forces.iter().all(|f| match f {
-                Force::Spring { length, .. } => *length == 0.0,
-                Force::CoordinateSpring { .. } | Force::CoordinateDamper { .. } => true,
-                Force::Damper { points: (a, b), .. } => axis(*a).is_some() && axis(*a) == axis(*b),
-                Force::TorsionSpring { .. } | Force::TorsionDamper { .. } => false,
-            })
+        axis(a).filter(|x| axis(b) == Some(*x))
+    }
+
+    /// Every force is linear in (q, q') everywhere: zero-length springs,
+    /// coordinate springs and dampers, dampers between points that move
+    /// along one common axis only.
+    fn linear_forces(&self) -> bool {
+        self.forces.iter().all(|f| match f {
+            Force::Spring { length, .. } => *length == 0.0,
+            Force::CoordinateSpring { .. } | Force::CoordinateDamper { .. } => true,
+            Force::Damper { points, .. } => self.common_axis(*points).is_some(),
+            Force::TorsionSpring { .. } | Force::TorsionDamper { .. } => false,
+        })
     }
 
     /// The natural coordinates of descriptor coordinates q (f64).
@@ -338,6 +348,8 @@ impl Equations for NaturalModel {
                 Constraint::Slider { line, .. } => fixed(line.0) && fixed(line.1),
                 Constraint::Distance { .. } => false,
             }),
+            // Their derivatives are taken once, at q = q' = 0.
+            linear_forces: self.linear_forces(),
         }
     }
 
@@ -374,11 +386,21 @@ impl Equations for NaturalModel {
                     f[coordinate] += (qn[coordinate] - rest) * k;
                 }
                 Force::Damper { points, c } => {
-                    let d = self.difference(&qn, points);
                     let v = self.rate(&qdn, points);
-                    let scale = (d[0] * v[0] + d[1] * v[1]) / (d[0] * d[0] + d[1] * d[1]) * c;
-                    self.add(&mut f, points.1, [d[0] * scale, d[1] * scale]);
-                    self.add(&mut f, points.0, [-d[0] * scale, -d[1] * scale]);
+                    let along = if let Some(axis) = self.common_axis(points) {
+                        // Both points move along one axis: the line between
+                        // them is that axis, and the force is linear (also
+                        // where the points meet and the line is undefined).
+                        let mut along = [T::from(0.0); 2];
+                        along[axis] = v[axis] * c;
+                        along
+                    } else {
+                        let d = self.difference(&qn, points);
+                        let scale = (d[0] * v[0] + d[1] * v[1]) / (d[0] * d[0] + d[1] * d[1]) * c;
+                        [d[0] * scale, d[1] * scale]
+                    };
+                    self.add(&mut f, points.1, along);
+                    self.add(&mut f, points.0, [-along[0], -along[1]]);
                 }
                 Force::CoordinateDamper { coordinate, c } => {
                     f[coordinate] += qdn[coordinate] * c;
