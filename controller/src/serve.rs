@@ -27,6 +27,10 @@ pub enum Exit {
 pub struct ControllerReport {
     pub cycles: u64,
     pub rejected_inputs: u64,
+    /// States whose sequence number repeated or went back (a plant's bug):
+    /// answered with `rejected-input` and no force, never stepped on.
+    #[serde(default)]
+    pub out_of_sequence_states: u64,
     pub failed_steps: u64,
     pub compute: LatencySummary,
     pub wake_up: LatencySummary,
@@ -46,8 +50,11 @@ pub struct ControllerLoop<'a, C: Controller> {
     cycles: u64,
     rejected: u64,
     failed: u64,
+    out_of_sequence: u64,
     /// The sequence number of the last state served.
     last_seq: u64,
+    /// Whether a state was served yet (`last_seq` means something).
+    served_any: bool,
     waiter: Waiter,
     /// When the next state is due (known once the period is, see `period`).
     arrivals: Option<Arrivals>,
@@ -70,7 +77,9 @@ impl<'a, C: Controller> ControllerLoop<'a, C> {
             cycles: 0,
             rejected: 0,
             failed: 0,
+            out_of_sequence: 0,
             last_seq: 0,
+            served_any: false,
             waiter: Waiter::new(link.wait(), None),
             arrivals: None,
         }
@@ -111,11 +120,13 @@ impl<'a, C: Controller> ControllerLoop<'a, C> {
             }
             self.wake_up
                 .record(monotonic_ns().saturating_sub(state.sent_ns));
-            self.serve(&state)?;
-            if let Some(arrivals) = &mut self.arrivals {
-                arrivals.observe(state.seq, state.sent_ns);
+            if self.serve(&state)? {
+                if let Some(arrivals) = &mut self.arrivals {
+                    arrivals.observe(state.seq, state.sent_ns);
+                }
+                self.last_seq = state.seq;
+                self.served_any = true;
             }
-            self.last_seq = state.seq;
             if stop_requested() {
                 self.shut_down()?;
                 return Ok(Exit::Stopped);
@@ -123,10 +134,31 @@ impl<'a, C: Controller> ControllerLoop<'a, C> {
         }
     }
 
-    /// One cycle: step on the state, publish the answer.
+    /// True when `seq` repeats or goes back behind the last state served.
+    /// States may skip ahead (realtime: the newest one wins); seq 0 always
+    /// starts a run again (a plant restarted on the loop).
+    pub fn out_of_sequence(&self, seq: u64) -> bool {
+        self.served_any && seq != 0 && seq <= self.last_seq
+    }
+
+    /// One cycle: step on the state, publish the answer. False when the
+    /// state was out of sequence (answered with `rejected-input`, not stepped on).
     #[inline]
-    pub fn serve(&mut self, state: &StateSample) -> Result<(), SendError> {
+    pub fn serve(&mut self, state: &StateSample) -> Result<bool, SendError> {
         self.cycles += 1;
+        if self.out_of_sequence(state.seq) {
+            self.out_of_sequence += 1;
+            // Timed like a step (one compute sample per cycle).
+            self.compute.record(0);
+            let seq = state.seq;
+            self.link.send(CommandSample::EMPTY, |c| {
+                c.seq = seq;
+                c.status = CommandStatus::RejectedInput as u32;
+                c.residual = f64::NAN;
+                c.condition = f64::NAN;
+            })?;
+            return Ok(false);
+        }
         let n = self.sizes.n;
         let usable = state.n as usize == n
             && n <= MAX_N
@@ -185,6 +217,7 @@ impl<'a, C: Controller> ControllerLoop<'a, C> {
                 })
             }
         }
+        .map(|()| true)
     }
 
     /// Tells the plant that no more commands follow (a clean stop, not a crash).
@@ -200,6 +233,7 @@ impl<'a, C: Controller> ControllerLoop<'a, C> {
         ControllerReport {
             cycles: self.cycles,
             rejected_inputs: self.rejected,
+            out_of_sequence_states: self.out_of_sequence,
             failed_steps: self.failed,
             compute: self.compute.summary(),
             wake_up: self.wake_up.summary(),
@@ -212,8 +246,8 @@ impl std::fmt::Display for ControllerReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(
             f,
-            "controller: {} cycles, {} rejected inputs, {} failed steps",
-            self.cycles, self.rejected_inputs, self.failed_steps
+            "controller: {} cycles, {} rejected inputs, {} out-of-sequence states, {} failed steps",
+            self.cycles, self.rejected_inputs, self.out_of_sequence_states, self.failed_steps
         )?;
         writeln!(f, "  {}", self.compute)?;
         writeln!(f, "  {}", self.wake_up)?;

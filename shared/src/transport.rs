@@ -17,6 +17,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use iceoryx2::service::port_factory::PortFactory as _;
+use iceoryx2::service::static_config::message_type_details::{TypeDetail, TypeVariant};
 
 use crate::rt::monotonic_ns;
 use crate::sample::{CommandSample, StateSample};
@@ -209,6 +210,17 @@ pub enum ConnectError {
     ModelMismatch {
         loop_name: String,
         differences: String,
+    },
+    #[error(
+        "loop `{loop_name}`: service `{service}` carries another sample type: {there} there, \
+         {here} here (a driver's samples must have the layout and type name of \
+         shared/src/sample.rs, see include/ctc_samples.h)"
+    )]
+    IncompatibleSample {
+        loop_name: String,
+        service: String,
+        there: String,
+        here: String,
     },
     #[error("loop `{loop_name}` already has a {role}")]
     AlreadyConnected {
@@ -442,6 +454,29 @@ impl LinkBuilder {
                         differences: differences.join(", "),
                     });
                 }
+                Err(Open::IncompatibleTypes) => {
+                    let there = Ipc::details(
+                        &service_name,
+                        node.config(),
+                        MessagingPattern::PublishSubscribe,
+                    )
+                    .ok()
+                    .flatten()
+                    .map(|d| {
+                        let details = d.static_details.publish_subscribe().message_type_details();
+                        describe_type(&details.payload, &details.user_header)
+                    })
+                    .unwrap_or_else(|| "(unreadable)".to_string());
+                    return Err(ConnectError::IncompatibleSample {
+                        loop_name: self.loop_name.clone(),
+                        service: name.to_string(),
+                        there,
+                        here: describe_type(
+                            &sample_type_detail::<T>(),
+                            &sample_type_detail::<()>(),
+                        ),
+                    });
+                }
                 Err(Open::InternalFailure | Open::ServiceInCorruptedState) => {
                     // A service another instance is still creating reads as corrupt briefly.
                     std::thread::sleep(Duration::from_millis(2));
@@ -454,6 +489,24 @@ impl LinkBuilder {
             "gave up after 100 attempts",
         ))
     }
+}
+
+/// The payload type a loop's service of `T` registers with iceoryx2 (type
+/// name, size, alignment): a peer's must equal it for the service to open.
+pub fn sample_type_detail<T: ZeroCopySend>() -> TypeDetail {
+    TypeDetail::new::<T>(TypeVariant::FixedSize)
+}
+
+/// `ctc::StateSample.v2` (552 bytes, alignment 8, user header `()` of 0 bytes).
+fn describe_type(p: &TypeDetail, u: &TypeDetail) -> String {
+    format!(
+        "`{}` ({} bytes, alignment {}, user header `{}` of {} bytes)",
+        p.type_name(),
+        p.size(),
+        p.alignment(),
+        u.type_name(),
+        u.size()
+    )
 }
 
 /// A publish-subscribe service configured for a control loop: the latest
