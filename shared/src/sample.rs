@@ -139,3 +139,7 @@ impl CommandSample {
         u: [0.0; MAX_L],
     };
 }
+
+/// `include/ctc_samples.h` as this build generated it from the types above
+/// (shared/build.rs): the samples for C and C++ drivers.
+pub const C_HEADER: &str = include_str!(concat!(env!("OUT_DIR"), "/ctc_samples.h"));

@@ -249,7 +249,11 @@ fn python_samples_have_the_rust_layout_and_type_names() {
         let python = layout[name]
             .as_table()
             .unwrap_or_else(|| panic!("no [{name}] in the Python layout"));
-        assert_eq!(python["type_name"].as_str(), Some(type_name.as_str()), "{name}");
+        assert_eq!(
+            python["type_name"].as_str(),
+            Some(type_name.as_str()),
+            "{name}"
+        );
         assert_eq!(integer(python, "size"), size as i64, "{name}: size");
         assert_eq!(integer(python, "alignment"), alignment as i64, "{name}");
         let offsets = python["offsets"].as_table().expect("offsets");
@@ -282,7 +286,12 @@ fn python_driver_closes_the_canonical_loop_in_lockstep_with_the_rust_plants_sigm
         "{stdout}"
     );
     let report = lp.report();
-    assert_eq!(report["letter"].as_str(), Some("A"), "{}", text(&driver.stdout));
+    assert_eq!(
+        report["letter"].as_str(),
+        Some("A"),
+        "{}",
+        text(&driver.stdout)
+    );
     assert_eq!(integer(&report, "steps"), steps as i64);
     for counter in [
         "out_of_sequence_commands",
@@ -329,7 +338,11 @@ fn python_driver_closes_the_canonical_loop_in_lockstep_with_the_rust_plants_sigm
             got[sigma],
             want[sigma]
         );
-        worst = [worst[0].max(d_sigma), worst[1].max(d_own), worst[2].max(d_state)];
+        worst = [
+            worst[0].max(d_sigma),
+            worst[1].max(d_own),
+            worst[2].max(d_state),
+        ];
         if got[t] >= scenario.horizon * (1.0 - TAIL_FRACTION) - 1e-12 {
             tail_max = tail_max.max(own.abs());
         }
@@ -348,10 +361,7 @@ fn python_driver_closes_the_canonical_loop_in_lockstep_with_the_rust_plants_sigm
 #[test]
 fn python_driver_nan_in_q_is_counted_and_answered_with_rejected_input() {
     let _serial = serial();
-    let (lp, _) = PythonLoop::new(
-        "python-nan",
-        &["loop.mode=lockstep", "timing.horizon=2.0"],
-    );
+    let (lp, _) = PythonLoop::new("python-nan", &["loop.mode=lockstep", "timing.horizon=2.0"]);
     // States 50, 150, ..., 1950 carry NaN in q[1].
     let (driver, controller) = lp.run(
         &["--fault", "nan-q", "--fault-every", "100"],
@@ -359,7 +369,8 @@ fn python_driver_nan_in_q_is_counted_and_answered_with_rejected_input() {
     );
     let stdout = text(&controller.stdout);
     assert!(
-        stdout.contains("2000 cycles, 20 rejected inputs, 0 out-of-sequence states, 0 failed steps"),
+        stdout
+            .contains("2000 cycles, 20 rejected inputs, 0 out-of-sequence states, 0 failed steps"),
         "{stdout}"
     );
     let report = lp.report();
@@ -390,7 +401,8 @@ fn python_driver_wrong_sequence_is_counted_and_answered_with_rejected_input() {
     );
     let stdout = text(&controller.stdout);
     assert!(
-        stdout.contains("2000 cycles, 0 rejected inputs, 20 out-of-sequence states, 0 failed steps"),
+        stdout
+            .contains("2000 cycles, 0 rejected inputs, 20 out-of-sequence states, 0 failed steps"),
         "{stdout}"
     );
     let report = lp.report();
