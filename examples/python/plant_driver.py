@@ -467,24 +467,24 @@ class ChainSimulator:
         return self.drift
 
 
-class HardwareDriver:
-    """The template for a rig: the same three methods, the loop stays as it is.
-
-    read_state and apply_command run inside the period: keep them bounded and
-    non-blocking. n and the coordinate set must be the scenario's.
-    """
-
-    def __init__(self, scenario: Scenario):
-        raise NotImplementedError("open your encoders and your amplifier here")
-
-    def read_state(self) -> tuple[float, np.ndarray, np.ndarray]:
-        raise NotImplementedError("return (t, q, q') from your encoders")
-
-    def apply_command(self, u: np.ndarray) -> None:
-        raise NotImplementedError("write u[0] to your amplifier")
-
-    def constraint_drift(self) -> float:
-        return 0.0
+# The template for a rig: a class with the same three methods, given to
+# PlantLoop in main() instead of ChainSimulator; the loop stays as it is.
+# read_state and apply_command run inside the period: keep them bounded and
+# non-blocking; n and the coordinate set must be the scenario's.
+#
+#     class MyRig:
+#         def __init__(self, scenario):
+#             self.encoders, self.amplifier = open_encoders(), open_amplifier()
+#
+#         def read_state(self):
+#             t, q, qd = self.encoders.sample()  # n positions, n velocities
+#             return t, np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
+#
+#         def apply_command(self, u):
+#             self.amplifier.set_force(u[0])
+#
+#         def constraint_drift(self):
+#             return 0.0  # unknown on hardware
 
 
 # ---------------------------------------------------------------------------
@@ -544,6 +544,14 @@ def parameter_differences(ours: dict, theirs: str) -> list[str]:
         if not any(k == key for k, _ in mine):
             out.append(f"{key} is {value} there, absent here")
     return out
+
+
+def identity_toml(s: Scenario) -> str:
+    """The attributes this plant defines when it creates the loop's services, as TOML."""
+    lines = [f'{key} = "{value}"' for key, value in identity_entries(s)]
+    lines.append(f'model-parameters = "{parameter_string(s.plant_model)}"')
+    lines.append(f'model-hash = "{parameter_hash(s.plant_model)}"')
+    return "\n".join(lines) + "\n"
 
 
 # ---------------------------------------------------------------------------
@@ -1067,6 +1075,9 @@ def main() -> int:
     parser.add_argument("--csv", help="write the trajectory as CSV")
     parser.add_argument("--report", help="write the report as TOML")
     parser.add_argument("--layout", action="store_true", help="print the samples' layout as TOML and exit")
+    parser.add_argument(
+        "--identity", action="store_true", help="print the loop identity attributes this plant announces and exit"
+    )
     parser.add_argument("--fault", choices=FAULTS, help="publish malformed samples on purpose (for the tests)")
     parser.add_argument("--fault-every", type=int, default=100, help="nan-q, wrong-sequence: one state in this many")
     args = parser.parse_args()
@@ -1082,6 +1093,9 @@ def main() -> int:
     except BadScenario as e:
         print(f"plant: error: {args.scenario}: {e}", file=sys.stderr)
         return 2
+    if args.identity:
+        print(identity_toml(scenario), end="")
+        return 0
     try:
         import iceoryx2 as iox2
     except ImportError:

@@ -640,3 +640,65 @@ fn sigterm_or_sigint_to_either_process_ends_both_with_records_written() {
         }
     }
 }
+
+#[test]
+fn controller_rejects_states_whose_sequence_repeats_or_goes_back() {
+    let _serial = serial();
+    let lp = Loop::new("state-sequence", &[]);
+    let controller = lp.controller(&[]);
+    let link = LinkBuilder::new(&lp.name, LoopIdentity::of(lp.doc.scenario()))
+        .wait(Wait::Event)
+        .plant()
+        .expect("fake plant connects");
+    assert!(link.wait_for_peer(Duration::from_secs(10)));
+    let (q0, qd0) = lp.doc.scenario().initial_state();
+    // Skipping ahead is fine (realtime keeps the newest state); seq 0 starts
+    // a run again (a restarted plant).
+    let cases = [
+        (0, CommandStatus::Ok),
+        (1, CommandStatus::Ok),
+        (2, CommandStatus::Ok),
+        (2, CommandStatus::RejectedInput),
+        (1, CommandStatus::RejectedInput),
+        (5, CommandStatus::Ok),
+        (0, CommandStatus::Ok),
+        (1, CommandStatus::Ok),
+    ];
+    for (i, (seq, expected)) in cases.into_iter().enumerate() {
+        link.send(StateSample::EMPTY, |s| {
+            s.seq = seq;
+            s.n = 3;
+            s.q = Coordinates::from_slice(&q0)
+                .expect("3 coordinates")
+                .padded();
+            s.qd = Coordinates::from_slice(&qd0)
+                .expect("3 velocities")
+                .padded();
+        })
+        .expect("fake plant sends");
+        let command = link
+            .receive_until(monotonic_ns() + 5_000_000_000)
+            .unwrap_or_else(|| panic!("state {i} (seq {seq}): no answer"));
+        assert_eq!(command.seq, seq, "state {i}");
+        assert_eq!(
+            CommandStatus::from_code(command.status),
+            Some(expected),
+            "state {i} (seq {seq})"
+        );
+        if expected != CommandStatus::Ok {
+            assert_eq!(command.l, 0, "state {i}: no force");
+            assert!(command.u.iter().all(|u| *u == 0.0), "state {i}");
+        }
+    }
+    link.send(StateSample::EMPTY, |s| {
+        s.status = PlantStatus::Finished as u32
+    })
+    .expect("fake plant sends");
+    let out = finish_within(controller, Duration::from_secs(5), "controller");
+    assert!(out.status.success(), "{}", stderr(&out));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("8 cycles, 0 rejected inputs, 2 out-of-sequence states, 0 failed steps"),
+        "{stdout}"
+    );
+}

@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use ctc_shared::classify::{classify, Ending, TAIL_FRACTION};
 use ctc_shared::sample::{CommandSample, StateSample};
 use ctc_shared::scenario::Letter;
-use ctc_shared::transport::sample_type_detail;
+use ctc_shared::transport::{sample_type_detail, LoopIdentity};
 use ctc_tests::{binaries, document, unique, TempFile};
 use iceoryx2::prelude::*;
 
@@ -73,6 +73,7 @@ fn text(bytes: &[u8]) -> String {
 
 /// Waits until the loop's state service exists (its first process is up).
 fn wait_for_service(loop_name: &str) {
+    set_log_level(LogLevel::Error);
     let name = ServiceName::new(&format!("ctc/{loop_name}/state")).expect("service name");
     let end = Instant::now() + Duration::from_secs(20);
     while !ipc::Service::does_exist(
@@ -266,6 +267,55 @@ fn python_samples_have_the_rust_layout_and_type_names() {
         python_sorted.sort_by_key(|(_, offset)| *offset);
         let rust: Vec<(&str, i64)> = fields.iter().map(|(k, o)| (*k, *o as i64)).collect();
         assert_eq!(python_sorted, rust, "{name}: fields and offsets");
+    }
+}
+
+#[test]
+fn python_driver_announces_the_rust_plants_loop_identity() {
+    // The canonical cell, and one whose h, coordinates and plant-side
+    // parameters print differently (1.3 vs 1, 0.002, a 1e-7 damper).
+    let cases: [&[&str]; 2] = [
+        &[],
+        &[
+            "model.coordinates=absolute",
+            "task.kind=general",
+            "timing.h=0.002",
+            "model.d=0.0000001",
+            "plant.model.m3=1.3",
+            "plant.model.k=250.5",
+        ],
+    ];
+    for assignments in cases {
+        let doc = document("canonical.toml", assignments);
+        let file = TempFile::new("python-identity", "toml");
+        doc.write(&file.0).expect("temp dir is writable");
+        let out = python_driver()
+            .arg(&file.0)
+            .arg("--identity")
+            .output()
+            .expect("the driver runs");
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        let python: toml::Table = text(&out.stdout).parse().expect("the identity is TOML");
+        let rust = LoopIdentity::of_plant(doc.scenario());
+        let mut want: Vec<(String, String)> = rust
+            .entries
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.clone()))
+            .collect();
+        let parameters: Vec<String> = rust
+            .parameters
+            .iter()
+            .map(|(k, v)| format!("{k}={v}"))
+            .collect();
+        want.push(("model-parameters".into(), parameters.join(";")));
+        want.push(("model-hash".into(), rust.parameter_hash.clone()));
+        let mut got: Vec<(String, String)> = python
+            .iter()
+            .map(|(k, v)| (k.clone(), v.as_str().expect("a string").to_string()))
+            .collect();
+        got.sort();
+        want.sort();
+        assert_eq!(got, want, "{assignments:?}");
     }
 }
 
