@@ -450,8 +450,11 @@ impl std::fmt::Display for LoopRun {
         }
         writeln!(
             f,
-            "  controller: {} cycles, {} rejected inputs, {} failed steps",
-            c.cycles, c.rejected_inputs, c.failed_steps
+            "  controller: {} cycles, {} rejected inputs, {} out-of-sequence states, {} failed steps",
+            c.cycles,
+            c.rejected_inputs,
+            c.out_of_sequence_states,
+            c.failed_steps
         )?;
         writeln!(f, "  latency (us)")?;
         for summary in [
