@@ -282,6 +282,9 @@ def load_scenario(path: str, mode: str | None) -> Scenario:
         if loop.get(key, "hold-last") not in commands:
             raise BadScenario(f"field `loop.{key}` = {loop[key]!r}: must be one of {', '.join(commands)}")
     limit = _number(loop, "actuator_limit", "loop", math.inf)
+    substeps = raw.get("plant", {}).get("substeps", 4)
+    if isinstance(substeps, bool) or not isinstance(substeps, int) or not 1 <= substeps <= 10_000:
+        raise BadScenario(f"field `plant.substeps` = {substeps!r}: must be an integer between 1 and 10000")
     return Scenario(
         name=raw.get("name", path.rsplit("/", 1)[-1].removesuffix(".toml")),
         coordinates=coordinates,
@@ -295,7 +298,7 @@ def load_scenario(path: str, mode: str | None) -> Scenario:
         initial_sigma=_number(initial, "sigma", "initial", 0.0),
         initial_q=initial.get("q"),
         initial_qd=initial.get("qd"),
-        substeps=int(raw.get("plant", {}).get("substeps", 4)),
+        substeps=substeps,
         mode=chosen_mode,
         late_command=loop.get("late_command", "hold-last"),
         safe_command=loop.get("safe_command", "hold-last"),
