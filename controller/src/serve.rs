@@ -10,7 +10,7 @@ use ctc_shared::transport::{ControllerLink, SendError};
 use ctc_shared::wait::{Arrivals, WaitSummary, Waiter};
 use ctc_shared::Sizes;
 
-use crate::command::{Controller, StepError};
+use crate::command::{Command, Controller, StepError};
 
 /// Why the controller loop ended.
 #[derive(Debug, PartialEq, Eq)]
@@ -127,64 +127,17 @@ impl<'a, C: Controller> ControllerLoop<'a, C> {
     #[inline]
     pub fn serve(&mut self, state: &StateSample) -> Result<(), SendError> {
         self.cycles += 1;
-        let n = self.sizes.n;
-        let usable = state.n as usize == n
-            && n <= MAX_N
-            && state.t.is_finite()
-            && within_bounds(&state.q[..n], &state.qd[..n]);
         let start = monotonic_ns();
-        let result = if usable {
-            self.controller.step(&state.q[..n], &state.qd[..n], state.t)
-        } else {
-            Err(StepError::NonFiniteInput)
-        };
+        let result = step_on(&mut self.controller, self.sizes, state);
         let compute_ns = monotonic_ns() - start;
         self.compute.record(compute_ns);
-        let seq = state.seq;
-        match result {
-            Ok(command) => self.link.send(CommandSample::EMPTY, |c| {
-                c.seq = seq;
-                c.compute_ns = compute_ns;
-                c.l = command.u.len() as u32;
-                c.status = CommandStatus::Ok as u32;
-                c.iterations = command.diagnostics.iterations;
-                c.rank = command.diagnostics.rank;
-                c.residual = command.diagnostics.residual;
-                c.condition = command.diagnostics.condition;
-                c.u = command.u.padded();
-            }),
-            Err(error) => {
-                let (status, condition, iterations, residual) = match error {
-                    StepError::Singular { condition } => {
-                        (CommandStatus::Singular, condition, 0, f64::NAN)
-                    }
-                    StepError::NotConverged {
-                        iterations,
-                        residual,
-                    } => (CommandStatus::NotConverged, f64::NAN, iterations, residual),
-                    StepError::NonFiniteInput => {
-                        (CommandStatus::RejectedInput, f64::NAN, 0, f64::NAN)
-                    }
-                    StepError::NonFiniteOutput => {
-                        (CommandStatus::SolverFailure, f64::NAN, 0, f64::NAN)
-                    }
-                };
-                if status == CommandStatus::RejectedInput {
-                    self.rejected += 1;
-                } else {
-                    self.failed += 1;
-                }
-                // No force: l = 0 and u zeroed.
-                self.link.send(CommandSample::EMPTY, |c| {
-                    c.seq = seq;
-                    c.compute_ns = compute_ns;
-                    c.status = status as u32;
-                    c.iterations = iterations;
-                    c.residual = residual;
-                    c.condition = condition;
-                })
-            }
+        match &result {
+            Err(StepError::NonFiniteInput) => self.rejected += 1,
+            Err(_) => self.failed += 1,
+            Ok(_) => {}
         }
+        let answer = reply(state.seq, compute_ns, &result);
+        self.link.send(CommandSample::EMPTY, |c| *c = answer)
     }
 
     /// Tells the plant that no more commands follow (a clean stop, not a crash).
@@ -219,4 +172,64 @@ impl std::fmt::Display for ControllerReport {
         writeln!(f, "  {}", self.wake_up)?;
         writeln!(f, "  {}", self.waiting)
     }
+}
+
+/// The controller's step on one state as the controller process takes it:
+/// a state of another n, with a non-finite time or entry, or beyond the
+/// model's bounds is not stepped on (`NonFiniteInput`).
+#[inline]
+pub fn step_on<C: Controller>(
+    controller: &mut C,
+    sizes: Sizes,
+    state: &StateSample,
+) -> Result<Command, StepError> {
+    let n = sizes.n;
+    let usable = state.n as usize == n
+        && n <= MAX_N
+        && state.t.is_finite()
+        && within_bounds(&state.q[..n], &state.qd[..n]);
+    if usable {
+        controller.step(&state.q[..n], &state.qd[..n], state.t)
+    } else {
+        Err(StepError::NonFiniteInput)
+    }
+}
+
+/// The command sample answering state `seq` with a step's result, as the
+/// controller process publishes it: a command, or a failure status with no
+/// force (l = 0, u zeroed).
+#[inline]
+pub fn reply(seq: u64, compute_ns: u64, result: &Result<Command, StepError>) -> CommandSample {
+    let mut c = CommandSample::EMPTY;
+    c.seq = seq;
+    c.compute_ns = compute_ns;
+    match *result {
+        Ok(command) => {
+            c.l = command.u.len() as u32;
+            c.status = CommandStatus::Ok as u32;
+            c.iterations = command.diagnostics.iterations;
+            c.rank = command.diagnostics.rank;
+            c.residual = command.diagnostics.residual;
+            c.condition = command.diagnostics.condition;
+            c.u = command.u.padded();
+        }
+        Err(error) => {
+            let (status, condition, iterations, residual) = match error {
+                StepError::Singular { condition } => {
+                    (CommandStatus::Singular, condition, 0, f64::NAN)
+                }
+                StepError::NotConverged {
+                    iterations,
+                    residual,
+                } => (CommandStatus::NotConverged, f64::NAN, iterations, residual),
+                StepError::NonFiniteInput => (CommandStatus::RejectedInput, f64::NAN, 0, f64::NAN),
+                StepError::NonFiniteOutput => (CommandStatus::SolverFailure, f64::NAN, 0, f64::NAN),
+            };
+            c.status = status as u32;
+            c.iterations = iterations;
+            c.residual = residual;
+            c.condition = condition;
+        }
+    }
+    c
 }

@@ -37,11 +37,18 @@ pub struct ScenarioDocument {
 impl ScenarioDocument {
     pub fn load(path: impl AsRef<Path>) -> Result<Self, DocumentError> {
         let file = path.as_ref().to_path_buf();
-        let scenario = Scenario::load(&file)?;
         let text = std::fs::read_to_string(&file).map_err(|source| ScenarioError::Read {
             file: file.clone(),
             source,
         })?;
+        Self::from_text(&text, file)
+    }
+
+    /// A scenario given as TOML text (a shipped one, or one from a
+    /// recording); `file` names it in messages.
+    pub fn from_text(text: &str, file: impl Into<PathBuf>) -> Result<Self, DocumentError> {
+        let file = file.into();
+        let scenario = Scenario::from_toml(text, &file)?;
         // The loader accepted the text, so it is a TOML table.
         let table = text
             .parse::<toml::Table>()
@@ -110,14 +117,18 @@ impl ScenarioDocument {
         }
     }
 
-    /// Writes the document to `path`; the processes load it from there.
-    pub fn write(&self, path: &Path) -> Result<(), DocumentError> {
-        let text = format!(
+    /// The document as TOML text, as `write` writes it.
+    pub fn text(&self) -> String {
+        format!(
             "# Written by ctc from {}\n{}",
             self.file.display(),
             toml::to_string(&self.table).unwrap_or_default()
-        );
-        std::fs::write(path, text).map_err(|source| DocumentError::Write {
+        )
+    }
+
+    /// Writes the document to `path`; the processes load it from there.
+    pub fn write(&self, path: &Path) -> Result<(), DocumentError> {
+        std::fs::write(path, self.text()).map_err(|source| DocumentError::Write {
             file: path.to_path_buf(),
             source,
         })

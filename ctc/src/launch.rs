@@ -20,7 +20,11 @@ const PEER_GRACE: Duration = Duration::from_secs(3);
 /// Why a launch did not produce both reports.
 #[derive(Debug, thiserror::Error)]
 pub enum LaunchError {
-    #[error("the `{name}` binary is not at {}: build it with `cargo build --release --workspace`", path.display())]
+    #[error(
+        "the `{name}` binary is not at {}: build it with `cargo build --release --workspace`, \
+         or install it beside ctc with `cargo install --path {name}`",
+        path.display()
+    )]
     BinaryMissing { name: &'static str, path: PathBuf },
     #[error(transparent)]
     Document(#[from] DocumentError),
@@ -118,6 +122,7 @@ pub struct LaunchBuilder {
     cores: Option<(usize, usize)>,
     rt_priority: Option<i32>,
     csv: Option<PathBuf>,
+    mcap: Option<PathBuf>,
     hgrm_dir: Option<PathBuf>,
     timeline: Option<PathBuf>,
     timeout: Option<Duration>,
@@ -135,6 +140,7 @@ impl LaunchBuilder {
             cores: None,
             rt_priority: None,
             csv: None,
+            mcap: None,
             hgrm_dir: None,
             timeline: None,
             timeout: None,
@@ -177,6 +183,12 @@ impl LaunchBuilder {
     /// The plant writes the trajectory here.
     pub fn csv(mut self, path: impl Into<PathBuf>) -> Self {
         self.csv = Some(path.into());
+        self
+    }
+
+    /// The plant writes the run as MCAP here (after the loop).
+    pub fn mcap(mut self, path: impl Into<PathBuf>) -> Self {
+        self.mcap = Some(path.into());
         self
     }
 
@@ -226,6 +238,9 @@ impl LaunchBuilder {
         }
         if let Some(timeline) = &self.timeline {
             plant.arg("--timeline").arg(timeline);
+        }
+        if let Some(mcap) = &self.mcap {
+            plant.arg("--mcap").arg(mcap);
         }
         let mut controller = Command::new(&self.binaries.controller);
         controller

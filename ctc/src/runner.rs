@@ -1,8 +1,11 @@
 //! The in-process reference runner: plant and controller stepped alternately
 //! in one thread, no IPC. The two-process loop must reproduce it bit for bit.
 
+use ctc_controller::serve::reply;
 use ctc_controller::{AnyController, Controller, StepError};
 use ctc_plant::Simulator;
+use ctc_shared::periods::{Applied, Arrival, Period, PeriodLog, Received};
+use ctc_shared::rt::monotonic_ns;
 use ctc_shared::scenario::{Letter, Scenario};
 use ctc_shared::Inputs;
 
@@ -22,6 +25,10 @@ pub struct RunReport {
     /// Largest Newton iteration count of a step.
     pub max_iterations: u32,
     pub trace: Trace,
+    /// Every period's command (as the controller process would have
+    /// published it, with its step time) and what was applied: what a
+    /// recording (`ctc simulate --mcap`) writes.
+    pub periods: PeriodLog,
 }
 
 /// Runs a scenario to its horizon (or to the first failed step).
@@ -32,6 +39,7 @@ pub fn run(scenario: &Scenario) -> RunReport {
     let steps = scenario.steps();
     let sizes = scenario.sizes();
     let mut trace = Trace::with_capacity(steps + 1, sizes.n, sizes.l);
+    let mut periods = PeriodLog::with_capacity(steps + 1);
     let tail_start = scenario.horizon * (1.0 - TAIL_FRACTION);
     let mut tail_max_sigma = 0.0_f64;
     let mut max_drift = 0.0_f64;
@@ -66,8 +74,29 @@ pub fn run(scenario: &Scenario) -> RunReport {
             trace.push(&row);
             break;
         }
-        match controller.step(&m.q, &m.qd, m.t) {
+        let start = monotonic_ns();
+        let result = controller.step(&m.q, &m.qd, m.t);
+        let compute_ns = monotonic_ns().saturating_sub(start);
+        periods.command(Received {
+            period: i as u64,
+            t: m.t,
+            arrival: Arrival::InTime,
+            command: reply(i as u64, compute_ns, &result),
+        });
+        let mut period = Period {
+            seq: i as u64,
+            t: m.t,
+            tick_lateness_ns: None,
+            round_trip_ns: None,
+            compute_ns: Some(compute_ns),
+            deadline_missed: false,
+            machine_stall: false,
+            applied: Applied::Nothing,
+        };
+        match result {
             Ok(command) => {
+                period.applied = Applied::Command;
+                periods.period(period);
                 row.u = command.u;
                 row.iterations = command.diagnostics.iterations;
                 row.residual = command.diagnostics.residual;
@@ -78,6 +107,7 @@ pub fn run(scenario: &Scenario) -> RunReport {
                 completed += 1;
             }
             Err(error) => {
+                periods.period(period);
                 trace.push(&row);
                 ending = match error {
                     StepError::Singular { condition } => Ending::Singular { t: m.t, condition },
@@ -97,5 +127,6 @@ pub fn run(scenario: &Scenario) -> RunReport {
         max_drift,
         max_iterations,
         trace,
+        periods,
     }
 }

@@ -5,7 +5,6 @@ use std::fmt::Write;
 use ctc_shared::model::chain::{ChainCoordinates, ChainTask};
 use ctc_shared::scenario::{Cell, Letter, LoopMode, Method, Scenario, TableSpec};
 
-use crate::document::ScenarioDocument;
 use crate::launch::{Binaries, LaunchBuilder, LaunchError};
 
 /// One computed cell.
@@ -50,7 +49,7 @@ pub fn evaluate_through_processes(
     spec: &TableSpec,
     binaries: &Binaries,
 ) -> Result<Vec<CellResult>, LaunchError> {
-    let base = ScenarioDocument::load(&spec.base_file)?;
+    let base = crate::shipped::load_document(&spec.base_file)?;
     evaluate(spec, |cell| {
         let mut document = base.clone();
         for (key, value) in [

@@ -6,6 +6,7 @@ use std::time::Duration;
 use ctc_shared::classify::{classify, within_bounds, Ending, TAIL_FRACTION};
 use ctc_shared::deadline::{DeadlineRecord, DeadlineSummary};
 use ctc_shared::latency::{Latency, LatencySummary};
+use ctc_shared::periods::{Applied, Arrival, Period, PeriodLog, Received};
 use ctc_shared::rt::{monotonic_ns, stop_requested};
 use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample, MAX_L};
 use ctc_shared::scenario::{Letter, LoopMode, SafeCommand, Scenario};
@@ -122,6 +123,7 @@ pub struct PlantLoop<'a, D: PlantDriver> {
     gravity_u: Inputs,
     waiter: Waiter,
     deadlines: DeadlineRecord,
+    periods: PeriodLog,
 }
 
 #[derive(Default, Clone, Copy)]
@@ -170,7 +172,19 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                 .unwrap_or(Inputs::zeros(scenario.sizes().l)),
             waiter: Waiter::new(link.wait(), Some(period_ns(scenario))),
             deadlines: DeadlineRecord::new(period_ns(scenario)),
+            periods: PeriodLog::off(),
         }
+    }
+
+    /// Keeps every period's arrival, latencies, deadline and applied command
+    /// and every command received, for a recording (reserved here for the
+    /// whole run; `periods()` after it).
+    pub fn keep_periods(&mut self) {
+        self.periods = PeriodLog::with_capacity(self.scenario.steps() + 1);
+    }
+
+    pub fn periods(&self) -> &PeriodLog {
+        &self.periods
     }
 
     /// Keeps a per-period timeline of tick lateness, round trip and misses
@@ -253,34 +267,60 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                 s.qd = m.qd.padded();
             })?;
 
+            let mut period = Period {
+                seq,
+                t: m.t,
+                tick_lateness_ns: None,
+                round_trip_ns: None,
+                compute_ns: None,
+                deadline_missed: false,
+                machine_stall: false,
+                applied: Applied::Nothing,
+            };
             let answer = match self.options.mode {
-                LoopMode::Lockstep => self.await_lockstep(seq, sent_ns),
+                LoopMode::Lockstep => self.await_lockstep(seq, m.t, sent_ns),
                 LoopMode::Realtime => {
                     let deadline = tick_ns + (period_ns as f64 * DEADLINE_FRACTION) as u64;
-                    let answer = self.await_realtime(seq, sent_ns, deadline);
-                    let answered_ns = answer.map(|_| monotonic_ns());
-                    self.deadlines.period(
+                    let answer = self.await_realtime(seq, m.t, sent_ns, deadline);
+                    period.tick_lateness_ns = Some(woke_ns.saturating_sub(tick_ns));
+                    period.deadline_missed = answer.is_none();
+                    period.machine_stall = self.deadlines.period(
                         seq,
                         m.t,
                         tick_ns,
                         woke_ns,
                         sent_ns,
                         deadline,
-                        answered_ns,
+                        answer.map(|(_, received_ns)| received_ns),
                     );
                     answer
                 }
             };
+            if let Some((_, received_ns)) = answer {
+                period.round_trip_ns = Some(received_ns.saturating_sub(sent_ns));
+            }
+            let answer = answer.map(|(command, _)| command);
             if let Some(command) = answer.filter(|c| c.status == CommandStatus::Shutdown as u32) {
                 eprintln!(
                     "plant: the controller shut down (answering state {}); stopping at t = {:.3} s",
                     command.seq, m.t
                 );
+                self.periods.period(period);
                 self.record(row);
                 ending = Ending::Failed { t: m.t };
                 break;
             }
-            let u = match answer {
+            if let Some(command) = answer {
+                period.compute_ns = Some(command.compute_ns);
+                self.periods.command(Received {
+                    period: seq,
+                    t: m.t,
+                    arrival: Arrival::InTime,
+                    command,
+                });
+            }
+            let policies = self.scenario.control_loop;
+            let (u, applied) = match answer {
                 Some(command) => {
                     self.controller_back(m.t);
                     match self.usable(&command) {
@@ -288,15 +328,19 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                             row.iterations = command.iterations;
                             row.residual = command.residual;
                             row.condition = command.condition;
-                            u
+                            (u, Applied::Command)
                         }
                         Err(Some(stop)) if self.options.mode == LoopMode::Lockstep => {
                             // Lockstep mirrors the in-process runner: a failed step ends the run.
+                            self.periods.period(period);
                             self.record(row);
                             ending = stop;
                             break;
                         }
-                        Err(_) => self.safe(self.scenario.control_loop.safe_command),
+                        Err(_) => (
+                            self.safe(policies.safe_command),
+                            Applied::Safe(policies.safe_command),
+                        ),
                     }
                 }
                 None if self.options.mode == LoopMode::Lockstep => {
@@ -304,6 +348,7 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                         "plant: no command for state {seq} within {:?}; stopping",
                         self.options.command_timeout
                     );
+                    self.periods.period(period);
                     self.record(row);
                     ending = Ending::Failed { t: m.t };
                     break;
@@ -311,12 +356,20 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                 None => {
                     self.counters.deadline_misses += 1;
                     if self.missed(m.t) {
-                        self.safe(self.scenario.control_loop.safe_command)
+                        (
+                            self.safe(policies.safe_command),
+                            Applied::Safe(policies.safe_command),
+                        )
                     } else {
-                        self.safe(self.scenario.control_loop.late_command)
+                        (
+                            self.safe(policies.late_command),
+                            Applied::LatePolicy(policies.late_command),
+                        )
                     }
                 }
             };
+            period.applied = applied;
+            self.periods.period(period);
             row.u = u;
             self.record(row);
             self.driver.apply_command(&u);
@@ -365,39 +418,63 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
         })
     }
 
-    /// Lockstep: the command answering `seq`; duplicates and out-of-order ones are counted, never applied.
-    fn await_lockstep(&mut self, seq: u64, sent_ns: u64) -> Option<CommandSample> {
+    /// Lockstep: the command answering `seq` and when it was received;
+    /// duplicates and out-of-order ones are counted, never applied.
+    fn await_lockstep(&mut self, seq: u64, t: f64, sent_ns: u64) -> Option<(CommandSample, u64)> {
         let deadline = sent_ns + self.options.command_timeout.as_nanos() as u64;
         let link = self.link;
         while let Some(command) = self.waiter.receive(link, deadline, None) {
+            let received_ns = monotonic_ns();
             if command.seq == seq {
-                self.round_trip.record(monotonic_ns() - sent_ns);
-                return Some(command);
+                self.round_trip.record(received_ns - sent_ns);
+                return Some((command, received_ns));
             }
             if command.status == CommandStatus::Shutdown as u32 {
-                return Some(command);
+                return Some((command, received_ns));
             }
             self.counters.out_of_sequence += 1;
+            self.periods.command(Received {
+                period: seq,
+                t,
+                arrival: Arrival::OutOfSequence,
+                command,
+            });
         }
         None
     }
 
-    /// Realtime: the command answering `seq` if it arrives before `deadline`.
-    fn await_realtime(&mut self, seq: u64, sent_ns: u64, deadline: u64) -> Option<CommandSample> {
+    /// Realtime: the command answering `seq` if it arrives before
+    /// `deadline`, and when it was received.
+    fn await_realtime(
+        &mut self,
+        seq: u64,
+        t: f64,
+        sent_ns: u64,
+        deadline: u64,
+    ) -> Option<(CommandSample, u64)> {
         let link = self.link;
         while let Some(command) = self.waiter.receive(link, deadline, None) {
+            let received_ns = monotonic_ns();
             if command.seq == seq {
-                self.round_trip.record(monotonic_ns() - sent_ns);
-                return Some(command);
+                self.round_trip.record(received_ns - sent_ns);
+                return Some((command, received_ns));
             }
             if command.status == CommandStatus::Shutdown as u32 {
-                return Some(command);
+                return Some((command, received_ns));
             }
-            if command.seq + 1 == seq {
+            let arrival = if command.seq + 1 == seq {
                 self.counters.late += 1;
+                Arrival::Late
             } else {
                 self.counters.stale += 1;
-            }
+                Arrival::Stale
+            };
+            self.periods.command(Received {
+                period: seq,
+                t,
+                arrival,
+                command,
+            });
         }
         None
     }

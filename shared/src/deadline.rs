@@ -105,7 +105,8 @@ impl DeadlineRecord {
 
     /// One period with a deadline: the plant ticked at `tick_ns`, woke at
     /// `woke_ns`, published at `sent_ns`; the command was due at
-    /// `deadline_ns` and arrived at `answered_ns` (None: missed).
+    /// `deadline_ns` and arrived at `answered_ns` (None: missed). Returns
+    /// whether the period was a machine stall.
     #[allow(clippy::too_many_arguments)]
     #[inline]
     pub fn period(
@@ -117,7 +118,7 @@ impl DeadlineRecord {
         sent_ns: u64,
         deadline_ns: u64,
         answered_ns: Option<u64>,
-    ) {
+    ) -> bool {
         self.periods += 1;
         let tick_lateness_us = woke_ns.saturating_sub(tick_ns) as f64 / 1000.0;
         let missed = answered_ns.is_none();
@@ -152,6 +153,7 @@ impl DeadlineRecord {
                 machine_stall: stall,
             });
         }
+        stall
     }
 
     pub fn misses(&self) -> u64 {

@@ -7,11 +7,8 @@ use clap::{Parser, Subcommand};
 use ctc::classify::Ending;
 use ctc::launch::{Binaries, LaunchBuilder};
 use ctc::ScenarioDocument;
-use ctc_shared::scenario::{Letter, LoopMode, Scenario, TableSpec};
+use ctc_shared::scenario::{Letter, LoopMode, Scenario};
 use ctc_shared::transport::Wait;
-
-/// Shipped scenarios, found next to the workspace when no path is given.
-const SCENARIOS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios");
 
 #[derive(Parser)]
 #[command(
@@ -27,7 +24,7 @@ struct Cli {
 enum Command {
     /// Run one scenario through the plant and controller processes and print one summary.
     Run {
-        /// Scenario file (default: scenarios/canonical.toml).
+        /// Scenario file, or the name of a shipped one (`ctc scenarios`; default: canonical).
         scenario: Option<PathBuf>,
         /// Change a field first, e.g. `--set controller.kp=100` (repeatable).
         #[arg(long = "set", value_name = "FIELD=VALUE")]
@@ -54,6 +51,9 @@ enum Command {
         /// Write the trajectory as CSV.
         #[arg(long)]
         csv: Option<PathBuf>,
+        /// Write the run as MCAP (for Foxglove, `ctc plot --mcap`, `ctc replay`).
+        #[arg(long)]
+        mcap: Option<PathBuf>,
         /// Write the latency histograms (.hgrm) into this folder.
         #[arg(long)]
         hgrm_dir: Option<PathBuf>,
@@ -63,17 +63,39 @@ enum Command {
     },
     /// Run one scenario in-process (no IPC): the reference the processes must match.
     Simulate {
-        /// Scenario file (default: scenarios/canonical.toml).
+        /// Scenario file, or the name of a shipped one (`ctc scenarios`; default: canonical).
         scenario: Option<PathBuf>,
         #[arg(long = "set", value_name = "FIELD=VALUE")]
         set: Vec<String>,
         /// Write the trajectory as CSV.
         #[arg(long)]
         csv: Option<PathBuf>,
+        /// Write the run as MCAP (for Foxglove, `ctc plot --mcap`, `ctc replay`).
+        #[arg(long)]
+        mcap: Option<PathBuf>,
+    },
+    /// The shipped scenarios (compiled in): `ctc run NAME` runs one from any folder.
+    Scenarios,
+    /// Feed a recording's states (`--mcap`) to a fresh controller offline and
+    /// check that its answers equal the recorded ones bit for bit; with
+    /// `--set`, show how other settings would have answered the same states
+    /// (CSV and a picture of both).
+    Replay {
+        /// The recording (from `ctc run --mcap`, `ctc simulate --mcap` or `plant --mcap`).
+        file: PathBuf,
+        /// Change a setting of the recorded scenario first, e.g. `--set controller.kp=25` (repeatable).
+        #[arg(long = "set", value_name = "FIELD=VALUE")]
+        set: Vec<String>,
+        /// Write the recorded and the replayed answers as CSV (with `--set`: default STEM.csv).
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        /// With `--set`: writes STEM.csv, STEM.png and STEM.svg (default: the recording's name + `-replay`).
+        #[arg(long, value_name = "STEM")]
+        out: Option<PathBuf>,
     },
     /// Predict each method's letter from the structure of its equations, before any run.
     Check {
-        /// Scenario file (default: scenarios/canonical.toml).
+        /// Scenario file, or the name of a shipped one (`ctc scenarios`; default: canonical).
         scenario: Option<PathBuf>,
         #[arg(long = "set", value_name = "FIELD=VALUE")]
         set: Vec<String>,
@@ -129,6 +151,7 @@ fn main() -> ExitCode {
             cores,
             rt_priority,
             csv,
+            mcap,
             hgrm_dir,
             timeline,
         } => {
@@ -165,6 +188,9 @@ fn main() -> ExitCode {
             if let Some(csv) = &csv {
                 launch = launch.csv(csv);
             }
+            if let Some(mcap) = &mcap {
+                launch = launch.mcap(mcap);
+            }
             if let Some(dir) = &hgrm_dir {
                 launch = launch.hgrm_dir(dir);
             }
@@ -177,6 +203,9 @@ fn main() -> ExitCode {
                     if let Some(csv) = csv {
                         println!("  trajectory written to {}", csv.display());
                     }
+                    if let Some(mcap) = mcap {
+                        println!("  recording written to {}", mcap.display());
+                    }
                     if let Some(dir) = hgrm_dir {
                         println!("  histograms written to {}", dir.display());
                     }
@@ -188,7 +217,12 @@ fn main() -> ExitCode {
                 Err(e) => fail(e, 1),
             }
         }
-        Command::Simulate { scenario, set, csv } => {
+        Command::Simulate {
+            scenario,
+            set,
+            csv,
+            mcap,
+        } => {
             let document = match document(scenario, &set) {
                 Ok(d) => d,
                 Err(code) => return code,
@@ -203,8 +237,54 @@ fn main() -> ExitCode {
                 }
                 println!("trajectory written to {}", csv.display());
             }
+            if let Some(mcap) = mcap {
+                let text = document.text();
+                let info = ctc_record::RunInfo {
+                    recorder: "ctc simulate",
+                    mode: "in-process",
+                    scenario_text: &text,
+                };
+                if let Err(e) =
+                    ctc_record::write(&mcap, scenario, &info, &report.trace, &report.periods)
+                {
+                    return fail(e, 1);
+                }
+                println!("recording written to {}", mcap.display());
+            }
             ExitCode::SUCCESS
         }
+        Command::Scenarios => {
+            for name in ctc::shipped::scenario_names() {
+                match ctc::shipped::document(Some(std::path::Path::new(name))) {
+                    Ok(d) => {
+                        let s = d.scenario();
+                        let n = s.sizes().n;
+                        println!(
+                            "{name:<10} {} ({} coordinates, n = {n}), task {}, {}, {} at h = {} s for {} s",
+                            s.model_kind(),
+                            s.coordinate_set().key(),
+                            s.task.key(),
+                            s.controller.method.key(),
+                            s.control_loop.mode.key(),
+                            s.h,
+                            s.horizon
+                        );
+                    }
+                    Err(e) => return fail(e, 1),
+                }
+            }
+            println!(
+                "(and the tables file {}, for `ctc table`; `ctc run NAME` runs a scenario by name, a path still works)",
+                ctc::shipped::TABLES
+            );
+            ExitCode::SUCCESS
+        }
+        Command::Replay {
+            file,
+            set,
+            csv,
+            out,
+        } => replay_command(&file, &set, csv, out),
         Command::Check {
             scenario,
             set,
@@ -252,8 +332,7 @@ fn main() -> ExitCode {
             }
         }
         Command::Table { tables, in_process } => {
-            let path = tables.unwrap_or_else(|| PathBuf::from(SCENARIOS).join("paper_tables.toml"));
-            let spec = match TableSpec::load(&path) {
+            let spec = match ctc::shipped::tables(tables.as_deref()) {
                 Ok(s) => s,
                 Err(e) => return fail(e, 2),
             };
@@ -287,8 +366,7 @@ fn main() -> ExitCode {
 
 /// Predicted letters of the 24 cells beside the paper's and the in-process runs'.
 fn check_tables() -> ExitCode {
-    let path = PathBuf::from(SCENARIOS).join("paper_tables.toml");
-    let spec = match TableSpec::load(&path) {
+    let spec = match ctc::shipped::tables(None) {
         Ok(s) => s,
         Err(e) => return fail(e, 2),
     };
@@ -325,10 +403,9 @@ fn check_tables() -> ExitCode {
     }
 }
 
-/// The scenario file (default: canonical) with the `--set` assignments applied.
+/// The scenario file or shipped name (default: canonical) with the `--set` assignments applied.
 fn document(path: Option<PathBuf>, set: &[String]) -> Result<ScenarioDocument, ExitCode> {
-    let path = path.unwrap_or_else(|| PathBuf::from(SCENARIOS).join("canonical.toml"));
-    let mut document = ScenarioDocument::load(&path).map_err(|e| fail(e, 2))?;
+    let mut document = ctc::shipped::document(path.as_deref()).map_err(|e| fail(e, 2))?;
     for assignment in set {
         document.assign(assignment).map_err(|e| fail(e, 2))?;
     }
@@ -373,15 +450,18 @@ fn summary(s: &Scenario, r: &ctc::RunReport) -> String {
 /// `ctc plot`: a run in the paper's Fig. 2 layout, Fig. 2 itself, or latency distributions.
 #[derive(clap::Args)]
 struct PlotArgs {
-    /// Scenario file (default: scenarios/canonical.toml); run in-process unless --csv is given.
+    /// Scenario file or shipped name (default: canonical); run in-process unless --csv or --mcap is given.
     scenario: Option<PathBuf>,
     /// Change a field first, e.g. `--set controller.kp=100` (repeatable).
     #[arg(long = "set", value_name = "FIELD=VALUE")]
     set: Vec<String>,
     /// Plot this trajectory CSV (from `ctc run --csv` or `ctc simulate --csv`) instead of
     /// running; a scenario given too only names the coordinates.
-    #[arg(long, conflicts_with_all = ["fig2", "hgrm"])]
+    #[arg(long, conflicts_with_all = ["fig2", "hgrm", "mcap"])]
     csv: Option<PathBuf>,
+    /// Plot this recording (from `--mcap`) as a CSV is plotted.
+    #[arg(long, conflicts_with_all = ["fig2", "hgrm"])]
+    mcap: Option<PathBuf>,
     /// The paper's Fig. 2: non-collocated type 1, 2-step MLM; left relative
     /// coordinates (an A), right absolute coordinates (a B).
     #[arg(long, conflicts_with = "hgrm")]
@@ -394,7 +474,7 @@ struct PlotArgs {
     title: Option<String>,
     /// A realtime run's deadline timeline (`ctc run --timeline FILE`):
     /// tick lateness, round trip and every missed deadline over time.
-    #[arg(long, conflicts_with_all = ["fig2", "hgrm", "csv"])]
+    #[arg(long, conflicts_with_all = ["fig2", "hgrm", "csv", "mcap"])]
     timeline: Option<PathBuf>,
     /// Writes STEM.png and STEM.svg (default: fig2, latency, or the scenario's name).
     #[arg(long, value_name = "STEM")]
@@ -404,7 +484,7 @@ struct PlotArgs {
 /// `ctc sweep`: letters over a grid of two scenario fields.
 #[derive(clap::Args)]
 struct SweepArgs {
-    /// Scenario file (default: scenarios/canonical.toml).
+    /// Scenario file, or the name of a shipped one (default: canonical).
     scenario: Option<PathBuf>,
     /// Change a field first, e.g. `--set controller.method=two-step-mlm` (repeatable).
     #[arg(long = "set", value_name = "FIELD=VALUE")]
@@ -493,8 +573,15 @@ fn plot_command(args: PlotArgs) -> ExitCode {
             println!("{}", c.title);
         }
         (columns, "fig2".to_string())
-    } else if let Some(csv) = &args.csv {
-        let trace = match ctc::plot::read_trace_csv(csv) {
+    } else if let Some(csv) = args.csv.as_ref().or(args.mcap.as_ref()) {
+        let trace = if args.mcap.is_some() {
+            ctc_record::read(csv)
+                .map(|r| r.trace())
+                .map_err(|e| e.to_string())
+        } else {
+            ctc::plot::read_trace_csv(csv).map_err(|e| e.to_string())
+        };
+        let trace = match trace {
             Ok(t) => t,
             Err(e) => return fail(e, 2),
         };
@@ -604,4 +691,42 @@ fn sweep_command(args: SweepArgs) -> ExitCode {
         csv.display()
     );
     ExitCode::SUCCESS
+}
+
+fn replay_command(
+    file: &std::path::Path,
+    set: &[String],
+    csv: Option<PathBuf>,
+    out: Option<PathBuf>,
+) -> ExitCode {
+    let replay = match ctc::replay::replay(file, set) {
+        Ok(r) => r,
+        Err(e) => return fail(e, 2),
+    };
+    print!("{replay}");
+    let stem = out.unwrap_or_else(|| {
+        let name = file
+            .file_stem()
+            .map_or("replay".into(), |n| n.to_string_lossy().into_owned());
+        file.with_file_name(format!("{name}-replay"))
+    });
+    let csv = csv.or_else(|| (!set.is_empty()).then(|| ctc::picture::with_suffix(&stem, "csv")));
+    if let Some(csv) = &csv {
+        if let Err(e) = replay.write_csv(csv) {
+            return fail(e, 1);
+        }
+        println!("  recorded and replayed answers written to {}", csv.display());
+    }
+    if !set.is_empty() {
+        match ctc::plot::write_runs(&replay.columns(), &stem) {
+            Ok(written) => println!("  both written to {written}"),
+            Err(e) => return fail(e, 1),
+        }
+        return ExitCode::SUCCESS;
+    }
+    if replay.reproduces() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    }
 }

@@ -9,7 +9,7 @@ use ctc_plant::driver::SimulatedPlant;
 use ctc_plant::serve::{PlantLoop, PlantOptions};
 use ctc_plant::Simulator;
 use ctc_shared::rt;
-use ctc_shared::scenario::{LoopMode, Scenario};
+use ctc_shared::scenario::{LoopMode, Scenario, ScenarioError};
 use ctc_shared::transport::{LinkBuilder, LoopIdentity, Wait};
 
 #[derive(Parser)]
@@ -42,6 +42,11 @@ struct Args {
     /// Write the trajectory as CSV.
     #[arg(long)]
     csv: Option<PathBuf>,
+    /// Write the run as MCAP (state, command, applied input, latency and
+    /// deadline channels, the scenario attached) for Foxglove, `ctc plot`
+    /// and `ctc replay`. Written after the loop from what it kept in memory.
+    #[arg(long)]
+    mcap: Option<PathBuf>,
     /// Write the histograms as .hgrm files into this folder.
     #[arg(long)]
     hgrm_dir: Option<PathBuf>,
@@ -57,8 +62,14 @@ struct Args {
 fn main() -> ExitCode {
     let args = Args::parse();
     rt::install_stop_handler();
-    let scenario = match Scenario::load(&args.scenario) {
-        Ok(s) => s,
+    let loaded = std::fs::read_to_string(&args.scenario)
+        .map_err(|source| ScenarioError::Read {
+            file: args.scenario.clone(),
+            source,
+        })
+        .and_then(|text| Scenario::from_toml(&text, &args.scenario).map(|s| (text, s)));
+    let (scenario_text, scenario) = match loaded {
+        Ok(loaded) => loaded,
         Err(e) => {
             eprintln!("plant: error: {e}");
             return ExitCode::from(2);
@@ -99,7 +110,7 @@ fn main() -> ExitCode {
     let options = PlantOptions {
         mode,
         command_timeout: Duration::from_secs_f64(args.command_timeout),
-        record_trace: args.csv.is_some(),
+        record_trace: args.csv.is_some() || args.mcap.is_some(),
     };
     let mut plant_loop = PlantLoop::new(
         &scenario,
@@ -110,6 +121,9 @@ fn main() -> ExitCode {
     if args.timeline.is_some() {
         plant_loop.keep_timeline();
     }
+    if args.mcap.is_some() {
+        plant_loop.keep_periods();
+    }
     eprintln!("plant: {}", plant_loop.throttling_note());
     let result = plant_loop.run();
     // Whatever happened, what was recorded is written.
@@ -117,6 +131,23 @@ fn main() -> ExitCode {
     if let Some(csv) = &args.csv {
         if let Err(e) = plant_loop.trace.write_csv(csv) {
             eprintln!("plant: error: {}: {e}", csv.display());
+            ok = false;
+        }
+    }
+    if let Some(path) = &args.mcap {
+        let info = ctc_record::RunInfo {
+            recorder: "plant",
+            mode: mode.key(),
+            scenario_text: &scenario_text,
+        };
+        if let Err(e) = ctc_record::write(
+            path,
+            &scenario,
+            &info,
+            &plant_loop.trace,
+            plant_loop.periods(),
+        ) {
+            eprintln!("plant: error: {e}");
             ok = false;
         }
     }

@@ -75,12 +75,26 @@ impl TableSpec {
             file: file.clone(),
             source,
         })?;
-        let raw: RawTable = toml::from_str(&text).map_err(|e| ScenarioError::Parse {
+        let folder = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+        Self::from_toml(&text, path, |base| {
+            let base_path: PathBuf = folder.join(base);
+            Scenario::load(&base_path).map(|s| (s, base_path))
+        })
+    }
+
+    /// A table file given as TOML text; `base` loads the scenario its `base`
+    /// field names (a file beside it, or a shipped one) and says where it is.
+    pub fn from_toml(
+        text: &str,
+        path: impl AsRef<Path>,
+        base: impl FnOnce(&str) -> Result<(Scenario, PathBuf), ScenarioError>,
+    ) -> Result<TableSpec, ScenarioError> {
+        let file = path.as_ref().to_path_buf();
+        let raw: RawTable = toml::from_str(text).map_err(|e| ScenarioError::Parse {
             file: file.clone(),
             message: e.to_string(),
         })?;
-        let base_path: PathBuf = path.parent().unwrap_or(Path::new(".")).join(&raw.base);
-        let base = Scenario::load(&base_path)?;
+        let (base, base_path) = base(&raw.base)?;
         // Unknown keys are typos of the ones below: refuse them.
         for (ckey, rows) in &raw.expected {
             if !["absolute", "relative"].contains(&ckey.as_str()) {
