@@ -115,7 +115,9 @@ impl Replay {
 
     /// Differences that nothing explains.
     pub fn mismatches(&self) -> impl Iterator<Item = &Compared> {
-        self.compared.iter().filter(|c| !c.identical() && !c.after_gap)
+        self.compared
+            .iter()
+            .filter(|c| !c.identical() && !c.after_gap)
     }
 
     /// Differences right after an unanswered state (backward Euler only).
@@ -405,11 +407,7 @@ impl std::fmt::Display for Replay {
             }
         } else {
             let l = self.recording.l;
-            let differ = self
-                .compared
-                .iter()
-                .filter(|c| !c.identical())
-                .count();
+            let differ = self.compared.iter().filter(|c| !c.identical()).count();
             let largest = self
                 .compared
                 .iter()

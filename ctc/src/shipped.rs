@@ -134,20 +134,15 @@ pub fn tables(given: Option<&Path>) -> Result<TableSpec, ScenarioError> {
         file: label(TABLES),
         message: "not compiled in".into(),
     })?;
-    TableSpec::from_toml(shipped.text, label(TABLES), |base| {
-        match scenario(base) {
-            Some(s) => ctc_shared::scenario::Scenario::from_toml(s.text, label(s.path))
-                .map(|scenario| (scenario, label(s.path))),
-            None => Err(ScenarioError::Invalid {
-                file: label(TABLES),
-                field: "base".into(),
-                value: format!("{base:?}"),
-                reason: format!(
-                    "not a shipped scenario ({})",
-                    scenario_names().join(", ")
-                ),
-            }),
-        }
+    TableSpec::from_toml(shipped.text, label(TABLES), |base| match scenario(base) {
+        Some(s) => ctc_shared::scenario::Scenario::from_toml(s.text, label(s.path))
+            .map(|scenario| (scenario, label(s.path))),
+        None => Err(ScenarioError::Invalid {
+            file: label(TABLES),
+            field: "base".into(),
+            value: format!("{base:?}"),
+            reason: format!("not a shipped scenario ({})", scenario_names().join(", ")),
+        }),
     })
 }
 
@@ -174,7 +169,10 @@ mod tests {
                 );
             }
         }
-        assert_eq!(document(None).expect("default").scenario().name, "canonical");
+        assert_eq!(
+            document(None).expect("default").scenario().name,
+            "canonical"
+        );
         assert_eq!(tables(None).expect("shipped tables").cells.len(), 24);
     }
 

@@ -115,15 +115,15 @@ fn channels() -> [(&'static str, &'static str, String); 5] {
                     ("period", integer("the state the plant was waiting on")),
                     ("t", number("plant time of that state (s)")),
                     ("seq", integer("the state this command answers")),
-                    (
-                        "arrival",
-                        text("in-time, late, stale or out-of-sequence"),
-                    ),
+                    ("arrival", text("in-time, late, stale or out-of-sequence")),
                     (
                         "status",
                         text("ok, singular, not-converged, rejected-input, solver-failure"),
                     ),
-                    ("u", numbers("the controller's input (empty without a force)")),
+                    (
+                        "u",
+                        numbers("the controller's input (empty without a force)"),
+                    ),
                     ("iterations", integer("Newton iterations")),
                     ("residual", number("final residual")),
                     ("condition", number("condition estimate")),
@@ -142,10 +142,7 @@ fn channels() -> [(&'static str, &'static str, String); 5] {
                     ("seq", integer("period")),
                     ("t", number("plant time (s)")),
                     ("u", numbers("the input applied")),
-                    (
-                        "source",
-                        text("command, late:POLICY, safe:POLICY or none"),
-                    ),
+                    ("source", text("command, late:POLICY, safe:POLICY or none")),
                 ],
             ),
         ),
@@ -183,7 +180,10 @@ fn channels() -> [(&'static str, &'static str, String); 5] {
                         "machine_stall",
                         boolean("the plant itself woke or published after the deadline"),
                     ),
-                    ("tick_lateness_us", number("the plant's wake-up after its tick (us)")),
+                    (
+                        "tick_lateness_us",
+                        number("the plant's wake-up after its tick (us)"),
+                    ),
                     ("applied", text("what the plant applied instead")),
                 ],
             ),
@@ -405,7 +405,9 @@ pub fn write(
         }
         while p < periods.len() && periods[p].seq <= seq {
             let period = &periods[p];
-            let u = trace.row(period.seq as usize).map_or(Inputs::zeros(0), |r| r.u);
+            let u = trace
+                .row(period.seq as usize)
+                .map_or(Inputs::zeros(0), |r| r.u);
             put(
                 &mut w,
                 APPLIED,
@@ -576,8 +578,10 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Recording, RecordError> {
     let mut messages: BTreeMap<String, Vec<Value>> = BTreeMap::new();
     let mut metadata = None;
     let mut scenario_text = None;
+    let mut footer = false;
     for record in reader {
         match record.map_err(mcap_error)? {
+            mcap::records::Record::Footer(_) => footer = true,
             mcap::records::Record::Channel(c) => {
                 if c.message_encoding != "json" {
                     continue;
@@ -615,6 +619,12 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Recording, RecordError> {
             _ => {}
         }
     }
+    if !footer || !bytes.ends_with(mcap::MAGIC) {
+        return Err(RecordError::Mcap {
+            file: file.clone(),
+            reason: "it ends before its footer (cut short, or its writer did not finish)".into(),
+        });
+    }
     let metadata = metadata.ok_or_else(|| {
         foreign(format!(
             "no `{METADATA}` metadata record (its JSON channels: {})",
@@ -633,8 +643,8 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Recording, RecordError> {
             )))
         }
     }
-    let scenario_text = scenario_text
-        .ok_or_else(|| foreign(format!("no `{SCENARIO_ATTACHMENT}` attachment")))?;
+    let scenario_text =
+        scenario_text.ok_or_else(|| foreign(format!("no `{SCENARIO_ATTACHMENT}` attachment")))?;
     let hash = text_hash(&scenario_text);
     if metadata.get("scenario_hash") != Some(&hash) {
         return Err(RecordError::Content {

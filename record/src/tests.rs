@@ -114,7 +114,12 @@ fn a_recording_reads_back_as_written() {
     assert_eq!(rows.len(), 3);
     for (a, b) in rows.iter().zip(trace.rows()) {
         assert!(same_bits(a.t, b.t) && same_bits(a.sigma, b.sigma));
-        for (x, y) in a.q.iter().chain(a.qd.iter()).chain(a.u.iter()).zip(b.q.iter().chain(b.qd.iter()).chain(b.u.iter())) {
+        for (x, y) in
+            a.q.iter()
+                .chain(a.qd.iter())
+                .chain(a.u.iter())
+                .zip(b.q.iter().chain(b.qd.iter()).chain(b.u.iter()))
+        {
             assert!(same_bits(*x, *y), "{x} vs {y}");
         }
         assert_eq!(a.iterations, b.iterations);
@@ -129,7 +134,10 @@ fn a_recording_reads_back_as_written() {
     assert_eq!(back.latencies[0].round_trip_ns, Some(9876));
     assert_eq!(back.latencies[1].round_trip_ns, None);
     assert_eq!(back.deadline_events.len(), 1);
-    assert_eq!(back.deadline_events[0].applied, Applied::LatePolicy(SafeCommand::HoldLast));
+    assert_eq!(
+        back.deadline_events[0].applied,
+        Applied::LatePolicy(SafeCommand::HoldLast)
+    );
 }
 
 fn error_of(bytes: &[u8]) -> String {
@@ -155,34 +163,64 @@ fn broken_and_foreign_files_are_refused_by_name() {
 
     // Not MCAP at all: a CSV under another name, an empty file.
     let e = error_of(b"t,q0,q1\n0,1,2\n");
-    assert!(e.contains("broken.mcap") && e.contains("not a readable MCAP file"), "{e}");
+    assert!(
+        e.contains("broken.mcap") && e.contains("not a readable MCAP file"),
+        "{e}"
+    );
     assert!(error_of(b"").contains("broken.mcap"));
     // Truncated anywhere: never a panic, always the file's name.
-    for cut in [8, 9, 40, good.len() / 3, good.len() / 2, good.len() - 9, good.len() - 1] {
+    for cut in [
+        8,
+        9,
+        40,
+        good.len() / 3,
+        good.len() / 2,
+        good.len() - 9,
+        good.len() - 1,
+    ] {
         let e = error_of(&good[..cut]);
         assert!(e.contains("broken.mcap"), "cut at {cut}: {e}");
     }
     // A flipped byte inside a message is caught (JSON, CRC or a field).
     let mut flipped = good.clone();
-    let at = good.windows(6).position(|w| w == b"\"sigma").expect("a state message");
+    // (A message, not the schema: messages are compact JSON.)
+    let at = good
+        .windows(9)
+        .position(|w| &w[..8] == b"\"sigma\":" && w[8] != b' ')
+        .expect("a state message");
     flipped[at + 1] = b'X';
     let e = error_of(&flipped);
-    assert!(e.contains("broken.mcap"), "{e}");
+    assert!(
+        e.contains("broken.mcap") && e.contains("/ctc/state message 0: field `sigma`: missing"),
+        "{e}"
+    );
 
     // A valid MCAP file from somewhere else.
     let mut foreign = mcap::Writer::new(std::io::Cursor::new(Vec::new())).expect("writer");
-    let schema = foreign.add_schema("Pose", "jsonschema", b"{}").expect("schema");
-    let channel = foreign.add_channel(schema, "/pose", "json", &BTreeMap::new()).expect("channel");
+    let schema = foreign
+        .add_schema("Pose", "jsonschema", b"{}")
+        .expect("schema");
+    let channel = foreign
+        .add_channel(schema, "/pose", "json", &BTreeMap::new())
+        .expect("channel");
     foreign
         .write_to_known_channel(
-            &mcap::records::MessageHeader { channel_id: channel, sequence: 1, log_time: 1, publish_time: 1 },
+            &mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: 1,
+                log_time: 1,
+                publish_time: 1,
+            },
             b"{\"x\": 1}",
         )
         .expect("message");
     foreign.finish().expect("finished");
     let bytes = foreign.into_inner().into_inner();
     let e = error_of(&bytes);
-    assert!(e.contains("not a ctc recording") && e.contains("/pose"), "{e}");
+    assert!(
+        e.contains("not a ctc recording") && e.contains("/pose"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -199,7 +237,10 @@ fn an_altered_scenario_or_message_is_named() {
     let _ = std::fs::remove_file(&path);
     // Same length, other text: the attachment's CRC or the hash catches it.
     let mut altered = good.clone();
-    let at = good.windows(4).position(|w| w == b"kp =").expect("the scenario's kp");
+    let at = good
+        .windows(4)
+        .position(|w| w == b"kp =")
+        .expect("the scenario's kp");
     altered[at + 5] = b'9';
     let e = error_of(&altered);
     assert!(e.contains("broken.mcap"), "{e}");

@@ -21,7 +21,11 @@ pub enum Applied {
     Nothing,
 }
 
-const POLICIES: [SafeCommand; 3] = [SafeCommand::HoldLast, SafeCommand::Zero, SafeCommand::Gravity];
+const POLICIES: [SafeCommand; 3] = [
+    SafeCommand::HoldLast,
+    SafeCommand::Zero,
+    SafeCommand::Gravity,
+];
 
 impl Applied {
     /// `command`, `late:hold-last`, `safe:zero`, `none`.

@@ -36,6 +36,17 @@ pub fn binaries() -> Binaries {
     Binaries::in_dir(dir).unwrap_or_else(|e| panic!("{e}"))
 }
 
+/// The `ctc` binary of this build, beside `plant` and `controller`.
+pub fn ctc_binary() -> PathBuf {
+    let path = binaries()
+        .plant
+        .parent()
+        .expect("the plant binary is in a folder")
+        .join("ctc");
+    assert!(path.is_file(), "{} is not built", path.display());
+    path
+}
+
 /// A name (loop name, file stem) no other test of any run uses at the same time.
 pub fn unique(tag: &str) -> String {
     static NEXT: AtomicU64 = AtomicU64::new(0);

@@ -715,7 +715,10 @@ fn replay_command(
         if let Err(e) = replay.write_csv(csv) {
             return fail(e, 1);
         }
-        println!("  recorded and replayed answers written to {}", csv.display());
+        println!(
+            "  recorded and replayed answers written to {}",
+            csv.display()
+        );
     }
     if !set.is_empty() {
         match ctc::plot::write_runs(&replay.columns(), &stem) {
