@@ -46,6 +46,37 @@ impl AnyController {
     }
 }
 
+/// What a controller carries from one step to the next: backward Euler's
+/// warm start (u, lambda); the MLM methods carry nothing.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Carried {
+    pub u: Vec<f64>,
+    pub lambda: Vec<f64>,
+}
+
+impl AnyController {
+    /// What the next step carries over (None: each step depends on its state alone).
+    pub fn carried(&self) -> Option<Carried> {
+        match self {
+            AnyController::BackwardEuler(c) => {
+                let (u, lambda) = c.warm_start();
+                Some(Carried {
+                    u: u.to_vec(),
+                    lambda: lambda.to_vec(),
+                })
+            }
+            AnyController::TwoStep(_) | AnyController::OneStep(_) => None,
+        }
+    }
+
+    /// Restores what `carried` returned.
+    pub fn restore(&mut self, carried: &Carried) {
+        if let AnyController::BackwardEuler(c) = self {
+            c.set_warm_start(&carried.u, &carried.lambda);
+        }
+    }
+}
+
 impl Controller for AnyController {
     #[inline]
     fn step(&mut self, q: &[f64], qd: &[f64], t: f64) -> Result<Command, StepError> {

@@ -99,6 +99,21 @@ impl<Mo: Equations> BackwardEuler<Mo> {
 
     /// Infinity norms of the residual of the last step: before the first
     /// iteration, then after each.
+    /// What the next step starts from beyond its state: u and lambda of
+    /// the last successful step (the only thing a step carries over).
+    pub fn warm_start(&self) -> (&[f64], &[f64]) {
+        (&self.last_u, &self.last_lambda)
+    }
+
+    /// Sets the warm start (an offline replay resuming where a controller
+    /// process was); slices of other lengths than l and m are ignored.
+    pub fn set_warm_start(&mut self, u: &[f64], lambda: &[f64]) {
+        if u.len() == self.last_u.len() && lambda.len() == self.last_lambda.len() {
+            self.last_u.copy_from_slice(u);
+            self.last_lambda.copy_from_slice(lambda);
+        }
+    }
+
     pub fn residual_history(&self) -> &[f64] {
         &self.history[..self.history_len]
     }

@@ -5,13 +5,20 @@
 //!
 //! The controllers are deterministic functions of the states they are given
 //! in order: the MLM methods of each state alone, backward Euler also of its
-//! warm start (u and lambda of its previous successful step). So the replay
-//! steps on exactly the states the recording holds an answer to. Where the
-//! recording has none (in realtime, a state the controller skipped because
-//! the next one had overwritten it, or whose answer the plant never read),
-//! it cannot know whether the controller stepped on it; backward Euler's
-//! next answer may then differ in the last bits, and such a difference is
-//! counted apart, as `after a gap`. Everything else must be identical.
+//! warm start (u and lambda of its last successful step). The replay steps
+//! on the states the recording holds an answer to. Where it holds none (in
+//! realtime, a state the controller skipped because the next one had
+//! overwritten it in its buffer of one, or whose answer the plant never
+//! read), it cannot know whether the controller stepped on it, and backward
+//! Euler's next answers depend on that in their last bits. So before the
+//! next answered state it tries which of the unanswered states the
+//! controller stepped on (none, all, then every subset of up to four) and
+//! keeps the one that reproduces the recorded answer to the bit; a run no
+//! hypothesis reproduces is counted apart (`gaps_unresolved`), with the
+//! differences after it until the answers agree again.
+//!
+//! Not compared: the step time (`compute_ns`), and NaN payloads (the
+//! recording writes NaN as JSON null).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -20,12 +27,12 @@ use std::path::{Path, PathBuf};
 
 use ctc_controller::serve::{reply, step_on};
 use ctc_controller::AnyController;
-use ctc_record::Recording;
+use ctc_record::{Recording, StateMessage};
 use ctc_shared::periods::Arrival;
 use ctc_shared::sample::{CommandSample, CommandStatus, StateSample};
 use ctc_shared::scenario::{Method, Scenario};
 use ctc_shared::trace::{Row, Trace};
-use ctc_shared::{Coordinates, Inputs};
+use ctc_shared::{Coordinates, Inputs, Sizes};
 
 use crate::document::{DocumentError, ScenarioDocument};
 use crate::plot::RunColumn;
@@ -78,17 +85,46 @@ impl Compared {
     /// bit (NaN equals NaN: the recording keeps no NaN payloads); the step
     /// time is not compared.
     pub fn identical(&self) -> bool {
-        let (a, b) = (&self.recorded, &self.replayed);
-        let same = |x: f64, y: f64| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan());
-        a.seq == b.seq
-            && a.status == b.status
-            && a.l == b.l
-            && a.iterations == b.iterations
-            && a.rank == b.rank
-            && same(a.residual, b.residual)
-            && same(a.condition, b.condition)
-            && a.u.iter().zip(&b.u).all(|(x, y)| same(*x, *y))
+        identical(&self.recorded, &self.replayed)
     }
+}
+
+fn identical(a: &CommandSample, b: &CommandSample) -> bool {
+    let same = |x: f64, y: f64| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan());
+    a.seq == b.seq
+        && a.status == b.status
+        && a.l == b.l
+        && a.iterations == b.iterations
+        && a.rank == b.rank
+        && same(a.residual, b.residual)
+        && same(a.condition, b.condition)
+        && a.u.iter().zip(&b.u).all(|(x, y)| same(*x, *y))
+}
+
+/// The controller process's answer to a recorded state.
+fn answer(controller: &mut AnyController, sizes: Sizes, s: &StateMessage) -> CommandSample {
+    let mut state = StateSample::EMPTY;
+    state.seq = s.seq;
+    state.t = s.t;
+    state.n = s.q.len() as u32;
+    state.m = sizes.m as u32;
+    state.l = sizes.l as u32;
+    state.q[..s.q.len()].copy_from_slice(&s.q);
+    state.qd[..s.qd.len()].copy_from_slice(&s.qd);
+    reply(s.seq, 0, &step_on(controller, sizes, &state))
+}
+
+/// Which of `k` unanswered states a controller may have stepped on, most
+/// likely first: none (it skipped them), all, then the rest (up to 4 states).
+fn hypotheses(k: usize) -> Vec<Vec<bool>> {
+    let mut list = vec![vec![false; k], vec![true; k]];
+    if (1..=4).contains(&k) {
+        for mask in 1..(1u32 << k) - 1 {
+            list.push((0..k).map(|i| mask & (1 << i) != 0).collect());
+        }
+    }
+    list.dedup();
+    list
 }
 
 /// What the replay found.
@@ -102,6 +138,12 @@ pub struct Replay {
     /// States stepped on, and states the recording holds no answer to.
     pub stepped: usize,
     pub unanswered: usize,
+    /// Runs of unanswered states before an answered one (backward Euler):
+    /// resolved when one hypothesis of which of them the controller stepped
+    /// on reproduces the next answer; and how many it had stepped on.
+    pub gaps_resolved: usize,
+    pub gaps_unresolved: usize,
+    pub gap_states_stepped: usize,
     pub compared: Vec<Compared>,
     /// With `--set`: every published state's replayed answer (seq order).
     pub answers: Vec<(u64, CommandSample)>,
@@ -306,50 +348,98 @@ pub fn replay(file: &Path, settings: &[String]) -> Result<Replay, ReplayError> {
         states: recording.states.len(),
         stepped: 0,
         unanswered: 0,
+        gaps_resolved: 0,
+        gaps_unresolved: 0,
+        gap_states_stepped: 0,
         compared: Vec::new(),
         answers: Vec::new(),
         recording: recording.clone(),
     };
-    let mut gap = false;
+    let mut pending: Vec<&StateMessage> = Vec::new();
+    let mut unresolved = false;
     for s in &recording.states {
         let recorded = answered.get(&s.seq);
-        let step = if settings.is_empty() {
-            recorded.is_some()
-        } else {
-            published.contains(&s.seq)
-        };
-        if !step {
+        if !settings.is_empty() {
+            // Another setting: every published state, as the plant sent them.
             if published.contains(&s.seq) {
-                replay.unanswered += 1;
-                gap = warm_start;
+                let replayed = answer(&mut controller, sizes, s);
+                replay.stepped += 1;
+                replay.answers.push((s.seq, replayed));
+                for (arrival, command) in recorded.into_iter().flatten() {
+                    replay.compared.push(Compared {
+                        seq: s.seq,
+                        t: s.t,
+                        arrival: *arrival,
+                        recorded: *command,
+                        replayed,
+                        after_gap: false,
+                    });
+                }
             }
             continue;
         }
-        let mut state = StateSample::EMPTY;
-        state.seq = s.seq;
-        state.t = s.t;
-        state.n = s.q.len() as u32;
-        state.m = sizes.m as u32;
-        state.l = sizes.l as u32;
-        state.q[..s.q.len()].copy_from_slice(&s.q);
-        state.qd[..s.qd.len()].copy_from_slice(&s.qd);
-        let result = step_on(&mut controller, sizes, &state);
-        let answer = reply(s.seq, 0, &result);
-        replay.stepped += 1;
-        if !settings.is_empty() {
-            replay.answers.push((s.seq, answer));
-        }
-        for (arrival, command) in recorded.into_iter().flatten() {
+        let Some(recorded) = recorded.filter(|r| !r.is_empty()) else {
+            if published.contains(&s.seq) {
+                replay.unanswered += 1;
+                if warm_start {
+                    pending.push(s);
+                }
+            }
+            continue;
+        };
+        let first = recorded[0].1;
+        let replayed = match controller.carried().filter(|_| !pending.is_empty()) {
+            None => {
+                replay.stepped += 1;
+                answer(&mut controller, sizes, s)
+            }
+            Some(before) => {
+                let mut found = None;
+                for hypothesis in hypotheses(pending.len()) {
+                    controller.restore(&before);
+                    for (g, _) in pending.iter().zip(&hypothesis).filter(|(_, h)| **h) {
+                        answer(&mut controller, sizes, g);
+                    }
+                    let a = answer(&mut controller, sizes, s);
+                    if identical(&first, &a) {
+                        found = Some((hypothesis.iter().filter(|h| **h).count(), a));
+                        break;
+                    }
+                }
+                let replayed = match found {
+                    Some((stepped, a)) => {
+                        replay.gaps_resolved += 1;
+                        replay.gap_states_stepped += stepped;
+                        replay.stepped += stepped;
+                        unresolved = false;
+                        a
+                    }
+                    None => {
+                        // No hypothesis reproduces it: take "skipped" and say so.
+                        controller.restore(&before);
+                        replay.gaps_unresolved += 1;
+                        unresolved = true;
+                        answer(&mut controller, sizes, s)
+                    }
+                };
+                replay.stepped += 1;
+                pending.clear();
+                replayed
+            }
+        };
+        for (arrival, command) in recorded {
             replay.compared.push(Compared {
                 seq: s.seq,
                 t: s.t,
                 arrival: *arrival,
                 recorded: *command,
-                replayed: answer,
-                after_gap: gap,
+                replayed,
+                after_gap: unresolved,
             });
         }
-        gap = false;
+        if identical(&first, &replayed) {
+            unresolved = false;
+        }
     }
     Ok(replay)
 }
@@ -375,6 +465,17 @@ impl std::fmt::Display for Replay {
                 self.scenario.controller.method.key(),
                 self.unanswered
             )?;
+            if self.gaps_resolved + self.gaps_unresolved > 0 {
+                writeln!(
+                    f,
+                    "  {} runs of them before an answer: {} resolved (the controller had stepped \
+                     on {} of their states), {} not",
+                    self.gaps_resolved + self.gaps_unresolved,
+                    self.gaps_resolved,
+                    self.gap_states_stepped,
+                    self.gaps_unresolved
+                )?;
+            }
             let mismatches: Vec<&Compared> = self.mismatches().collect();
             writeln!(
                 f,
@@ -384,8 +485,8 @@ impl std::fmt::Display for Replay {
                 mismatches.len(),
                 if self.after_gap() > 0 {
                     format!(
-                        " (and {} right after a state without a recorded answer: \
-                         backward Euler's warm start there is unknown)",
+                        " (and {} after states without a recorded answer that no \
+                         hypothesis of backward Euler's warm start reproduces)",
                         self.after_gap()
                     )
                 } else {
