@@ -309,6 +309,8 @@ fn steady_state_of_loops(
     let window = Rc::new(Cell::new(Window::default()));
     let driver = MarkingPlant(SimulatedPlant(Simulator::new(scenario)), window.clone());
     let mut plant_loop = PlantLoop::new(scenario, driver, &link, options);
+    // The period log of a recording (`--mcap`) is kept in every case.
+    plant_loop.keep_periods();
     // Realtime runs keep the deadline timeline, as `--timeline` does.
     if mode == LoopMode::Realtime {
         plant_loop.keep_timeline();
@@ -331,6 +333,11 @@ fn steady_state_of_loops(
             "{report:?}"
         ),
     }
+    assert_eq!(
+        plant_loop.periods().periods().len() as u64,
+        report.steps,
+        "the period log holds every period"
+    );
     (
         window.get().steady_state(),
         controller.join().expect("controller thread"),
