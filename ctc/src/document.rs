@@ -37,11 +37,18 @@ pub struct ScenarioDocument {
 impl ScenarioDocument {
     pub fn load(path: impl AsRef<Path>) -> Result<Self, DocumentError> {
         let file = path.as_ref().to_path_buf();
-        let scenario = Scenario::load(&file)?;
         let text = std::fs::read_to_string(&file).map_err(|source| ScenarioError::Read {
             file: file.clone(),
             source,
         })?;
+        Self::from_text(&text, file)
+    }
+
+    /// A scenario given as TOML text (a shipped one, or one from a
+    /// recording); `file` names it in messages.
+    pub fn from_text(text: &str, file: impl Into<PathBuf>) -> Result<Self, DocumentError> {
+        let file = file.into();
+        let scenario = Scenario::from_toml(text, &file)?;
         // The loader accepted the text, so it is a TOML table.
         let table = text
             .parse::<toml::Table>()
@@ -129,10 +136,10 @@ impl ScenarioDocument {
         Ok(())
     }
 
-    /// Writes the document to `path`; the processes load it from there.
-    /// A model file is named by the absolute path it was found at, so the
-    /// copy loads it from any folder.
-    pub fn write(&self, path: &Path) -> Result<(), DocumentError> {
+    /// The document as TOML text, as `write` writes it. A model file is
+    /// named by the absolute path it was found at, so the copy loads it
+    /// from any folder.
+    pub fn text(&self) -> String {
         let mut table = self.table.clone();
         for (spec, keys) in [
             (&self.scenario.model, &["model"][..]),
@@ -153,12 +160,16 @@ impl ScenarioDocument {
                 }
             }
         }
-        let text = format!(
+        format!(
             "# Written by ctc from {}\n{}",
             self.file.display(),
             toml::to_string(&table).unwrap_or_default()
-        );
-        std::fs::write(path, text).map_err(|source| DocumentError::Write {
+        )
+    }
+
+    /// Writes the document to `path`; the processes load it from there.
+    pub fn write(&self, path: &Path) -> Result<(), DocumentError> {
+        std::fs::write(path, self.text()).map_err(|source| DocumentError::Write {
             file: path.to_path_buf(),
             source,
         })

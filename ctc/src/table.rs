@@ -12,7 +12,6 @@ use ctc_shared::scenario::{
     Task,
 };
 
-use crate::document::ScenarioDocument;
 use crate::launch::{Binaries, LaunchBuilder, LaunchError};
 
 /// One computed cell.
@@ -110,7 +109,7 @@ pub fn evaluate_through_processes(
     binaries: &Binaries,
     model_files: Option<&Path>,
 ) -> Result<Vec<CellResult>, LaunchError> {
-    let base = ScenarioDocument::load(&spec.base_file)?;
+    let base = crate::shipped::load_document(&spec.base_file)?;
     evaluate(spec, |cell| {
         let mut document = base.clone();
         if let Some(folder) = model_files {
