@@ -31,6 +31,8 @@ enum KktState {
 /// How the KKT system is solved: by constant maps (constant M, affine phi),
 /// by the Schur complement of a constant M, or assembled and factored
 /// (a q-dependent M; and whenever the Schur complement is singular).
+// Built once and matched at every stage: kept inline (no Box, no pointer chase).
+#[allow(clippy::large_enum_variant)]
 enum Solver {
     Constant(ConstantKkt),
     Schur(MassSchur),

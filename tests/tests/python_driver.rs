@@ -352,6 +352,12 @@ fn python_driver_closes_the_canonical_loop_in_lockstep_with_the_rust_plants_sigm
         assert_eq!(integer(&report, counter), 0, "{counter}");
     }
 
+    // The states agree less tightly than sigma: the Rust plant advances a
+    // linear model by its affine period map (plant/src/period_map.rs, equal
+    // to its RK4 sub-steps to rounding), the driver by the sub-steps, and
+    // the closed loop carries those rounding differences along: measured
+    // 1.2e-9 at t = 12.8 s, with sigma still within 3e-14.
+    const STATE_TOLERANCE: f64 = 1e-8;
     // The Rust plant's trajectory of the same scenario (the in-process
     // runner, which the Rust processes reproduce bit for bit in lockstep).
     let reference = ctc::run(scenario);
@@ -382,7 +388,7 @@ fn python_driver_closes_the_canonical_loop_in_lockstep_with_the_rust_plants_sigm
             .map(|j| (got[j] - want[j]).abs())
             .fold(0.0, f64::max);
         assert!(
-            d_sigma <= 1e-9 && d_own <= 1e-9 && d_state <= 1e-9,
+            d_sigma <= 1e-9 && d_own <= 1e-9 && d_state <= STATE_TOLERANCE,
             "row {i} (t = {}): sigma {} vs {} (from q {own}), state off by {d_state:e}",
             got[t],
             got[sigma],
