@@ -601,7 +601,18 @@ fn realtime_process_loops_allocate_nothing_beyond_the_transport() {
     let cases = [
         document("canonical.toml", &realtime),
         document("crane.toml", &realtime),
-        document("nchain.toml", &[realtime[0], realtime[1], "model.masses=4"]),
+        // The 2-step MLM: backward Euler's rod-top loop at N = 4 is barely
+        // stable (B), and deadline misses on a busy machine can end its run
+        // before the warm-up; the 2-step MLM's stays bounded.
+        document(
+            "nchain.toml",
+            &[
+                realtime[0],
+                realtime[1],
+                "model.masses=4",
+                "controller.method=two-step-mlm",
+            ],
+        ),
     ];
     let mut failures = Vec::new();
     for wait in Wait::ALL {
