@@ -16,6 +16,8 @@ use ctc_shared::trajectory::Trajectory;
 use ctc_shared::{AnyModel, LinearServo, ModelData};
 use nalgebra::{Complex, DMatrix, DVector};
 
+use crate::linearise::{holding_input, linearise, relative_degree, RelativeDegree};
+
 /// Points of the desired trajectory at which the matrices are checked.
 pub const TRAJECTORY_SAMPLES: usize = 20;
 /// Singular values at or below this fraction of the largest count as zero.
@@ -76,7 +78,39 @@ pub struct CheckReport {
     /// zero means the input reaches the servo constraint only through
     /// springs and dampers (relative degree above two).
     pub input_to_servo_acceleration: f64,
+    /// Each servo row's relative degree against its trajectory's smoothness.
+    pub smoothness: Vec<Smoothness>,
     pub methods: Vec<MethodCheck>,
+}
+
+/// One servo row: its relative degree (from the model's linearisation at
+/// the sampled states, [`crate::linearise::relative_degree`]) against the
+/// continuous derivatives of its z_d, and the peak input the exact inverse
+/// dynamics needs along z_d by the leading-term estimate of [`smoothness`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct Smoothness {
+    pub row: usize,
+    /// The largest relative degree over the sampled states (None: the input
+    /// reaches no derivative of this output).
+    pub relative_degree: Option<usize>,
+    /// |d y^(k)/du| at the sampled state of that degree where it is smallest.
+    pub gain: f64,
+    /// Continuous derivatives of z_d (None: all).
+    pub continuous_derivatives: Option<u32>,
+    /// Predicted peak |u| of the exact inverse dynamics along z_d.
+    pub peak_input: f64,
+    /// Set when z_d is less smooth than the relative degree needs.
+    pub warning: Option<String>,
+}
+
+impl CheckReport {
+    /// The warnings (a trajectory less smooth than its task needs).
+    pub fn warnings(&self) -> Vec<&str> {
+        self.smoothness
+            .iter()
+            .filter_map(|s| s.warning.as_deref())
+            .collect()
+    }
 }
 
 /// Analyses `scenario` for all three methods (its own method is ignored).
@@ -89,6 +123,7 @@ pub fn check(scenario: &Scenario) -> CheckReport {
         scenario: scenario.name.clone(),
         mass_coupling: mass_coupling(&model, &servo, &q0),
         input_to_servo_acceleration: input_to_servo_acceleration(&model, &servo, &q0),
+        smoothness: smoothness(&model, &servo, &samples, scenario.h),
         methods: Method::ALL
             .into_iter()
             .map(|method| {
@@ -120,6 +155,117 @@ fn states_along_trajectory(scenario: &Scenario) -> Vec<State> {
         states.push((q, qd, t));
     }
     states
+}
+
+/// Samples of the move at which the smooth part of z_d^(k) is evaluated.
+const MOVE_SAMPLES: usize = 2000;
+
+/// Each servo row's relative degree k (the largest over `samples`, each
+/// linearised at its holding input) against its z_d's r continuous
+/// derivatives, and the peak input the exact inverse dynamics needs.
+///
+/// The estimate is the leading term of the inverse dynamics,
+/// u = z_d^(k) / (c A^(k-1) B) + (terms in the state): with r >= k,
+/// z_d^(k) is bounded and its peak over the move counts; with r < k,
+/// z_d^(r+1) jumps by J at the ends, so z_d^(k) is an impulse of order
+/// k - r - 1, which a controller sampling every h sees as J / h^(k-r-1)
+/// in one period (the force it asks for at the start of the move). The
+/// state terms are of the size of the holding force and are left out.
+fn smoothness(model: &AnyModel, servo: &LinearServo, samples: &[State], h: f64) -> Vec<Smoothness> {
+    let rows = servo.rows();
+    let mut degrees: Vec<Option<RelativeDegree>> = vec![None; rows];
+    let mut reached = vec![true; rows];
+    for (q, qd, _) in samples {
+        let u = holding_input(model, q, qd);
+        let Some(lin) = linearise(model, q, qd, &u) else {
+            continue;
+        };
+        for (i, best) in degrees.iter_mut().enumerate() {
+            let s: Vec<f64> = servo.selection.row(i).iter().copied().collect();
+            match relative_degree(&lin, &s) {
+                None => reached[i] = false,
+                Some(d) => {
+                    let worse = best.as_ref().is_none_or(|b| {
+                        d.degree > b.degree || (d.degree == b.degree && d.gain < b.gain)
+                    });
+                    if worse {
+                        *best = Some(d);
+                    }
+                }
+            }
+        }
+    }
+    (0..rows)
+        .map(|i| {
+            let z = servo.desired[i];
+            let w = servo.weights[i].abs();
+            let continuous = z.continuous_derivatives();
+            let Some(d) = degrees[i].clone().filter(|_| reached[i]) else {
+                return Smoothness {
+                    row: i,
+                    relative_degree: None,
+                    gain: 0.0,
+                    continuous_derivatives: continuous,
+                    peak_input: f64::INFINITY,
+                    warning: Some(format!(
+                        "servo row {i}: no derivative of the output is moved by the input \
+                         (S A^(k-1) B = 0 for every k <= 2n at some sampled state)"
+                    )),
+                };
+            };
+            let k = d.degree as u32;
+            let smooth_peak = (0..=MOVE_SAMPLES)
+                .filter_map(|j| {
+                    let (start, duration) = move_window(&z)?;
+                    let t = start + duration * j as f64 / MOVE_SAMPLES as f64;
+                    Some(z.derivative(k, t).abs())
+                })
+                .fold(0.0, f64::max);
+            let (impulse, warning) = match (continuous, z.first_jump()) {
+                (Some(r), Some((first, jump))) if r < k => {
+                    let order = (k - r - 1) as i32;
+                    let impulse = jump / h.powi(order);
+                    let peak = w * smooth_peak.max(impulse) / d.gain;
+                    (
+                        impulse,
+                        Some(format!(
+                            "servo row {i}: the trajectory is less smooth than the task needs: \
+                             relative degree {k} (the smallest k with S A^(k-1) B != 0 along the \
+                             sampled states, |d y^({k})/du| = {:.3e}) but z_d has {r} continuous \
+                             derivatives (its derivative {first} jumps by {jump:.3e} at the ends); \
+                             the exact inverse dynamics needs z_d^({k}), about {jump:.3e} / h^{order} \
+                             = {impulse:.3e} in one period, so a peak input of about {peak:.3e}; \
+                             use kind = \"smooth\" with order >= {k}",
+                            d.gain
+                        )),
+                    )
+                }
+                _ => (0.0, None),
+            };
+            Smoothness {
+                row: i,
+                relative_degree: Some(d.degree),
+                gain: d.gain,
+                continuous_derivatives: continuous,
+                peak_input: w * smooth_peak.max(impulse) / d.gain,
+                warning,
+            }
+        })
+        .collect()
+}
+
+/// (start, duration) of a rest-to-rest move; a sine's first period; None for a constant.
+fn move_window(z: &Trajectory) -> Option<(f64, f64)> {
+    match *z {
+        Trajectory::Quintic {
+            start, duration, ..
+        }
+        | Trajectory::Smooth {
+            start, duration, ..
+        } => Some((start, duration)),
+        Trajectory::Sine { frequency, .. } if frequency > 0.0 => Some((0.0, 1.0 / frequency)),
+        _ => None,
+    }
 }
 
 fn mass_coupling(model: &AnyModel, servo: &LinearServo, q: &[f64]) -> f64 {
@@ -385,6 +531,23 @@ impl std::fmt::Display for CheckReport {
                 ""
             }
         )?;
+        for s in &self.smoothness {
+            let degree = s
+                .relative_degree
+                .map_or("none".to_string(), |d| d.to_string());
+            let smooth = s
+                .continuous_derivatives
+                .map_or("all".to_string(), |r| r.to_string());
+            writeln!(
+                f,
+                "  servo row {}: relative degree {degree} (smallest k with S A^(k-1) B != 0), \
+                 z_d continuous derivatives {smooth}, predicted peak input {:.3e}",
+                s.row, s.peak_input
+            )?;
+            if let Some(w) = &s.warning {
+                writeln!(f, "  WARNING: {w}")?;
+            }
+        }
         for m in &self.methods {
             let mut line = format!(
                 "  {:<11} predicted {}: {}",

@@ -10,6 +10,7 @@ pub mod doctor;
 pub mod document;
 pub mod latency_plot;
 pub mod launch;
+pub mod linearise;
 pub mod machines;
 pub mod picture;
 pub mod plot;

@@ -153,3 +153,105 @@ fn predictions_agree_with_the_runs_on_the_default_sweep_grid() {
     assert!(wrong.is_empty(), "{wrong:#?}");
     assert!(borderline.len() <= grid.cells.len() / 10, "{borderline:#?}");
 }
+
+fn peak_run_input(s: &ctc_shared::scenario::Scenario) -> (Letter, f64) {
+    let ran = ctc::run(s);
+    let peak = ran
+        .trace
+        .rows()
+        .flat_map(|r| r.u.iter().map(|u| u.abs()).collect::<Vec<_>>())
+        .fold(0.0, f64::max);
+    (ran.letter, peak)
+}
+
+/// Item 4 of issue 10: the relative degree comes from the model's
+/// linearisation (4 for the crane's payload, 2 for its cart, 6 for the
+/// double pendulum's payload), and `check` warns when z_d has fewer
+/// continuous derivatives than that, with the peak input it predicts.
+#[test]
+fn check_warns_when_the_trajectory_is_less_smooth_than_the_task() {
+    use ctc_shared::scenario::Scenario;
+    use ctc_shared::trajectory::Trajectory;
+    let smooth = |s: &Scenario, order: u32| {
+        let mut s = s.clone();
+        s.trajectory = Trajectory::Smooth {
+            from: 0.0,
+            to: 1.0,
+            start: 0.0,
+            duration: 4.0,
+            order,
+        };
+        s
+    };
+    let degree = |r: &ctc::check::CheckReport| r.smoothness[0].relative_degree;
+
+    // Started on the servo constraint (sigma(0) = 0), so that the run's
+    // input is the trajectory's and not the initial error's.
+    let mut payload = ScenarioDocument::load(format!("{SCENARIOS}/crane.toml"))
+        .expect("loads")
+        .scenario()
+        .clone();
+    payload.initial.sigma = 0.0;
+    let quintic = check(&payload);
+    println!("{quintic}");
+    assert_eq!(degree(&quintic), Some(4));
+    assert_eq!(quintic.smoothness[0].continuous_derivatives, Some(2));
+    let warnings = quintic.warnings();
+    assert_eq!(warnings.len(), 1, "{warnings:?}");
+    assert!(warnings[0].contains("relative degree 4"), "{}", warnings[0]);
+    assert!(warnings[0].contains("peak input"), "{}", warnings[0]);
+    // The quintic's jerk jumps by 60/4^3 m/s^3 at t = 0: z_d'''' is an
+    // impulse the controller sees as 0.9375 / h in one period; the payload's
+    // x'''' = g / (L m_c) u = 0.981 u, so about 956 N.
+    let peak = quintic.smoothness[0].peak_input;
+    assert!((peak - 0.9375 / 1e-3 / 0.981).abs() < 5.0, "{peak}");
+    // The run the warning is about: backward Euler asks for hundreds of newtons at the start.
+    let (letter, run_peak) = peak_run_input(&payload);
+    println!(
+        "crane payload, quintic, BE: run {letter}, peak |u| {run_peak:.1} N, predicted {peak:.1} N"
+    );
+    assert!(
+        (run_peak / peak - 1.0).abs() < 0.05,
+        "run {run_peak} vs predicted {peak}"
+    );
+
+    for order in [4, 6] {
+        let r = check(&smooth(&payload, order));
+        assert!(r.warnings().is_empty(), "order {order}: {:?}", r.warnings());
+        // Smooth enough: the peak is the leading term along the move, finite and small.
+        assert!(
+            r.smoothness[0].peak_input < 10.0,
+            "{}",
+            r.smoothness[0].peak_input
+        );
+    }
+    assert_eq!(check(&smooth(&payload, 3)).warnings().len(), 1);
+    let (_, smooth_peak) = peak_run_input(&smooth(&payload, 4));
+    println!("crane payload, smooth order 4, BE: peak |u| {smooth_peak:.2} N");
+    assert!(smooth_peak < 10.0, "{smooth_peak} vs {run_peak}");
+
+    let mut cart = payload.clone();
+    cart.task =
+        ctc_shared::scenario::Task::Crane(ctc_shared::model::crane::CraneTask::CartPosition);
+    let cart = check(&cart);
+    assert_eq!(degree(&cart), Some(2));
+    assert!(cart.warnings().is_empty(), "{:?}", cart.warnings());
+
+    let double = ctc_shared::scenario::Scenario::load(format!(
+        "{SCENARIOS}/machines/double-pendulum-crane.toml"
+    ))
+    .expect("loads");
+    let r = check(&double);
+    assert_eq!(degree(&r), Some(6));
+    assert_eq!(r.warnings().len(), 1);
+    assert!(r.warnings()[0].contains("relative degree 6"));
+    assert_eq!(check(&smooth(&double, 5)).warnings().len(), 1);
+    assert!(check(&smooth(&double, 6)).warnings().is_empty());
+    for task in ctc::machines::tasks(&double) {
+        if task.task_key() == "cart-position" {
+            let r = check(&task);
+            assert_eq!(degree(&r), Some(2));
+            assert!(r.warnings().is_empty());
+        }
+    }
+}

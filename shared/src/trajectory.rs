@@ -88,6 +88,79 @@ impl Trajectory {
         (to - from) / duration.powi(derivative as i32) * smoothstep(order, derivative, x)
     }
 
+    /// The `k`-th time derivative z_d^(k)(t) (k = 0 is the position). A
+    /// quintic is the smooth trajectory of order 2. At a rest-to-rest
+    /// trajectory's ends the derivatives above its order jump; there the
+    /// value is the one inside the move (on [start, start + duration]).
+    pub fn derivative(&self, k: u32, t: f64) -> f64 {
+        match *self {
+            Trajectory::Quintic {
+                from,
+                to,
+                start,
+                duration,
+            } => Self::smooth(from, to, start, duration, 2, k, t),
+            Trajectory::Smooth {
+                from,
+                to,
+                start,
+                duration,
+                order,
+            } => Self::smooth(from, to, start, duration, order, k, t),
+            Trajectory::Sine {
+                offset,
+                amplitude,
+                frequency,
+            } => {
+                let w = std::f64::consts::TAU * frequency;
+                // d^k/dt^k sin(w t) = w^k sin(w t + k pi/2).
+                let phase = w * t + k as f64 * std::f64::consts::FRAC_PI_2;
+                let base = if k == 0 { offset } else { 0.0 };
+                base + amplitude * w.powi(k as i32) * phase.sin()
+            }
+            Trajectory::Constant { value } => {
+                if k == 0 {
+                    value
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+
+    /// How many time derivatives of z_d are continuous for all t: r for a
+    /// rest-to-rest trajectory of order r (its derivative r + 1 jumps at
+    /// both ends; a quintic's r = 2: its jerk jumps), None for a sine or a
+    /// constant (all of them).
+    pub fn continuous_derivatives(&self) -> Option<u32> {
+        match *self {
+            Trajectory::Quintic { .. } => Some(2),
+            Trajectory::Smooth { order, .. } => Some(order),
+            Trajectory::Sine { .. } | Trajectory::Constant { .. } => None,
+        }
+    }
+
+    /// The largest jump of the first discontinuous derivative (number
+    /// `continuous_derivatives() + 1`) of a rest-to-rest trajectory, at its
+    /// start or its end (0 outside the move, the value inside it at the ends).
+    pub fn first_jump(&self) -> Option<(u32, f64)> {
+        let r = self.continuous_derivatives()?;
+        let (start, duration) = match *self {
+            Trajectory::Quintic {
+                start, duration, ..
+            }
+            | Trajectory::Smooth {
+                start, duration, ..
+            } => (start, duration),
+            _ => return None,
+        };
+        let jump = self
+            .derivative(r + 1, start)
+            .abs()
+            .max(self.derivative(r + 1, start + duration).abs());
+        Some((r + 1, jump))
+    }
+
     pub fn position(&self, t: f64) -> f64 {
         match *self {
             Trajectory::Smooth {
@@ -269,6 +342,56 @@ mod tests {
                 "order {order} is not smoother than r"
             );
         }
+    }
+
+    #[test]
+    fn higher_derivatives_are_consistent_and_the_first_jump_is_after_the_order() {
+        let quintic = Trajectory::Quintic {
+            from: 0.0,
+            to: 1.0,
+            start: 0.5,
+            duration: 4.0,
+        };
+        let cases = [
+            quintic,
+            Trajectory::Smooth {
+                from: 0.2,
+                to: -0.4,
+                start: 0.0,
+                duration: 3.0,
+                order: 5,
+            },
+            Trajectory::Sine {
+                offset: 0.1,
+                amplitude: 0.3,
+                frequency: 0.7,
+            },
+        ];
+        let e = 1e-5;
+        for traj in cases {
+            assert_eq!(traj.derivative(0, 1.3), traj.position(1.3));
+            assert!((traj.derivative(1, 1.3) - traj.velocity(1.3)).abs() < 1e-12);
+            assert!((traj.derivative(2, 1.3) - traj.acceleration(1.3)).abs() < 1e-12);
+            for k in 1..6 {
+                for t in [0.9, 1.7, 2.6] {
+                    let fd =
+                        (traj.derivative(k - 1, t + e) - traj.derivative(k - 1, t - e)) / (2.0 * e);
+                    let exact = traj.derivative(k, t);
+                    assert!(
+                        (fd - exact).abs() < 1e-5 * (1.0 + exact.abs()),
+                        "{traj:?} derivative {k} at {t}: {fd} vs {exact}"
+                    );
+                }
+            }
+        }
+        // The quintic's jerk jumps by 60 (to - from) / T^3 at both ends.
+        assert_eq!(quintic.continuous_derivatives(), Some(2));
+        let (k, jump) = quintic.first_jump().expect("rest to rest");
+        assert_eq!(k, 3);
+        assert!((jump - 60.0 / 64.0).abs() < 1e-12, "{jump}");
+        assert_eq!(quintic.derivative(3, 0.4), 0.0);
+        assert_eq!(cases[2].continuous_derivatives(), None);
+        assert_eq!(cases[2].first_jump(), None);
     }
 
     #[test]
