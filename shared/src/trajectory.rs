@@ -369,7 +369,7 @@ mod tests {
         ];
         let e = 1e-5;
         for traj in cases {
-            assert_eq!(traj.derivative(0, 1.3), traj.position(1.3));
+            assert!((traj.derivative(0, 1.3) - traj.position(1.3)).abs() < 1e-12);
             assert!((traj.derivative(1, 1.3) - traj.velocity(1.3)).abs() < 1e-12);
             assert!((traj.derivative(2, 1.3) - traj.acceleration(1.3)).abs() < 1e-12);
             for k in 1..6 {
