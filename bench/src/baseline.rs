@@ -72,7 +72,13 @@ fn svd_solve(
     let svd = a.clone().svd(true, true);
     let s_max = svd.singular_values.max();
     let s_min = svd.singular_values.min();
-    let x = svd.solve(b, rank_tolerance * s_max).ok()?;
+    let mut x = svd.solve(b, rank_tolerance * s_max).ok()?;
+    // One step of iterative refinement: nalgebra's SVD can come back with
+    // a residual of 1e-6 on a well-conditioned matrix (the four-bar's
+    // 2-step system, condition 4.8); the correction solve restores it to
+    // rounding. A no-op where the first solve is accurate.
+    let r = b - a * &x;
+    x += svd.solve(&r, rank_tolerance * s_max).ok()?;
     if !x.iter().all(|v| v.is_finite()) {
         return None;
     }

@@ -66,6 +66,8 @@ pub enum Family {
     Chain,
     Crane,
     NChain,
+    /// A machine of the library (`scenarios/machines/*.toml`, a model file).
+    Machine,
 }
 
 /// One benchmark case: a (method, model) pair, its scenario and the servo
@@ -229,7 +231,73 @@ pub fn controller_cases() -> Result<Vec<Case>, ScenarioError> {
         }
         cases.push(nchain_case(masses, Method::TwoStepMlm, NChainTask::RodTop)?);
     }
+    cases.extend(machine_cases()?);
     Ok(cases)
+}
+
+/// Control periods a machine cell must step without error to be a
+/// benchmark case: the benchmarked state ([`WARM_PERIODS`] + 1) and the
+/// 200 periods after it that the step-by-step baseline test compares.
+pub const MACHINE_PERIODS: usize = WARM_PERIODS + 200;
+
+/// Every machine of the library (`scenarios/machines/*.toml`), every task
+/// of its model file and every method whose controller steps without error
+/// along the in-process run for [`MACHINE_PERIODS`] periods (the cells
+/// whose run gives A or B by then; a C cell, singular at t = 0, has no step
+/// to time). Names: `be/machine/double-pendulum-crane/payload-position`.
+pub fn machine_cases() -> Result<Vec<Case>, ScenarioError> {
+    let mut cases = Vec::new();
+    for machine in ctc::machines::load(&scenarios_dir().join("machines"))? {
+        let stem = machine.file.file_stem().map_or_else(
+            || machine.name.clone(),
+            |s| s.to_string_lossy().into_owned(),
+        );
+        for task in ctc::machines::tasks(&machine) {
+            for method in Method::ALL {
+                let mut s = task.clone();
+                s.controller.method = method;
+                let name = format!("{}/machine/{stem}/{}", method_key(method), s.task_key());
+                let case = Case::from_scenario(name, Family::Machine, s);
+                if steps_without_error(&case, MACHINE_PERIODS) {
+                    cases.push(case);
+                }
+            }
+        }
+    }
+    Ok(cases)
+}
+
+/// The machines' plant periods: one per machine, driven by the first
+/// method of its first task that steps without error ([`machine_cases`]).
+/// Names: `plant/machine/four-bar`.
+pub fn machine_plant_cases() -> Result<Vec<Case>, ScenarioError> {
+    let mut seen: Vec<String> = Vec::new();
+    let mut cases = Vec::new();
+    for mut case in machine_cases()? {
+        let stem = case.name.split('/').nth(2).unwrap_or_default().to_string();
+        if seen.contains(&stem) {
+            continue;
+        }
+        case.name = format!("plant/machine/{stem}");
+        seen.push(stem);
+        cases.push(case);
+    }
+    Ok(cases)
+}
+
+/// True when the case's controller steps Ok (finite u) on the in-process
+/// run for `periods` periods.
+fn steps_without_error(case: &Case, periods: usize) -> bool {
+    let mut plant = Simulator::new(&case.scenario);
+    let mut controller = case.controller();
+    for _ in 0..periods {
+        let (q, qd, t) = state_of(&plant);
+        match controller.step(&q, &qd, t) {
+            Ok(command) if command.u.iter().all(|u| u.is_finite()) => plant.advance(&command.u),
+            _ => return false,
+        }
+    }
+    true
 }
 
 /// The plant cases: one control period of the chain (relative, the
@@ -253,6 +321,7 @@ pub fn plant_cases() -> Result<Vec<Case>, ScenarioError> {
         case.name = format!("plant/nchain-{masses}");
         cases.push(case);
     }
+    cases.extend(machine_plant_cases()?);
     Ok(cases)
 }
 
@@ -410,8 +479,17 @@ mod tests {
                 let base = baseline.step(&q, &qd, t).expect("baseline step");
                 assert_eq!(base.u.len(), opt.u.len(), "{}", case.name);
                 let error = relative_difference(&opt.u, base.u.as_slice());
+                // At rest on the servo constraint (step 0) u is zero: one
+                // implementation gives 0, the other 1e-30, a relative
+                // difference of 1 that is rounding of zero.
+                let absolute = opt
+                    .u
+                    .iter()
+                    .zip(base.u.iter())
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max);
                 assert!(
-                    error < 1e-9,
+                    error < 1e-9 || absolute < 1e-20,
                     "{} step {i}: u = {:?} (optimized) vs {:?} (baseline)",
                     case.name,
                     opt.u.as_slice(),
@@ -495,6 +573,45 @@ mod tests {
                 assert_eq!(opt.diagnostics.used_svd, base.used_svd, "{}", case.name);
             }
         }
+    }
+
+    /// Every machine of the library has its step among the cases, each task
+    /// with at least one method, and its plant period; the C cells (the
+    /// 1-step MLM on a non-collocated task, singular at t = 0) are not.
+    #[test]
+    fn every_machine_has_benchmark_cases() {
+        let machines = ctc::machines::load(&scenarios_dir().join("machines")).expect("machines");
+        let cases = machine_cases().expect("machine cases");
+        let plants = machine_plant_cases().expect("machine plant cases");
+        for m in &machines {
+            let stem = m.file.file_stem().expect("stem").to_string_lossy();
+            for task in ctc::machines::tasks(m) {
+                let key = task.task_key();
+                let of_task: Vec<&str> = cases
+                    .iter()
+                    .filter(|c| c.name.ends_with(&format!("/machine/{stem}/{key}")))
+                    .map(|c| c.name.as_str())
+                    .collect();
+                assert!(!of_task.is_empty(), "{stem} {key}: no benchmark case");
+                eprintln!("{stem} {key}: {of_task:?}");
+            }
+            assert!(
+                plants
+                    .iter()
+                    .any(|c| c.name == format!("plant/machine/{stem}")),
+                "{stem}: no plant case"
+            );
+        }
+        assert!(!cases
+            .iter()
+            .any(|c| c.name == "one-step/machine/double-pendulum-crane/payload-position"));
+        assert!(cases
+            .iter()
+            .any(|c| c.name == "one-step/machine/double-pendulum-crane/cart-position"));
+        let controllers = controller_cases().expect("cases");
+        assert!(cases
+            .iter()
+            .all(|c| controllers.iter().any(|k| k.name == c.name)));
     }
 
     /// The rod-top task is singular for the 1-step MLM (which is why its

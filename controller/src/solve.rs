@@ -59,16 +59,22 @@ impl InputProjection {
             let c = &mut self.scratch;
             c.fill(0.0);
             c[j] = 1.0;
-            for k in 0..l {
-                let d = self.basis[(j, k)];
-                for (row, ci) in c.iter_mut().enumerate() {
-                    *ci -= d * self.basis[(row, k)];
+            // Twice ("twice is enough", Kahan-Parlett): one pass leaves
+            // components along H of the rounding over the residual's norm,
+            // which for an e_j close to range(H) (a torque on a bar in
+            // natural coordinates) are far above rounding.
+            for _pass in 0..2 {
+                for k in 0..l {
+                    let d: f64 = (0..n).map(|row| self.basis[(row, k)] * c[row]).sum();
+                    for (row, ci) in c.iter_mut().enumerate() {
+                        *ci -= d * self.basis[(row, k)];
+                    }
                 }
-            }
-            for i in 0..found {
-                let d: f64 = (0..n).map(|col| self.null_rows[(i, col)] * c[col]).sum();
-                for (col, ci) in c.iter_mut().enumerate() {
-                    *ci -= d * self.null_rows[(i, col)];
+                for i in 0..found {
+                    let d: f64 = (0..n).map(|col| self.null_rows[(i, col)] * c[col]).sum();
+                    for (col, ci) in c.iter_mut().enumerate() {
+                        *ci -= d * self.null_rows[(i, col)];
+                    }
                 }
             }
             let norm = c.iter().map(|x| x * x).sum::<f64>().sqrt();
@@ -118,5 +124,14 @@ mod tests {
             * nalgebra::DVector::from_column_slice(&f);
         assert!((u[0] - expected[0]).abs() < 1e-12 && (u[1] - expected[1]).abs() < 1e-12);
         assert!(!p.update(&DMatrix::zeros(4, 2)));
+        // A column close to e_0 (a torque on a bar in natural coordinates
+        // gives such H): e_0's residual has norm 1e-6, and one Gram-Schmidt
+        // pass leaves components along H of 1e-16 / 1e-6.
+        let h = DMatrix::from_column_slice(4, 1, &[1.0, 1e-6, 3e-7, -2e-7]);
+        let mut p = InputProjection::new(4, 1);
+        assert!(p.update(&h));
+        let v = &p.null_rows;
+        assert!((v * &h).amax() < 1e-15, "{}", (v * &h).amax());
+        assert!((v * v.transpose() - DMatrix::<f64>::identity(3, 3)).amax() < 1e-15);
     }
 }
