@@ -65,6 +65,10 @@ pub struct LoopIdentity {
 const PARAMETERS_KEY: &str = "model-parameters";
 const HASH_KEY: &str = "model-hash";
 const ALLOW_KEY: &str = "creator-allows-model-mismatch";
+/// iceoryx2's longest attribute value (`MAX_ATTRIBUTE_VALUE_LENGTH`).
+const ATTRIBUTE_VALUE_BYTES: usize = 256;
+/// The last entry of a parameter list cut to fit one attribute value.
+const TRUNCATED: &str = "(more)";
 
 impl LoopIdentity {
     /// The identity of a controller: the model it believes.
@@ -107,27 +111,55 @@ impl LoopIdentity {
         self
     }
 
+    /// The parameters as `key=value;...`, at most iceoryx2's 256 bytes of an
+    /// attribute value: a model file's list (one entry per mass, length,
+    /// spring...) can be longer, and is then cut after the last whole entry
+    /// that fits and marked with [`TRUNCATED`]; the hash covers them all.
     fn parameter_string(&self) -> String {
-        self.parameters
-            .iter()
-            .map(|(k, v)| format!("{k}={v}"))
-            .collect::<Vec<_>>()
-            .join(";")
+        let mut out = String::new();
+        for (k, v) in &self.parameters {
+            let entry = format!("{}{k}={v}", if out.is_empty() { "" } else { ";" });
+            if out.len() + entry.len() + TRUNCATED.len() + 1 > ATTRIBUTE_VALUE_BYTES {
+                out.push(';');
+                out.push_str(TRUNCATED);
+                return out;
+            }
+            out.push_str(&entry);
+        }
+        out
     }
 
     /// The parameters that differ from a peer's `model-parameters` attribute.
-    fn differences(&self, theirs: &str) -> Vec<String> {
+    /// With `their_hash`, the peer's `model-hash`: a peer whose list was cut
+    /// ([`TRUNCATED`]) is compared on the entries it lists, and the hash
+    /// tells whether the rest differ.
+    fn differences(&self, theirs: &str, their_hash: Option<&str>) -> Vec<String> {
+        let truncated = theirs.ends_with(TRUNCATED);
         let theirs: Vec<(&str, &str)> = theirs
             .split(';')
             .filter_map(|kv| kv.split_once('='))
             .collect();
         let mut out = Vec::new();
-        for (key, ours) in &self.parameters {
-            match theirs.iter().find(|(k, _)| k == key) {
+        // A key may repeat (a model file's vector entries: `points[1].at`
+        // twice): the i-th occurrence here is compared with the i-th there.
+        for (i, (key, ours)) in self.parameters.iter().enumerate() {
+            let occurrence = self.parameters[..i]
+                .iter()
+                .filter(|(k, _)| k == key)
+                .count();
+            match theirs.iter().filter(|(k, _)| k == key).nth(occurrence) {
                 Some((_, v)) if v == ours => {}
                 Some((_, v)) => out.push(format!("{key} is {v} there, {ours} here")),
+                None if truncated => {}
                 None => out.push(format!("{key} is absent there, {ours} here")),
             }
+        }
+        if out.is_empty() && their_hash.is_some_and(|h| h != self.parameter_hash) {
+            out.push(format!(
+                "parameters beyond the listed ones differ (model-hash {} there, {} here)",
+                their_hash.unwrap_or_default(),
+                self.parameter_hash
+            ));
         }
         for (key, v) in &theirs {
             if !self.parameters.iter().any(|(k, _)| k == key) {
@@ -412,7 +444,8 @@ impl LinkBuilder {
                         attributes.key_value(&k, 0).map(|v| v.to_string())
                     };
                     let theirs = value(PARAMETERS_KEY).unwrap_or_default();
-                    let differences = self.identity.differences(&theirs);
+                    let their_hash = value(HASH_KEY);
+                    let differences = self.identity.differences(&theirs, their_hash.as_deref());
                     let allows = value(ALLOW_KEY).as_deref() == Some("true");
                     return Ok((
                         service,
@@ -652,6 +685,47 @@ fn wait_readable(listener: &Listener<Ipc>, nap_ns: u64) {
 mod tests {
     use super::*;
     use crate::scenario::Scenario;
+
+    /// A model file's parameter list longer than one attribute value is cut
+    /// to fit, and a difference beyond the cut shows through the hash.
+    #[test]
+    fn long_parameter_lists_fit_one_attribute_and_differ_by_hash() {
+        let identity = |last: f64| {
+            let mut parameters: Vec<(String, String)> = (0..40)
+                .map(|i| (format!("model.bar-{i}.mass"), format!("{}", 1.0 + i as f64)))
+                .collect();
+            parameters.push(("model.spring.k".to_string(), format!("{last}")));
+            // A vector entry repeats its key.
+            parameters.insert(0, ("model.points[1].at".to_string(), "-1".to_string()));
+            parameters.insert(0, ("model.points[1].at".to_string(), "0".to_string()));
+            let hash: u64 = (last as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+            LoopIdentity {
+                entries: Vec::new(),
+                parameters,
+                parameter_hash: format!("{hash:016x}"),
+                allow_model_mismatch: false,
+            }
+        };
+        let (ours, theirs) = (identity(40.0), identity(41.0));
+        let listed = theirs.parameter_string();
+        assert!(listed.len() <= ATTRIBUTE_VALUE_BYTES, "{}", listed.len());
+        assert!(listed.ends_with(TRUNCATED));
+        assert!(attribute(PARAMETERS_KEY, &listed).is_ok());
+        assert!(ours
+            .differences(&ours.parameter_string(), Some(&ours.parameter_hash))
+            .is_empty());
+        let d = ours.differences(&listed, Some(&theirs.parameter_hash));
+        assert_eq!(d.len(), 1, "{d:?}");
+        assert!(d[0].contains("model-hash"), "{d:?}");
+        // A listed parameter that differs is named.
+        let mut other = identity(40.0);
+        other.parameters[2].1 = "7".to_string();
+        let d = ours.differences(&other.parameter_string(), Some(&other.parameter_hash));
+        assert!(
+            d[0].contains("model.bar-0.mass is 7 there, 1 here"),
+            "{d:?}"
+        );
+    }
 
     /// With nobody sending, waits that end within a microsecond or two must
     /// return at their deadline: through iceoryx2's timed_wait a

@@ -405,3 +405,33 @@ fn second_controller_or_plant_on_a_running_loop_is_refused() {
         String::from_utf8_lossy(&first.stderr)
     );
 }
+
+/// Issue 10: model-file scenarios through the two processes. The crane
+/// described by `models/crane.toml` (crane-file.toml), and the canonical
+/// cell of the paper's tables with the chain of `models/chain-relative.toml`
+/// (as `ctc table --model-files` sets it up), each with all three methods:
+/// the processes load the model file themselves, and their records are
+/// byte-identical to the in-process run's.
+#[test]
+fn lockstep_model_file_scenarios_are_bit_identical_to_in_process() {
+    let _serial = serial();
+    let models = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models");
+    for method in ["backward-euler", "two-step-mlm", "one-step-mlm"] {
+        let m = format!("controller.method={method}");
+        let crane = document("crane-file.toml", &["timing.horizon=2.0", &m]);
+        assert!(matches!(
+            crane.scenario().model,
+            ctc_shared::scenario::ModelSpec::File { .. }
+        ));
+        assert_lockstep_matches_in_process(crane, Wait::Event);
+        let mut chain = document("canonical.toml", &["timing.horizon=2.0", &m]);
+        chain
+            .set_model_file(&models.join("chain-relative.toml"))
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert!(matches!(
+            chain.scenario().model,
+            ctc_shared::scenario::ModelSpec::File { .. }
+        ));
+        assert_lockstep_matches_in_process(chain, Wait::Event);
+    }
+}
