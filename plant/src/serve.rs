@@ -6,6 +6,7 @@ use std::time::Duration;
 use ctc_shared::classify::{classify, within_bounds, Ending, TAIL_FRACTION};
 use ctc_shared::deadline::{DeadlineRecord, DeadlineSummary};
 use ctc_shared::latency::{Latency, LatencySummary};
+use ctc_shared::monitor::{Mirror, MonitorSample, MIRROR_INTERVAL_S};
 use ctc_shared::periods::{Applied, Arrival, Period, PeriodLog, Received};
 use ctc_shared::rt::{monotonic_ns, stop_requested};
 use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample, MAX_L};
@@ -13,7 +14,7 @@ use ctc_shared::scenario::{Letter, LoopMode, SafeCommand, Scenario};
 use ctc_shared::trace::{Row, Trace};
 use ctc_shared::transport::{PlantLink, SendError};
 use ctc_shared::wait::{WaitSummary, Waiter};
-use ctc_shared::{Inputs, Sizes};
+use ctc_shared::{Coordinates, Inputs, Sizes};
 
 use crate::driver::PlantDriver;
 
@@ -118,12 +119,21 @@ pub struct PlantLoop<'a, D: PlantDriver> {
     misses_in_row: u64,
     /// sigma of the latest measurement (the report's final |sigma|).
     last_sigma: f64,
+    /// q of the latest measurement (the monitors' last sample).
+    last_q: Coordinates,
     sizes: Sizes,
     last_u: Inputs,
     gravity_u: Inputs,
     waiter: Waiter,
     deadlines: DeadlineRecord,
     periods: PeriodLog,
+    /// The read-only mirror for monitors (`ctc monitor`), if any.
+    mirror: Option<&'a Mirror>,
+    /// Periods between two mirror samples.
+    mirror_every: u64,
+    /// The controller's compute time of the latest command received (ns).
+    last_compute_ns: u64,
+    last_status: u32,
 }
 
 #[derive(Default, Clone, Copy)]
@@ -161,6 +171,7 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
                 scenario.sizes().l,
             ),
             last_sigma: f64::NAN,
+            last_q: Coordinates::zeros(scenario.sizes().n),
             round_trip: Latency::new("plant round trip"),
             tick_jitter: Latency::new("plant tick jitter"),
             counters: Counters::default(),
@@ -173,7 +184,18 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
             waiter: Waiter::new(link.wait(), Some(period_ns(scenario))),
             deadlines: DeadlineRecord::new(period_ns(scenario)),
             periods: PeriodLog::off(),
+            mirror: None,
+            mirror_every: ((MIRROR_INTERVAL_S / scenario.h).round() as u64).max(1),
+            last_compute_ns: 0,
+            last_status: CommandStatus::Ok as u32,
         }
+    }
+
+    /// Publishes a `MonitorSample` to `mirror` every `MIRROR_INTERVAL_S` of
+    /// plant time while a monitor is attached, after the period's command is
+    /// applied (in the period's slack, never between a state and its command).
+    pub fn mirror_to(&mut self, mirror: &'a Mirror) {
+        self.mirror = Some(mirror);
     }
 
     /// Keeps every period's arrival, latencies, deadline and applied command
@@ -312,6 +334,8 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
             }
             if let Some(command) = answer {
                 period.compute_ns = Some(command.compute_ns);
+                self.last_compute_ns = command.compute_ns;
+                self.last_status = command.status;
                 self.periods.command(Received {
                     period: seq,
                     t: m.t,
@@ -375,6 +399,9 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
             self.driver.apply_command(&u);
             self.last_u = u;
             completed += 1;
+            if seq % self.mirror_every == 0 {
+                self.mirror(seq, m.t, sigma, &m.q, completed, None);
+            }
             seq += 1;
         }
         self.finish(seq)?;
@@ -383,6 +410,16 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
         }
         let c = self.counters;
         let letter: Letter = classify(ending, tail_max_sigma);
+        // The monitors learn how the run ended.
+        let final_q = self.last_q;
+        self.mirror(
+            seq,
+            seq as f64 * h,
+            self.last_sigma,
+            &final_q,
+            completed,
+            Some(letter),
+        );
         Ok(PlantReport {
             scenario: self.scenario.name.clone(),
             mode: self.options.mode.key().into(),
@@ -514,8 +551,61 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
         }
     }
 
+    /// One mirror sample, when a monitor is attached. A failed publish is
+    /// not the loop's business: it is dropped.
+    fn mirror(
+        &self,
+        seq: u64,
+        t: f64,
+        sigma: f64,
+        q: &[f64],
+        steps: u64,
+        letter: Option<Letter>,
+    ) {
+        let Some(mirror) = self.mirror.filter(|m| m.watched()) else {
+            return;
+        };
+        let c = &self.counters;
+        let _ = mirror.publish(|s: &mut MonitorSample| {
+            s.seq = seq;
+            s.t = t;
+            s.sigma = sigma;
+            s.steps = steps;
+            s.total_steps = self.scenario.steps() as u64;
+            s.deadline_misses = c.deadline_misses;
+            s.machine_stalls = self.deadlines.machine_stalls();
+            s.longest_miss_run = self.deadlines.longest_miss_run();
+            s.outages = self.outages.len() as u64 + c.outages_not_itemised;
+            s.rejected_commands = c.rejected;
+            s.failed_commands = c.failed;
+            s.safe_applied = c.safe_applied;
+            s.compute_ns = self.last_compute_ns;
+            self.round_trip.percentiles_ns(&mut s.round_trip_ns);
+            self.tick_jitter.percentiles_ns(&mut s.tick_lateness_ns);
+            s.round_trip_count = self.round_trip.count();
+            s.tick_lateness_count = self.tick_jitter.count();
+            s.realtime = (self.options.mode == LoopMode::Realtime) as u32;
+            s.in_outage = (self.misses_in_row >= OUTAGE_AFTER_MISSES) as u32;
+            s.command_status = self.last_status;
+            s.letter = match letter {
+                None => 0,
+                Some(Letter::A) => 'A' as u32,
+                Some(Letter::B) => 'B' as u32,
+                Some(Letter::C) => 'C' as u32,
+            };
+            let n = q.len().min(s.q.len());
+            s.n = n as u32;
+            s.q[..n].copy_from_slice(&q[..n]);
+            let l = self.last_u.len().min(s.u.len());
+            s.l = l as u32;
+            s.u[..l].copy_from_slice(&self.last_u[..l]);
+            s.sent_ns = monotonic_ns();
+        });
+    }
+
     fn record(&mut self, row: Row) {
         self.last_sigma = row.sigma;
+        self.last_q = row.q;
         if self.options.record_trace {
             self.trace.push(&row);
         }

@@ -156,6 +156,16 @@ impl DeadlineRecord {
         stall
     }
 
+    /// Misses in periods where the plant itself woke or published too late.
+    pub fn machine_stalls(&self) -> u64 {
+        self.stalls
+    }
+
+    /// The longest run of consecutive misses so far.
+    pub fn longest_miss_run(&self) -> u64 {
+        self.longest_run
+    }
+
     pub fn misses(&self) -> u64 {
         self.misses
     }

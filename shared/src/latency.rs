@@ -62,6 +62,20 @@ impl Latency {
         self.histogram.mean()
     }
 
+    /// `PERCENTILES` and the maximum (ns) in one pass over the buckets,
+    /// into `out`; zeros when nothing was recorded. Never allocates.
+    pub fn percentiles_ns(&self, out: &mut [u64; 6]) {
+        *out = [0; 6];
+        if self.histogram.is_empty() {
+            return;
+        }
+        let quantiles = PERCENTILES.map(|p| p / 100.0);
+        for (slot, value) in out.iter_mut().zip(self.histogram.value_at_quantiles(quantiles)) {
+            *slot = value;
+        }
+        out[5] = self.histogram.max();
+    }
+
     pub fn summary(&self) -> LatencySummary {
         let us = |p: f64| self.histogram.value_at_percentile(p) as f64 / 1000.0;
         LatencySummary {
@@ -120,6 +134,31 @@ impl Latency {
             h.distinct_values()
         )?;
         w.flush()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_in_one_pass_equal_the_summary() {
+        let mut l = Latency::new("test");
+        let mut out = [7; 6];
+        l.percentiles_ns(&mut out);
+        assert_eq!(out, [0; 6]);
+        for v in 1..=100_000u64 {
+            l.record(v * 10);
+        }
+        l.percentiles_ns(&mut out);
+        let s = l.summary();
+        let us = out.map(|ns| ns as f64 / 1000.0);
+        assert_eq!(
+            us,
+            [s.p50_us, s.p90_us, s.p99_us, s.p999_us, s.p9999_us, s.max_us]
+        );
+        assert!(out.windows(2).all(|w| w[0] <= w[1]), "{out:?}");
+        assert!((out[0] as f64 - 500_000.0).abs() < 500.0, "{out:?}");
     }
 }
 

@@ -17,6 +17,7 @@ pub mod fixed;
 pub mod latency;
 pub mod linalg;
 pub mod model;
+pub mod monitor;
 pub mod periods;
 pub mod rt;
 pub mod sample;

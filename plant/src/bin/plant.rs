@@ -8,6 +8,7 @@ use clap::Parser;
 use ctc_plant::driver::SimulatedPlant;
 use ctc_plant::serve::{PlantLoop, PlantOptions};
 use ctc_plant::Simulator;
+use ctc_shared::monitor::Mirror;
 use ctc_shared::rt;
 use ctc_shared::scenario::{LoopMode, Scenario, ScenarioError};
 use ctc_shared::transport::{LinkBuilder, LoopIdentity, Wait};
@@ -100,6 +101,14 @@ fn main() -> ExitCode {
             link.model_differences().join(", ")
         );
     }
+    // The read-only mirror for `ctc monitor`; the loop runs without it if it cannot be had.
+    let mirror = match Mirror::create(&loop_name, &scenario, mode, wait.key()) {
+        Ok(mirror) => Some(mirror),
+        Err(e) => {
+            eprintln!("plant: warning: no monitor service: {e}");
+            None
+        }
+    };
     if !link.wait_for_peer(Duration::from_secs_f64(args.connect_timeout)) {
         eprintln!(
             "plant: error: no controller connected to loop `{loop_name}` within {} s",
@@ -118,6 +127,9 @@ fn main() -> ExitCode {
         &link,
         options,
     );
+    if let Some(mirror) = &mirror {
+        plant_loop.mirror_to(mirror);
+    }
     if args.timeline.is_some() {
         plant_loop.keep_timeline();
     }
