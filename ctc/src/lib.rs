@@ -11,6 +11,7 @@ pub mod document;
 pub mod latency_plot;
 pub mod launch;
 pub mod machines;
+pub mod monitor;
 pub mod picture;
 pub mod plot;
 pub mod replay;

@@ -65,6 +65,24 @@ enum Command {
         #[arg(long)]
         timeline: Option<PathBuf>,
     },
+    /// Watch a running loop, read-only: sigma, u, the latency percentiles and
+    /// the deadline misses in a terminal UI, refreshed 5 times a second
+    /// (q quits). `--list` lists the loops running on this machine.
+    Monitor {
+        /// The loop's name (`ctc run` prints it; `ctc monitor --list` lists them).
+        #[arg(required_unless_present = "list")]
+        loop_name: Option<String>,
+        /// List the running loops with their scenario and mode, and exit.
+        #[arg(long, conflicts_with = "loop_name")]
+        list: bool,
+        /// One line of values per refresh on stdout instead of the terminal
+        /// UI (for a pipe or a log); ends with the run.
+        #[arg(long)]
+        text: bool,
+        /// Leave after this many seconds.
+        #[arg(long)]
+        seconds: Option<f64>,
+    },
     /// Run one scenario in-process (no IPC): the reference the processes must match.
     Simulate {
         /// Scenario file, or the name of a shipped one (`ctc scenarios`; default: canonical).
@@ -185,15 +203,16 @@ fn main() -> ExitCode {
                 Ok(b) => b,
                 Err(e) => return fail(e, 2),
             };
+            let loop_name = loop_name
+                .unwrap_or_else(|| ctc::launch::unique_loop_name(&document.scenario().name));
+            eprintln!("ctc: loop `{loop_name}` (watch it with `ctc monitor {loop_name}`)");
             let mut launch = LaunchBuilder::new(binaries, document)
                 .controller_wait(wait)
                 .plant_wait(plant_wait);
             if let Some(mode) = mode {
                 launch = launch.mode(mode);
             }
-            if let Some(name) = loop_name {
-                launch = launch.loop_name(name);
-            }
+            launch = launch.loop_name(loop_name);
             match cores.as_deref() {
                 None => {}
                 Some([p, c]) => launch = launch.cores(*p, *c),
@@ -275,6 +294,12 @@ fn main() -> ExitCode {
             }
             ExitCode::SUCCESS
         }
+        Command::Monitor {
+            loop_name,
+            list,
+            text,
+            seconds,
+        } => monitor_command(loop_name, list, text, seconds),
         Command::Scenarios => {
             for name in ctc::shipped::scenario_names() {
                 match ctc::shipped::document(Some(std::path::Path::new(name))) {
@@ -462,6 +487,59 @@ fn document(path: Option<PathBuf>, set: &[String]) -> Result<ScenarioDocument, E
         document.assign(assignment).map_err(|e| fail(e, 2))?;
     }
     Ok(document)
+}
+
+/// `ctc monitor`: exit 0 done, 1 a runtime failure, 2 bad arguments,
+/// 3 refused (the loop has its monitors), 4 no such loop running.
+fn monitor_command(
+    loop_name: Option<String>,
+    list: bool,
+    text: bool,
+    seconds: Option<f64>,
+) -> ExitCode {
+    use ctc_shared::monitor::{list_loops, MonitorError, MonitorLink};
+    use std::io::IsTerminal;
+    if list {
+        return match list_loops() {
+            Ok(loops) => {
+                print!("{}", ctc::monitor::list_table(&loops));
+                ExitCode::SUCCESS
+            }
+            Err(e) => fail(e, 1),
+        };
+    }
+    let Some(loop_name) = loop_name else {
+        return fail("ctc monitor: name a loop, or --list the running ones", 2);
+    };
+    if let Some(s) = seconds.filter(|s| !(s.is_finite() && *s > 0.0)) {
+        return fail(format!("--seconds {s}: expected a positive number of seconds"), 2);
+    }
+    if !text && !std::io::stdout().is_terminal() {
+        return fail(
+            "ctc monitor: the terminal UI needs a terminal; use --text for a pipe or a log",
+            2,
+        );
+    }
+    let link = match MonitorLink::attach(&loop_name) {
+        Ok(link) => link,
+        Err(e @ (MonitorError::NoSuchLoop(_) | MonitorError::NoMirror(_))) => return fail(e, 4),
+        Err(e @ MonitorError::TooManyMonitors(_)) => return fail(e, 3),
+        Err(e) => return fail(e, 1),
+    };
+    let result = if text {
+        ctc::monitor::run_text(&link, seconds, &mut std::io::stdout().lock())
+    } else {
+        ctc::monitor::run_tui(&link, seconds)
+    };
+    match result {
+        Ok(view) => {
+            if !text {
+                println!("{}", ctc::monitor::text_line(&view));
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => fail(format!("ctc monitor: {e}"), 1),
+    }
 }
 
 fn fail(e: impl std::fmt::Display, code: u8) -> ExitCode {
