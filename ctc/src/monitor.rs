@@ -129,7 +129,7 @@ fn percent(part: u64, whole: u64) -> f64 {
 /// The terminal UI of `view` in `frame` (pure: no I/O).
 pub fn render(frame: &mut Frame, view: &View) {
     let [head, values, latency, deadlines, chart, foot] = Layout::vertical([
-        Constraint::Length(3),
+        Constraint::Length(4),
         Constraint::Length(6),
         Constraint::Length(5),
         Constraint::Length(4),
@@ -288,13 +288,14 @@ pub fn list_table(loops: &[LoopInfo]) -> String {
         return "no loop is running on this machine\n".into();
     }
     let or = |v: &str| if v.is_empty() { "?" } else { v }.to_string();
+    let w = loops.iter().map(|i| i.loop_name.len()).max().unwrap_or(0).max(4);
     let mut out = format!(
-        "{:<32} {:<14} {:<9} {:<8} {:<11} {:<14} {:<8}\n",
+        "{:<w$} {:<14} {:<9} {:<8} {:<11} {:<14} {:<8}\n",
         "LOOP", "SCENARIO", "MODE", "MODEL", "COORDINATES", "SIZES", "H"
     );
     for i in loops {
         out.push_str(&format!(
-            "{:<32} {:<14} {:<9} {:<8} {:<11} {:<14} {:<8}{}\n",
+            "{:<w$} {:<14} {:<9} {:<8} {:<11} {:<14} {:<8}{}\n",
             i.loop_name,
             or(i.get("scenario")),
             or(i.get("mode")),
@@ -305,7 +306,7 @@ pub fn list_table(loops: &[LoopInfo]) -> String {
             if i.mirrored {
                 ""
             } else {
-                "  (no monitor service: a plant driver in another language)"
+                "  (its plant has no monitor service: scenario and mode unknown)"
             }
         ));
     }

@@ -1,0 +1,434 @@
+//! `ctc monitor`: a third process attaches to a running loop read-only
+//! (the plant's mirror service), without disturbing it and without opening
+//! the loop to a second controller or plant; its terminal UI through
+//! ratatui's test backend; `--list` through service discovery.
+
+use std::process::{Child, Command, Output, Stdio};
+use std::time::Duration;
+
+use ctc::monitor::{render, View};
+use ctc::{LaunchBuilder, LoopRun};
+use ctc_shared::monitor::{LoopInfo, MonitorError, MonitorLink, MonitorSample, MAX_MONITORS};
+use ctc_tests::{binaries, ctc_binary, document, unique, TempFile};
+use ratatui::backend::TestBackend;
+use ratatui::Terminal;
+
+/// One process test at a time (two cores: realtime runs side by side would
+/// measure each other).
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    SERIAL
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+/// `ctc monitor LOOP --text --seconds S` as a child process.
+fn spawn_monitor(loop_name: &str, seconds: f64) -> Child {
+    Command::new(ctc_binary())
+        .args(["monitor", loop_name, "--text", "--seconds"])
+        .arg(seconds.to_string())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("ctc monitor starts")
+}
+
+/// The (seq, sigma) of each value line a `--text` monitor printed.
+fn value_lines(out: &Output) -> Vec<(u64, f64)> {
+    text(&out.stdout)
+        .lines()
+        .filter_map(|line| {
+            let field = |key: &str| {
+                line.split_whitespace()
+                    .find_map(|w| w.strip_prefix(key))
+                    .map(str::to_string)
+            };
+            Some((field("seq=")?.parse().ok()?, field("sigma=")?.parse().ok()?))
+        })
+        .collect()
+}
+
+/// A monitor's output: it exited 0 and printed live, advancing values.
+fn assert_watched(out: &Output, what: &str) -> Vec<(u64, f64)> {
+    assert!(
+        out.status.success(),
+        "{what}: {:?}\n{}\n{}",
+        out.status,
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+    let values = value_lines(out);
+    assert!(
+        values.len() >= 2,
+        "{what}: too few value lines:\n{}",
+        text(&out.stdout)
+    );
+    assert!(
+        values.windows(2).all(|w| w[0].0 <= w[1].0) && values[0].0 < values[values.len() - 1].0,
+        "{what}: the periods do not advance: {values:?}"
+    );
+    assert!(
+        values.iter().all(|(_, s)| s.is_finite() && s.abs() < 0.2),
+        "{what}: {values:?}"
+    );
+    values
+}
+
+const HORIZON: &str = "timing.horizon=4.0";
+
+fn realtime_run(loop_name: String) -> LoopRun {
+    let doc = document("canonical.toml", &[HORIZON, "loop.mode=realtime"]);
+    LaunchBuilder::new(binaries(), doc)
+        .loop_name(loop_name)
+        .run()
+        .unwrap_or_else(|e| panic!("{e}"))
+}
+
+#[test]
+fn a_monitor_attaching_and_leaving_does_not_disturb_a_realtime_run() {
+    let _serial = serial();
+    // Without a monitor, with one attaching and leaving twice, and without
+    // again: the two runs without give the run-to-run noise of this machine.
+    let before = realtime_run(unique("monitor-quiet"));
+    let name = unique("monitor-watched");
+    let loop_name = name.clone();
+    let watched = std::thread::spawn(move || realtime_run(loop_name));
+    std::thread::sleep(Duration::from_millis(700));
+    let first = spawn_monitor(&name, 1.0)
+        .wait_with_output()
+        .expect("monitor ends");
+    std::thread::sleep(Duration::from_millis(300));
+    let second = spawn_monitor(&name, 1.0)
+        .wait_with_output()
+        .expect("monitor ends");
+    let watched = watched.join().expect("watched run");
+    let after = realtime_run(unique("monitor-quiet"));
+
+    let first = assert_watched(&first, "first monitor");
+    let second = assert_watched(&second, "second monitor");
+    assert!(
+        first[first.len() - 1].0 < second[0].0,
+        "the second monitor saw later periods: {first:?} {second:?}"
+    );
+    for run in [&before, &watched, &after] {
+        assert_eq!(run.plant.letter, "A", "{}: {:?}", run.loop_name, run.plant);
+        assert_eq!(run.plant.steps, 4000, "{:?}", run.plant);
+    }
+    let misses = |run: &LoopRun| run.plant.deadline_misses;
+    let quiet = misses(&before).max(misses(&after));
+    // Generous: twice the worse of the two quiet runs plus 2.5 % of the
+    // periods, for a shared two-core machine where one quiet run already
+    // misses from 0 to a few hundred. A monitor that held the plant up
+    // (a blocking publish, a lock with the monitor) would cost a deadline
+    // for every mirror sample, 20 a second, on top of the noise.
+    let bound = 2 * quiet + 100;
+    assert!(
+        misses(&watched) <= bound,
+        "watched run missed {} deadlines, the quiet ones {} and {} (bound {bound})",
+        misses(&watched),
+        misses(&before),
+        misses(&after)
+    );
+    println!(
+        "deadline misses: quiet {}, watched {}, quiet {}",
+        misses(&before),
+        misses(&watched),
+        misses(&after)
+    );
+}
+
+#[test]
+fn a_second_controller_or_plant_is_refused_while_monitors_are_attached() {
+    let _serial = serial();
+    let doc = document("canonical.toml", &["timing.horizon=3.0"]);
+    let file = TempFile::new("monitor-second", "toml");
+    doc.write(&file.0).expect("temp dir is writable");
+    let loop_name = unique("monitor-second");
+    let b = binaries();
+    let start = |bin: &std::path::Path| {
+        Command::new(bin)
+            .arg(&file.0)
+            .args(["--loop-name", &loop_name])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("process starts")
+    };
+    let plant = start(&b.plant);
+    let first = start(&b.controller);
+    std::thread::sleep(Duration::from_millis(500));
+    let monitor = spawn_monitor(&loop_name, 1.5);
+    std::thread::sleep(Duration::from_millis(300));
+    // The monitor service admits MAX_MONITORS: with the process above,
+    // MAX_MONITORS - 1 more here, and the next one is refused.
+    let mut here = Vec::new();
+    let refused = loop {
+        match MonitorLink::attach(&loop_name) {
+            Ok(link) => here.push(link),
+            Err(e) => break e,
+        }
+        assert!(here.len() < MAX_MONITORS, "more than {MAX_MONITORS} monitors");
+    };
+    assert!(
+        matches!(refused, MonitorError::TooManyMonitors(ref l) if *l == loop_name),
+        "{refused}"
+    );
+    assert_eq!(here.len(), MAX_MONITORS - 1);
+    let info = here[0].info();
+    assert_eq!(info.get("scenario"), "canonical");
+    assert_eq!(info.get("mode"), "realtime");
+    let run = |bin: &std::path::Path| {
+        Command::new(bin)
+            .arg(&file.0)
+            .args(["--loop-name", &loop_name, "--connect-timeout", "1"])
+            .output()
+            .expect("process runs")
+    };
+    let second = run(&b.controller);
+    let stderr = text(&second.stderr);
+    assert_eq!(second.status.code(), Some(3), "{stderr}");
+    assert!(stderr.contains("already has a controller"), "{stderr}");
+    let second_plant = run(&b.plant);
+    let stderr = text(&second_plant.stderr);
+    assert_eq!(second_plant.status.code(), Some(3), "{stderr}");
+    assert!(stderr.contains("already has a plant"), "{stderr}");
+    // The monitors still see the loop, which finishes undisturbed.
+    let monitor = monitor.wait_with_output().expect("monitor ends");
+    assert_watched(&monitor, "monitor beside the refused peers");
+    let mut samples = Vec::new();
+    here[0]
+        .receive_all(&mut samples)
+        .expect("the in-process monitor reads");
+    assert!(!samples.is_empty(), "the in-process monitor got nothing");
+    let plant = plant.wait_with_output().expect("plant ends");
+    let first = first.wait_with_output().expect("controller ends");
+    assert!(plant.status.success(), "{}", text(&plant.stderr));
+    assert!(first.status.success(), "{}", text(&first.stderr));
+    // The last mirror sample says how the run ended, as the plant's report does.
+    let mut last = Vec::new();
+    here[0].receive_all(&mut last).expect("reads");
+    let letter = last.last().and_then(MonitorSample::letter);
+    let report = text(&plant.stdout);
+    let reported = report
+        .split("letter ")
+        .nth(1)
+        .and_then(|rest| rest.chars().next());
+    assert!(reported.is_some(), "{report}");
+    assert_eq!(letter, reported, "{:?}\n{report}", last.last());
+    assert!(!here[0].plant_attached());
+}
+
+#[test]
+fn list_finds_a_running_loop_by_its_unique_name() {
+    let _serial = serial();
+    let loop_name = unique("monitor-list");
+    let name = loop_name.clone();
+    let running = std::thread::spawn(move || {
+        let doc = document("canonical.toml", &["timing.horizon=2.0"]);
+        LaunchBuilder::new(binaries(), doc)
+            .loop_name(name)
+            .run()
+            .unwrap_or_else(|e| panic!("{e}"))
+    });
+    std::thread::sleep(Duration::from_millis(800));
+    let list = || {
+        let out = Command::new(ctc_binary())
+            .args(["monitor", "--list"])
+            .output()
+            .expect("ctc monitor --list runs");
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        text(&out.stdout)
+    };
+    let listed = list();
+    let line = listed
+        .lines()
+        .find(|l| l.split_whitespace().next() == Some(loop_name.as_str()))
+        .unwrap_or_else(|| panic!("`{loop_name}` not listed:\n{listed}"));
+    let columns: Vec<&str> = line.split_whitespace().collect();
+    assert_eq!(
+        &columns[..6],
+        &[
+            loop_name.as_str(),
+            "canonical",
+            "realtime",
+            "chain",
+            "relative",
+            "n=3,m=1,l=1"
+        ],
+        "{line}"
+    );
+    let run = running.join().expect("loop");
+    assert_eq!(run.plant.steps, 2000, "{:?}", run.plant);
+    // Gone with its processes.
+    let listed = list();
+    assert!(
+        !listed
+            .lines()
+            .any(|l| l.split_whitespace().next() == Some(loop_name.as_str())),
+        "{listed}"
+    );
+}
+
+#[test]
+fn a_monitor_of_a_loop_that_is_not_running_names_it_and_exits() {
+    let loop_name = unique("monitor-nobody");
+    let out = Command::new(ctc_binary())
+        .args(["monitor", &loop_name, "--text"])
+        .output()
+        .expect("ctc monitor runs");
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(4), "{stderr}");
+    assert!(
+        stderr.contains(&format!("no loop `{loop_name}` is running")),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    // The terminal UI without a terminal: told to use --text.
+    let out = Command::new(ctc_binary())
+        .args(["monitor", &loop_name])
+        .output()
+        .expect("ctc monitor runs");
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("--text"), "{stderr}");
+    // A nonsensical duration.
+    let out = Command::new(ctc_binary())
+        .args(["monitor", &loop_name, "--text", "--seconds", "-1"])
+        .output()
+        .expect("ctc monitor runs");
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+}
+
+fn info() -> LoopInfo {
+    let attributes = [
+        ("scenario", "canonical"),
+        ("mode", "realtime"),
+        ("model", "chain"),
+        ("coordinates", "relative"),
+        ("sizes", "n=3,m=1,l=1"),
+        ("h", "0.001"),
+        ("horizon", "15"),
+        ("plant-wait", "hybrid"),
+    ];
+    LoopInfo {
+        loop_name: "cell7".into(),
+        attributes: attributes
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect(),
+        monitors: 1,
+        mirrored: true,
+    }
+}
+
+fn sample(seq: u64, sigma: f64) -> MonitorSample {
+    let mut s = MonitorSample::EMPTY;
+    s.seq = seq;
+    s.t = seq as f64 * 1e-3;
+    s.sigma = sigma;
+    s.steps = seq;
+    s.total_steps = 15_000;
+    s.deadline_misses = 7;
+    s.machine_stalls = 5;
+    s.longest_miss_run = 3;
+    s.realtime = 1;
+    s.compute_ns = 4_200;
+    s.round_trip_ns = [148_200, 197_000, 652_300, 3_800_000, 7_500_000, 7_528_400];
+    s.tick_lateness_ns = [106_700, 156_900, 3_766_000, 8_609_000, 12_181_000, 12_181_500];
+    s.round_trip_count = 993;
+    s.tick_lateness_count = 1001;
+    s.n = 3;
+    s.q[..3].copy_from_slice(&[0.25, -0.5, 1.5]);
+    s.l = 1;
+    s.u[0] = 28.664;
+    s
+}
+
+/// The UI drawn into a test backend, as lines of text.
+fn screen(view: &View, width: u16, height: u16) -> String {
+    let mut terminal = Terminal::new(TestBackend::new(width, height)).expect("test terminal");
+    terminal.draw(|f| render(f, view)).expect("draws");
+    let buffer = terminal.backend().buffer();
+    let mut out = String::new();
+    for y in 0..buffer.area.height {
+        for x in 0..buffer.area.width {
+            out.push_str(buffer[(x, y)].symbol());
+        }
+        out.push('\n');
+    }
+    out
+}
+
+#[test]
+fn the_terminal_ui_shows_the_loops_values() {
+    let mut view = View::new(info());
+    let empty = screen(&view, 120, 40);
+    assert!(empty.contains("loop `cell7`: scenario canonical, realtime"), "{empty}");
+    assert!(empty.contains("waiting for the plant's first sample"), "{empty}");
+
+    // Two seconds of samples, 20 a second, sigma decaying.
+    let samples: Vec<MonitorSample> = (0..=40)
+        .map(|k| sample(1000 + 50 * k, 1.0e-2 * (-0.1 * k as f64).exp()))
+        .collect();
+    view.update(&samples);
+    assert_eq!(view.received, 41);
+    assert_eq!(view.history.len(), 41);
+    let last = samples[40];
+    let shown = screen(&view, 120, 40);
+    for want in [
+        "chain relative (n=3,m=1,l=1), h = 0.001 s, horizon 15 s".to_string(),
+        format!("t = 3.000 s   period 3000 of 15000"),
+        format!("sigma = {:+.6e}", last.sigma),
+        "u = [+2.8664e1]   command ok   controller compute 4.2 us".to_string(),
+        "q = [+2.5000e-1, -5.0000e-1, +1.5000e0]".to_string(),
+        "deadline misses 7 (0.23 % of 3000 periods), machine stalls 5, longest run 3".to_string(),
+        "running".to_string(),
+    ] {
+        assert!(shown.contains(&want), "`{want}` not shown:\n{shown}");
+    }
+    let row = |name: &str| {
+        shown
+            .lines()
+            .find(|l| l.contains(name))
+            .map(|l| l.split_whitespace().map(str::to_string).collect::<Vec<_>>())
+            .unwrap_or_else(|| panic!("no `{name}` row:\n{shown}"))
+    };
+    let round_trip = row("round trip");
+    for value in ["148.2", "197.0", "652.3", "3800.0", "7500.0", "7528.4", "993"] {
+        assert!(round_trip.iter().any(|c| c == value), "{value}: {round_trip:?}");
+    }
+    let tick = row("tick lateness");
+    assert!(tick.iter().any(|c| c == "12181.5"), "{tick:?}");
+    // The sigma chart drew its curve (braille dots) inside its block.
+    let chart = shown
+        .lines()
+        .skip_while(|l| !l.contains("sigma, last 10 s"))
+        .collect::<Vec<_>>()
+        .join("\n");
+    assert!(
+        chart.chars().any(|c| ('\u{2801}'..='\u{28ff}').contains(&c)),
+        "no curve:\n{shown}"
+    );
+
+    // The end of the run, then a new run under the same name.
+    let mut over = sample(15_000, 1e-5);
+    over.letter = 'A' as u32;
+    view.update(&[over]);
+    assert!(view.finished());
+    assert!(screen(&view, 120, 40).contains("run over: letter A"));
+    view.update(&[sample(10, 1e-2)]);
+    assert_eq!(view.history.len(), 1, "a new run starts the history again");
+
+    // Lockstep: no deadlines, no tick lateness row.
+    let mut lockstep = View::new(info());
+    let mut s = sample(100, 1e-3);
+    s.realtime = 0;
+    lockstep.update(&[s]);
+    let shown = screen(&lockstep, 120, 40);
+    assert!(shown.contains("lockstep: no deadlines"), "{shown}");
+    assert!(!shown.contains("tick lateness"), "{shown}");
+}
