@@ -197,10 +197,8 @@ pub fn render(frame: &mut Frame, view: &View) {
     frame.render_widget(
         Table::new(rows, widths)
             .header(
-                Row::new([
-                    "us", "p50", "p90", "p99", "p99.9", "p99.99", "max", "count",
-                ])
-                .style(bold),
+                Row::new(["us", "p50", "p90", "p99", "p99.9", "p99.99", "max", "count"])
+                    .style(bold),
             )
             .block(Block::bordered().title(" latency (us) ")),
         latency,
@@ -288,7 +286,12 @@ pub fn list_table(loops: &[LoopInfo]) -> String {
         return "no loop is running on this machine\n".into();
     }
     let or = |v: &str| if v.is_empty() { "?" } else { v }.to_string();
-    let w = loops.iter().map(|i| i.loop_name.len()).max().unwrap_or(0).max(4);
+    let w = loops
+        .iter()
+        .map(|i| i.loop_name.len())
+        .max()
+        .unwrap_or(0)
+        .max(4);
     let mut out = format!(
         "{:<w$} {:<14} {:<9} {:<8} {:<11} {:<14} {:<8}\n",
         "LOOP", "SCENARIO", "MODE", "MODEL", "COORDINATES", "SIZES", "H"

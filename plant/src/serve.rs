@@ -399,7 +399,7 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
             self.driver.apply_command(&u);
             self.last_u = u;
             completed += 1;
-            if seq % self.mirror_every == 0 {
+            if seq.is_multiple_of(self.mirror_every) {
                 self.mirror(seq, m.t, sigma, &m.q, completed, None);
             }
             seq += 1;
@@ -553,15 +553,7 @@ impl<'a, D: PlantDriver> PlantLoop<'a, D> {
 
     /// One mirror sample, when a monitor is attached. A failed publish is
     /// not the loop's business: it is dropped.
-    fn mirror(
-        &self,
-        seq: u64,
-        t: f64,
-        sigma: f64,
-        q: &[f64],
-        steps: u64,
-        letter: Option<Letter>,
-    ) {
+    fn mirror(&self, seq: u64, t: f64, sigma: f64, q: &[f64], steps: u64, letter: Option<Letter>) {
         let Some(mirror) = self.mirror.filter(|m| m.watched()) else {
             return;
         };

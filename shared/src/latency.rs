@@ -70,7 +70,10 @@ impl Latency {
             return;
         }
         let quantiles = PERCENTILES.map(|p| p / 100.0);
-        for (slot, value) in out.iter_mut().zip(self.histogram.value_at_quantiles(quantiles)) {
+        for (slot, value) in out
+            .iter_mut()
+            .zip(self.histogram.value_at_quantiles(quantiles))
+        {
             *slot = value;
         }
         out[5] = self.histogram.max();

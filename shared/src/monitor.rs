@@ -268,7 +268,10 @@ impl Mirror {
             }
         }
         let service = service.ok_or_else(|| {
-            iceoryx("open or create monitor service", "gave up after 100 attempts")
+            iceoryx(
+                "open or create monitor service",
+                "gave up after 100 attempts",
+            )
         })?;
         let publisher = service
             .publisher_builder()
@@ -397,7 +400,9 @@ impl MonitorLink {
     }
 }
 
-fn read_attributes(attributes: &iceoryx2::service::attribute::AttributeSet) -> Vec<(String, String)> {
+fn read_attributes(
+    attributes: &iceoryx2::service::attribute::AttributeSet,
+) -> Vec<(String, String)> {
     MONITOR_ATTRIBUTES
         .iter()
         .map(|key| {

@@ -171,7 +171,10 @@ fn a_second_controller_or_plant_is_refused_while_monitors_are_attached() {
             Ok(link) => here.push(link),
             Err(e) => break e,
         }
-        assert!(here.len() < MAX_MONITORS, "more than {MAX_MONITORS} monitors");
+        assert!(
+            here.len() < MAX_MONITORS,
+            "more than {MAX_MONITORS} monitors"
+        );
     };
     assert!(
         matches!(refused, MonitorError::TooManyMonitors(ref l) if *l == loop_name),
@@ -338,7 +341,9 @@ fn sample(seq: u64, sigma: f64) -> MonitorSample {
     s.realtime = 1;
     s.compute_ns = 4_200;
     s.round_trip_ns = [148_200, 197_000, 652_300, 3_800_000, 7_500_000, 7_528_400];
-    s.tick_lateness_ns = [106_700, 156_900, 3_766_000, 8_609_000, 12_181_000, 12_181_500];
+    s.tick_lateness_ns = [
+        106_700, 156_900, 3_766_000, 8_609_000, 12_181_000, 12_181_500,
+    ];
     s.round_trip_count = 993;
     s.tick_lateness_count = 1001;
     s.n = 3;
@@ -367,8 +372,14 @@ fn screen(view: &View, width: u16, height: u16) -> String {
 fn the_terminal_ui_shows_the_loops_values() {
     let mut view = View::new(info());
     let empty = screen(&view, 120, 40);
-    assert!(empty.contains("loop `cell7`: scenario canonical, realtime"), "{empty}");
-    assert!(empty.contains("waiting for the plant's first sample"), "{empty}");
+    assert!(
+        empty.contains("loop `cell7`: scenario canonical, realtime"),
+        "{empty}"
+    );
+    assert!(
+        empty.contains("waiting for the plant's first sample"),
+        "{empty}"
+    );
 
     // Two seconds of samples, 20 a second, sigma decaying.
     let samples: Vec<MonitorSample> = (0..=40)
@@ -381,7 +392,7 @@ fn the_terminal_ui_shows_the_loops_values() {
     let shown = screen(&view, 120, 40);
     for want in [
         "chain relative (n=3,m=1,l=1), h = 0.001 s, horizon 15 s".to_string(),
-        format!("t = 3.000 s   period 3000 of 15000"),
+        "t = 3.000 s   period 3000 of 15000".to_string(),
         format!("sigma = {:+.6e}", last.sigma),
         "u = [+2.8664e1]   command ok   controller compute 4.2 us".to_string(),
         "q = [+2.5000e-1, -5.0000e-1, +1.5000e0]".to_string(),
@@ -398,8 +409,13 @@ fn the_terminal_ui_shows_the_loops_values() {
             .unwrap_or_else(|| panic!("no `{name}` row:\n{shown}"))
     };
     let round_trip = row("round trip");
-    for value in ["148.2", "197.0", "652.3", "3800.0", "7500.0", "7528.4", "993"] {
-        assert!(round_trip.iter().any(|c| c == value), "{value}: {round_trip:?}");
+    for value in [
+        "148.2", "197.0", "652.3", "3800.0", "7500.0", "7528.4", "993",
+    ] {
+        assert!(
+            round_trip.iter().any(|c| c == value),
+            "{value}: {round_trip:?}"
+        );
     }
     let tick = row("tick lateness");
     assert!(tick.iter().any(|c| c == "12181.5"), "{tick:?}");
@@ -410,7 +426,9 @@ fn the_terminal_ui_shows_the_loops_values() {
         .collect::<Vec<_>>()
         .join("\n");
     assert!(
-        chart.chars().any(|c| ('\u{2801}'..='\u{28ff}').contains(&c)),
+        chart
+            .chars()
+            .any(|c| ('\u{2801}'..='\u{28ff}').contains(&c)),
         "no curve:\n{shown}"
     );
 

@@ -512,7 +512,10 @@ fn monitor_command(
         return fail("ctc monitor: name a loop, or --list the running ones", 2);
     };
     if let Some(s) = seconds.filter(|s| !(s.is_finite() && *s > 0.0)) {
-        return fail(format!("--seconds {s}: expected a positive number of seconds"), 2);
+        return fail(
+            format!("--seconds {s}: expected a positive number of seconds"),
+            2,
+        );
     }
     if !text && !std::io::stdout().is_terminal() {
         return fail(
