@@ -140,6 +140,16 @@ impl Latency {
     }
 }
 
+impl std::fmt::Display for LatencySummary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{:<22} p50 {:>8.2}  p90 {:>8.2}  p99 {:>8.2}  p99.9 {:>8.2}  p99.99 {:>8.2}  max {:>9.2} us  (n = {})",
+            self.name, self.p50_us, self.p90_us, self.p99_us, self.p999_us, self.p9999_us, self.max_us, self.count
+        )
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -162,15 +172,5 @@ mod tests {
         );
         assert!(out.windows(2).all(|w| w[0] <= w[1]), "{out:?}");
         assert!((out[0] as f64 - 500_000.0).abs() < 500.0, "{out:?}");
-    }
-}
-
-impl std::fmt::Display for LatencySummary {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "{:<22} p50 {:>8.2}  p90 {:>8.2}  p99 {:>8.2}  p99.9 {:>8.2}  p99.99 {:>8.2}  max {:>9.2} us  (n = {})",
-            self.name, self.p50_us, self.p90_us, self.p99_us, self.p999_us, self.p9999_us, self.max_us, self.count
-        )
     }
 }
