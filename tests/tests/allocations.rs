@@ -16,6 +16,7 @@ use ctc_controller::{AnyController, Command, Controller, StepError};
 use ctc_plant::driver::{PlantDriver, SimulatedPlant};
 use ctc_plant::serve::{PlantLoop, PlantOptions};
 use ctc_plant::{Measurement, Simulator};
+use ctc_shared::monitor::{Mirror, MonitorLink, MIRROR_INTERVAL_S};
 use ctc_shared::rt::monotonic_ns;
 use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample};
 use ctc_shared::scenario::{LoopMode, Method, Scenario};
@@ -301,8 +302,19 @@ fn steady_state_of_loops(
     wait: Wait,
     mode: LoopMode,
 ) -> (SteadyState, SteadyState) {
+    steady_state_of_watched_loops(scenario, wait, mode, None)
+}
+
+/// `steady_state_of_loops`, with the plant publishing to `mirror` (and a
+/// monitor attached to it) when given.
+fn steady_state_of_watched_loops(
+    scenario: &Scenario,
+    wait: Wait,
+    mode: LoopMode,
+    mirror: Option<(&str, &Mirror)>,
+) -> (SteadyState, SteadyState) {
     let h = scenario.h;
-    let name = unique("alloc-loop");
+    let name = mirror.map_or_else(|| unique("alloc-loop"), |(name, _)| name.to_string());
     let controller_scenario = scenario.clone();
     let controller_name = name.clone();
     let controller = std::thread::spawn(move || {
@@ -334,6 +346,9 @@ fn steady_state_of_loops(
     let window = Rc::new(Cell::new(Window::default()));
     let driver = MarkingPlant(SimulatedPlant(Simulator::new(scenario)), window.clone());
     let mut plant_loop = PlantLoop::new(scenario, driver, &link, options);
+    if let Some((_, mirror)) = mirror {
+        plant_loop.mirror_to(mirror);
+    }
     // The period log of a recording (`--mcap`) is kept in every case.
     plant_loop.keep_periods();
     // Realtime runs keep the deadline timeline, as `--timeline` does.
@@ -367,6 +382,75 @@ fn steady_state_of_loops(
         window.get().steady_state(),
         controller.join().expect("controller thread"),
     )
+}
+
+/// A plant loop watched by a monitor: its mirror samples (percentiles,
+/// counters, q and u written in place) cost what their iceoryx2 publishes
+/// cost, nothing more.
+#[test]
+fn a_watched_plant_loop_allocates_only_its_mirror_publishes() {
+    let _serial = one_pair_at_a_time();
+    let (per_send_alloc, per_send_dealloc) = transport_cost_per_send();
+    let scenario = document(
+        "canonical.toml",
+        &["timing.horizon=4.0", "loop.mode=lockstep"],
+    )
+    .scenario()
+    .clone();
+    let name = unique("alloc-watched");
+    let mirror = Mirror::create(&name, &scenario, LoopMode::Lockstep, "event").expect("mirror");
+    // A monitor in its own thread, reading until told to stop.
+    let (attached, is_attached) = std::sync::mpsc::channel();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let monitor_stop = stop.clone();
+    let monitor_name = name.clone();
+    let monitor = std::thread::spawn(move || {
+        let link = MonitorLink::attach(&monitor_name).expect("monitor attaches");
+        let _ = attached.send(());
+        let mut samples = Vec::with_capacity(64);
+        let mut received = 0;
+        while !monitor_stop.load(std::sync::atomic::Ordering::Relaxed) {
+            samples.clear();
+            link.receive_all(&mut samples).expect("monitor reads");
+            received += samples.len();
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        samples.clear();
+        link.receive_all(&mut samples).expect("monitor reads");
+        received + samples.len()
+    });
+    is_attached
+        .recv_timeout(PEER_TIMEOUT)
+        .expect("the monitor attached");
+    assert!(mirror.watched());
+    let (plant, _) = steady_state_of_watched_loops(
+        &scenario,
+        Wait::Event,
+        LoopMode::Lockstep,
+        Some((&name, &mirror)),
+    );
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let received = monitor.join().expect("monitor thread");
+    let (cycles, counted) = plant;
+    assert!(cycles > 3000, "only {cycles} cycles after warm-up");
+    // Mark k (the k-th applied command) is period k - 1; the mirror sample of
+    // period s follows mark s + 1. Between the warm-up mark and the last
+    // one: the samples of periods WARM_UP - 1 ..= WARM_UP + cycles - 2.
+    let every = (MIRROR_INTERVAL_S / scenario.h).round() as u64;
+    let first = WARM_UP as u64 - 1;
+    let last = WARM_UP as u64 + cycles - 2;
+    let mirrored = (first..=last).filter(|s| s % every == 0).count() as u64;
+    assert!(mirrored >= 60, "{mirrored} mirror samples in the window");
+    assert!(
+        received as u64 >= mirrored,
+        "the monitor received {received} samples, the window alone has {mirrored}"
+    );
+    let sends = cycles + mirrored;
+    assert_eq!(
+        counted,
+        (sends * per_send_alloc, sends * per_send_dealloc),
+        "{cycles} cycles and {mirrored} mirror samples"
+    );
 }
 
 /// The controller loop alone, serving `CYCLES` copies of `scenario`'s
