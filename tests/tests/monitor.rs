@@ -78,7 +78,11 @@ fn assert_watched(out: &Output, what: &str) -> Vec<(u64, f64)> {
     values
 }
 
-const HORIZON: &str = "timing.horizon=4.0";
+/// Long enough that the canonical cell's tail (the last 20 %) is far below
+/// the 1e-3 m of an A (3.6e-5 m at 4.8 s): at 4 s it was 6e-4 m, and the
+/// outage of a machine stall could tip it over.
+const HORIZON: &str = "timing.horizon=6.0";
+const PERIODS: u64 = 6000;
 
 fn realtime_run(loop_name: String) -> LoopRun {
     let doc = document("canonical.toml", &[HORIZON, "loop.mode=realtime"]);
@@ -108,6 +112,13 @@ fn a_monitor_attaching_and_leaving_does_not_disturb_a_realtime_run() {
     let watched = watched.join().expect("watched run");
     let after = realtime_run(unique("monitor-quiet"));
 
+    let misses = |run: &LoopRun| run.plant.deadline_misses;
+    println!(
+        "deadline misses: quiet {}, watched {}, quiet {}",
+        misses(&before),
+        misses(&watched),
+        misses(&after)
+    );
     let first = assert_watched(&first, "first monitor");
     let second = assert_watched(&second, "second monitor");
     assert!(
@@ -116,12 +127,11 @@ fn a_monitor_attaching_and_leaving_does_not_disturb_a_realtime_run() {
     );
     for run in [&before, &watched, &after] {
         assert_eq!(run.plant.letter, "A", "{}: {:?}", run.loop_name, run.plant);
-        assert_eq!(run.plant.steps, 4000, "{:?}", run.plant);
+        assert_eq!(run.plant.steps, PERIODS, "{:?}", run.plant);
     }
-    let misses = |run: &LoopRun| run.plant.deadline_misses;
     let quiet = misses(&before).max(misses(&after));
-    // Generous: twice the worse of the two quiet runs plus 2.5 % of the
-    // periods, for a shared two-core machine where one quiet run already
+    // Generous: twice the worse of the two quiet runs plus 100 (1.7 % of
+    // the periods), for a shared two-core machine where one quiet run already
     // misses from 0 to a few hundred. A monitor that held the plant up
     // (a blocking publish, a lock with the monitor) would cost a deadline
     // for every mirror sample, 20 a second, on top of the noise.
@@ -131,12 +141,6 @@ fn a_monitor_attaching_and_leaving_does_not_disturb_a_realtime_run() {
         "watched run missed {} deadlines, the quiet ones {} and {} (bound {bound})",
         misses(&watched),
         misses(&before),
-        misses(&after)
-    );
-    println!(
-        "deadline misses: quiet {}, watched {}, quiet {}",
-        misses(&before),
-        misses(&watched),
         misses(&after)
     );
 }
