@@ -12,6 +12,7 @@ pub mod latency_plot;
 pub mod launch;
 pub mod linearise;
 pub mod machines;
+pub mod monitor;
 pub mod picture;
 pub mod plot;
 pub mod replay;
