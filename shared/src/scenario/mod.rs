@@ -4,7 +4,7 @@
 mod error;
 mod raw;
 mod table;
-mod validate;
+pub(crate) mod validate;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

@@ -12,14 +12,20 @@ use crate::capacity::MAX_N;
 use crate::trajectory::MAX_SMOOTH_ORDER;
 
 /// Builds errors that name the file.
-struct Check {
-    file: PathBuf,
+/// Builds the errors of one input file, each naming the file, the field and the value.
+pub(crate) struct Check {
+    pub(crate) file: PathBuf,
 }
 
 type Result<T> = std::result::Result<T, ScenarioError>;
 
 impl Check {
-    fn invalid(&self, field: &str, value: impl std::fmt::Display, reason: &str) -> ScenarioError {
+    pub(crate) fn invalid(
+        &self,
+        field: &str,
+        value: impl std::fmt::Display,
+        reason: &str,
+    ) -> ScenarioError {
         ScenarioError::Invalid {
             file: self.file.clone(),
             field: field.to_string(),
@@ -28,7 +34,7 @@ impl Check {
         }
     }
 
-    fn missing(&self, field: &str, reason: &str) -> ScenarioError {
+    pub(crate) fn missing(&self, field: &str, reason: &str) -> ScenarioError {
         ScenarioError::Missing {
             file: self.file.clone(),
             field: field.to_string(),
@@ -36,7 +42,7 @@ impl Check {
         }
     }
 
-    fn required<T>(&self, value: Option<T>, field: &str, what: &str) -> Result<T> {
+    pub(crate) fn required<T>(&self, value: Option<T>, field: &str, what: &str) -> Result<T> {
         value.ok_or_else(|| self.missing(field, what))
     }
 

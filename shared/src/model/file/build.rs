@@ -5,7 +5,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 
 use nalgebra::{DMatrix, DVector};
@@ -24,33 +24,20 @@ type Result<T> = std::result::Result<T, ScenarioError>;
 /// The reference configuration meets the constraints to this (relative to its size).
 const TOLERANCE: f64 = 1e-9;
 
+/// The scenario loader's error builder, and the parameters read so far.
 struct Check {
-    file: PathBuf,
+    errors: crate::scenario::validate::Check,
     parameters: Vec<(String, f64)>,
 }
 
+impl std::ops::Deref for Check {
+    type Target = crate::scenario::validate::Check;
+    fn deref(&self) -> &Self::Target {
+        &self.errors
+    }
+}
+
 impl Check {
-    fn invalid(&self, field: &str, value: impl std::fmt::Display, reason: &str) -> ScenarioError {
-        ScenarioError::Invalid {
-            file: self.file.clone(),
-            field: field.to_string(),
-            value: value.to_string(),
-            reason: reason.to_string(),
-        }
-    }
-
-    fn missing(&self, field: &str, reason: &str) -> ScenarioError {
-        ScenarioError::Missing {
-            file: self.file.clone(),
-            field: field.to_string(),
-            reason: reason.to_string(),
-        }
-    }
-
-    fn required<T>(&self, value: Option<T>, field: &str, what: &str) -> Result<T> {
-        value.ok_or_else(|| self.missing(field, what))
-    }
-
     /// A finite number, recorded as a parameter of the model.
     fn number(&mut self, value: f64, field: &str) -> Result<f64> {
         if !value.is_finite() {
@@ -173,7 +160,9 @@ fn parse(text: &str) -> std::result::Result<RawModelFile, String> {
 
 pub(super) fn model_file(text: &str, file: &Path) -> Result<FileModel> {
     let mut check = Check {
-        file: file.to_path_buf(),
+        errors: crate::scenario::validate::Check {
+            file: file.to_path_buf(),
+        },
         parameters: Vec::new(),
     };
     let raw = parse(text).map_err(|message| ScenarioError::Parse {
