@@ -27,7 +27,7 @@ use ctc_shared::latency::Latency;
 use ctc_shared::rt::monotonic_ns;
 use ctc_shared::sample::{CommandSample, PlantStatus, StateSample};
 use ctc_shared::transport::{
-    control_loop_service, ControllerLink, Ipc, LinkBuilder, LoopIdentity, PlantLink, Wait,
+    control_loop_service, ControllerLink, Endpoint, Ipc, LinkBuilder, LoopIdentity, PlantLink, Wait,
 };
 
 /// How long either end waits for the other's next sample before giving up.

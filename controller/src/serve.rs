@@ -6,7 +6,7 @@ use ctc_shared::classify::within_bounds;
 use ctc_shared::latency::{Latency, LatencySummary};
 use ctc_shared::rt::{monotonic_ns, stop_requested};
 use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample, MAX_N};
-use ctc_shared::transport::{ControllerLink, SendError};
+use ctc_shared::transport::{ControllerEndpoint, ControllerLink, SendError};
 use ctc_shared::wait::{Arrivals, WaitSummary, Waiter};
 use ctc_shared::Sizes;
 
@@ -38,11 +38,11 @@ pub struct ControllerReport {
     pub waiting: WaitSummary,
 }
 
-pub struct ControllerLoop<'a, C: Controller> {
+pub struct ControllerLoop<'a, C: Controller, L: ControllerEndpoint = ControllerLink> {
     controller: C,
     /// The model's sizes: a state of another n is rejected.
     sizes: Sizes,
-    link: &'a ControllerLink,
+    link: &'a L,
     /// Exit when no state arrives for this long (ns).
     state_timeout_ns: u64,
     pub compute: Latency,
@@ -60,11 +60,11 @@ pub struct ControllerLoop<'a, C: Controller> {
     arrivals: Option<Arrivals>,
 }
 
-impl<'a, C: Controller> ControllerLoop<'a, C> {
+impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
     pub fn new(
         controller: C,
         sizes: Sizes,
-        link: &'a ControllerLink,
+        link: &'a L,
         state_timeout: std::time::Duration,
     ) -> Self {
         ControllerLoop {

@@ -12,7 +12,7 @@ use ctc_shared::rt::{monotonic_ns, stop_requested};
 use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample, MAX_L};
 use ctc_shared::scenario::{Letter, LoopMode, SafeCommand, Scenario};
 use ctc_shared::trace::{Row, Trace};
-use ctc_shared::transport::{PlantLink, SendError};
+use ctc_shared::transport::{PlantEndpoint, PlantLink, SendError};
 use ctc_shared::wait::{WaitSummary, Waiter};
 use ctc_shared::{Coordinates, Inputs, Sizes};
 
@@ -105,10 +105,10 @@ pub enum PlantError {
 }
 
 /// Runs the plant side of one loop to the scenario's horizon.
-pub struct PlantLoop<'a, D: PlantDriver> {
+pub struct PlantLoop<'a, D: PlantDriver, L: PlantEndpoint = PlantLink> {
     scenario: &'a Scenario,
     driver: D,
-    link: &'a PlantLink,
+    link: &'a L,
     options: PlantOptions,
     pub trace: Trace,
     pub round_trip: Latency,
@@ -149,13 +149,8 @@ struct Counters {
     singular_seen: Option<(f64, f64)>,
 }
 
-impl<'a, D: PlantDriver> PlantLoop<'a, D> {
-    pub fn new(
-        scenario: &'a Scenario,
-        driver: D,
-        link: &'a PlantLink,
-        options: PlantOptions,
-    ) -> Self {
+impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
+    pub fn new(scenario: &'a Scenario, driver: D, link: &'a L, options: PlantOptions) -> Self {
         PlantLoop {
             scenario,
             driver,

@@ -19,8 +19,7 @@ use crate::cpu::{CpuMeter, CpuUse};
 use crate::latency::{Latency, LatencySummary};
 use crate::rt::{monotonic_ns, sleep_until_ns, stop_requested};
 use crate::throttling::{self, RtThrottling};
-use crate::transport::Link;
-use iceoryx2::prelude::ZeroCopySend;
+use crate::transport::Endpoint;
 use std::fmt::Debug;
 
 /// How a process waits for the peer's next sample (and the plant for its tick).
@@ -447,16 +446,12 @@ impl Waiter {
     /// request). `expected_ns`: when it should come, if known (hybrid
     /// sleeps until shortly before).
     #[inline]
-    pub fn receive<Tx, Rx>(
+    pub fn receive<L: Endpoint>(
         &mut self,
-        link: &Link<Tx, Rx>,
+        link: &L,
         deadline_ns: u64,
         expected_ns: Option<u64>,
-    ) -> Option<Rx>
-    where
-        Tx: ZeroCopySend + Debug + Copy + 'static,
-        Rx: ZeroCopySend + Debug + Copy + 'static,
-    {
+    ) -> Option<L::Rx> {
         match self.wait {
             Wait::Event => link.receive_until(deadline_ns),
             Wait::Spin => {
@@ -506,11 +501,7 @@ impl Waiter {
 
     /// Busy-polls until a sample arrives or `deadline_ns`, the guard sleeping when due.
     #[inline]
-    fn spin_receive<Tx, Rx>(&mut self, link: &Link<Tx, Rx>, deadline_ns: u64) -> Option<Rx>
-    where
-        Tx: ZeroCopySend + Debug + Copy + 'static,
-        Rx: ZeroCopySend + Debug + Copy + 'static,
-    {
+    fn spin_receive<L: Endpoint>(&mut self, link: &L, deadline_ns: u64) -> Option<L::Rx> {
         loop {
             if let Some(sample) = link.try_receive() {
                 return Some(sample);

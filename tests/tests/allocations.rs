@@ -20,7 +20,7 @@ use ctc_shared::monitor::{Mirror, MonitorLink, MIRROR_INTERVAL_S};
 use ctc_shared::rt::monotonic_ns;
 use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample};
 use ctc_shared::scenario::{LoopMode, Method, Scenario};
-use ctc_shared::transport::{LinkBuilder, LoopIdentity, Wait};
+use ctc_shared::transport::{Endpoint, LinkBuilder, LoopIdentity, Wait};
 use ctc_tests::{document, scenario, unique};
 
 struct CountingAllocator;

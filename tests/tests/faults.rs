@@ -12,7 +12,7 @@ use ctc_controller::{AnyController, Controller};
 use ctc_plant::serve::PlantReport;
 use ctc_shared::rt::monotonic_ns;
 use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample, MAX_L, MAX_N};
-use ctc_shared::transport::{ControllerLink, LinkBuilder, LoopIdentity, Wait};
+use ctc_shared::transport::{ControllerLink, Endpoint, LinkBuilder, LoopIdentity, Wait};
 use ctc_shared::{Coordinates, Inputs};
 use ctc_tests::{binaries, document, unique, TempFile};
 

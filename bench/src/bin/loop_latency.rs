@@ -30,6 +30,7 @@ use ctc_plant::serve::PlantReport;
 use ctc_shared::latency::{Latency, LatencySummary};
 use ctc_shared::rt;
 use ctc_shared::sample::{CommandSample, StateSample};
+use ctc_shared::transport::Endpoint;
 
 #[derive(Parser)]
 #[command(

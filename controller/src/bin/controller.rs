@@ -9,7 +9,7 @@ use ctc_controller::serve::{ControllerLoop, Exit};
 use ctc_controller::AnyController;
 use ctc_shared::rt;
 use ctc_shared::scenario::Scenario;
-use ctc_shared::transport::{LinkBuilder, LoopIdentity, Wait};
+use ctc_shared::transport::{Endpoint, LinkBuilder, LoopIdentity, Wait};
 
 #[derive(Parser)]
 #[command(version, about = "The controller of a computed torque control loop")]

@@ -11,7 +11,7 @@ use ctc_plant::Simulator;
 use ctc_shared::monitor::Mirror;
 use ctc_shared::rt;
 use ctc_shared::scenario::{LoopMode, Scenario, ScenarioError};
-use ctc_shared::transport::{LinkBuilder, LoopIdentity, Wait};
+use ctc_shared::transport::{Endpoint, LinkBuilder, LoopIdentity, Wait};
 
 #[derive(Parser)]
 #[command(version, about = "The plant of a computed torque control loop")]

@@ -1,7 +1,7 @@
-//! The loop's transport: one state and one command publish/subscribe
-//! service per loop (iceoryx2, zero-copy), each with an event service for
-//! wake-ups, configured for a control loop: latest value only, no history,
-//! one publisher and one subscriber.
+//! The iceoryx2 transport: one state and one command publish/subscribe
+//! service per loop (zero-copy), each with an event service for wake-ups,
+//! configured for a control loop: latest value only, no history, one
+//! publisher and one subscriber.
 //!
 //! The scenario identity (model, coordinates, n, m, l, h) travels as service
 //! attributes: the second side to arrive is refused when it differs.
@@ -19,156 +19,18 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use iceoryx2::service::port_factory::PortFactory as _;
 use iceoryx2::service::static_config::message_type_details::{TypeDetail, TypeVariant};
 
+use super::identity::{ALLOW_KEY, HASH_KEY, PARAMETERS_KEY};
+use super::{ConnectError, Endpoint, LoopIdentity, Role, SendError};
 use crate::rt::monotonic_ns;
 use crate::sample::{CommandSample, StateSample};
-use crate::scenario::Scenario;
+use crate::wait::Wait;
 
 pub type Ipc = ipc::Service;
 
 /// Longest event wait, so that a stop request is seen promptly.
 const MAX_EVENT_NAP_NS: u64 = 50_000_000;
 
-pub use crate::wait::Wait;
-
-/// Which end of the loop a process is.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Role {
-    Plant,
-    Controller,
-}
-
-impl Role {
-    fn key(self) -> &'static str {
-        match self {
-            Role::Plant => "plant",
-            Role::Controller => "controller",
-        }
-    }
-}
-
-/// What both ends must agree on: the structure of the loop (model kind,
-/// coordinates, n, m, l, h), which must match, and the model's full
-/// parameter set (with its hash), which a controller may accept differing
-/// with `--allow-model-mismatch`.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct LoopIdentity {
-    pub entries: Vec<(&'static str, String)>,
-    /// `key=value` pairs of the model's parameters, in a fixed order.
-    pub parameters: Vec<(String, String)>,
-    /// FNV-1a hash of the parameters (hex).
-    pub parameter_hash: String,
-    /// A controller that accepts a plant with other parameters.
-    pub allow_model_mismatch: bool,
-}
-
-/// Attribute keys of the model's parameters (iceoryx2 allows 8 attributes per service).
-const PARAMETERS_KEY: &str = "model-parameters";
-const HASH_KEY: &str = "model-hash";
-const ALLOW_KEY: &str = "creator-allows-model-mismatch";
-/// iceoryx2's longest attribute value (`MAX_ATTRIBUTE_VALUE_LENGTH`).
-const ATTRIBUTE_VALUE_BYTES: usize = 256;
-/// The last entry of a parameter list cut to fit one attribute value.
-const TRUNCATED: &str = "(more)";
-
 impl LoopIdentity {
-    /// The identity of a controller: the model it believes.
-    pub fn of(scenario: &Scenario) -> Self {
-        Self::with_model(scenario, &scenario.model)
-    }
-
-    /// The identity of a simulated plant: the model it integrates
-    /// (`[plant.model]` overrides included).
-    pub fn of_plant(scenario: &Scenario) -> Self {
-        Self::with_model(scenario, &scenario.plant_model)
-    }
-
-    fn with_model(scenario: &Scenario, model: &crate::scenario::ModelSpec) -> Self {
-        let sizes = scenario.sizes();
-        LoopIdentity {
-            entries: vec![
-                ("model", scenario.model_kind().to_string()),
-                ("coordinates", scenario.coordinate_set().key().to_string()),
-                (
-                    "sizes",
-                    format!("n={},m={},l={}", sizes.n, sizes.m, sizes.l),
-                ),
-                // Rust prints the shortest representation that reads back exactly.
-                ("h", format!("{}", scenario.h)),
-            ],
-            parameters: model
-                .parameters()
-                .into_iter()
-                .map(|(k, v)| (format!("model.{k}"), format!("{v}")))
-                .collect(),
-            parameter_hash: format!("{:016x}", model.parameter_hash()),
-            allow_model_mismatch: false,
-        }
-    }
-
-    /// Accept a peer whose model parameters differ (the controller's `--allow-model-mismatch`).
-    pub fn allowing_model_mismatch(mut self, allow: bool) -> Self {
-        self.allow_model_mismatch = allow;
-        self
-    }
-
-    /// The parameters as `key=value;...`, at most iceoryx2's 256 bytes of an
-    /// attribute value: a model file's list (one entry per mass, length,
-    /// spring...) can be longer, and is then cut after the last whole entry
-    /// that fits and marked with [`TRUNCATED`]; the hash covers them all.
-    fn parameter_string(&self) -> String {
-        let mut out = String::new();
-        for (k, v) in &self.parameters {
-            let entry = format!("{}{k}={v}", if out.is_empty() { "" } else { ";" });
-            if out.len() + entry.len() + TRUNCATED.len() + 1 > ATTRIBUTE_VALUE_BYTES {
-                out.push(';');
-                out.push_str(TRUNCATED);
-                return out;
-            }
-            out.push_str(&entry);
-        }
-        out
-    }
-
-    /// The parameters that differ from a peer's `model-parameters` attribute.
-    /// With `their_hash`, the peer's `model-hash`: a peer whose list was cut
-    /// ([`TRUNCATED`]) is compared on the entries it lists, and the hash
-    /// tells whether the rest differ.
-    fn differences(&self, theirs: &str, their_hash: Option<&str>) -> Vec<String> {
-        let truncated = theirs.ends_with(TRUNCATED);
-        let theirs: Vec<(&str, &str)> = theirs
-            .split(';')
-            .filter_map(|kv| kv.split_once('='))
-            .collect();
-        let mut out = Vec::new();
-        // A key may repeat (a model file's vector entries: `points[1].at`
-        // twice): the i-th occurrence here is compared with the i-th there.
-        for (i, (key, ours)) in self.parameters.iter().enumerate() {
-            let occurrence = self.parameters[..i]
-                .iter()
-                .filter(|(k, _)| k == key)
-                .count();
-            match theirs.iter().filter(|(k, _)| k == key).nth(occurrence) {
-                Some((_, v)) if v == ours => {}
-                Some((_, v)) => out.push(format!("{key} is {v} there, {ours} here")),
-                None if truncated => {}
-                None => out.push(format!("{key} is absent there, {ours} here")),
-            }
-        }
-        if out.is_empty() && their_hash.is_some_and(|h| h != self.parameter_hash) {
-            out.push(format!(
-                "parameters beyond the listed ones differ (model-hash {} there, {} here)",
-                their_hash.unwrap_or_default(),
-                self.parameter_hash
-            ));
-        }
-        for (key, v) in &theirs {
-            if !self.parameters.iter().any(|(k, _)| k == key) {
-                out.push(format!("{key} is {v} there, absent here"));
-            }
-        }
-        out
-    }
-
     fn verifier(&self) -> Result<AttributeVerifier, ConnectError> {
         let mut v = AttributeVerifier::new();
         for (key, value) in &self.entries {
@@ -206,7 +68,10 @@ impl LoopIdentity {
     }
 }
 
-fn attribute(key: &str, value: &str) -> Result<(AttributeKey, AttributeValue), ConnectError> {
+pub(super) fn attribute(
+    key: &str,
+    value: &str,
+) -> Result<(AttributeKey, AttributeValue), ConnectError> {
     let k = key
         .try_into()
         .map_err(|e| ConnectError::iceoryx("attribute key", e))?;
@@ -227,56 +92,6 @@ struct PeerModel {
     allows: bool,
 }
 
-/// Why a process could not join its loop.
-#[derive(Debug, thiserror::Error)]
-pub enum ConnectError {
-    #[error("loop `{loop_name}`: the peer runs a different scenario: {differences}")]
-    IdentityMismatch {
-        loop_name: String,
-        differences: String,
-    },
-    #[error(
-        "loop `{loop_name}`: the peer's model has other parameters ({differences}); \
-         start the controller with --allow-model-mismatch to run a plant that differs on purpose"
-    )]
-    ModelMismatch {
-        loop_name: String,
-        differences: String,
-    },
-    #[error(
-        "loop `{loop_name}`: service `{service}` carries another sample type: {there} there, \
-         {here} here (a driver's samples must have the layout and type name of \
-         shared/src/sample.rs, see include/ctc_samples.h)"
-    )]
-    IncompatibleSample {
-        loop_name: String,
-        service: String,
-        there: String,
-        here: String,
-    },
-    #[error("loop `{loop_name}` already has a {role}")]
-    AlreadyConnected {
-        loop_name: String,
-        role: &'static str,
-    },
-    #[error("iceoryx2: {what}: {detail}")]
-    Iceoryx { what: &'static str, detail: String },
-}
-
-impl ConnectError {
-    fn iceoryx(what: &'static str, e: impl Debug) -> Self {
-        ConnectError::Iceoryx {
-            what,
-            detail: format!("{e:?}"),
-        }
-    }
-}
-
-/// Why a sample could not be sent.
-#[derive(Debug, thiserror::Error)]
-#[error("iceoryx2 send: {0}")]
-pub struct SendError(String);
-
 /// The service names of a loop.
 pub fn service_names(loop_name: &str) -> [String; 4] {
     [
@@ -286,7 +101,6 @@ pub fn service_names(loop_name: &str) -> [String; 4] {
         format!("ctc/{loop_name}/command-ready"),
     ]
 }
-
 /// One end of a loop: publishes `Tx`, receives `Rx`.
 pub struct Link<Tx: ZeroCopySend + Debug + 'static, Rx: ZeroCopySend + Debug + 'static> {
     publisher: Publisher<Ipc, Tx, ()>,
@@ -572,58 +386,50 @@ fn event(
     .map_err(|e| ConnectError::iceoryx("event service", e))
 }
 
-impl<Tx: ZeroCopySend + Debug + Copy + 'static, Rx: ZeroCopySend + Debug + Copy + 'static>
-    Link<Tx, Rx>
+impl<Tx: ZeroCopySend + Debug + Copy + 'static, Rx: ZeroCopySend + Debug + Copy + 'static> Endpoint
+    for Link<Tx, Rx>
 {
-    /// Parameters in which the peer's model differs (accepted on purpose).
-    pub fn model_differences(&self) -> &[String] {
+    type Tx = Tx;
+    type Rx = Rx;
+
+    fn transport(&self) -> &'static str {
+        "iceoryx2"
+    }
+
+    fn model_differences(&self) -> &[String] {
         &self.model_differences
     }
 
-    /// How this end waits (the link has a listener for event and hybrid waits).
-    pub fn wait(&self) -> Wait {
+    /// The link has a listener for event and hybrid waits.
+    fn wait(&self) -> Wait {
         self.wait
     }
 
-    /// True while the peer's publisher and subscriber are attached.
-    pub fn peer_connected(&self) -> bool {
+    /// The peer's publisher and subscriber are attached.
+    fn peer_connected(&self) -> bool {
         self.tx_service.dynamic_config().number_of_subscribers() > 0
             && self.rx_service.dynamic_config().number_of_publishers() > 0
     }
 
-    /// Waits until the peer is attached, at most `timeout`. False on timeout or stop.
-    pub fn wait_for_peer(&self, timeout: Duration) -> bool {
-        let end = monotonic_ns() + timeout.as_nanos() as u64;
-        while !self.peer_connected() {
-            if monotonic_ns() > end || crate::rt::stop_requested() {
-                return false;
-            }
-            std::thread::sleep(Duration::from_micros(200));
-        }
-        true
-    }
-
-    /// Loans a sample, writes it in place from `empty` and `fill`, sends it and notifies.
+    /// Loans a sample, writes it in place, sends it and notifies.
     #[inline]
-    pub fn send(&self, empty: Tx, fill: impl FnOnce(&mut Tx)) -> Result<(), SendError> {
-        let sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(|e| SendError(format!("{e:?}")))?;
+    fn send(&self, empty: Tx, fill: impl FnOnce(&mut Tx)) -> Result<(), SendError> {
+        let failed = |e: &dyn Debug| SendError {
+            transport: "iceoryx2",
+            detail: format!("{e:?}"),
+        };
+        let sample = self.publisher.loan_uninit().map_err(|e| failed(&e))?;
         let mut sample = sample.write_payload(empty);
         fill(sample.payload_mut());
-        sample.send().map_err(|e| SendError(format!("{e:?}")))?;
+        sample.send().map_err(|e| failed(&e))?;
         if self.tx_event.dynamic_config().number_of_listeners() > 0 {
-            self.notifier
-                .notify()
-                .map_err(|e| SendError(format!("{e:?}")))?;
+            self.notifier.notify().map_err(|e| failed(&e))?;
         }
         Ok(())
     }
 
-    /// The newest sample that arrived, if any (older ones are dropped).
     #[inline]
-    pub fn try_receive(&self) -> Option<Rx> {
+    fn try_receive(&self) -> Option<Rx> {
         let mut newest = None;
         while let Ok(Some(sample)) = self.subscriber.receive() {
             newest = Some(*sample.payload());
@@ -631,10 +437,8 @@ impl<Tx: ZeroCopySend + Debug + Copy + 'static, Rx: ZeroCopySend + Debug + Copy 
         newest
     }
 
-    /// Waits for the next sample until the absolute CLOCK_MONOTONIC time
-    /// `deadline_ns`; returns the newest one, or None at the deadline.
     #[inline]
-    pub fn receive_until(&self, deadline_ns: u64) -> Option<Rx> {
+    fn receive_until(&self, deadline_ns: u64) -> Option<Rx> {
         loop {
             if let Some(sample) = self.try_receive() {
                 return Some(sample);
@@ -686,47 +490,6 @@ mod tests {
     use super::*;
     use crate::scenario::Scenario;
 
-    /// A model file's parameter list longer than one attribute value is cut
-    /// to fit, and a difference beyond the cut shows through the hash.
-    #[test]
-    fn long_parameter_lists_fit_one_attribute_and_differ_by_hash() {
-        let identity = |last: f64| {
-            let mut parameters: Vec<(String, String)> = (0..40)
-                .map(|i| (format!("model.bar-{i}.mass"), format!("{}", 1.0 + i as f64)))
-                .collect();
-            parameters.push(("model.spring.k".to_string(), format!("{last}")));
-            // A vector entry repeats its key.
-            parameters.insert(0, ("model.points[1].at".to_string(), "-1".to_string()));
-            parameters.insert(0, ("model.points[1].at".to_string(), "0".to_string()));
-            let hash: u64 = (last as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
-            LoopIdentity {
-                entries: Vec::new(),
-                parameters,
-                parameter_hash: format!("{hash:016x}"),
-                allow_model_mismatch: false,
-            }
-        };
-        let (ours, theirs) = (identity(40.0), identity(41.0));
-        let listed = theirs.parameter_string();
-        assert!(listed.len() <= ATTRIBUTE_VALUE_BYTES, "{}", listed.len());
-        assert!(listed.ends_with(TRUNCATED));
-        assert!(attribute(PARAMETERS_KEY, &listed).is_ok());
-        assert!(ours
-            .differences(&ours.parameter_string(), Some(&ours.parameter_hash))
-            .is_empty());
-        let d = ours.differences(&listed, Some(&theirs.parameter_hash));
-        assert_eq!(d.len(), 1, "{d:?}");
-        assert!(d[0].contains("model-hash"), "{d:?}");
-        // A listed parameter that differs is named.
-        let mut other = identity(40.0);
-        other.parameters[2].1 = "7".to_string();
-        let d = ours.differences(&other.parameter_string(), Some(&other.parameter_hash));
-        assert!(
-            d[0].contains("model.bar-0.mass is 7 there, 1 here"),
-            "{d:?}"
-        );
-    }
-
     /// With nobody sending, waits that end within a microsecond or two must
     /// return at their deadline: through iceoryx2's timed_wait a
     /// sub-microsecond timeout blocked until the next event (for ever when
@@ -736,7 +499,7 @@ mod tests {
         let (done, finished) = std::sync::mpsc::channel();
         std::thread::spawn(move || {
             let scenario = Scenario::from_toml(
-                include_str!("../../scenarios/canonical.toml"),
+                include_str!("../../../scenarios/canonical.toml"),
                 "canonical.toml",
             )
             .expect("canonical scenario");
