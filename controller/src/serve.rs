@@ -36,6 +36,10 @@ pub struct ControllerReport {
     pub wake_up: LatencySummary,
     /// How the controller waited, and its CPU use.
     pub waiting: WaitSummary,
+    /// Samples that reached the controller but were not its plant's (zenoh:
+    /// another sender, a wrong size, type or loop): dropped.
+    #[serde(default)]
+    pub refused_samples: u64,
 }
 
 pub struct ControllerLoop<'a, C: Controller, L: ControllerEndpoint = ControllerLink> {
@@ -192,6 +196,7 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
             compute: self.compute.summary(),
             wake_up: self.wake_up.summary(),
             waiting: self.waiter.summary(),
+            refused_samples: self.link.refused_samples(),
         }
     }
 }
@@ -205,7 +210,15 @@ impl std::fmt::Display for ControllerReport {
         )?;
         writeln!(f, "  {}", self.compute)?;
         writeln!(f, "  {}", self.wake_up)?;
-        writeln!(f, "  {}", self.waiting)
+        writeln!(f, "  {}", self.waiting)?;
+        if self.refused_samples > 0 {
+            writeln!(
+                f,
+                "  {} samples refused (not the plant's: another sender, size, type or loop)",
+                self.refused_samples
+            )?;
+        }
+        Ok(())
     }
 }
 

@@ -44,6 +44,11 @@ pub enum LaunchError {
         status: String,
         stderr: String,
     },
+    #[error("cannot find {what}: {source}")]
+    Io {
+        what: String,
+        source: std::io::Error,
+    },
     #[error("the loop did not finish within {timeout:?}; both processes were stopped")]
     Timeout { timeout: Duration },
     #[error("{name} wrote no readable report at {}: {reason}", file.display())]
@@ -110,6 +115,17 @@ pub fn unique_loop_name(prefix: &str) -> String {
     )
 }
 
+/// A TCP port on loopback that nobody listens on now (the OS picks it).
+fn free_port() -> Result<u16, LaunchError> {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|listener| listener.local_addr())
+        .map(|address| address.port())
+        .map_err(|e| LaunchError::Io {
+            what: "a free TCP port on 127.0.0.1 for zenoh".to_string(),
+            source: e,
+        })
+}
+
 /// Options of one launch; `run` starts the processes.
 #[derive(Clone, Debug)]
 pub struct LaunchBuilder {
@@ -126,6 +142,20 @@ pub struct LaunchBuilder {
     hgrm_dir: Option<PathBuf>,
     timeline: Option<PathBuf>,
     timeout: Option<Duration>,
+    transport: LaunchTransport,
+}
+
+/// What carries a launched loop.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub enum LaunchTransport {
+    /// iceoryx2 shared memory (the default).
+    #[default]
+    Iceoryx2,
+    /// zenoh on loopback: the plant listens on a free port, the controller
+    /// connects. With `tls_dir`, mutual TLS with the certificates there
+    /// (`ca.pem`, `plant.pem`, `plant-key.pem`, `controller.pem`,
+    /// `controller-key.pem`); otherwise `--insecure`.
+    Zenoh { tls_dir: Option<PathBuf> },
 }
 
 impl LaunchBuilder {
@@ -144,6 +174,7 @@ impl LaunchBuilder {
             hgrm_dir: None,
             timeline: None,
             timeout: None,
+            transport: LaunchTransport::Iceoryx2,
         }
     }
 
@@ -201,6 +232,12 @@ impl LaunchBuilder {
     /// Realtime: the plant writes its per-period deadline timeline here (CSV).
     pub fn timeline(mut self, path: impl Into<PathBuf>) -> Self {
         self.timeline = Some(path.into());
+        self
+    }
+
+    /// Default: iceoryx2.
+    pub fn transport(mut self, transport: LaunchTransport) -> Self {
+        self.transport = transport;
         self
     }
 
@@ -268,6 +305,44 @@ impl LaunchBuilder {
         if let Some((p, c)) = self.cores {
             plant.args(["--core", &p.to_string()]);
             controller.args(["--core", &c.to_string()]);
+        }
+        if let LaunchTransport::Zenoh { tls_dir } = &self.transport {
+            let port = free_port()?;
+            let scheme = if tls_dir.is_some() { "tls" } else { "tcp" };
+            // TLS verifies the listener's name: the certificates name `localhost`.
+            let host = if tls_dir.is_some() {
+                "localhost"
+            } else {
+                "127.0.0.1"
+            };
+            plant.args([
+                "--transport",
+                "zenoh",
+                "--listen",
+                &format!("{scheme}/{host}:{port}"),
+            ]);
+            controller.args([
+                "--transport",
+                "zenoh",
+                "--connect",
+                &format!("{scheme}/{host}:{port}"),
+            ]);
+            for (command, role) in [(&mut plant, "plant"), (&mut controller, "controller")] {
+                match tls_dir {
+                    Some(dir) => {
+                        command
+                            .arg("--tls-ca")
+                            .arg(dir.join("ca.pem"))
+                            .arg("--tls-cert")
+                            .arg(dir.join(format!("{role}.pem")))
+                            .arg("--tls-key")
+                            .arg(dir.join(format!("{role}-key.pem")));
+                    }
+                    None => {
+                        command.arg("--insecure");
+                    }
+                }
+            }
         }
 
         let started = Instant::now();

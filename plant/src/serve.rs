@@ -73,6 +73,13 @@ pub struct PlantReport {
     pub deadlines: Option<DeadlineSummary>,
     /// How the plant waited, and its CPU use.
     pub waiting: WaitSummary,
+    /// The transport (`iceoryx2`, `zenoh`).
+    #[serde(default)]
+    pub transport: String,
+    /// Samples that reached the plant but were not its controller's (zenoh:
+    /// another sender, a wrong size, type or loop): dropped.
+    #[serde(default)]
+    pub refused_samples: u64,
 }
 
 /// One period of controller silence in a realtime run.
@@ -428,6 +435,8 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
             late_commands: c.late,
             stale_commands: c.stale,
             out_of_sequence_commands: c.out_of_sequence,
+            transport: self.link.transport().to_string(),
+            refused_samples: self.link.refused_samples(),
             outages: self
                 .outages
                 .iter()
@@ -713,6 +722,13 @@ impl std::fmt::Display for PlantReport {
             writeln!(f, "  {d}")?;
         }
         writeln!(f, "  {}", self.waiting)?;
+        if self.refused_samples > 0 {
+            writeln!(
+                f,
+                "  {} samples refused over {} (not the controller's: another sender, size, type or loop)",
+                self.refused_samples, self.transport
+            )?;
+        }
         Ok(())
     }
 }

@@ -9,7 +9,9 @@ use ctc_controller::serve::{ControllerLoop, Exit};
 use ctc_controller::AnyController;
 use ctc_shared::rt;
 use ctc_shared::scenario::Scenario;
-use ctc_shared::transport::{Endpoint, LinkBuilder, LoopIdentity, Wait};
+use ctc_shared::transport::{
+    ControllerEndpoint, LoopIdentity, TransportArgs, Wait, WithControllerEnd,
+};
 
 #[derive(Parser)]
 #[command(version, about = "The controller of a computed torque control loop")]
@@ -45,6 +47,8 @@ struct Args {
     /// (a plant that is heavier than the controller believes, on purpose).
     #[arg(long)]
     allow_model_mismatch: bool,
+    #[command(flatten)]
+    transport: TransportArgs,
 }
 
 fn main() -> ExitCode {
@@ -64,80 +68,110 @@ fn main() -> ExitCode {
     let wait = args.wait;
     rt::apply_process_settings("controller", args.core, args.rt_priority);
     let identity = LoopIdentity::of(&scenario).allowing_model_mismatch(args.allow_model_mismatch);
-    let link = match LinkBuilder::new(&loop_name, identity)
-        .wait(wait)
-        .controller()
-    {
-        Ok(link) => link,
+    for warning in args.transport.warnings() {
+        eprintln!("controller: warning: {warning}");
+    }
+    let serve = Serve {
+        args: &args,
+        scenario: &scenario,
+        loop_name: &loop_name,
+    };
+    match args.transport.controller(
+        &loop_name,
+        identity,
+        wait,
+        Duration::from_secs_f64(args.connect_timeout),
+        serve,
+    ) {
+        Ok(code) => code,
         Err(e) => {
             eprintln!("controller: error: {e}");
-            return ExitCode::from(3);
+            ExitCode::from(3)
         }
-    };
-    if !link.model_differences().is_empty() {
-        eprintln!(
-            "controller: warning: the plant's model differs ({}); accepted (--allow-model-mismatch)",
-            link.model_differences().join(", ")
-        );
     }
-    if !link.wait_for_peer(Duration::from_secs_f64(args.connect_timeout)) {
-        eprintln!(
-            "controller: error: no plant connected to loop `{loop_name}` within {} s",
-            args.connect_timeout
-        );
-        return ExitCode::from(4);
-    }
-    let mut control_loop = ControllerLoop::new(
-        AnyController::new(&scenario),
-        scenario.sizes(),
-        &link,
-        Duration::from_secs_f64(args.state_timeout),
-    )
-    .period(scenario.h);
-    eprintln!("controller: {}", control_loop.throttling_note());
-    let exit = control_loop.run();
-    let report = control_loop.report();
-    print!("{report}");
-    let mut ok = true;
-    if let Some(dir) = &args.hgrm_dir {
-        for (histogram, file) in [
-            (&control_loop.compute, "controller_compute.hgrm"),
-            (&control_loop.wake_up, "controller_wake_up.hgrm"),
-        ] {
-            let path = dir.join(file);
-            if let Err(e) = histogram.write_hgrm(&path) {
+}
+
+/// The controller's run once it has its end of the loop, whatever the transport.
+struct Serve<'a> {
+    args: &'a Args,
+    scenario: &'a Scenario,
+    loop_name: &'a str,
+}
+
+impl WithControllerEnd for Serve<'_> {
+    type Output = ExitCode;
+
+    fn with<L: ControllerEndpoint>(self, link: &L) -> ExitCode {
+        let Serve {
+            args,
+            scenario,
+            loop_name,
+        } = self;
+        if !link.wait_for_peer(Duration::from_secs_f64(args.connect_timeout)) {
+            eprintln!(
+                "controller: error: no plant connected to loop `{loop_name}` within {} s",
+                args.connect_timeout
+            );
+            return ExitCode::from(4);
+        }
+        if !link.model_differences().is_empty() {
+            eprintln!(
+                "controller: warning: the plant's model differs ({}); accepted (--allow-model-mismatch)",
+                link.model_differences().join(", ")
+            );
+        }
+        let mut control_loop = ControllerLoop::new(
+            AnyController::new(scenario),
+            scenario.sizes(),
+            link,
+            Duration::from_secs_f64(args.state_timeout),
+        )
+        .period(scenario.h);
+        eprintln!("controller: {}", control_loop.throttling_note());
+        let exit = control_loop.run();
+        let report = control_loop.report();
+        print!("{report}");
+        let mut ok = true;
+        if let Some(dir) = &args.hgrm_dir {
+            for (histogram, file) in [
+                (&control_loop.compute, "controller_compute.hgrm"),
+                (&control_loop.wake_up, "controller_wake_up.hgrm"),
+            ] {
+                let path = dir.join(file);
+                if let Err(e) = histogram.write_hgrm(&path) {
+                    eprintln!("controller: error: {}: {e}", path.display());
+                    ok = false;
+                }
+            }
+        }
+        if let Some(path) = &args.report {
+            let text = toml::to_string(&report).unwrap_or_else(|e| {
+                eprintln!("controller: error: the report does not serialise as TOML: {e}");
+                String::new()
+            });
+            if let Err(e) = std::fs::write(path, text) {
                 eprintln!("controller: error: {}: {e}", path.display());
                 ok = false;
             }
         }
-    }
-    if let Some(path) = &args.report {
-        let text = toml::to_string(&report).unwrap_or_else(|e| {
-            eprintln!("controller: error: the report does not serialise as TOML: {e}");
-            String::new()
-        });
-        if let Err(e) = std::fs::write(path, text) {
-            eprintln!("controller: error: {}: {e}", path.display());
-            ok = false;
-        }
-    }
-    match exit {
-        Ok(Exit::Finished) if ok => ExitCode::SUCCESS,
-        Ok(Exit::Finished) => ExitCode::FAILURE,
-        Ok(Exit::Stopped) => {
-            eprintln!("controller: stopped by signal");
-            ExitCode::SUCCESS
-        }
-        Ok(Exit::PlantSilent) => {
-            eprintln!(
-                "controller: error: no state from the plant for {} s: the plant is gone; publishing nothing more",
-                args.state_timeout
-            );
-            ExitCode::from(5)
-        }
-        Err(e) => {
-            eprintln!("controller: error: {e}");
-            ExitCode::FAILURE
+        match exit {
+            Ok(Exit::Finished) if ok => ExitCode::SUCCESS,
+            Ok(Exit::Finished) => ExitCode::FAILURE,
+            Ok(Exit::Stopped) => {
+                eprintln!("controller: stopped by signal");
+                ExitCode::SUCCESS
+            }
+            Ok(Exit::PlantSilent) => {
+                eprintln!(
+                    "controller: error: no state from the plant for {} s: the plant is gone; publishing nothing more",
+                    args.state_timeout
+                );
+                ExitCode::from(5)
+            }
+            Err(e) => {
+                eprintln!("controller: error: {e}");
+                ExitCode::FAILURE
+            }
         }
     }
 }

@@ -4,10 +4,10 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use ctc::launch::{Binaries, LaunchBuilder};
+use ctc::launch::{Binaries, LaunchBuilder, LaunchTransport};
 use ctc::ScenarioDocument;
 use ctc_shared::scenario::{Letter, LoopMode, Scenario};
-use ctc_shared::transport::Wait;
+use ctc_shared::transport::{TransportKind, Wait};
 
 /// The machine scenarios and model files of the source tree (`ctc machines`,
 /// `ctc table --model-files`); they are not compiled in.
@@ -64,6 +64,17 @@ enum Command {
         /// Realtime: write the plant's per-period deadline timeline (CSV) for `ctc plot --timeline`.
         #[arg(long)]
         timeline: Option<PathBuf>,
+        /// iceoryx2 (shared memory) or zenoh (on loopback here, as across
+        /// machines; needs a build with `--features zenoh`).
+        #[arg(long, value_enum, default_value = "iceoryx2")]
+        transport: TransportKind,
+        /// zenoh: mutual TLS with the certificates in this folder (ca.pem,
+        /// plant.pem, plant-key.pem, controller.pem, controller-key.pem; see README).
+        #[arg(long, value_name = "DIR")]
+        tls_dir: Option<PathBuf>,
+        /// zenoh: run without TLS (anyone who reaches the port could command the plant).
+        #[arg(long)]
+        insecure: bool,
     },
     /// Watch a running loop, read-only: sigma, u, the latency percentiles and
     /// the deadline misses in a terminal UI, refreshed 5 times a second
@@ -194,7 +205,42 @@ fn main() -> ExitCode {
             mcap,
             hgrm_dir,
             timeline,
+            transport,
+            tls_dir,
+            insecure,
         } => {
+            let transport = match (transport, tls_dir, insecure) {
+                (TransportKind::Iceoryx2, None, false) => LaunchTransport::Iceoryx2,
+                (TransportKind::Iceoryx2, _, _) => {
+                    return fail(
+                        "--tls-dir and --insecure are zenoh options: add --transport zenoh",
+                        2,
+                    )
+                }
+                (TransportKind::Zenoh, _, _) if !ctc_shared::transport::ZENOH_BUILT => {
+                    return fail(
+                        "--transport zenoh: this build has no zenoh transport; \
+                         build with `cargo build --release --features zenoh`",
+                        2,
+                    )
+                }
+                (TransportKind::Zenoh, Some(dir), false) => {
+                    LaunchTransport::Zenoh { tls_dir: Some(dir) }
+                }
+                (TransportKind::Zenoh, None, true) => {
+                    eprintln!("ctc: warning: --insecure: the loop runs over zenoh without TLS");
+                    LaunchTransport::Zenoh { tls_dir: None }
+                }
+                (TransportKind::Zenoh, None, false) => {
+                    return fail(
+                        "--transport zenoh needs --tls-dir DIR (mutual TLS) or --insecure",
+                        2,
+                    )
+                }
+                (TransportKind::Zenoh, Some(_), true) => {
+                    return fail("--tls-dir and --insecure exclude each other", 2)
+                }
+            };
             let document = match document(scenario, &set) {
                 Ok(d) => d,
                 Err(code) => return code,
@@ -208,7 +254,8 @@ fn main() -> ExitCode {
             eprintln!("ctc: loop `{loop_name}` (watch it with `ctc monitor {loop_name}`)");
             let mut launch = LaunchBuilder::new(binaries, document)
                 .controller_wait(wait)
-                .plant_wait(plant_wait);
+                .plant_wait(plant_wait)
+                .transport(transport);
             if let Some(mode) = mode {
                 launch = launch.mode(mode);
             }

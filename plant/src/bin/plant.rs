@@ -11,7 +11,7 @@ use ctc_plant::Simulator;
 use ctc_shared::monitor::Mirror;
 use ctc_shared::rt;
 use ctc_shared::scenario::{LoopMode, Scenario, ScenarioError};
-use ctc_shared::transport::{Endpoint, LinkBuilder, LoopIdentity, Wait};
+use ctc_shared::transport::{LoopIdentity, PlantEndpoint, TransportArgs, Wait, WithPlantEnd};
 
 #[derive(Parser)]
 #[command(version, about = "The plant of a computed torque control loop")]
@@ -58,6 +58,8 @@ struct Args {
     /// misses, machine stalls) as CSV, for `ctc plot --timeline`.
     #[arg(long)]
     timeline: Option<PathBuf>,
+    #[command(flatten)]
+    transport: TransportArgs,
 }
 
 fn main() -> ExitCode {
@@ -84,132 +86,166 @@ fn main() -> ExitCode {
     let mode = args.mode.unwrap_or(scenario.control_loop.mode);
     rt::apply_process_settings("plant", args.core, args.rt_priority);
 
-    let link = match LinkBuilder::new(&loop_name, LoopIdentity::of_plant(&scenario))
-        .wait(wait)
-        .plant()
-    {
-        Ok(link) => link,
-        Err(e) => {
-            eprintln!("plant: error: {e}");
-            return ExitCode::from(3);
-        }
-    };
-    if !link.model_differences().is_empty() {
-        eprintln!(
-            "plant: warning: the controller believes other model parameters ({}); \
-             it accepts that (--allow-model-mismatch)",
-            link.model_differences().join(", ")
-        );
+    for warning in args.transport.warnings() {
+        eprintln!("plant: warning: {warning}");
     }
-    // The read-only mirror for `ctc monitor`; the loop runs without it if it cannot be had.
-    let mirror = match Mirror::create(&loop_name, &scenario, mode, wait.key()) {
-        Ok(mirror) => Some(mirror),
-        Err(e) => {
-            eprintln!("plant: warning: no monitor service: {e}");
-            None
-        }
-    };
-    if !link.wait_for_peer(Duration::from_secs_f64(args.connect_timeout)) {
-        eprintln!(
-            "plant: error: no controller connected to loop `{loop_name}` within {} s",
-            args.connect_timeout
-        );
-        return ExitCode::from(4);
-    }
-    let options = PlantOptions {
+    let serve = Serve {
+        args: &args,
+        scenario: &scenario,
+        scenario_text: &scenario_text,
+        loop_name: &loop_name,
         mode,
-        command_timeout: Duration::from_secs_f64(args.command_timeout),
-        record_trace: args.csv.is_some() || args.mcap.is_some(),
     };
-    let mut plant_loop = PlantLoop::new(
-        &scenario,
-        SimulatedPlant(Simulator::new(&scenario)),
-        &link,
-        options,
-    );
-    if let Some(mirror) = &mirror {
-        plant_loop.mirror_to(mirror);
-    }
-    if args.timeline.is_some() {
-        plant_loop.keep_timeline();
-    }
-    if args.mcap.is_some() {
-        plant_loop.keep_periods();
-    }
-    eprintln!("plant: {}", plant_loop.throttling_note());
-    let result = plant_loop.run();
-    // Whatever happened, what was recorded is written.
-    let mut ok = true;
-    if let Some(csv) = &args.csv {
-        if let Err(e) = plant_loop.trace.write_csv(csv) {
-            eprintln!("plant: error: {}: {e}", csv.display());
-            ok = false;
-        }
-    }
-    if let Some(path) = &args.mcap {
-        let info = ctc_record::RunInfo {
-            recorder: "plant",
-            mode: mode.key(),
-            scenario_text: &scenario_text,
-        };
-        if let Err(e) = ctc_record::write(
-            path,
-            &scenario,
-            &info,
-            &plant_loop.trace,
-            plant_loop.periods(),
-        ) {
+    match args
+        .transport
+        .plant(&loop_name, LoopIdentity::of_plant(&scenario), wait, serve)
+    {
+        Ok(code) => code,
+        Err(e) => {
             eprintln!("plant: error: {e}");
-            ok = false;
+            ExitCode::from(3)
         }
     }
-    if let Some(path) = &args.timeline {
-        if let Err(e) = plant_loop.deadlines().write_timeline_csv(path) {
-            eprintln!("plant: error: {}: {e}", path.display());
-            ok = false;
-        }
-    }
-    if let Some(dir) = &args.hgrm_dir {
-        let files = [
-            (&plant_loop.round_trip, "plant_round_trip.hgrm"),
-            (&plant_loop.tick_jitter, "plant_tick_jitter.hgrm"),
-        ];
-        for (histogram, file) in files {
-            if histogram.count() == 0 {
-                continue;
+}
+
+/// The plant's run once it has its end of the loop, whatever the transport.
+struct Serve<'a> {
+    args: &'a Args,
+    scenario: &'a Scenario,
+    scenario_text: &'a str,
+    loop_name: &'a str,
+    mode: LoopMode,
+}
+
+impl WithPlantEnd for Serve<'_> {
+    type Output = ExitCode;
+
+    fn with<L: PlantEndpoint>(self, link: &L) -> ExitCode {
+        let Serve {
+            args,
+            scenario,
+            scenario_text,
+            loop_name,
+            mode,
+        } = self;
+        let wait = link.wait();
+        // The read-only mirror for `ctc monitor`; the loop runs without it if it cannot be had.
+        let mirror = match Mirror::create(loop_name, scenario, mode, wait.key()) {
+            Ok(mirror) => Some(mirror),
+            Err(e) => {
+                eprintln!("plant: warning: no monitor service: {e}");
+                None
             }
-            let path = dir.join(file);
-            if let Err(e) = histogram.write_hgrm(&path) {
+        };
+        if !link.wait_for_peer(Duration::from_secs_f64(args.connect_timeout)) {
+            eprintln!(
+                "plant: error: no controller connected to loop `{loop_name}` within {} s",
+                args.connect_timeout
+            );
+            return ExitCode::from(4);
+        }
+        if !link.model_differences().is_empty() {
+            eprintln!(
+                "plant: warning: the controller believes other model parameters ({}); \
+                 it accepts that (--allow-model-mismatch)",
+                link.model_differences().join(", ")
+            );
+        }
+        let options = PlantOptions {
+            mode,
+            command_timeout: Duration::from_secs_f64(args.command_timeout),
+            record_trace: args.csv.is_some() || args.mcap.is_some(),
+        };
+        let mut plant_loop = PlantLoop::new(
+            scenario,
+            SimulatedPlant(Simulator::new(scenario)),
+            link,
+            options,
+        );
+        if let Some(mirror) = &mirror {
+            plant_loop.mirror_to(mirror);
+        }
+        if args.timeline.is_some() {
+            plant_loop.keep_timeline();
+        }
+        if args.mcap.is_some() {
+            plant_loop.keep_periods();
+        }
+        eprintln!("plant: {}", plant_loop.throttling_note());
+        let result = plant_loop.run();
+        // Whatever happened, what was recorded is written.
+        let mut ok = true;
+        if let Some(csv) = &args.csv {
+            if let Err(e) = plant_loop.trace.write_csv(csv) {
+                eprintln!("plant: error: {}: {e}", csv.display());
+                ok = false;
+            }
+        }
+        if let Some(path) = &args.mcap {
+            let info = ctc_record::RunInfo {
+                recorder: "plant",
+                mode: mode.key(),
+                scenario_text,
+            };
+            if let Err(e) = ctc_record::write(
+                path,
+                scenario,
+                &info,
+                &plant_loop.trace,
+                plant_loop.periods(),
+            ) {
+                eprintln!("plant: error: {e}");
+                ok = false;
+            }
+        }
+        if let Some(path) = &args.timeline {
+            if let Err(e) = plant_loop.deadlines().write_timeline_csv(path) {
                 eprintln!("plant: error: {}: {e}", path.display());
                 ok = false;
             }
         }
-    }
-    match result {
-        Ok(report) => {
-            print!("{report}");
-            if let Some(path) = &args.report {
-                let text = toml::to_string(&report).unwrap_or_else(|e| {
-                    eprintln!("plant: error: the report does not serialise as TOML: {e}");
-                    String::new()
-                });
-                if let Err(e) = std::fs::write(path, text) {
+        if let Some(dir) = &args.hgrm_dir {
+            let files = [
+                (&plant_loop.round_trip, "plant_round_trip.hgrm"),
+                (&plant_loop.tick_jitter, "plant_tick_jitter.hgrm"),
+            ];
+            for (histogram, file) in files {
+                if histogram.count() == 0 {
+                    continue;
+                }
+                let path = dir.join(file);
+                if let Err(e) = histogram.write_hgrm(&path) {
                     eprintln!("plant: error: {}: {e}", path.display());
                     ok = false;
                 }
             }
-            if rt::stop_requested() {
-                eprintln!("plant: stopped by signal");
+        }
+        match result {
+            Ok(report) => {
+                print!("{report}");
+                if let Some(path) = &args.report {
+                    let text = toml::to_string(&report).unwrap_or_else(|e| {
+                        eprintln!("plant: error: the report does not serialise as TOML: {e}");
+                        String::new()
+                    });
+                    if let Err(e) = std::fs::write(path, text) {
+                        eprintln!("plant: error: {}: {e}", path.display());
+                        ok = false;
+                    }
+                }
+                if rt::stop_requested() {
+                    eprintln!("plant: stopped by signal");
+                }
+                if ok {
+                    ExitCode::SUCCESS
+                } else {
+                    ExitCode::FAILURE
+                }
             }
-            if ok {
-                ExitCode::SUCCESS
-            } else {
+            Err(e) => {
+                eprintln!("plant: error: {e}");
                 ExitCode::FAILURE
             }
-        }
-        Err(e) => {
-            eprintln!("plant: error: {e}");
-            ExitCode::FAILURE
         }
     }
 }

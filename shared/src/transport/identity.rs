@@ -84,6 +84,33 @@ impl LoopIdentity {
         out
     }
 
+    /// All the parameters as `key=value;...` (no length limit: a network
+    /// handshake carries them whole).
+    #[cfg_attr(not(feature = "zenoh"), allow(dead_code))]
+    pub(super) fn parameter_list(&self) -> String {
+        let entries: Vec<String> = self
+            .parameters
+            .iter()
+            .map(|(k, v)| format!("{k}={v}"))
+            .collect();
+        entries.join(";")
+    }
+
+    /// The structure entries that differ from a peer's (`key`, value there).
+    pub(super) fn structure_differences<'a>(
+        &self,
+        theirs: impl Fn(&str) -> Option<&'a str>,
+    ) -> Vec<String> {
+        let mut differences = Vec::new();
+        for (key, ours) in &self.entries {
+            let value = theirs(key).unwrap_or("(none)");
+            if value != ours {
+                differences.push(format!("{key} is {value} there, {ours} here"));
+            }
+        }
+        differences
+    }
+
     /// The parameters that differ from a peer's `model-parameters` attribute.
     /// With `their_hash`, the peer's `model-hash`: a peer whose list was cut
     /// ([`TRUNCATED`]) is compared on the entries it lists, and the hash

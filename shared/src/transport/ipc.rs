@@ -282,20 +282,20 @@ impl LinkBuilder {
                     let theirs = builder()
                         .open()
                         .map_err(|e| ConnectError::iceoryx("open service", e))?;
-                    let mut differences = Vec::new();
-                    for (key, ours) in &self.identity.entries {
+                    let mut values = Vec::new();
+                    for (key, _) in &self.identity.entries {
                         let k = (*key)
                             .try_into()
                             .map_err(|e| ConnectError::iceoryx("attribute key", e))?;
-                        let value = theirs
-                            .attributes()
-                            .key_value(&k, 0)
-                            .map(|v| v.to_string())
-                            .unwrap_or_else(|| "(none)".to_string());
-                        if &value != ours {
-                            differences.push(format!("{key} is {value} there, {ours} here"));
-                        }
+                        let value = theirs.attributes().key_value(&k, 0).map(|v| v.to_string());
+                        values.push((*key, value));
                     }
+                    let differences = self.identity.structure_differences(|key| {
+                        values
+                            .iter()
+                            .find(|(k, _)| *k == key)
+                            .and_then(|(_, v)| v.as_deref())
+                    });
                     return Err(ConnectError::IdentityMismatch {
                         loop_name: self.loop_name.clone(),
                         differences: differences.join(", "),

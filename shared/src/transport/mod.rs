@@ -8,6 +8,9 @@ use std::time::Duration;
 
 mod identity;
 pub mod ipc;
+#[cfg(feature = "zenoh")]
+pub mod net;
+pub mod select;
 
 pub use crate::wait::Wait;
 pub use identity::LoopIdentity;
@@ -15,6 +18,7 @@ pub use ipc::{
     control_loop_service, sample_type_detail, service_names, ControllerLink, Ipc, Link,
     LinkBuilder, PlantLink,
 };
+pub use select::{TransportArgs, TransportKind, WithControllerEnd, WithPlantEnd, ZENOH_BUILT};
 
 use crate::rt::monotonic_ns;
 

@@ -1,0 +1,507 @@
+//! The zenoh transport: the loop across machines. Peer to peer (no
+//! router), the plant listening and the controller connecting; the same
+//! samples as iceoryx2's, as bytes, on `ctc/<loop>/state` and
+//! `ctc/<loop>/command`, each with an attachment naming its type, loop and
+//! sender (`wire`). The plant answers the handshake (`handshake`) and
+//! thereby decides, as iceoryx2's service attributes do, who its one
+//! controller is; a sample from anyone else is dropped and counted.
+//!
+//! Keys: `ctc/<loop>/state`, `ctc/<loop>/command`, `ctc/<loop>/handshake`
+//! (the plant's queryable) and `ctc/<loop>/peer/<role>/<zid>` (liveliness).
+//!
+//! Unlike iceoryx2 a send allocates (zenoh's buffers), and arrival wakes a
+//! waiting end through a condition variable that zenoh's receiving thread
+//! signals.
+
+pub mod config;
+pub mod faults;
+pub mod handshake;
+pub mod wire;
+
+use std::collections::VecDeque;
+use std::marker::PhantomData;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Condvar, Mutex, OnceLock};
+use std::time::Duration;
+
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::query::Queryable;
+use zenoh::sample::{Sample, SampleKind};
+use zenoh::{Session, Wait as _};
+
+pub use config::{NetOptions, TlsFiles};
+pub use faults::{Faults, FAULTS_VAR};
+
+use self::faults::Dropper;
+use self::handshake::{hex, judge, Hello, Refusal, Welcome};
+use self::wire::{Attachment, WireSample};
+use super::{ConnectError, Endpoint, LoopIdentity, Role, SendError};
+use crate::rt::{monotonic_ns, stop_requested};
+use crate::sample::{CommandSample, StateSample};
+use crate::wait::Wait;
+
+/// Arrivals kept while the receiver has not read them (the newest wins;
+/// with a test delay several are in flight).
+const INBOX_CAPACITY: usize = 64;
+/// Longest condition-variable wait, so that a stop request is seen promptly.
+const MAX_NAP_NS: u64 = 50_000_000;
+/// How long one handshake query waits for the plant's answer.
+const HANDSHAKE_QUERY: Duration = Duration::from_millis(500);
+
+fn zenoh_error(what: &'static str, e: impl std::fmt::Display) -> ConnectError {
+    ConnectError::Zenoh {
+        what,
+        detail: e.to_string(),
+    }
+}
+
+/// The key expressions of a loop.
+pub fn keys(loop_name: &str) -> [String; 4] {
+    [
+        format!("ctc/{loop_name}/state"),
+        format!("ctc/{loop_name}/command"),
+        format!("ctc/{loop_name}/handshake"),
+        format!("ctc/{loop_name}/peer"),
+    ]
+}
+
+struct Arrival<Rx> {
+    release_ns: u64,
+    sender: [u8; 16],
+    sample: Rx,
+}
+
+/// What zenoh's receiving thread and the loop share.
+struct Inbox<Rx> {
+    queue: Mutex<VecDeque<Arrival<Rx>>>,
+    arrived: Condvar,
+    /// Samples that were not the peer's (another sender, wrong size, type or loop).
+    refused: AtomicU64,
+    /// The peer's session id, once the handshake settled it.
+    peer: OnceLock<[u8; 16]>,
+    /// Session ids of the other role whose liveliness tokens are alive.
+    alive: Mutex<Vec<[u8; 16]>>,
+}
+
+impl<Rx: WireSample> Inbox<Rx> {
+    fn new() -> Self {
+        Inbox {
+            queue: Mutex::new(VecDeque::with_capacity(INBOX_CAPACITY)),
+            arrived: Condvar::new(),
+            refused: AtomicU64::new(0),
+            peer: OnceLock::new(),
+            alive: Mutex::new(Vec::new()),
+        }
+    }
+
+    fn refuse(&self) {
+        self.refused.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Takes the released arrivals; the newest of the peer's, if any.
+    fn drain(&self, queue: &mut VecDeque<Arrival<Rx>>, now: u64) -> Option<Rx> {
+        let peer = self.peer.get()?;
+        let mut newest = None;
+        while queue.front().is_some_and(|a| a.release_ns <= now) {
+            let Some(arrival) = queue.pop_front() else {
+                break;
+            };
+            if arrival.sender == *peer {
+                newest = Some(arrival.sample);
+            } else {
+                self.refuse();
+            }
+        }
+        newest
+    }
+}
+
+/// One end of a loop over zenoh.
+pub struct NetLink<Tx: WireSample, Rx: WireSample> {
+    publisher: Publisher<'static>,
+    _subscriber: Subscriber<()>,
+    _peer_watch: Subscriber<()>,
+    _token: LivelinessToken,
+    _handshake: Option<Queryable<()>>,
+    inbox: Arc<Inbox<Rx>>,
+    /// The plant's: set when it takes a controller whose model differs.
+    model_differences: Arc<OnceLock<Vec<String>>>,
+    attachment: [u8; wire::ATTACHMENT_BYTES],
+    wait: Wait,
+    faults: Option<Faults>,
+    _tx: PhantomData<Tx>,
+    // Dropped last: the declarations above belong to it.
+    _session: Session,
+}
+
+pub type PlantNetLink = NetLink<StateSample, CommandSample>;
+pub type ControllerNetLink = NetLink<CommandSample, StateSample>;
+
+/// Builds a `NetLink` (options first, then `plant` or `controller`).
+pub struct NetLinkBuilder {
+    loop_name: String,
+    identity: LoopIdentity,
+    wait: Wait,
+    options: NetOptions,
+    timeout: Duration,
+}
+
+impl NetLinkBuilder {
+    pub fn new(loop_name: &str, identity: LoopIdentity, options: NetOptions) -> Self {
+        NetLinkBuilder {
+            loop_name: loop_name.to_string(),
+            identity,
+            wait: Wait::Event,
+            options,
+            timeout: Duration::from_secs(10),
+        }
+    }
+
+    pub fn wait(mut self, wait: Wait) -> Self {
+        self.wait = wait;
+        self
+    }
+
+    /// How long the controller's handshake waits for the plant.
+    pub fn timeout(mut self, timeout: Duration) -> Self {
+        self.timeout = timeout;
+        self
+    }
+
+    /// The plant's end: listens, answers the handshake, takes one controller.
+    pub fn plant(self) -> Result<PlantNetLink, ConnectError> {
+        let [state, command, handshake, _] = keys(&self.loop_name);
+        let parts = self.open::<StateSample, CommandSample>(Role::Plant, &state, &command)?;
+        let ours = self.identity.clone();
+        let inbox = parts.inbox.clone();
+        let accepted = Arc::new(OnceLock::new());
+        let differences = accepted.clone();
+        let zid = parts.zid;
+        let queryable = parts
+            .session
+            .declare_queryable(handshake)
+            .callback(move |query| {
+                let text = query
+                    .payload()
+                    .map(|p| String::from_utf8_lossy(&p.to_bytes()).into_owned())
+                    .unwrap_or_default();
+                let verdict = Hello::parse(&text).and_then(|hello| {
+                    let model = judge(&ours, &hello, inbox.peer.get().copied())?;
+                    // The first welcome settles the peer; a retry of the same one is welcome again.
+                    let _ = inbox.peer.set(hello.sender);
+                    let _ = differences.set(model);
+                    Ok(())
+                });
+                let key = query.key_expr().clone();
+                let _ = match verdict {
+                    Ok(()) => query
+                        .reply(key, Welcome::of(&ours, zid).to_text().into_bytes())
+                        .wait(),
+                    Err(refusal) => query.reply_err(refusal.to_text().into_bytes()).wait(),
+                };
+            })
+            .wait()
+            .map_err(|e| zenoh_error("handshake queryable", e))?;
+        Ok(parts.into_link(self.wait, Some(queryable), accepted))
+    }
+
+    /// The controller's end: connects and asks the plant to take it.
+    pub fn controller(self) -> Result<ControllerNetLink, ConnectError> {
+        let [state, command, handshake, _] = keys(&self.loop_name);
+        let parts = self.open::<CommandSample, StateSample>(Role::Controller, &command, &state)?;
+        let hello = Hello::of(&self.identity, parts.zid).to_text();
+        let end = monotonic_ns() + self.timeout.as_nanos() as u64;
+        let mut differences = None;
+        while differences.is_none() {
+            if monotonic_ns() > end || stop_requested() {
+                return Err(ConnectError::NoPeer {
+                    loop_name: self.loop_name.clone(),
+                    role: "plant",
+                    seconds: self.timeout.as_secs_f64(),
+                });
+            }
+            let replies = parts
+                .session
+                .get(handshake.as_str())
+                .payload(hello.clone().into_bytes())
+                .timeout(HANDSHAKE_QUERY)
+                .wait()
+                .map_err(|e| zenoh_error("handshake query", e))?;
+            let asked = monotonic_ns();
+            while let Ok(reply) = replies.recv() {
+                match reply.result() {
+                    Ok(sample) => {
+                        let text =
+                            String::from_utf8_lossy(&sample.payload().to_bytes()).into_owned();
+                        if let Some(welcome) = Welcome::parse(&text) {
+                            let _ = parts.inbox.peer.set(welcome.sender);
+                            differences = Some(
+                                self.identity
+                                    .differences(&welcome.parameters, Some(&welcome.hash)),
+                            );
+                            break;
+                        }
+                    }
+                    Err(error) => {
+                        let text =
+                            String::from_utf8_lossy(&error.payload().to_bytes()).into_owned();
+                        return Err(self.refused(Refusal::parse(&text)));
+                    }
+                }
+            }
+            // No plant yet (or the link is still coming up): ask again.
+            let waited = monotonic_ns() - asked;
+            if differences.is_none() && waited < 100_000_000 {
+                std::thread::sleep(Duration::from_nanos(100_000_000 - waited));
+            }
+        }
+        let model = Arc::new(OnceLock::new());
+        let _ = model.set(differences.unwrap_or_default());
+        Ok(parts.into_link(self.wait, None, model))
+    }
+
+    fn refused(&self, refusal: Refusal) -> ConnectError {
+        let loop_name = self.loop_name.clone();
+        match refusal {
+            Refusal::Identity(differences) => ConnectError::IdentityMismatch {
+                loop_name,
+                differences,
+            },
+            Refusal::Model(differences) => ConnectError::ModelMismatch {
+                loop_name,
+                differences,
+            },
+            Refusal::Taken => ConnectError::AlreadyConnected {
+                loop_name,
+                role: Role::Controller.key(),
+            },
+            Refusal::Malformed(text) => {
+                zenoh_error("handshake", format!("the plant answered {text:?}"))
+            }
+        }
+    }
+
+    /// The session, the publisher, the subscriber and the liveliness of one end.
+    fn open<Tx: WireSample, Rx: WireSample>(
+        &self,
+        role: Role,
+        tx_key: &str,
+        rx_key: &str,
+    ) -> Result<Parts<Rx>, ConnectError> {
+        let faults = Faults::from_env().map_err(|e| zenoh_error("fault layer", e))?;
+        let config = self.options.session_config(&self.loop_name)?;
+        let session = zenoh::open(config)
+            .wait()
+            .map_err(|e| zenoh_error("open session", e))?;
+        let zid = session.zid().to_le_bytes();
+        let loop_tag = wire::fnv1a(self.loop_name.as_bytes());
+        let publisher = session
+            .declare_publisher(tx_key.to_string())
+            // The newest value matters: drop rather than block the loop when congested.
+            .congestion_control(CongestionControl::Drop)
+            .priority(Priority::RealTime)
+            .express(true)
+            .wait()
+            .map_err(|e| zenoh_error("publisher", e))?;
+        let inbox = Arc::new(Inbox::<Rx>::new());
+        let receiver = inbox.clone();
+        let expected_type = wire::fnv1a(Rx::TYPE_NAME.as_bytes());
+        let dropper = Mutex::new(faults.as_ref().map(Dropper::new));
+        let delay_ns = faults.map_or(0, |f| f.delay_ns);
+        let subscriber = session
+            .declare_subscriber(rx_key.to_string())
+            .callback(move |sample: Sample| {
+                let from = sample
+                    .attachment()
+                    .and_then(|a| Attachment::parse(&a.to_bytes()))
+                    .filter(|a| a.type_tag == expected_type && a.loop_tag == loop_tag);
+                let value = wire::sample_from_bytes::<Rx>(&sample.payload().to_bytes());
+                let (Some(from), Some(value)) = (from, value) else {
+                    receiver.refuse();
+                    return;
+                };
+                if let Ok(mut dropper) = dropper.lock() {
+                    if dropper.as_mut().is_some_and(Dropper::drops) {
+                        return;
+                    }
+                }
+                if let Ok(mut queue) = receiver.queue.lock() {
+                    if queue.len() == INBOX_CAPACITY {
+                        queue.pop_front();
+                    }
+                    queue.push_back(Arrival {
+                        release_ns: monotonic_ns() + delay_ns,
+                        sender: from.sender,
+                        sample: value,
+                    });
+                    receiver.arrived.notify_one();
+                }
+            })
+            .wait()
+            .map_err(|e| zenoh_error("subscriber", e))?;
+        let [_, _, _, peer] = keys(&self.loop_name);
+        let other = match role {
+            Role::Plant => Role::Controller,
+            Role::Controller => Role::Plant,
+        };
+        let watched = inbox.clone();
+        let peer_watch = session
+            .liveliness()
+            .declare_subscriber(format!("{peer}/{}/*", other.key()))
+            .history(true)
+            .callback(move |sample: Sample| {
+                let id = sample
+                    .key_expr()
+                    .as_str()
+                    .rsplit('/')
+                    .next()
+                    .and_then(handshake::unhex);
+                if let (Some(id), Ok(mut alive)) = (id, watched.alive.lock()) {
+                    alive.retain(|a| *a != id);
+                    if sample.kind() == SampleKind::Put {
+                        alive.push(id);
+                    }
+                }
+            })
+            .wait()
+            .map_err(|e| zenoh_error("liveliness subscriber", e))?;
+        let token = session
+            .liveliness()
+            .declare_token(format!("{peer}/{}/{}", role.key(), hex(&zid)))
+            .wait()
+            .map_err(|e| zenoh_error("liveliness token", e))?;
+        Ok(Parts {
+            session,
+            zid,
+            publisher,
+            subscriber,
+            peer_watch,
+            token,
+            inbox,
+            attachment: Attachment::new::<Tx>(loop_tag, zid).to_bytes(),
+            faults,
+        })
+    }
+}
+
+struct Parts<Rx> {
+    session: Session,
+    zid: [u8; 16],
+    publisher: Publisher<'static>,
+    subscriber: Subscriber<()>,
+    peer_watch: Subscriber<()>,
+    token: LivelinessToken,
+    inbox: Arc<Inbox<Rx>>,
+    attachment: [u8; wire::ATTACHMENT_BYTES],
+    faults: Option<Faults>,
+}
+
+impl<Rx: WireSample> Parts<Rx> {
+    fn into_link<Tx: WireSample>(
+        self,
+        wait: Wait,
+        handshake: Option<Queryable<()>>,
+        model_differences: Arc<OnceLock<Vec<String>>>,
+    ) -> NetLink<Tx, Rx> {
+        NetLink {
+            publisher: self.publisher,
+            _subscriber: self.subscriber,
+            _peer_watch: self.peer_watch,
+            _token: self.token,
+            _handshake: handshake,
+            inbox: self.inbox,
+            model_differences,
+            attachment: self.attachment,
+            wait,
+            faults: self.faults,
+            _tx: PhantomData,
+            _session: self.session,
+        }
+    }
+}
+
+impl<Tx: WireSample, Rx: WireSample> NetLink<Tx, Rx> {
+    /// The test fault layer's settings, when it is on (say so at start).
+    pub fn faults(&self) -> Option<Faults> {
+        self.faults
+    }
+}
+
+impl<Tx: WireSample, Rx: WireSample> Endpoint for NetLink<Tx, Rx> {
+    type Tx = Tx;
+    type Rx = Rx;
+
+    fn transport(&self) -> &'static str {
+        "zenoh"
+    }
+
+    fn wait(&self) -> Wait {
+        self.wait
+    }
+
+    fn model_differences(&self) -> &[String] {
+        self.model_differences.get().map_or(&[], Vec::as_slice)
+    }
+
+    /// The handshake settled the peer and its liveliness token is alive.
+    fn peer_connected(&self) -> bool {
+        let Some(peer) = self.inbox.peer.get() else {
+            return false;
+        };
+        self.inbox
+            .alive
+            .lock()
+            .map(|alive| alive.contains(peer))
+            .unwrap_or(false)
+    }
+
+    fn send(&self, empty: Tx, fill: impl FnOnce(&mut Tx)) -> Result<(), SendError> {
+        let mut sample = empty;
+        fill(&mut sample);
+        self.publisher
+            .put(wire::sample_bytes(&sample).to_vec())
+            .attachment(self.attachment.to_vec())
+            .wait()
+            .map_err(|e| SendError {
+                transport: "zenoh",
+                detail: e.to_string(),
+            })
+    }
+
+    fn try_receive(&self) -> Option<Rx> {
+        let mut queue = self.inbox.queue.lock().ok()?;
+        self.inbox.drain(&mut queue, monotonic_ns())
+    }
+
+    fn receive_until(&self, deadline_ns: u64) -> Option<Rx> {
+        let mut queue = self.inbox.queue.lock().ok()?;
+        loop {
+            let now = monotonic_ns();
+            if let Some(sample) = self.inbox.drain(&mut queue, now) {
+                return Some(sample);
+            }
+            if now >= deadline_ns || stop_requested() {
+                return None;
+            }
+            // Until the deadline, the next delayed arrival, or a nap's end.
+            let mut until = deadline_ns.min(now + MAX_NAP_NS);
+            if let Some(front) = queue.front() {
+                until = until.min(front.release_ns.max(now + 1_000));
+            }
+            queue = match self
+                .inbox
+                .arrived
+                .wait_timeout(queue, Duration::from_nanos(until - now))
+            {
+                Ok((queue, _)) => queue,
+                Err(_) => return None,
+            };
+        }
+    }
+
+    fn refused_samples(&self) -> u64 {
+        self.inbox.refused.load(Ordering::Relaxed)
+    }
+}
