@@ -1,10 +1,17 @@
 //! A scenario file as a TOML document that the launcher can change
 //! (`--set controller.kp=100`, a table cell, lockstep mode) and write out for
-//! the two processes, which both read the same file.
+//! the two processes, which both read the same file. Its model files are
+//! found as `shipped::Files` finds them: on disk, else built in.
 
 use std::path::{Path, PathBuf};
 
+use ctc_shared::model::file::FileModel;
 use ctc_shared::scenario::{ModelSpec, Scenario, ScenarioError};
+
+use crate::shipped;
+
+/// The scenario file `write_in` writes in its folder.
+pub const SCENARIO_FILE: &str = "scenario.toml";
 
 /// Why a scenario document could not be read, changed or written.
 #[derive(Debug, thiserror::Error)]
@@ -48,7 +55,7 @@ impl ScenarioDocument {
     /// recording); `file` names it in messages.
     pub fn from_text(text: &str, file: impl Into<PathBuf>) -> Result<Self, DocumentError> {
         let file = file.into();
-        let scenario = Scenario::from_toml(text, &file)?;
+        let scenario = Scenario::from_toml_with(text, &file, &shipped::Files)?;
         // The loader accepted the text, so it is a TOML table.
         let table = text
             .parse::<toml::Table>()
@@ -101,8 +108,11 @@ impl ScenarioDocument {
                 })?;
         }
         node.insert(field.to_string(), parsed);
-        self.scenario =
-            Scenario::from_toml(&toml::to_string(&table).unwrap_or_default(), &self.file)?;
+        self.scenario = Scenario::from_toml_with(
+            &toml::to_string(&table).unwrap_or_default(),
+            &self.file,
+            &shipped::Files,
+        )?;
         self.table = table;
         Ok(())
     }
@@ -130,16 +140,26 @@ impl ScenarioDocument {
         if let Some(plant) = table.get_mut("plant").and_then(|p| p.as_table_mut()) {
             plant.remove("model");
         }
-        self.scenario =
-            Scenario::from_toml(&toml::to_string(&table).unwrap_or_default(), &self.file)?;
+        self.scenario = Scenario::from_toml_with(
+            &toml::to_string(&table).unwrap_or_default(),
+            &self.file,
+            &shipped::Files,
+        )?;
         self.table = table;
         Ok(())
     }
 
     /// The document as TOML text, as `write` writes it. A model file is
     /// named by the absolute path it was found at, so the copy loads it
-    /// from any folder.
+    /// from any folder (a built-in one by its label,
+    /// `built-in:models/x.toml`, which ctc finds and the processes do not:
+    /// `write_in` is for them).
     pub fn text(&self) -> String {
+        self.text_naming(|model| model.path.display().to_string())
+    }
+
+    /// The document as TOML text, each model file named by `name`.
+    fn text_naming(&self, name: impl Fn(&FileModel) -> String) -> String {
         let mut table = self.table.clone();
         for (spec, keys) in [
             (&self.scenario.model, &["model"][..]),
@@ -153,10 +173,7 @@ impl ScenarioDocument {
                         .and_then(|v| v.as_table_mut());
                 }
                 if let Some(t) = node.filter(|t| t.contains_key("file")) {
-                    t.insert(
-                        "file".into(),
-                        toml::Value::String(model.path.display().to_string()),
-                    );
+                    t.insert("file".into(), toml::Value::String(name(model)));
                 }
             }
         }
@@ -167,13 +184,48 @@ impl ScenarioDocument {
         )
     }
 
-    /// Writes the document to `path`; the processes load it from there.
+    /// Writes the document to `path`.
     pub fn write(&self, path: &Path) -> Result<(), DocumentError> {
-        std::fs::write(path, self.text()).map_err(|source| DocumentError::Write {
-            file: path.to_path_buf(),
-            source,
-        })
+        write_file(path, &self.text())
     }
+
+    /// Writes the document into `dir` (as `scenario.toml`, which it
+    /// returns) for the `plant` and `controller` processes, which read only
+    /// the disk: each built-in model file it names is written beside it
+    /// (`dir/models/x.toml`, the shipped text as it is) and named by that
+    /// relative path, so both processes integrate the model ctc checked.
+    pub fn write_in(&self, dir: &Path) -> Result<PathBuf, DocumentError> {
+        for spec in [&self.scenario.model, &self.scenario.plant_model] {
+            let ModelSpec::File { model } = spec else {
+                continue;
+            };
+            let Some(shipped) = shipped::built_in(&model.path) else {
+                continue;
+            };
+            let copy = dir.join(shipped.path);
+            if let Some(folder) = copy.parent() {
+                std::fs::create_dir_all(folder).map_err(|source| DocumentError::Write {
+                    file: folder.to_path_buf(),
+                    source,
+                })?;
+            }
+            write_file(&copy, shipped.text)?;
+        }
+        let text = self.text_naming(|model| match shipped::built_in(&model.path) {
+            Some(shipped) => shipped.path.to_string(),
+            None => model.path.display().to_string(),
+        });
+        let path = dir.join(SCENARIO_FILE);
+        write_file(&path, &text)?;
+        Ok(path)
+    }
+}
+
+fn write_file(path: &Path, text: &str) -> Result<(), DocumentError> {
+    std::fs::write(path, text).map_err(|source| DocumentError::Write {
+        file: path.to_path_buf(),
+        source,
+    })
 }
 
 #[cfg(test)]

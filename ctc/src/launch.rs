@@ -221,8 +221,7 @@ impl LaunchBuilder {
             .timeout
             .unwrap_or(Duration::from_secs_f64(60.0 + 4.0 * scenario.horizon));
         let dir = RunDir::create(&loop_name)?;
-        let scenario_file = dir.path.join("scenario.toml");
-        self.document.write(&scenario_file)?;
+        let scenario_file = self.document.write_in(&dir.path)?;
 
         let mut plant = Command::new(&self.binaries.plant);
         plant

@@ -36,7 +36,10 @@ pub fn load(folder: &Path) -> Result<Vec<Scenario>, ScenarioError> {
         .filter(|p| p.extension().is_some_and(|e| e == "toml"))
         .collect();
     files.sort();
-    files.iter().map(Scenario::load).collect()
+    files
+        .iter()
+        .map(|f| Scenario::load_with(f, &crate::shipped::Files))
+        .collect()
 }
 
 /// The scenario with each task of its model file (its own task only for a built-in model).

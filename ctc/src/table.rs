@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use ctc_shared::model::chain::{ChainCoordinates, ChainTask};
-use ctc_shared::model::file::FileModel;
 use ctc_shared::scenario::{
     Cell, CoordinateSet, Letter, LoopMode, Method, ModelSpec, Scenario, ScenarioError, TableSpec,
     Task,
@@ -64,7 +63,7 @@ pub fn chain_file(folder: &Path, coordinates: ChainCoordinates) -> PathBuf {
 /// task of the same name.
 pub fn file_cell(spec: &TableSpec, cell: &Cell, folder: &Path) -> Result<Scenario, ScenarioError> {
     let path = chain_file(folder, cell.coordinates);
-    let model = Arc::new(FileModel::load(&path)?);
+    let model = Arc::new(crate::shipped::model_file_at(&path)?);
     let mut s = spec
         .base
         .with_cell(cell.coordinates, cell.task, cell.method);

@@ -9,10 +9,9 @@ use ctc::ScenarioDocument;
 use ctc_shared::scenario::{Letter, LoopMode, Scenario};
 use ctc_shared::transport::Wait;
 
-/// The machine scenarios and model files of the source tree (`ctc machines`,
-/// `ctc table --model-files`); they are not compiled in.
-const SCENARIOS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios");
-const MODELS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models");
+/// `ctc table --model-files` without a folder: `models/` of the working
+/// folder when it has one, else the built-in model files.
+const MODELS: &str = "models";
 
 #[derive(Parser)]
 #[command(
@@ -134,15 +133,16 @@ enum Command {
         #[arg(long)]
         in_process: bool,
         /// The chain described by the model files `chain-absolute.toml` and
-        /// `chain-relative.toml` in this folder (default: models/) instead of the built-in model.
+        /// `chain-relative.toml` in this folder (default: models/, or the
+        /// built-in model files where there is no such folder) instead of the built-in model.
         #[arg(long, value_name = "FOLDER", num_args = 0..=1, default_missing_value = MODELS)]
         model_files: Option<PathBuf>,
     },
     /// The library of machines (scenarios/machines/*.toml, each naming a model
-    /// file): every task with all three methods, the letters, and `check`'s
-    /// prediction with its reason.
+    /// file; built in): every task with all three methods, the letters, and
+    /// `check`'s prediction with its reason.
     Machines {
-        /// The folder of machine scenarios (default: scenarios/machines).
+        /// A folder of machine scenarios (default: the built-in scenarios/machines).
         #[arg(long)]
         dir: Option<PathBuf>,
     },
@@ -301,16 +301,23 @@ fn main() -> ExitCode {
             seconds,
         } => monitor_command(loop_name, list, text, seconds),
         Command::Scenarios => {
-            for name in ctc::shipped::scenario_names() {
+            let names = ctc::shipped::scenario_names();
+            let width = names.iter().map(|n| n.len()).max().unwrap_or(0);
+            for name in names {
                 match ctc::shipped::document(Some(std::path::Path::new(name))) {
                     Ok(d) => {
                         let s = d.scenario();
                         let n = s.sizes().n;
+                        let model = match &s.model {
+                            ctc_shared::scenario::ModelSpec::File { model } => {
+                                format!("file {}", model.path.display())
+                            }
+                            _ => s.model_kind().to_string(),
+                        };
                         println!(
-                            "{name:<10} {} ({} coordinates, n = {n}), task {}, {}, {} at h = {} s for {} s",
-                            s.model_kind(),
+                            "{name:<width$} {model} ({} coordinates, n = {n}), task {}, {}, {} at h = {} s for {} s",
                             s.coordinate_set().key(),
-                            s.task.key(),
+                            s.task_key(),
                             s.controller.method.key(),
                             s.control_loop.mode.key(),
                             s.h,
@@ -321,8 +328,10 @@ fn main() -> ExitCode {
                 }
             }
             println!(
-                "(and the tables file {}, for `ctc table`; `ctc run NAME` runs a scenario by name, a path still works)",
-                ctc::shipped::TABLES
+                "(and the tables file {}, for `ctc table`; the model files {}, for `ctc plot --model NAME`; \
+                 `ctc run NAME` runs a scenario by name, a machine also by its last part, a path still works)",
+                ctc::shipped::TABLES,
+                ctc::shipped::model_names().join(", ")
             );
             ExitCode::SUCCESS
         }
@@ -379,8 +388,11 @@ fn main() -> ExitCode {
             }
         }
         Command::Machines { dir } => {
-            let dir = dir.unwrap_or_else(|| PathBuf::from(SCENARIOS).join("machines"));
-            let scenarios = match ctc::machines::load(&dir) {
+            let scenarios = match dir {
+                Some(dir) => ctc::machines::load(&dir),
+                None => ctc::shipped::machines(),
+            };
+            let scenarios = match scenarios {
                 Ok(s) => s,
                 Err(e) => return fail(e, 2),
             };
@@ -408,6 +420,10 @@ fn main() -> ExitCode {
                 Ok(s) => s,
                 Err(e) => return fail(e, 2),
             };
+            // A folder on disk by its absolute path, as the in-process cells
+            // read it (the processes' cells name it in a scenario elsewhere);
+            // one that is not there names the built-in model files.
+            let model_files = model_files.map(|f| std::fs::canonicalize(&f).unwrap_or(f));
             let results = match (in_process, &model_files) {
                 (true, Some(folder)) => ctc::table::evaluate_files(&spec, folder, in_process_cell)
                     .map_err(|e| ctc::LaunchError::from(ctc::DocumentError::from(e))),
@@ -647,7 +663,7 @@ fn plot_command(args: PlotArgs) -> ExitCode {
     use ctc::plot::{coordinate_names, RunColumn};
 
     if let Some(path) = &args.model {
-        let model = match ctc_shared::model::file::FileModel::load(path) {
+        let model = match ctc::shipped::model_file(path) {
             Ok(m) => m,
             Err(e) => return fail(e, 2),
         };

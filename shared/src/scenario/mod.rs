@@ -2,6 +2,7 @@
 //! field by field. `examples` in the repository's `scenarios/` folder.
 
 mod error;
+mod files;
 mod raw;
 mod table;
 pub(crate) mod validate;
@@ -20,6 +21,7 @@ use crate::servo::LinearServo;
 use crate::trajectory::Trajectory;
 
 pub use error::ScenarioError;
+pub use files::{Disk, FileSource, FoundFile};
 pub use table::{Cell, Letter, TableSpec};
 pub use validate::MAX_STEPS;
 
@@ -297,19 +299,38 @@ impl CoordinateSet {
 }
 
 impl Scenario {
-    /// Reads and checks a scenario file.
+    /// Reads and checks a scenario file (its model files from disk).
     pub fn load(path: impl AsRef<Path>) -> Result<Scenario, ScenarioError> {
+        Self::load_with(path, &Disk)
+    }
+
+    /// Reads and checks a scenario file; `files` finds the model files it names.
+    pub fn load_with(
+        path: impl AsRef<Path>,
+        files: &dyn FileSource,
+    ) -> Result<Scenario, ScenarioError> {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
             file: path.to_path_buf(),
             source,
         })?;
-        Self::from_toml(&text, path)
+        Self::from_toml_with(&text, path, files)
     }
 
-    /// Checks a scenario given as TOML text; `file` names it in messages.
+    /// Checks a scenario given as TOML text; `file` names it in messages
+    /// (and the model files it names are looked up from its folder on disk).
     pub fn from_toml(text: &str, file: impl AsRef<Path>) -> Result<Scenario, ScenarioError> {
-        validate::scenario(text, file.as_ref())
+        Self::from_toml_with(text, file, &Disk)
+    }
+
+    /// Checks a scenario given as TOML text; `file` names it in messages
+    /// and `files` finds the model files it names.
+    pub fn from_toml_with(
+        text: &str,
+        file: impl AsRef<Path>,
+        files: &dyn FileSource,
+    ) -> Result<Scenario, ScenarioError> {
+        validate::scenario(text, file.as_ref(), files)
     }
 
     pub fn model_kind(&self) -> &'static str {

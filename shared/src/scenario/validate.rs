@@ -131,7 +131,7 @@ fn parse(text: &str) -> std::result::Result<RawScenario, String> {
     })
 }
 
-pub(super) fn scenario(text: &str, file: &Path) -> Result<Scenario> {
+pub(super) fn scenario(text: &str, file: &Path, files: &dyn FileSource) -> Result<Scenario> {
     let check = Check {
         file: file.to_path_buf(),
     };
@@ -151,10 +151,10 @@ pub(super) fn scenario(text: &str, file: &Path) -> Result<Scenario> {
             .unwrap_or_else(|| "scenario".to_string()),
     };
     let raw_model = check.required(raw.model, "model", "the [model] table")?;
-    let model = model(&check, &raw_model, "model")?;
+    let model = model(&check, &raw_model, "model", files)?;
     let plant_model = match raw.plant.as_ref().and_then(|p| p.model.as_ref()) {
         None => model.clone(),
-        Some(overrides) => plant_model(&check, &raw_model, overrides)?,
+        Some(overrides) => plant_model(&check, &raw_model, overrides, files)?,
     };
     let task = task(
         &check,
@@ -353,10 +353,10 @@ fn plant_manifold_is_reachable(check: &Check, s: &Scenario, q0: &[f64]) -> Resul
 }
 
 /// The [model] table (or, with `prefix` = "plant.model", the plant's).
-fn model(check: &Check, m: &RawModel, prefix: &str) -> Result<ModelSpec> {
+fn model(check: &Check, m: &RawModel, prefix: &str, files: &dyn FileSource) -> Result<ModelSpec> {
     let field = |name: &str| format!("{prefix}.{name}");
     if m.file.is_some() || m.kind.as_deref() == Some("file") {
-        return file_model(check, m, prefix);
+        return file_model(check, m, prefix, files);
     }
     let kind = check.required(
         m.kind.as_deref(),
@@ -487,11 +487,16 @@ fn model(check: &Check, m: &RawModel, prefix: &str) -> Result<ModelSpec> {
     }
 }
 
-/// `[model] file = "models/x.toml"`: the path is looked up in the
-/// scenario's folder, then in each folder above it (nearest first), so a
+/// `[model] file = "models/x.toml"`: `files` finds it (on disk: in the
+/// scenario's folder, then in each folder above it, nearest first, so a
 /// scenario in `scenarios/` finds `models/x.toml` of the project; an
-/// absolute path is taken as it is.
-fn file_model(check: &Check, m: &RawModel, prefix: &str) -> Result<ModelSpec> {
+/// absolute path is taken as it is).
+fn file_model(
+    check: &Check,
+    m: &RawModel,
+    prefix: &str,
+    files: &dyn FileSource,
+) -> Result<ModelSpec> {
     let field = |name: &str| format!("{prefix}.{name}");
     if let Some(kind) = m.kind.as_deref() {
         check.choice(kind, &field("kind"), &[("file", ())])?;
@@ -526,30 +531,17 @@ fn file_model(check: &Check, m: &RawModel, prefix: &str) -> Result<ModelSpec> {
             ));
         }
     }
-    let path = resolve_model_file(&check.file, path_given).ok_or_else(|| {
+    let found = files.model_file(&check.file, path_given)?.ok_or_else(|| {
         check.invalid(
             &field("file"),
             format!("\"{path_given}\""),
-            "no such file in the scenario's folder or any folder above it",
+            &format!("no such file in {}", files.searched()),
         )
     })?;
-    let model = crate::model::file::FileModel::load(&path)?;
+    let model = crate::model::file::FileModel::from_toml(&found.text, &found.path)?;
     Ok(ModelSpec::File {
         model: Arc::new(model),
     })
-}
-
-fn resolve_model_file(scenario: &Path, given: &str) -> Option<PathBuf> {
-    let given = Path::new(given);
-    if given.is_absolute() {
-        return given.is_file().then(|| given.to_path_buf());
-    }
-    let folder = scenario.parent().unwrap_or(Path::new(""));
-    folder
-        .ancestors()
-        .map(|a| a.join(given))
-        .find(|candidate| candidate.is_file())
-        .map(|found| std::fs::canonicalize(&found).unwrap_or(found))
 }
 
 fn given_str(value: &Option<String>) -> Option<String> {
@@ -563,10 +555,15 @@ fn given<T: std::fmt::Debug>(value: &Option<T>) -> Option<String> {
 
 /// [plant.model]: numbers that replace the model's in the simulated plant.
 /// The kind, the coordinates and the size stay the model's.
-fn plant_model(check: &Check, model: &RawModel, overrides: &RawModel) -> Result<ModelSpec> {
+fn plant_model(
+    check: &Check,
+    model: &RawModel,
+    overrides: &RawModel,
+    files: &dyn FileSource,
+) -> Result<ModelSpec> {
     if model.file.is_some() || model.kind.as_deref() == Some("file") {
         // A model file's plant is another model file of the same size.
-        let base = self::model(check, model, "model")?;
+        let base = self::model(check, model, "model", files)?;
         let Some(file) = &overrides.file else {
             return Err(check.missing(
                 "plant.model.file",
@@ -577,7 +574,7 @@ fn plant_model(check: &Check, model: &RawModel, overrides: &RawModel) -> Result<
             file: Some(file.clone()),
             ..overrides.clone()
         };
-        let plant = self::model(check, &merged, "plant.model")?;
+        let plant = self::model(check, &merged, "plant.model", files)?;
         if plant.equations().sizes() != base.equations().sizes() {
             return Err(check.invalid(
                 "plant.model.file",
@@ -628,7 +625,7 @@ fn plant_model(check: &Check, model: &RawModel, overrides: &RawModel) -> Result<
     merged.g = pick(overrides.g, model.g);
     // The base values passed as [model]; what fails now is an override,
     // named under plant.model.
-    self::model(check, &merged, "plant.model")
+    self::model(check, &merged, "plant.model", files)
 }
 
 fn task(check: &Check, t: &RawTask, model: &ModelSpec) -> Result<Task> {
