@@ -54,7 +54,13 @@ fn an_installed_ctc_runs_shipped_scenarios_by_name_from_any_folder() {
     let out = run(&bin, &work, &["scenarios"]);
     assert!(out.status.success(), "{}", text(&out));
     let listed = String::from_utf8_lossy(&out.stdout);
-    for name in ["canonical", "crane", "nchain"] {
+    for name in [
+        "canonical",
+        "crane",
+        "crane-file",
+        "nchain",
+        "machines/four-bar",
+    ] {
         assert!(listed.contains(name), "{listed}");
     }
 
@@ -110,7 +116,7 @@ fn an_installed_ctc_runs_shipped_scenarios_by_name_from_any_folder() {
     assert_eq!(out.status.code(), Some(2), "{}", text(&out));
     let said = text(&out);
     assert!(
-        said.contains("`cranes`") && said.contains("canonical, crane, nchain"),
+        said.contains("`cranes`") && said.contains("canonical, crane, crane-file, nchain"),
         "{said}"
     );
 }
@@ -127,6 +133,195 @@ fn an_installed_ctc_without_its_processes_says_how_to_install_them() {
     assert_eq!(out.status.code(), Some(2), "{}", text(&out));
     assert!(
         text(&out).contains("cargo install --path controller"),
+        "{}",
+        text(&out)
+    );
+}
+
+/// `name = value` of the first line of `said` that has `key` (`final |sigma| 1.2e-3 m`).
+fn number_after(said: &str, key: &str) -> String {
+    said.lines()
+        .find_map(|l| l.split(key).nth(1))
+        .and_then(|rest| rest.split_whitespace().next())
+        .unwrap_or_else(|| panic!("no `{key}` in:\n{said}"))
+        .trim_end_matches(',')
+        .to_string()
+}
+
+#[test]
+fn an_installed_ctc_runs_model_file_scenarios_and_machines_from_any_folder() {
+    let (_root, bin, work) = installed();
+    // The working folder has no models/: every model file is the built-in one.
+    assert!(!work.join("models").exists());
+    let out = run(&bin, &work, &["scenarios"]);
+    assert!(out.status.success(), "{}", text(&out));
+    let listed = String::from_utf8_lossy(&out.stdout).into_owned();
+    for line in [
+        "crane-file",
+        "file built-in:models/crane.toml",
+        "machines/four-bar",
+        "file built-in:models/four-bar.toml",
+        "task rocker-tip",
+    ] {
+        assert!(listed.contains(line), "`{line}` not listed:\n{listed}");
+    }
+
+    // A scenario naming a model file, by name, through the two installed
+    // processes (which read the model from the run folder ctc writes it
+    // into), and in-process: the same model, the same run.
+    let out = run(
+        &bin,
+        &work,
+        &[
+            "run",
+            "crane-file",
+            "--mode",
+            "lockstep",
+            "--set",
+            "timing.horizon=6",
+            "--loop-name",
+            &unique("installed-crane-file"),
+            "--mcap",
+            "crane-file.mcap",
+        ],
+    );
+    let ran = text(&out);
+    assert!(out.status.success(), "{ran}");
+    assert!(ran.contains("crane-file on loop"), "{ran}");
+    assert!(
+        ran.contains("classification A: completed, 6000 steps"),
+        "{ran}"
+    );
+    let out = run(
+        &bin,
+        &work,
+        &["simulate", "crane-file", "--set", "timing.horizon=6"],
+    );
+    let simulated = text(&out);
+    assert!(out.status.success(), "{simulated}");
+    assert!(simulated.contains("letter A"), "{simulated}");
+    assert_eq!(
+        number_after(&ran, "final |sigma| "),
+        number_after(&simulated, "final |sigma| "),
+        "processes and in-process differ:\n{ran}\n{simulated}"
+    );
+    // The recording names the model file; the replay finds the built-in one.
+    let out = run(&bin, &work, &["replay", "crane-file.mcap"]);
+    let replayed = text(&out);
+    assert!(out.status.success(), "{replayed}");
+    assert!(
+        replayed.contains("6000 of 6000 recorded answers identical bit for bit"),
+        "{replayed}"
+    );
+
+    // A machine by its last part through the processes, and every machine in-process.
+    let out = run(
+        &bin,
+        &work,
+        &[
+            "run",
+            "four-bar",
+            "--set",
+            "timing.horizon=1",
+            "--loop-name",
+            &unique("installed-four-bar"),
+        ],
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(
+        text(&out).contains("classification A: completed, 1000 steps"),
+        "{}",
+        text(&out)
+    );
+    let out = run(&bin, &work, &["machines"]);
+    let machines = text(&out);
+    assert!(out.status.success(), "{machines}");
+    let letters = |machine: &str, task: &str| -> Vec<String> {
+        machines
+            .lines()
+            .find(|l| l.starts_with(machine) && l.contains(&format!(" {task} ")))
+            .unwrap_or_else(|| panic!("no row {machine} / {task}:\n{machines}"))
+            .split_whitespace()
+            .rev()
+            .take(3)
+            .map(str::to_string)
+            .collect()
+    };
+    // BE, 2-step MLM, 1-step MLM (reversed): as tests/model_files.rs pins them.
+    assert_eq!(
+        letters("elastic four-bar linkage", "rocker-tip"),
+        ["C", "B", "A"]
+    );
+    assert_eq!(
+        letters("elastic four-bar linkage", "crank-tip"),
+        ["A", "A", "A"]
+    );
+    assert_eq!(letters("N-mass chain, N = 5", "rod-top"), ["C", "B", "B"]);
+    assert_eq!(
+        letters("hoisting gantry crane", "cart-and-height"),
+        ["A", "A", "A"]
+    );
+
+    // check and plot take them too.
+    let out = run(&bin, &work, &["check", "machines/flexible-joint-arm"]);
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("relative degree"), "{}", text(&out));
+    let out = run(
+        &bin,
+        &work,
+        &[
+            "plot",
+            "--model",
+            "models/crane.toml",
+            "--out",
+            "crane-sketch",
+        ],
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(
+        text(&out).contains("gantry crane: sketch written"),
+        "{}",
+        text(&out)
+    );
+    assert!(work.join("crane-sketch.png").is_file());
+
+    // A scenario of the user's naming models/crane.toml, with no such file
+    // near it: the built-in one.
+    std::fs::write(
+        work.join("mine.toml"),
+        include_str!("../../scenarios/crane-file.toml")
+            .replace("name = \"crane-file\"", "name = \"mine\""),
+    )
+    .expect("temp dir");
+    let out = run(
+        &bin,
+        &work,
+        &["simulate", "mine.toml", "--set", "timing.horizon=6"],
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(
+        number_after(&text(&out), "final |sigma| "),
+        number_after(&simulated, "final |sigma| ")
+    );
+    // A file on disk wins over the built-in one, and is named when it is wrong.
+    std::fs::create_dir_all(work.join("models")).expect("temp dir");
+    std::fs::write(
+        work.join("models/crane.toml"),
+        "name = \"broken\"\n[[points]]\n",
+    )
+    .expect("temp dir");
+    let out = run(&bin, &work, &["simulate", "crane-file"]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    assert!(
+        text(&out).contains("work/models/crane.toml"),
+        "{}",
+        text(&out)
+    );
+    // An unknown model file: named, with the built-in ones.
+    let out = run(&bin, &work, &["plot", "--model", "cranes"]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    assert!(
+        text(&out).contains("`cranes`") && text(&out).contains("four-bar"),
         "{}",
         text(&out)
     );
