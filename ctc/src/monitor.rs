@@ -21,6 +21,10 @@ use ratatui::Frame;
 pub const HISTORY_S: f64 = 10.0;
 /// Redraws per second of the terminal UI.
 pub const REFRESH_HZ: f64 = 5.0;
+/// Wall time without a mirror sample after which the monitor says so and
+/// asks whether the plant's process is still alive (the plant sends 20 a
+/// second of plant time; lockstep runs faster than that).
+pub const SILENT_AFTER_S: f64 = 1.0;
 
 /// What the monitor knows about its loop.
 #[derive(Clone, Debug)]
@@ -32,8 +36,12 @@ pub struct View {
     pub history: VecDeque<(f64, f64)>,
     /// Mirror samples received.
     pub received: u64,
-    /// The plant's publisher left the monitor service.
+    /// The loop has ended without (or before) a final sample: the plant's
+    /// publisher left the monitor service, or its process is gone.
     pub plant_gone: bool,
+    /// Wall time since the newest sample arrived (or since the monitor
+    /// attached, before the first), in seconds.
+    pub silent_s: f64,
 }
 
 impl View {
@@ -44,6 +52,7 @@ impl View {
             history: VecDeque::new(),
             received: 0,
             plant_gone: false,
+            silent_s: 0.0,
         }
     }
 
@@ -70,7 +79,7 @@ impl View {
         }
     }
 
-    /// The run is over (the plant said so, or it left).
+    /// The loop has ended (the plant said so, or it left, or it died).
     pub fn finished(&self) -> bool {
         self.plant_gone || self.latest.is_some_and(|s| s.letter().is_some())
     }
@@ -91,14 +100,28 @@ impl View {
         )
     }
 
-    fn status(&self) -> String {
+    pub fn status(&self) -> String {
+        let silent = self.silent_s > SILENT_AFTER_S;
         match (self.latest, self.plant_gone) {
             (Some(s), _) if s.letter().is_some() => format!(
-                "run over: letter {}",
+                "the loop has ended: letter {}",
                 s.letter().map(String::from).unwrap_or_default()
             ),
-            (_, true) => "the plant left the loop".into(),
+            (Some(s), true) => format!(
+                "the loop has ended: the plant left without a letter; the values are its last \
+                 sample, t = {:.3} s",
+                s.t
+            ),
+            (None, true) => "the loop has ended before its first sample".into(),
+            (None, false) if silent => format!(
+                "waiting for the plant's first sample ({:.1} s)",
+                self.silent_s
+            ),
             (None, false) => "waiting for the plant's first sample".into(),
+            (Some(s), false) if silent => format!(
+                "running? no sample for {:.1} s (the values are from t = {:.3} s)",
+                self.silent_s, s.t
+            ),
             (Some(s), false) if s.in_outage == 1 => "running; CONTROLLER OUTAGE".into(),
             (Some(_), false) => "running".into(),
         }
@@ -138,10 +161,15 @@ pub fn render(frame: &mut Frame, view: &View) {
     ])
     .areas(frame.area());
     let bold = Style::default().add_modifier(Modifier::BOLD);
+    let status = if view.finished() || view.silent_s > SILENT_AFTER_S {
+        Span::styled(view.status(), bold.fg(Color::Yellow))
+    } else {
+        Span::raw(view.status())
+    };
     frame.render_widget(
         Paragraph::new(vec![
             Line::from(Span::styled(view.headline(), bold)),
-            Line::from(view.status()),
+            Line::from(status),
         ])
         .block(Block::bordered().title(" ctc monitor ")),
         head,
@@ -174,7 +202,11 @@ pub fn render(frame: &mut Frame, view: &View) {
             )),
             Line::from(format!("q = {}", vector(&s.q[..n]))),
         ])
-        .block(Block::bordered().title(" values ")),
+        .block(Block::bordered().title(if view.finished() {
+            " last values (the loop has ended) "
+        } else {
+            " values "
+        })),
         values,
     );
     let row = |name: &str, p: &[u64; 6], count: u64| {
@@ -316,12 +348,26 @@ pub fn list_table(loops: &[LoopInfo]) -> String {
     out
 }
 
-/// Drains the link into the view.
-fn poll(link: &MonitorLink, view: &mut View, buffer: &mut Vec<MonitorSample>) -> io::Result<()> {
+/// Drains the link into the view; `last` is when the newest sample
+/// arrived (or the monitor attached). The loop has ended when the plant's
+/// publisher left, or when the samples stopped and its process is gone (a
+/// killed plant stays registered); a sample after that is a new run under
+/// the same name.
+fn poll(
+    link: &MonitorLink,
+    view: &mut View,
+    buffer: &mut Vec<MonitorSample>,
+    last: &mut Instant,
+) -> io::Result<()> {
     buffer.clear();
     link.receive_all(buffer).map_err(io::Error::other)?;
     view.update(buffer);
-    if !link.plant_attached() && view.received > 0 {
+    if !buffer.is_empty() {
+        *last = Instant::now();
+        view.plant_gone = false;
+    }
+    view.silent_s = last.elapsed().as_secs_f64();
+    if !link.plant_attached() || (view.silent_s > SILENT_AFTER_S && !link.plant_alive()) {
         view.plant_gone = true;
     }
     Ok(())
@@ -334,10 +380,11 @@ pub fn run_tui(link: &MonitorLink, seconds: Option<f64>) -> io::Result<View> {
     let mut view = View::new(link.info().clone());
     let mut buffer = Vec::with_capacity(64);
     let started = Instant::now();
+    let mut last = started;
     let frame_time = Duration::from_secs_f64(1.0 / REFRESH_HZ);
     let result = (|| -> io::Result<()> {
         loop {
-            poll(link, &mut view, &mut buffer)?;
+            poll(link, &mut view, &mut buffer, &mut last)?;
             terminal.draw(|f| render(f, &view))?;
             if seconds.is_some_and(|s| started.elapsed().as_secs_f64() >= s) {
                 return Ok(());
@@ -359,8 +406,8 @@ pub fn run_tui(link: &MonitorLink, seconds: Option<f64>) -> io::Result<View> {
     result.map(|()| view)
 }
 
-/// `--text`: one line per refresh on stdout, until the run is over or
-/// `seconds` have passed.
+/// `--text`: one line per refresh on stdout, until the loop has ended (the
+/// last line says how) or `seconds` have passed.
 pub fn run_text(
     link: &MonitorLink,
     seconds: Option<f64>,
@@ -369,10 +416,11 @@ pub fn run_text(
     let mut view = View::new(link.info().clone());
     let mut buffer = Vec::with_capacity(64);
     let started = Instant::now();
+    let mut last = started;
     let frame_time = Duration::from_secs_f64(1.0 / REFRESH_HZ);
     writeln!(out, "{}", view.headline())?;
     loop {
-        poll(link, &mut view, &mut buffer)?;
+        poll(link, &mut view, &mut buffer, &mut last)?;
         writeln!(out, "{}", text_line(&view))?;
         out.flush()?;
         if view.finished() || seconds.is_some_and(|s| started.elapsed().as_secs_f64() >= s) {

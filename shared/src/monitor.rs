@@ -35,6 +35,10 @@ pub const MAX_MONITORS: usize = 4;
 pub const MIRROR_INTERVAL_S: f64 = 0.05;
 /// Samples a monitor's subscriber holds between two reads (the newest win).
 const MONITOR_BUFFER: usize = 16;
+/// How long `MonitorLink::attach` waits for the plant's publisher on a
+/// monitor service that has none (a plant that is just starting creates
+/// the service, then its publisher).
+pub const ATTACH_GRACE_S: f64 = 1.0;
 
 /// Latency percentiles carried in a mirror sample: p50, p90, p99, p99.9,
 /// p99.99 and the maximum, in nanoseconds (0 when nothing was recorded).
@@ -155,6 +159,11 @@ pub enum MonitorError {
     TooManyMonitors(String),
     #[error("loop `{0}` already has a plant publishing its monitor service")]
     MirrorTaken(String),
+    #[error(
+        "loop `{0}` has ended: its monitor service is still there (another \
+         monitor holds it) but no live plant publishes on it"
+    )]
+    Ended(String),
     #[error("iceoryx2: {what}: {detail}")]
     Iceoryx { what: &'static str, detail: String },
 }
@@ -371,21 +380,59 @@ impl MonitorLink {
             monitors: service.dynamic_config().number_of_subscribers(),
             mirrored: true,
         };
-        Ok(MonitorLink {
+        let link = MonitorLink {
             subscriber,
             service,
             info,
             _node: node,
-        })
+        };
+        // A service that a monitor outliving its run still holds: no plant
+        // will publish on it again unless a new run takes the name.
+        let asked = std::time::Instant::now();
+        while !link.plant_alive() {
+            if asked.elapsed().as_secs_f64() > ATTACH_GRACE_S {
+                return Err(MonitorError::Ended(loop_name.to_string()));
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        Ok(link)
     }
 
     pub fn info(&self) -> &LoopInfo {
         &self.info
     }
 
-    /// True while the plant's publisher is attached.
+    /// True while the plant's publisher is attached. A plant that was
+    /// killed (SIGKILL, a crash) stays attached until some process removes
+    /// its stale resources: `plant_alive` tells.
     pub fn plant_attached(&self) -> bool {
         self.service.dynamic_config().number_of_publishers() > 0
+    }
+
+    /// True while the plant's publisher is attached and the process that
+    /// holds it is alive (iceoryx2's node list; a node whose state cannot
+    /// be read counts as alive). Reads the node folder: call it when the
+    /// samples stop, not every period.
+    pub fn plant_alive(&self) -> bool {
+        use iceoryx2::node::{NodeState, NodeView};
+        let mut publishers = Vec::new();
+        self.service.dynamic_config().list_publishers(|p| {
+            publishers.push(p.node_id);
+            CallbackProgression::Continue
+        });
+        if publishers.is_empty() {
+            return false;
+        }
+        let mut dead = 0;
+        let listed = Node::<Ipc>::list(self._node.config(), |state| {
+            if let NodeState::Dead(view) = &state {
+                if publishers.contains(view.id()) {
+                    dead += 1;
+                }
+            }
+            CallbackProgression::Continue
+        });
+        listed.is_err() || dead < publishers.len()
     }
 
     /// Every sample that arrived since the last call, oldest first, into `out`.

@@ -229,6 +229,159 @@ fn a_second_controller_or_plant_is_refused_while_monitors_are_attached() {
     assert!(!here[0].plant_attached());
 }
 
+/// Waits for `child` at most `limit`; on timeout it is killed and `None` returned.
+fn wait_at_most(mut child: Child, limit: Duration) -> Option<Output> {
+    let asked = std::time::Instant::now();
+    loop {
+        match child.try_wait() {
+            Ok(Some(_)) => return child.wait_with_output().ok(),
+            Ok(None) if asked.elapsed() < limit => std::thread::sleep(Duration::from_millis(20)),
+            _ => {
+                let _ = child.kill();
+                let _ = child.wait();
+                return None;
+            }
+        }
+    }
+}
+
+/// The last line a monitor printed.
+fn last_line(out: &Output) -> String {
+    text(&out.stdout)
+        .lines()
+        .last()
+        .unwrap_or_default()
+        .to_string()
+}
+
+#[test]
+fn a_text_monitor_says_the_loop_has_ended_and_exits_when_its_plant_is_killed() {
+    let _serial = serial();
+    // Realtime for 30 s: the plant is killed long before it ends.
+    let doc = document("canonical.toml", &["timing.horizon=30.0"]);
+    let file = TempFile::new("monitor-killed", "toml");
+    doc.write(&file.0).expect("temp dir is writable");
+    let loop_name = unique("monitor-killed");
+    let b = binaries();
+    let start = |bin: &std::path::Path| {
+        Command::new(bin)
+            .arg(&file.0)
+            .args(["--loop-name", &loop_name])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("process starts")
+    };
+    let mut plant = start(&b.plant);
+    let mut controller = start(&b.controller);
+    std::thread::sleep(Duration::from_millis(700));
+    // No --seconds: only the end of the loop ends it.
+    let monitor = Command::new(ctc_binary())
+        .args(["monitor", &loop_name, "--text"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("ctc monitor starts");
+    std::thread::sleep(Duration::from_millis(1000));
+    // SIGKILL: the plant cannot leave the monitor service, and its
+    // publisher stays registered until a live process removes a dead one's
+    // resources (opening a service does): the controller goes with it, so
+    // only the monitor can tell.
+    controller.kill().expect("kill the controller");
+    plant.kill().expect("kill the plant");
+    let _ = controller.wait();
+    let _ = plant.wait();
+    let killed = std::time::Instant::now();
+    let out = wait_at_most(monitor, Duration::from_secs(20));
+    let waited = killed.elapsed();
+    let out = out.expect("the monitor still runs 20 s after its plant was killed");
+    assert!(
+        out.status.success(),
+        "{:?}\n{}\n{}",
+        out.status,
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+    assert!(
+        value_lines(&out).len() >= 2,
+        "it watched the run first:\n{}",
+        text(&out.stdout)
+    );
+    let last = last_line(&out);
+    assert!(
+        last.contains("status=the loop has ended: the plant left without a letter"),
+        "{last}"
+    );
+    println!("the monitor left {waited:?} after the plant was killed");
+    assert!(waited < Duration::from_secs(10), "{waited:?}");
+}
+
+#[test]
+fn a_monitor_outliving_its_run_says_it_ended_and_a_late_one_is_told() {
+    let _serial = serial();
+    let loop_name = unique("monitor-outlived");
+    let name = loop_name.clone();
+    let running = std::thread::spawn(move || {
+        let doc = document("canonical.toml", &["timing.horizon=2.0"]);
+        LaunchBuilder::new(binaries(), doc)
+            .loop_name(name)
+            .run()
+            .unwrap_or_else(|e| panic!("{e}"))
+    });
+    std::thread::sleep(Duration::from_millis(700));
+    // A text monitor without --seconds ends with the run, and says how.
+    let watching = Command::new(ctc_binary())
+        .args(["monitor", &loop_name, "--text"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("ctc monitor starts");
+    // One held here keeps the monitor service after the run.
+    let held = MonitorLink::attach(&loop_name).unwrap_or_else(|e| panic!("{e}"));
+    let run = running.join().expect("loop");
+    let out = wait_at_most(watching, Duration::from_secs(20))
+        .expect("the text monitor still runs 20 s after the loop ended");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let last = last_line(&out);
+    assert!(
+        last.contains(&format!(
+            "status=the loop has ended: letter {}",
+            run.plant.letter
+        )),
+        "{last}\n{:?}",
+        run.plant
+    );
+    assert!(!held.plant_attached());
+    assert!(!held.plant_alive());
+    // A monitor arriving now finds the left-over service: told, exit 4, at once.
+    let asked = std::time::Instant::now();
+    let late = Command::new(ctc_binary())
+        .args(["monitor", &loop_name, "--text", "--seconds", "30"])
+        .output()
+        .expect("ctc monitor runs");
+    let stderr = text(&late.stderr);
+    assert_eq!(
+        late.status.code(),
+        Some(4),
+        "{stderr}\n{}",
+        text(&late.stdout)
+    );
+    assert!(
+        stderr.contains(&format!("loop `{loop_name}` has ended")),
+        "{stderr}"
+    );
+    assert!(
+        asked.elapsed() < Duration::from_secs(10),
+        "{:?}",
+        asked.elapsed()
+    );
+    assert!(matches!(
+        MonitorLink::attach(&loop_name),
+        Err(MonitorError::Ended(ref l)) if *l == loop_name
+    ));
+    drop(held);
+}
+
 #[test]
 fn list_finds_a_running_loop_by_its_unique_name() {
     let _serial = serial();
@@ -441,9 +594,38 @@ fn the_terminal_ui_shows_the_loops_values() {
     over.letter = 'A' as u32;
     view.update(&[over]);
     assert!(view.finished());
-    assert!(screen(&view, 120, 40).contains("run over: letter A"));
+    let shown = screen(&view, 120, 40);
+    assert!(shown.contains("the loop has ended: letter A"), "{shown}");
+    assert!(
+        shown.contains("last values (the loop has ended)"),
+        "{shown}"
+    );
     view.update(&[sample(10, 1e-2)]);
     assert_eq!(view.history.len(), 1, "a new run starts the history again");
+
+    // Samples that stop: said, with the time of the values shown; then the
+    // plant gone without a letter (killed): the loop has ended.
+    let mut stopped = View::new(info());
+    stopped.update(&[sample(2000, 1e-3)]);
+    stopped.silent_s = 2.5;
+    let shown = screen(&stopped, 120, 40);
+    assert!(
+        shown.contains("running? no sample for 2.5 s (the values are from t = 2.000 s)"),
+        "{shown}"
+    );
+    assert!(!stopped.finished());
+    stopped.plant_gone = true;
+    assert!(stopped.finished());
+    let shown = screen(&stopped, 120, 40);
+    assert!(
+        shown.contains("the loop has ended: the plant left without a letter"),
+        "{shown}"
+    );
+    assert!(
+        ctc::monitor::text_line(&stopped).contains("status=the loop has ended"),
+        "{}",
+        ctc::monitor::text_line(&stopped)
+    );
 
     // Lockstep: no deadlines, no tick lateness row.
     let mut lockstep = View::new(info());

@@ -75,7 +75,8 @@ enum Command {
         #[arg(long, conflicts_with = "loop_name")]
         list: bool,
         /// One line of values per refresh on stdout instead of the terminal
-        /// UI (for a pipe or a log); ends with the run.
+        /// UI (for a pipe or a log); ends when the loop ends (its last line
+        /// says how: the letter, or the plant left or died without one).
         #[arg(long)]
         text: bool,
         /// Leave after this many seconds.
@@ -506,7 +507,8 @@ fn document(path: Option<PathBuf>, set: &[String]) -> Result<ScenarioDocument, E
 }
 
 /// `ctc monitor`: exit 0 done, 1 a runtime failure, 2 bad arguments,
-/// 3 refused (the loop has its monitors), 4 no such loop running.
+/// 3 refused (the loop has its monitors), 4 no such loop running (or it has
+/// ended: its monitor service is left over).
 fn monitor_command(
     loop_name: Option<String>,
     list: bool,
@@ -541,7 +543,9 @@ fn monitor_command(
     }
     let link = match MonitorLink::attach(&loop_name) {
         Ok(link) => link,
-        Err(e @ (MonitorError::NoSuchLoop(_) | MonitorError::NoMirror(_))) => return fail(e, 4),
+        Err(
+            e @ (MonitorError::NoSuchLoop(_) | MonitorError::NoMirror(_) | MonitorError::Ended(_)),
+        ) => return fail(e, 4),
         Err(e @ MonitorError::TooManyMonitors(_)) => return fail(e, 3),
         Err(e) => return fail(e, 1),
     };
