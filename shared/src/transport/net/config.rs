@@ -72,13 +72,25 @@ impl NetOptions {
             None => Config::default(),
         };
         set(&mut config, "mode", "\"peer\"")?;
+        // The two ends find each other by their endpoints only.
         set(&mut config, "scouting/multicast/enabled", "false")?;
-        if !self.listen.is_empty() {
+        set(&mut config, "scouting/gossip/enabled", "false")?;
+        // zenoh 1.10's open() can miss its start conditions and wait out
+        // the whole scouting delay (500 ms) with the link already up.
+        set(&mut config, "scouting/delay", "100")?;
+        // Set even when empty (unless a configuration file gives them): a
+        // peer's default is a plain TCP listener on every interface
+        // (`tcp/[::]:0`), beside any TLS one.
+        if self.config_file.is_none() || !self.listen.is_empty() {
             set(&mut config, "listen/endpoints", &json_list(&self.listen))?;
         }
-        if !self.connect.is_empty() {
+        if self.config_file.is_none() || !self.connect.is_empty() {
             set(&mut config, "connect/endpoints", &json_list(&self.connect))?;
         }
+        // Several pooled receive buffers instead of one (TCP loopback's MTU
+        // is 64 KiB): a sample kept by the receiver would otherwise make the
+        // next one allocate a fresh 64 KiB buffer.
+        set(&mut config, "transport/link/rx/buffer_size", "524288")?;
         match (&self.tls, self.insecure) {
             (Some(tls), _) => {
                 for endpoint in self.listen.iter().chain(&self.connect) {

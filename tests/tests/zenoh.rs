@@ -1,0 +1,696 @@
+//! The loop over zenoh (`--features zenoh`): on loopback through the
+//! launcher; across two network namespaces joined by a veth pair (two hosts
+//! on one machine; needs root, as CI is); under a real partition (the veth
+//! link down for 200 ms) and the test fault layer's loss; with mutual TLS;
+//! and against peers that should get nothing through.
+#![cfg(feature = "zenoh")]
+
+use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use ctc::launch::LaunchTransport;
+use ctc::{LaunchBuilder, ScenarioDocument};
+use ctc_controller::serve::ControllerReport;
+use ctc_plant::serve::PlantReport;
+use ctc_shared::sample::CommandSample;
+use ctc_shared::scenario::LoopMode;
+use ctc_shared::transport::net::wire::{sample_bytes, Attachment};
+use ctc_shared::transport::net::{NetLinkBuilder, NetOptions, FAULTS_VAR};
+use ctc_shared::transport::{ConnectError, LoopIdentity};
+use ctc_tests::{binaries, document, unique, TempFile};
+use zenoh::Wait as _;
+
+/// One test at a time: realtime loops on two cores disturb each other.
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    SERIAL
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+fn csv_of_in_process(doc: &ScenarioDocument) -> Vec<u8> {
+    let file = TempFile::new("zenoh-reference", "csv");
+    ctc::run(doc.scenario())
+        .trace
+        .write_csv(&file.0)
+        .expect("temp dir is writable");
+    std::fs::read(&file.0).expect("reference CSV")
+}
+
+#[test]
+fn lockstep_over_zenoh_on_loopback_is_bit_identical_to_in_process() {
+    let _serial = serial();
+    let doc = document("canonical.toml", &["timing.horizon=3.0"]);
+    let csv = TempFile::new("zenoh-loopback", "csv");
+    let run = LaunchBuilder::new(binaries(), doc.clone())
+        .loop_name(unique("zenoh-loopback"))
+        .mode(LoopMode::Lockstep)
+        .transport(LaunchTransport::Zenoh { tls_dir: None })
+        .csv(&csv.0)
+        .run()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(run.plant.transport, "zenoh");
+    assert_eq!(run.plant.steps, 3000);
+    assert_eq!(run.controller.cycles, 3000);
+    assert_eq!(run.plant.refused_samples, 0);
+    let got = std::fs::read(&csv.0).expect("the plant wrote its CSV");
+    assert!(
+        got == csv_of_in_process(&doc),
+        "the zenoh trajectory differs"
+    );
+}
+
+/// Two network namespaces joined by a veth pair: host A (the plant) at
+/// 10.77.0.1, host B (the controller) at 10.77.0.2. Removed when dropped.
+struct Hosts {
+    a: String,
+    b: String,
+    veth_a: String,
+}
+
+const ADDRESS_A: &str = "10.77.0.1";
+const ADDRESS_B: &str = "10.77.0.2";
+
+fn ip(args: &[&str]) {
+    let out = Command::new("ip")
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("`ip` (iproute2) is needed for the two-host tests: {e}"));
+    assert!(
+        out.status.success(),
+        "ip {}: {} (the two-host tests need root and network namespaces)",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+impl Hosts {
+    fn new() -> Self {
+        // Interface names have at most 15 bytes.
+        let id = unique("x").replace('-', "");
+        let id = &id[id.len().saturating_sub(9)..];
+        let hosts = Hosts {
+            a: format!("ctcA{id}"),
+            b: format!("ctcB{id}"),
+            veth_a: format!("va{id}"),
+        };
+        let veth_b = format!("vb{id}");
+        ip(&["netns", "add", &hosts.a]);
+        ip(&["netns", "add", &hosts.b]);
+        ip(&[
+            "link",
+            "add",
+            &hosts.veth_a,
+            "type",
+            "veth",
+            "peer",
+            "name",
+            &veth_b,
+        ]);
+        ip(&["link", "set", &hosts.veth_a, "netns", &hosts.a]);
+        ip(&["link", "set", &veth_b, "netns", &hosts.b]);
+        for (ns, dev, address) in [
+            (&hosts.a, &hosts.veth_a, ADDRESS_A),
+            (&hosts.b, &veth_b, ADDRESS_B),
+        ] {
+            ip(&[
+                "-n",
+                ns,
+                "addr",
+                "add",
+                &format!("{address}/24"),
+                "dev",
+                dev,
+            ]);
+            ip(&["-n", ns, "link", "set", dev, "up"]);
+            ip(&["-n", ns, "link", "set", "lo", "up"]);
+        }
+        hosts
+    }
+
+    /// Takes the link down (a partition) or up again.
+    fn link(&self, up: bool) {
+        let state = if up { "up" } else { "down" };
+        ip(&["-n", &self.a, "link", "set", &self.veth_a, state]);
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        for ns in [&self.a, &self.b] {
+            let _ = Command::new("ip").args(["netns", "del", ns]).status();
+        }
+    }
+}
+
+/// One process of a loop started by hand (in a namespace, with an environment).
+struct Started {
+    child: Child,
+    report: TempFile,
+}
+
+impl Started {
+    fn finish(mut self, timeout: Duration) -> (Output, String) {
+        let end = Instant::now() + timeout;
+        while self.child.try_wait().ok().flatten().is_none() {
+            if Instant::now() > end {
+                let _ = self.child.kill();
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let output = self
+            .child
+            .wait_with_output()
+            .expect("the process was started");
+        let report = std::fs::read_to_string(&self.report.0).unwrap_or_default();
+        (output, report)
+    }
+}
+
+/// Starts `binary scenario args...`, in the namespace `ns` if given.
+fn start(
+    ns: Option<&str>,
+    binary: &Path,
+    scenario: &Path,
+    args: &[String],
+    env: &[(&str, &str)],
+) -> Started {
+    let report = TempFile::new("zenoh-report", "toml");
+    let mut command = match ns {
+        Some(ns) => {
+            let mut c = Command::new("ip");
+            c.args(["netns", "exec", ns]).arg(binary);
+            c
+        }
+        None => Command::new(binary),
+    };
+    command
+        .arg(scenario)
+        .args(args)
+        .arg("--report")
+        .arg(&report.0)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    for (k, v) in env {
+        command.env(k, v);
+    }
+    Started {
+        child: command.spawn().expect("the binary starts"),
+        report,
+    }
+}
+
+fn args(items: &[&str]) -> Vec<String> {
+    items.iter().map(|s| s.to_string()).collect()
+}
+
+fn plant_report(output: &Output, text: &str) -> PlantReport {
+    toml::from_str(text).unwrap_or_else(|e| {
+        panic!(
+            "no plant report ({e}); plant stderr:\n{}",
+            String::from_utf8_lossy(&output.stderr)
+        )
+    })
+}
+
+fn controller_report(output: &Output, text: &str) -> ControllerReport {
+    toml::from_str(text).unwrap_or_else(|e| {
+        panic!(
+            "no controller report ({e}); controller stderr:\n{}",
+            String::from_utf8_lossy(&output.stderr)
+        )
+    })
+}
+
+/// A loop of the plant in one host and the controller in the other.
+struct TwoHostRun {
+    plant: PlantReport,
+    controller: ControllerReport,
+    csv: Vec<u8>,
+}
+
+fn two_host_run(
+    hosts: &Hosts,
+    doc: &ScenarioDocument,
+    mode: LoopMode,
+    during: impl FnOnce(),
+) -> TwoHostRun {
+    let scenario = TempFile::new("zenoh-two-hosts", "toml");
+    doc.write(&scenario.0).expect("temp dir is writable");
+    let csv = TempFile::new("zenoh-two-hosts", "csv");
+    let loop_name = unique("two-hosts");
+    let b = binaries();
+    let csv_path = csv.0.display().to_string();
+    let mut plant_args = args(&[
+        "--loop-name",
+        &loop_name,
+        "--mode",
+        mode.key(),
+        "--transport",
+        "zenoh",
+        "--insecure",
+        "--csv",
+        &csv_path,
+    ]);
+    plant_args.extend(args(&["--listen", &format!("tcp/{ADDRESS_A}:7447")]));
+    let controller_args = args(&[
+        "--loop-name",
+        &loop_name,
+        "--transport",
+        "zenoh",
+        "--insecure",
+        "--connect",
+        &format!("tcp/{ADDRESS_A}:7447"),
+    ]);
+    let plant = start(Some(&hosts.a), &b.plant, &scenario.0, &plant_args, &[]);
+    let controller = start(
+        Some(&hosts.b),
+        &b.controller,
+        &scenario.0,
+        &controller_args,
+        &[],
+    );
+    during();
+    let timeout = Duration::from_secs_f64(30.0 + 3.0 * doc.scenario().horizon);
+    let (p_out, p_report) = plant.finish(timeout);
+    let (c_out, c_report) = controller.finish(Duration::from_secs(10));
+    TwoHostRun {
+        plant: plant_report(&p_out, &p_report),
+        controller: controller_report(&c_out, &c_report),
+        csv: std::fs::read(&csv.0).unwrap_or_default(),
+    }
+}
+
+#[test]
+fn across_a_veth_pair_lockstep_is_bit_identical_and_realtime_gives_a() {
+    let _serial = serial();
+    let hosts = Hosts::new();
+    let doc = document("canonical.toml", &["timing.horizon=3.0"]);
+    let run = two_host_run(&hosts, &doc, LoopMode::Lockstep, || {});
+    assert_eq!(run.plant.steps, 3000);
+    assert!(
+        run.csv == csv_of_in_process(&doc),
+        "the trajectory across the veth pair differs from the in-process one"
+    );
+
+    let doc = document("canonical.toml", &["timing.horizon=5.0"]);
+    let run = two_host_run(&hosts, &doc, LoopMode::Realtime, || {});
+    eprintln!(
+        "veth realtime: letter {}, round trip {}",
+        run.plant.letter, run.plant.round_trip
+    );
+    assert_eq!(run.plant.letter, "A", "{:?}", run.plant);
+    assert_eq!(run.plant.steps, 5000);
+    assert!(run.controller.cycles > 4900, "{}", run.controller.cycles);
+}
+
+/// Counts the records of a trajectory CSV (one per period, header excluded).
+fn rows(csv: &[u8]) -> usize {
+    csv.split(|b| *b == b'\n')
+        .filter(|line| !line.is_empty())
+        .count()
+        .saturating_sub(1)
+}
+
+#[test]
+fn a_partition_is_an_outage_with_the_safe_command_and_the_loop_recovers() {
+    let _serial = serial();
+    let hosts = Hosts::new();
+    let doc = document("canonical.toml", &["timing.horizon=5.0"]);
+    let run = two_host_run(&hosts, &doc, LoopMode::Realtime, || {
+        // The plant's loop starts after the handshake; cut the link well inside the run.
+        std::thread::sleep(Duration::from_millis(2000));
+        hosts.link(false);
+        std::thread::sleep(Duration::from_millis(200));
+        hosts.link(true);
+    });
+    let p = &run.plant;
+    eprintln!("partition: outages {:?}, letter {}", p.outages, p.letter);
+    assert_eq!(p.steps, 5000, "{p:?}");
+    // Every period is in the record, the partition's included.
+    assert_eq!(rows(&run.csv), 5001);
+    let cut: u64 = p.outages.iter().map(|o| o.periods).sum();
+    assert!(!p.outages.is_empty(), "no outage detected: {p:?}");
+    assert!(
+        (150..=3000).contains(&cut),
+        "the 200 ms partition gave {cut} outage periods: {:?}",
+        p.outages
+    );
+    let first = &p.outages[0];
+    assert!(
+        (0.5..3.5).contains(&first.start_t),
+        "outage at t = {} s, the link was cut about 2 s after the start",
+        first.start_t
+    );
+    assert!(p.safe_applied >= cut);
+    // The controller came back: it served most periods.
+    assert!(
+        run.controller.cycles + cut + 100 >= 5000,
+        "{} cycles",
+        run.controller.cycles
+    );
+}
+
+#[test]
+fn loss_from_the_fault_layer_costs_single_periods_and_the_records_keep_them() {
+    let _serial = serial();
+    let doc = document("canonical.toml", &["timing.horizon=5.0"]);
+    let scenario = TempFile::new("zenoh-loss", "toml");
+    doc.write(&scenario.0).expect("temp dir is writable");
+    let csv = TempFile::new("zenoh-loss", "csv");
+    let loop_name = unique("zenoh-loss");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port");
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let b = binaries();
+    let faults = [(FAULTS_VAR, "loss=0.01,seed=3")];
+    let plant = start(
+        None,
+        &b.plant,
+        &scenario.0,
+        &args(&[
+            "--loop-name",
+            &loop_name,
+            "--mode",
+            "realtime",
+            "--transport",
+            "zenoh",
+            "--insecure",
+            "--listen",
+            &endpoint,
+            "--csv",
+            &csv.0.display().to_string(),
+        ]),
+        &faults,
+    );
+    let controller = start(
+        None,
+        &b.controller,
+        &scenario.0,
+        &args(&[
+            "--loop-name",
+            &loop_name,
+            "--transport",
+            "zenoh",
+            "--insecure",
+            "--connect",
+            &endpoint,
+        ]),
+        &faults,
+    );
+    let (p_out, p_text) = plant.finish(Duration::from_secs(60));
+    let (c_out, c_text) = controller.finish(Duration::from_secs(10));
+    let p = plant_report(&p_out, &p_text);
+    controller_report(&c_out, &c_text);
+    let stderr = String::from_utf8_lossy(&p_out.stderr);
+    assert!(stderr.contains("test fault layer on"), "{stderr}");
+    assert_eq!(p.steps, 5000);
+    assert_eq!(rows(&std::fs::read(&csv.0).unwrap_or_default()), 5001);
+    // 1 % of the states and 1 % of the commands are lost: about 100 periods
+    // go without a command, each answered with the safe command.
+    let misses = p.deadlines.as_ref().map_or(0, |d| d.misses);
+    eprintln!("1 % loss: {misses} misses, letter {}", p.letter);
+    assert!((40..=400).contains(&misses), "{misses} misses: {p:?}");
+    assert!(p.safe_applied >= misses);
+    assert!(p.letter == "A" || p.letter == "B", "letter {}", p.letter);
+}
+
+/// Writes a CA and certificates (CN = ctc-plant, ctc-controller, intruder;
+/// the names `localhost` and 127.0.0.1) into `dir` with openssl.
+fn certificates(dir: &Path) {
+    let run = |args: &[&str]| {
+        let out = Command::new("openssl")
+            .args(args)
+            .current_dir(dir)
+            .output()
+            .expect("openssl is installed");
+        assert!(
+            out.status.success(),
+            "openssl {}: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    std::fs::create_dir_all(dir).expect("temp dir is writable");
+    run(&[
+        "req",
+        "-x509",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-days",
+        "2",
+        "-subj",
+        "/CN=ctc-test-ca",
+        "-keyout",
+        "ca-key.pem",
+        "-out",
+        "ca.pem",
+    ]);
+    std::fs::write(
+        dir.join("san.ext"),
+        "subjectAltName=DNS:localhost,IP:127.0.0.1\nbasicConstraints=CA:FALSE\n",
+    )
+    .expect("temp dir is writable");
+    for (file, name) in [
+        ("plant", "ctc-plant"),
+        ("controller", "ctc-controller"),
+        ("intruder", "intruder"),
+    ] {
+        run(&[
+            "req",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-subj",
+            &format!("/CN={name}"),
+            "-keyout",
+            &format!("{file}-key.pem"),
+            "-out",
+            &format!("{file}.csr"),
+        ]);
+        run(&[
+            "x509",
+            "-req",
+            "-in",
+            &format!("{file}.csr"),
+            "-CA",
+            "ca.pem",
+            "-CAkey",
+            "ca-key.pem",
+            "-CAcreateserial",
+            "-days",
+            "2",
+            "-extfile",
+            "san.ext",
+            "-out",
+            &format!("{file}.pem"),
+        ]);
+    }
+}
+
+#[test]
+fn with_mutual_tls_the_loop_runs_and_peers_without_the_right_certificate_get_nothing_through() {
+    let _serial = serial();
+    let dir = TempFile::new("zenoh-tls", "d");
+    certificates(&dir.0);
+    // The canonical cell, whole: its letter is A.
+    let doc = document("canonical.toml", &[]);
+    let run = LaunchBuilder::new(binaries(), doc.clone())
+        .loop_name(unique("zenoh-tls"))
+        .mode(LoopMode::Lockstep)
+        .transport(LaunchTransport::Zenoh {
+            tls_dir: Some(dir.0.clone()),
+        })
+        .run()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(run.plant.letter, "A");
+    assert_eq!(run.plant.steps, 15000);
+
+    // A plant that waits for its controller, and two that try to be it.
+    let scenario = TempFile::new("zenoh-tls", "toml");
+    doc.write(&scenario.0).expect("temp dir is writable");
+    let loop_name = unique("zenoh-tls-guard");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port");
+    let pem = |name: &str| dir.0.join(name).display().to_string();
+    let tls = |who: &str| {
+        args(&[
+            "--tls-ca",
+            &pem("ca.pem"),
+            "--tls-cert",
+            &pem(&format!("{who}.pem")),
+            "--tls-key",
+            &pem(&format!("{who}-key.pem")),
+        ])
+    };
+    let b = binaries();
+    let mut plant_args = args(&[
+        "--loop-name",
+        &loop_name,
+        "--mode",
+        "lockstep",
+        "--transport",
+        "zenoh",
+        "--listen",
+        &format!("tls/localhost:{port}"),
+        "--connect-timeout",
+        "6",
+    ]);
+    plant_args.extend(tls("plant"));
+    let plant = start(None, &b.plant, &scenario.0, &plant_args, &[]);
+    // A controller whose certificate the CA signed, but with another name:
+    // the plant's access control lets nothing of it in.
+    let mut intruder_args = args(&[
+        "--loop-name",
+        &loop_name,
+        "--transport",
+        "zenoh",
+        "--connect",
+        &format!("tls/localhost:{port}"),
+        "--connect-timeout",
+        "3",
+    ]);
+    intruder_args.extend(tls("intruder"));
+    let intruder = start(None, &b.controller, &scenario.0, &intruder_args, &[]);
+    // A controller without certificates, on plain TCP to the TLS port.
+    let plain = start(
+        None,
+        &b.controller,
+        &scenario.0,
+        &args(&[
+            "--loop-name",
+            &loop_name,
+            "--transport",
+            "zenoh",
+            "--insecure",
+            "--connect",
+            &format!("tcp/127.0.0.1:{port}"),
+            "--connect-timeout",
+            "3",
+        ]),
+        &[],
+    );
+    for (who, started) in [("intruder", intruder), ("plain", plain)] {
+        let (out, _) = started.finish(Duration::from_secs(20));
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(3), "{who}: {stderr}");
+        assert!(stderr.contains("no plant answered"), "{who}: {stderr}");
+    }
+    let (out, _) = plant.finish(Duration::from_secs(20));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(4), "{stderr}");
+    assert!(stderr.contains("no controller connected"), "{stderr}");
+}
+
+#[test]
+fn a_second_controller_is_refused_and_foreign_samples_are_counted() {
+    let _serial = serial();
+    let doc = document("canonical.toml", &["timing.horizon=4.0"]);
+    let scenario = TempFile::new("zenoh-bad-peers", "toml");
+    doc.write(&scenario.0).expect("temp dir is writable");
+    let loop_name = unique("zenoh-bad-peers");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port");
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let b = binaries();
+    let plant = start(
+        None,
+        &b.plant,
+        &scenario.0,
+        &args(&[
+            "--loop-name",
+            &loop_name,
+            "--mode",
+            "realtime",
+            "--transport",
+            "zenoh",
+            "--insecure",
+            "--listen",
+            &endpoint,
+        ]),
+        &[],
+    );
+    let controller = start(
+        None,
+        &b.controller,
+        &scenario.0,
+        &args(&[
+            "--loop-name",
+            &loop_name,
+            "--transport",
+            "zenoh",
+            "--insecure",
+            "--connect",
+            &endpoint,
+        ]),
+        &[],
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    // A second controller with the same scenario is refused by the plant.
+    let options = NetOptions {
+        connect: vec![endpoint.clone()],
+        insecure: true,
+        ..NetOptions::default()
+    };
+    let second = NetLinkBuilder::new(&loop_name, LoopIdentity::of(doc.scenario()), options)
+        .timeout(Duration::from_secs(3))
+        .controller();
+    match second {
+        Err(ConnectError::AlreadyConnected { role, .. }) => assert_eq!(role, "controller"),
+        Err(other) => panic!("the second controller got another error: {other}"),
+        Ok(_) => panic!("a second controller was admitted"),
+    }
+    // A bare zenoh peer publishes on the command key: without an
+    // attachment, with a wrong size, and as a well-formed sample of its own.
+    let mut config = zenoh::Config::default();
+    config
+        .insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]"))
+        .expect("endpoint config");
+    config
+        .insert_json5("scouting/multicast/enabled", "false")
+        .expect("scouting config");
+    let session = zenoh::open(config).wait().expect("a bare zenoh session");
+    let key = format!("ctc/{loop_name}/command");
+    let mut command = CommandSample::EMPTY;
+    command.l = 1;
+    command.u[0] = 1.0e6;
+    let own = Attachment::new::<CommandSample>(
+        ctc_shared::transport::net::wire::fnv1a(loop_name.as_bytes()),
+        session.zid().to_le_bytes(),
+    );
+    let sent = 300;
+    for i in 0..sent {
+        let put = session.put(&key, sample_bytes(&command).to_vec());
+        let put = match i % 3 {
+            0 => put,
+            1 => session
+                .put(&key, vec![0u8; 17])
+                .attachment(own.to_bytes().to_vec()),
+            _ => put.attachment(own.to_bytes().to_vec()),
+        };
+        put.wait().expect("the bare peer publishes");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    drop(session);
+    let (p_out, p_text) = plant.finish(Duration::from_secs(60));
+    let (c_out, c_text) = controller.finish(Duration::from_secs(10));
+    let p = plant_report(&p_out, &p_text);
+    controller_report(&c_out, &c_text);
+    assert!(
+        p.refused_samples >= sent * 9 / 10 && p.refused_samples <= sent,
+        "{} of {sent} foreign samples refused",
+        p.refused_samples
+    );
+    // None of them moved the plant: its letter is its controller's.
+    assert_eq!(p.letter, "A", "{p:?}");
+    assert_eq!(p.rejected_commands, 0);
+}
