@@ -11,6 +11,7 @@ use std::time::{Duration, Instant};
 
 use ctc::launch::LaunchTransport;
 use ctc::{LaunchBuilder, ScenarioDocument};
+use ctc_bench::netns::{Hosts, ADDRESS_A};
 use ctc_controller::serve::ControllerReport;
 use ctc_plant::serve::PlantReport;
 use ctc_shared::sample::CommandSample;
@@ -61,89 +62,6 @@ fn lockstep_over_zenoh_on_loopback_is_bit_identical_to_in_process() {
     );
 }
 
-/// Two network namespaces joined by a veth pair: host A (the plant) at
-/// 10.77.0.1, host B (the controller) at 10.77.0.2. Removed when dropped.
-struct Hosts {
-    a: String,
-    b: String,
-    veth_a: String,
-}
-
-const ADDRESS_A: &str = "10.77.0.1";
-const ADDRESS_B: &str = "10.77.0.2";
-
-fn ip(args: &[&str]) {
-    let out = Command::new("ip")
-        .args(args)
-        .output()
-        .unwrap_or_else(|e| panic!("`ip` (iproute2) is needed for the two-host tests: {e}"));
-    assert!(
-        out.status.success(),
-        "ip {}: {} (the two-host tests need root and network namespaces)",
-        args.join(" "),
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
-
-impl Hosts {
-    fn new() -> Self {
-        // Interface names have at most 15 bytes.
-        let id = unique("x").replace('-', "");
-        let id = &id[id.len().saturating_sub(9)..];
-        let hosts = Hosts {
-            a: format!("ctcA{id}"),
-            b: format!("ctcB{id}"),
-            veth_a: format!("va{id}"),
-        };
-        let veth_b = format!("vb{id}");
-        ip(&["netns", "add", &hosts.a]);
-        ip(&["netns", "add", &hosts.b]);
-        ip(&[
-            "link",
-            "add",
-            &hosts.veth_a,
-            "type",
-            "veth",
-            "peer",
-            "name",
-            &veth_b,
-        ]);
-        ip(&["link", "set", &hosts.veth_a, "netns", &hosts.a]);
-        ip(&["link", "set", &veth_b, "netns", &hosts.b]);
-        for (ns, dev, address) in [
-            (&hosts.a, &hosts.veth_a, ADDRESS_A),
-            (&hosts.b, &veth_b, ADDRESS_B),
-        ] {
-            ip(&[
-                "-n",
-                ns,
-                "addr",
-                "add",
-                &format!("{address}/24"),
-                "dev",
-                dev,
-            ]);
-            ip(&["-n", ns, "link", "set", dev, "up"]);
-            ip(&["-n", ns, "link", "set", "lo", "up"]);
-        }
-        hosts
-    }
-
-    /// Takes the link down (a partition) or up again.
-    fn link(&self, up: bool) {
-        let state = if up { "up" } else { "down" };
-        ip(&["-n", &self.a, "link", "set", &self.veth_a, state]);
-    }
-}
-
-impl Drop for Hosts {
-    fn drop(&mut self) {
-        for ns in [&self.a, &self.b] {
-            let _ = Command::new("ip").args(["netns", "del", ns]).status();
-        }
-    }
-}
-
 /// One process of a loop started by hand (in a namespace, with an environment).
 struct Started {
     child: Child,
@@ -179,11 +97,7 @@ fn start(
 ) -> Started {
     let report = TempFile::new("zenoh-report", "toml");
     let mut command = match ns {
-        Some(ns) => {
-            let mut c = Command::new("ip");
-            c.args(["netns", "exec", ns]).arg(binary);
-            c
-        }
+        Some(ns) => Hosts::command(ns, binary),
         None => Command::new(binary),
     };
     command
@@ -286,7 +200,7 @@ fn two_host_run(
 #[test]
 fn across_a_veth_pair_lockstep_is_bit_identical_and_realtime_gives_a() {
     let _serial = serial();
-    let hosts = Hosts::new();
+    let hosts = Hosts::new().unwrap_or_else(|e| panic!("{e}"));
     let doc = document("canonical.toml", &["timing.horizon=3.0"]);
     let run = two_host_run(&hosts, &doc, LoopMode::Lockstep, || {});
     assert_eq!(run.plant.steps, 3000);
@@ -317,14 +231,14 @@ fn rows(csv: &[u8]) -> usize {
 #[test]
 fn a_partition_is_an_outage_with_the_safe_command_and_the_loop_recovers() {
     let _serial = serial();
-    let hosts = Hosts::new();
+    let hosts = Hosts::new().unwrap_or_else(|e| panic!("{e}"));
     let doc = document("canonical.toml", &["timing.horizon=5.0"]);
     let run = two_host_run(&hosts, &doc, LoopMode::Realtime, || {
         // The plant's loop starts after the handshake; cut the link well inside the run.
         std::thread::sleep(Duration::from_millis(2000));
-        hosts.link(false);
+        hosts.link(false).unwrap_or_else(|e| panic!("{e}"));
         std::thread::sleep(Duration::from_millis(200));
-        hosts.link(true);
+        hosts.link(true).unwrap_or_else(|e| panic!("{e}"));
     });
     let p = &run.plant;
     eprintln!("partition: outages {:?}, letter {}", p.outages, p.letter);

@@ -9,7 +9,10 @@
 //!   command) through the loop's own `Link` (spin and event): the transport
 //!   floor; and through bare iceoryx2 publisher/subscriber ports (spin);
 //! - the same ping-pong over a Unix datagram socket and over UDP on
-//!   loopback, blocking and non-blocking-spin.
+//!   loopback, blocking and non-blocking-spin;
+//! - with `--features zenoh`, the full loop over zenoh (TCP, event waits)
+//!   on loopback and across a veth pair between two network namespaces
+//!   (as root; the row says why when it cannot be made).
 //!
 //! Every ping-pong runs between this process (pinned to the first core) and
 //! a second process, this binary re-executed as a hidden `echo` subcommand
@@ -24,13 +27,14 @@ use std::process::{Child, Command, ExitCode, Output, Stdio};
 use std::time::Instant;
 
 use clap::{Parser, Subcommand};
+use ctc_bench::netns::{self, Hosts};
 use ctc_bench::pingpong::{self, Transport};
 use ctc_controller::serve::ControllerReport;
 use ctc_plant::serve::PlantReport;
 use ctc_shared::latency::{Latency, LatencySummary};
 use ctc_shared::rt;
 use ctc_shared::sample::{CommandSample, StateSample};
-use ctc_shared::transport::Endpoint;
+use ctc_shared::transport::{Endpoint, ZENOH_BUILT};
 
 #[derive(Parser)]
 #[command(
@@ -424,15 +428,41 @@ fn read_report<T: serde::de::DeserializeOwned>(path: &Path, who: &str) -> Result
     toml::from_str(&text).map_err(|e| format!("{who} report {}: {e}", path.display()))
 }
 
+/// What carries a full loop.
+#[derive(Clone, Copy)]
+enum Via<'a> {
+    Iceoryx2,
+    /// zenoh over TCP on 127.0.0.1 (without TLS).
+    ZenohLoopback,
+    /// zenoh over TCP across a veth pair: the plant in host A, the controller in B.
+    ZenohVeth(&'a Hosts),
+}
+
+impl Via<'_> {
+    fn key(self) -> &'static str {
+        match self {
+            Via::Iceoryx2 => "iceoryx2",
+            Via::ZenohLoopback => "zenoh-loopback",
+            Via::ZenohVeth(_) => "zenoh-veth",
+        }
+    }
+}
+
 /// One run of the real plant and controller processes for `steps` lockstep steps.
-fn full_loop(ctx: &Context, wait: &str, steps: u64, hgrm: bool) -> Result<LoopRun, String> {
+fn full_loop(
+    ctx: &Context,
+    wait: &str,
+    steps: u64,
+    hgrm: bool,
+    via: Via,
+) -> Result<LoopRun, String> {
     let scenario = scenario_file(ctx, steps)?;
-    let name = ctx.unique(&format!("loop-{wait}"));
+    let name = ctx.unique(&format!("loop-{wait}-{}", via.key()));
     let plant_report = ctx.dir.join(format!("{name}-plant.toml"));
     let controller_report = ctx.dir.join(format!("{name}-controller.toml"));
     let hgrm_dir = match (&ctx.hgrm_dir, hgrm) {
         (Some(dir), true) => {
-            let d = dir.join(format!("loop_{wait}"));
+            let d = dir.join(format!("loop_{wait}_{}", via.key()));
             std::fs::create_dir_all(&d).map_err(|e| format!("{}: {e}", d.display()))?;
             Some(d)
         }
@@ -454,15 +484,46 @@ fn full_loop(ctx: &Context, wait: &str, steps: u64, hgrm: bool) -> Result<LoopRu
             c.arg("--hgrm-dir").arg(d);
         }
     };
+    let (mut controller_command, mut plant_command, endpoint) = match via {
+        Via::Iceoryx2 => (
+            Command::new(&ctx.controller),
+            Command::new(&ctx.plant),
+            None,
+        ),
+        Via::ZenohLoopback => {
+            let port = std::net::TcpListener::bind("127.0.0.1:0")
+                .and_then(|l| l.local_addr())
+                .map(|a| a.port())
+                .map_err(|e| format!("a free port for zenoh: {e}"))?;
+            (
+                Command::new(&ctx.controller),
+                Command::new(&ctx.plant),
+                Some(format!("tcp/127.0.0.1:{port}")),
+            )
+        }
+        Via::ZenohVeth(hosts) => (
+            Hosts::command(&hosts.b, &ctx.controller),
+            Hosts::command(&hosts.a, &ctx.plant),
+            Some(format!("tcp/{}:7447", netns::ADDRESS_A)),
+        ),
+    };
+    if let Some(endpoint) = &endpoint {
+        let zenoh = ["--transport", "zenoh", "--insecure"];
+        plant_command.args(zenoh).args(["--listen", endpoint]);
+        controller_command.args(zenoh).args(["--connect", endpoint]);
+    }
     let start = Instant::now();
-    let mut command = Command::new(&ctx.controller);
+    let mut command = controller_command;
     common(&mut command, ctx.cores.1, &controller_report);
     command.args(["--state-timeout", "10"]);
-    let controller = Guard::spawn(format!("controller --wait {wait}"), &mut command)?;
-    let mut command = Command::new(&ctx.plant);
+    let controller = Guard::spawn(
+        format!("controller --wait {wait} ({})", via.key()),
+        &mut command,
+    )?;
+    let mut command = plant_command;
     common(&mut command, ctx.cores.0, &plant_report);
     command.args(["--mode", "lockstep"]);
-    let plant = Guard::spawn(format!("plant --wait {wait}"), &mut command)?;
+    let plant = Guard::spawn(format!("plant --wait {wait} ({})", via.key()), &mut command)?;
     let plant_output = plant.finish()?;
     let wall_s = start.elapsed().as_secs_f64();
     let controller_output = controller.finish()?;
@@ -499,9 +560,9 @@ fn short_run_steps(iterations: u64) -> u64 {
     (iterations / 10).clamp(1, 2_000)
 }
 
-fn full_loop_figures(ctx: &Context, wait: &str) -> Result<LoopFigures, String> {
-    let short = full_loop(ctx, wait, short_run_steps(ctx.iterations), false)?;
-    let run = full_loop(ctx, wait, ctx.iterations, true)?;
+fn full_loop_figures(ctx: &Context, wait: &str, via: Via) -> Result<LoopFigures, String> {
+    let short = full_loop(ctx, wait, short_run_steps(ctx.iterations), false, via)?;
+    let run = full_loop(ctx, wait, ctx.iterations, true, via)?;
     let d_steps = run.plant.steps as f64 - short.plant.steps as f64;
     let d_time = run.wall_s - short.wall_s;
     let steps_per_s = if d_steps > 0.0 && d_time > 0.0 {
@@ -622,11 +683,26 @@ fn measure(ctx: &Context, scenario_path: &Path) -> Result<String, String> {
     progress("iceoryx2 ping-pong (Link, spin)");
     let floor_spin = ping_pong(ctx, Transport::LinkSpin)?;
     progress("full loop, --wait spin");
-    let loop_spin = full_loop_figures(ctx, "spin")?;
+    let loop_spin = full_loop_figures(ctx, "spin", Via::Iceoryx2)?;
     progress("iceoryx2 ping-pong (Link, event)");
     let floor_event = ping_pong(ctx, Transport::LinkEvent)?;
     progress("full loop, --wait event");
-    let loop_event = full_loop_figures(ctx, "event")?;
+    let loop_event = full_loop_figures(ctx, "event", Via::Iceoryx2)?;
+    // The loop across machines: zenoh (event waits: its arrivals wake a
+    // condition variable), on loopback and across a veth pair.
+    let zenoh_rows: Vec<(&str, Result<LoopFigures, String>)> = if ZENOH_BUILT {
+        progress("full loop over zenoh, loopback");
+        let loopback = full_loop_figures(ctx, "event", Via::ZenohLoopback);
+        progress("full loop over zenoh, veth pair between two network namespaces");
+        let veth =
+            Hosts::new().and_then(|hosts| full_loop_figures(ctx, "event", Via::ZenohVeth(&hosts)));
+        vec![
+            ("full loop over zenoh, TCP on loopback", loopback),
+            ("full loop over zenoh, TCP across a veth pair", veth),
+        ]
+    } else {
+        Vec::new()
+    };
     let mut others = Vec::new();
     for t in [
         Transport::RawSpin,
@@ -719,6 +795,20 @@ fn measure(ctx: &Context, scenario_path: &Path) -> Result<String, String> {
         &floor_event,
         &floor_event,
     );
+    for (what, figures) in &zenoh_rows {
+        match figures {
+            Ok(f) => row(&mut r, what, "event", &f.run.plant.round_trip, &floor_event),
+            Err(e) => {
+                let _ = writeln!(r, "| {what} | event | not measured: {e} | | | | | | |");
+            }
+        }
+    }
+    if !ZENOH_BUILT {
+        let _ = writeln!(
+            r,
+            "| full loop over zenoh | | not built: run with `--features zenoh` | | | | | | |"
+        );
+    }
     for (t, s) in &others {
         let (what, waiting) = match t {
             Transport::RawSpin => ("iceoryx2 ping-pong, bare ports", "spin"),
