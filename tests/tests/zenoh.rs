@@ -245,18 +245,28 @@ fn a_partition_is_an_outage_with_the_safe_command_and_the_loop_recovers() {
     assert_eq!(p.steps, 5000, "{p:?}");
     // Every period is in the record, the partition's included.
     assert_eq!(rows(&run.csv), 5001);
-    let cut: u64 = p.outages.iter().map(|o| o.periods).sum();
-    assert!(!p.outages.is_empty(), "no outage detected: {p:?}");
+    // The partition's outage is the longest (a loaded machine can add
+    // short ones of about OUTAGE_AFTER_MISSES periods elsewhere).
+    let partition = p
+        .outages
+        .iter()
+        .max_by_key(|o| o.periods)
+        .unwrap_or_else(|| panic!("no outage detected: {p:?}"));
+    let cut = partition.periods;
     assert!(
         (150..=3000).contains(&cut),
         "the 200 ms partition gave {cut} outage periods: {:?}",
         p.outages
     );
-    let first = &p.outages[0];
     assert!(
-        (0.5..3.5).contains(&first.start_t),
+        (1.0..3.5).contains(&partition.start_t),
         "outage at t = {} s, the link was cut about 2 s after the start",
-        first.start_t
+        partition.start_t
+    );
+    assert!(
+        partition.end_t.is_some(),
+        "the loop did not recover: {:?}",
+        p.outages
     );
     assert!(p.safe_applied >= cut);
     // The controller came back: it served most periods.
@@ -267,21 +277,24 @@ fn a_partition_is_an_outage_with_the_safe_command_and_the_loop_recovers() {
     );
 }
 
-#[test]
-fn loss_from_the_fault_layer_costs_single_periods_and_the_records_keep_them() {
-    let _serial = serial();
-    let doc = document("canonical.toml", &["timing.horizon=5.0"]);
-    let scenario = TempFile::new("zenoh-loss", "toml");
+/// A loop over zenoh on loopback, both processes with the environment `env`.
+struct LoopbackRun {
+    plant: PlantReport,
+    plant_stderr: String,
+    csv: Vec<u8>,
+}
+
+fn loopback_run(doc: &ScenarioDocument, mode: LoopMode, env: &[(&str, &str)]) -> LoopbackRun {
+    let scenario = TempFile::new("zenoh-loopback", "toml");
     doc.write(&scenario.0).expect("temp dir is writable");
-    let csv = TempFile::new("zenoh-loss", "csv");
-    let loop_name = unique("zenoh-loss");
+    let csv = TempFile::new("zenoh-loopback", "csv");
+    let loop_name = unique("zenoh-loopback");
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
         .map(|a| a.port())
         .expect("a free port");
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let b = binaries();
-    let faults = [(FAULTS_VAR, "loss=0.01,seed=3")];
     let plant = start(
         None,
         &b.plant,
@@ -290,7 +303,7 @@ fn loss_from_the_fault_layer_costs_single_periods_and_the_records_keep_them() {
             "--loop-name",
             &loop_name,
             "--mode",
-            "realtime",
+            mode.key(),
             "--transport",
             "zenoh",
             "--insecure",
@@ -299,7 +312,7 @@ fn loss_from_the_fault_layer_costs_single_periods_and_the_records_keep_them() {
             "--csv",
             &csv.0.display().to_string(),
         ]),
-        &faults,
+        env,
     );
     let controller = start(
         None,
@@ -314,16 +327,36 @@ fn loss_from_the_fault_layer_costs_single_periods_and_the_records_keep_them() {
             "--connect",
             &endpoint,
         ]),
-        &faults,
+        env,
     );
-    let (p_out, p_text) = plant.finish(Duration::from_secs(60));
+    let timeout = Duration::from_secs_f64(60.0 + 10.0 * doc.scenario().horizon);
+    let (p_out, p_text) = plant.finish(timeout);
     let (c_out, c_text) = controller.finish(Duration::from_secs(10));
-    let p = plant_report(&p_out, &p_text);
     controller_report(&c_out, &c_text);
-    let stderr = String::from_utf8_lossy(&p_out.stderr);
-    assert!(stderr.contains("test fault layer on"), "{stderr}");
+    LoopbackRun {
+        plant: plant_report(&p_out, &p_text),
+        plant_stderr: String::from_utf8_lossy(&p_out.stderr).into_owned(),
+        csv: std::fs::read(&csv.0).unwrap_or_default(),
+    }
+}
+
+#[test]
+fn loss_from_the_fault_layer_costs_single_periods_and_the_records_keep_them() {
+    let _serial = serial();
+    let doc = document("canonical.toml", &["timing.horizon=5.0"]);
+    let run = loopback_run(
+        &doc,
+        LoopMode::Realtime,
+        &[(FAULTS_VAR, "loss=0.01,seed=3")],
+    );
+    let p = &run.plant;
+    assert!(
+        run.plant_stderr.contains("test fault layer on"),
+        "{}",
+        run.plant_stderr
+    );
     assert_eq!(p.steps, 5000);
-    assert_eq!(rows(&std::fs::read(&csv.0).unwrap_or_default()), 5001);
+    assert_eq!(rows(&run.csv), 5001);
     // 1 % of the states and 1 % of the commands are lost: about 100 periods
     // go without a command, each answered with the safe command.
     let misses = p.deadlines.as_ref().map_or(0, |d| d.misses);
@@ -331,6 +364,36 @@ fn loss_from_the_fault_layer_costs_single_periods_and_the_records_keep_them() {
     assert!((40..=400).contains(&misses), "{misses} misses: {p:?}");
     assert!(p.safe_applied >= misses);
     assert!(p.letter == "A" || p.letter == "B", "letter {}", p.letter);
+}
+
+#[test]
+fn a_two_millisecond_delay_changes_no_lockstep_result_and_is_an_outage_at_one_kilohertz() {
+    let _serial = serial();
+    let delay = [(FAULTS_VAR, "delay_ms=2")];
+    // Lockstep: the same trajectory, each round trip at least the 4 ms of
+    // the two delayed samples.
+    let doc = document("canonical.toml", &["timing.horizon=1.0"]);
+    let run = loopback_run(&doc, LoopMode::Lockstep, &delay);
+    assert!(
+        run.csv == csv_of_in_process(&doc),
+        "the delayed trajectory differs"
+    );
+    assert!(
+        run.plant.round_trip.p50_us >= 4000.0,
+        "round trip p50 {} us",
+        run.plant.round_trip.p50_us
+    );
+    // Realtime at 1 kHz: no answer can come within its period, so the plant
+    // takes the controller as gone after OUTAGE_AFTER_MISSES periods and
+    // applies the safe command; every period is still recorded.
+    let doc = document("canonical.toml", &["timing.horizon=2.0"]);
+    let run = loopback_run(&doc, LoopMode::Realtime, &delay);
+    let p = &run.plant;
+    eprintln!("2 ms delay, realtime: outages {:?}", p.outages);
+    assert_eq!(rows(&run.csv), 2001);
+    let first = p.outages.first().expect("an outage");
+    assert!(first.start_t < 0.05, "outage from t = {} s", first.start_t);
+    assert!(p.safe_applied >= 1900, "{p:?}");
 }
 
 /// Writes a CA and certificates (CN = ctc-plant, ctc-controller, intruder;
