@@ -502,12 +502,24 @@ impl std::fmt::Display for LoopRun {
         let c = &self.controller;
         writeln!(
             f,
-            "{} on loop `{}` ({}), two processes, {:.2} s wall time",
+            "{} on loop `{}` ({}), two processes over {}, {:.2} s wall time",
             p.scenario,
             self.loop_name,
             p.mode,
+            if p.transport.is_empty() {
+                "iceoryx2"
+            } else {
+                &p.transport
+            },
             self.wall_time.as_secs_f64()
         )?;
+        if p.refused_samples + c.refused_samples > 0 {
+            writeln!(
+                f,
+                "  refused samples (not the peer's): {} at the plant, {} at the controller",
+                p.refused_samples, c.refused_samples
+            )?;
+        }
         writeln!(
             f,
             "  classification {}: {}, {} steps",
