@@ -79,8 +79,9 @@ struct Inbox<Rx> {
     arrived: Condvar,
     /// Samples that were not the peer's (another sender, wrong size, type or loop).
     refused: AtomicU64,
-    /// The peer's session id, once the handshake settled it.
-    peer: OnceLock<[u8; 16]>,
+    /// The peer's session id, once the handshake settled it. The plant's
+    /// changes when a controller whose predecessor is gone takes over.
+    peer: Mutex<Option<[u8; 16]>>,
     /// Session ids of the other role whose liveliness tokens are alive.
     alive: Mutex<Vec<[u8; 16]>>,
 }
@@ -91,9 +92,17 @@ impl<Rx: WireSample> Inbox<Rx> {
             queue: Mutex::new(VecDeque::with_capacity(INBOX_CAPACITY)),
             arrived: Condvar::new(),
             refused: AtomicU64::new(0),
-            peer: OnceLock::new(),
+            peer: Mutex::new(None),
             alive: Mutex::new(Vec::new()),
         }
+    }
+
+    fn peer(&self) -> Option<[u8; 16]> {
+        self.peer.lock().ok().and_then(|p| *p)
+    }
+
+    fn is_alive(&self, id: &[u8; 16]) -> bool {
+        self.alive.lock().map(|a| a.contains(id)).unwrap_or(false)
     }
 
     fn refuse(&self) {
@@ -102,13 +111,13 @@ impl<Rx: WireSample> Inbox<Rx> {
 
     /// Takes the released arrivals; the newest of the peer's, if any.
     fn drain(&self, queue: &mut VecDeque<Arrival<Rx>>, now: u64) -> Option<Rx> {
-        let peer = self.peer.get()?;
+        let peer = self.peer()?;
         let mut newest = None;
         while queue.front().is_some_and(|a| a.release_ns <= now) {
             let Some(arrival) = queue.pop_front() else {
                 break;
             };
-            if arrival.sender == *peer {
+            if arrival.sender == peer {
                 newest = Some(arrival.sample);
             } else {
                 self.refuse();
@@ -188,9 +197,16 @@ impl NetLinkBuilder {
                     .map(|p| String::from_utf8_lossy(&p.to_bytes()).into_owned())
                     .unwrap_or_default();
                 let verdict = Hello::parse(&text).and_then(|hello| {
-                    let model = judge(&ours, &hello, inbox.peer.get().copied())?;
-                    // The first welcome settles the peer; a retry of the same one is welcome again.
-                    let _ = inbox.peer.set(hello.sender);
+                    let mut peer = inbox
+                        .peer
+                        .lock()
+                        .map_err(|_| Refusal::Malformed("poisoned".into()))?;
+                    // A controller whose liveliness token is gone (killed,
+                    // exited) no longer holds the loop: the next one takes
+                    // over, as over iceoryx2.
+                    let serving = (*peer).filter(|p| inbox.is_alive(p));
+                    let model = judge(&ours, &hello, serving)?;
+                    *peer = Some(hello.sender);
                     let _ = differences.set(model);
                     Ok(())
                 });
@@ -214,8 +230,14 @@ impl NetLinkBuilder {
         let hello = Hello::of(&self.identity, parts.zid).to_text();
         let end = monotonic_ns() + self.timeout.as_nanos() as u64;
         let mut differences = None;
+        // "Taken" is asked again until the timeout: the controller before
+        // this one may be going away (its liveliness token not yet gone).
+        let mut taken = false;
         while differences.is_none() {
             if monotonic_ns() > end || stop_requested() {
+                if taken {
+                    return Err(self.refused(Refusal::Taken));
+                }
                 return Err(ConnectError::NoPeer {
                     loop_name: self.loop_name.clone(),
                     role: "plant",
@@ -236,7 +258,9 @@ impl NetLinkBuilder {
                         let text =
                             String::from_utf8_lossy(&sample.payload().to_bytes()).into_owned();
                         if let Some(welcome) = Welcome::parse(&text) {
-                            let _ = parts.inbox.peer.set(welcome.sender);
+                            if let Ok(mut peer) = parts.inbox.peer.lock() {
+                                *peer = Some(welcome.sender);
+                            }
                             differences = Some(
                                 self.identity
                                     .differences(&welcome.parameters, Some(&welcome.hash)),
@@ -247,7 +271,10 @@ impl NetLinkBuilder {
                     Err(error) => {
                         let text =
                             String::from_utf8_lossy(&error.payload().to_bytes()).into_owned();
-                        return Err(self.refused(Refusal::parse(&text)));
+                        match Refusal::parse(&text) {
+                            Refusal::Taken => taken = true,
+                            refusal => return Err(self.refused(refusal)),
+                        }
                     }
                 }
             }
@@ -447,14 +474,9 @@ impl<Tx: WireSample, Rx: WireSample> Endpoint for NetLink<Tx, Rx> {
 
     /// The handshake settled the peer and its liveliness token is alive.
     fn peer_connected(&self) -> bool {
-        let Some(peer) = self.inbox.peer.get() else {
-            return false;
-        };
         self.inbox
-            .alive
-            .lock()
-            .map(|alive| alive.contains(peer))
-            .unwrap_or(false)
+            .peer()
+            .is_some_and(|peer| self.inbox.is_alive(&peer))
     }
 
     fn send(&self, empty: Tx, fill: impl FnOnce(&mut Tx)) -> Result<(), SendError> {
