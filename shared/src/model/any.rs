@@ -1,7 +1,8 @@
 //! The model a scenario selects, behind one type: a linear model (the
-//! paper's chain in either coordinate set, the N-mass chain), the crane, or
-//! a model file's natural-coordinate machine (shared: cloning it for each
-//! controller and plant allocates nothing).
+//! paper's chain in either coordinate set, the N-mass chain, a model file
+//! whose equations are all linear), the crane, or a model file's
+//! natural-coordinate machine (shared: cloning it for each controller and
+//! plant allocates nothing).
 //! An enum, not a trait object: the equations are generic over the scalar.
 
 use std::sync::Arc;

@@ -79,6 +79,38 @@ impl LinearModel {
     }
 }
 
+impl LinearModel {
+    /// The linear model with `model`'s equations, when they are all linear
+    /// (constant M and H, affine constraints, linear forces; None
+    /// otherwise): M, H and phi_q as `model` gives them, K = dC/dq - dQ/dq
+    /// and D = dC/dq' by automatic differentiation (exact for linear
+    /// equations), Q = Q(0) - C(0, 0) and b = phi(0). Evaluating a linear
+    /// machine this way costs what its non-zero entries cost, and two
+    /// descriptions of one machine that give the same matrices give the
+    /// same numbers bit for bit (a model file and a built-in model).
+    pub fn of(model: &impl Equations) -> Option<LinearModel> {
+        let s = model.structure();
+        if !(s.constant_mass && s.constant_input && s.affine_constraints && s.linear_forces) {
+            return None;
+        }
+        let n = model.sizes().n;
+        // Constant terms and the force derivatives, taken at the origin.
+        let mut data = super::ModelData::new(model);
+        let origin = vec![0.0; n];
+        data.forces(model, &origin, &origin);
+        data.constraint(model, &origin);
+        Some(LinearModel::new(
+            data.mass.clone(),
+            &data.coupling_q - &data.applied_q,
+            data.coupling_qd.clone(),
+            &data.applied - &data.coupling,
+            data.input.clone(),
+            data.constraint_jacobian.clone(),
+            data.constraint.clone(),
+        ))
+    }
+}
+
 impl Equations for LinearModel {
     fn sizes(&self) -> Sizes {
         Sizes {

@@ -88,7 +88,10 @@ impl ModelSpec {
             } => AnyModel::Linear(coordinates.model(&params)),
             ModelSpec::Crane { params } => AnyModel::Crane(Crane { p: params }),
             ModelSpec::NChain { params } => AnyModel::Linear(params.model()),
-            ModelSpec::File { ref model } => AnyModel::Natural(model.equations.clone()),
+            ModelSpec::File { ref model } => match &model.linear {
+                Some(linear) => AnyModel::Linear(linear.clone()),
+                None => AnyModel::Natural(model.equations.clone()),
+            },
         }
     }
 

@@ -13,6 +13,7 @@ use nalgebra::{DMatrix, DVector};
 use super::raw::*;
 use super::{FileModel, FileTask, Output};
 use crate::capacity::{MAX_L, MAX_M, MAX_N};
+use crate::model::linear::LinearModel;
 use crate::model::natural::{
     bar_mass, Actuator, Constraint, Coord, Force, Inertia, NaturalModel, Pair, Transform,
 };
@@ -259,6 +260,7 @@ pub(super) fn model_file(text: &str, file: &Path) -> Result<FileModel> {
         path: file.to_path_buf(),
         name,
         description: raw.description.clone().unwrap_or_default(),
+        linear: LinearModel::of(&equations),
         equations: Arc::new(equations),
         point_names: names.points.clone(),
         bars: names.bars.clone(),
@@ -814,10 +816,22 @@ fn descriptor(
     if position {
         rhs -= DVector::from_column_slice(&tr.c);
     }
-    let q = (tr.t.transpose() * &tr.t)
-        .lu()
+    let normal = (tr.t.transpose() * &tr.t).lu();
+    let singular = || check.invalid(field, "T", "T^T T is singular");
+    let mut q = normal
         .solve(&(tr.t.transpose() * &rhs))
-        .ok_or_else(|| check.invalid(field, "T", "T^T T is singular"))?;
+        .ok_or_else(singular)?;
+    // The normal equations square T's condition number: refine on the
+    // residual of T q = rhs itself, so that q is what the natural
+    // coordinates give to the last bit (z2^ = m2.y - m1.y = -0.1962 in
+    // the relative chain, not -0.1962000000000001 as the first solve has it).
+    for _ in 0..3 {
+        let r = &rhs - &tr.t * &q;
+        if r.amax() == 0.0 {
+            break;
+        }
+        q += normal.solve(&(tr.t.transpose() * r)).ok_or_else(singular)?;
+    }
     let residual = (&tr.t * &q - &rhs).amax();
     if !(residual <= TOLERANCE * rhs.amax().max(1.0)) {
         return Err(check.invalid(

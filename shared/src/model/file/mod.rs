@@ -13,6 +13,7 @@ use std::sync::Arc;
 
 use nalgebra::DMatrix;
 
+use super::linear::LinearModel;
 use super::natural::{NaturalModel, Pair};
 use crate::scenario::ScenarioError;
 use crate::servo::LinearServo;
@@ -43,6 +44,10 @@ pub struct FileModel {
     pub name: String,
     pub description: String,
     pub equations: Arc<NaturalModel>,
+    /// The same equations as a linear model, when they are all linear
+    /// (`LinearModel::of`): what the controllers and the plant evaluate
+    /// then, the representation and the code of the built-in linear models.
+    pub linear: Option<LinearModel>,
     pub point_names: Vec<String>,
     /// Rigid bars (for the sketch): name and points.
     pub bars: Vec<(String, Pair)>,
