@@ -7,7 +7,6 @@
 use std::path::PathBuf;
 
 use ctc::machines::MachineCell;
-use ctc_shared::model::chain::ChainCoordinates;
 use ctc_shared::model::file::{nchain, FileModel};
 use ctc_shared::model::nchain::NChainParameters;
 use ctc_shared::scenario::{Letter, Method, ModelSpec, Scenario, TableSpec, Task};
@@ -43,20 +42,22 @@ fn sigma_difference(a: &Scenario, b: &Scenario) -> (Letter, f64) {
     (ra.letter, worst)
 }
 
-/// How far a file model's sigma(t) may be from the built-in one's. The two
-/// evaluate the same equations in another order, so they differ by
-/// rounding (1e-16 in every MLM cell and every relative-coordinate cell).
-/// Backward Euler in absolute coordinates solves a Newton system whose
-/// condition number is about 1e7 (the input reaches the servo constraint
-/// through the spring: h^2 k / m), which amplifies those 1e-16 to up to
-/// 1e-9 m: measured 7e-12 to 1e-9 there. That cell gets 1e-8, every other 1e-12.
-fn bound(method: Method, absolute: bool) -> f64 {
-    if method == Method::BackwardEuler && absolute {
-        1e-8
-    } else {
-        1e-12
-    }
-}
+/// How far a file model's sigma(t) may be from the built-in one's: the
+/// issue's 1e-12, in every cell. The chain files are linear, so they run
+/// as the linear model `LinearModel::of` makes of them, whose matrices
+/// must equal the built-in ones bit for bit, and they start from the same
+/// state bit for bit (both asserted; the relative file's reference is
+/// refined to the last bit through T): every cell then gives the same
+/// sigma(t) exactly. Evaluated through the natural-coordinate equations
+/// instead, backward Euler in absolute coordinates could not promise
+/// 1e-12: one ulp on one coordinate of the built-in chain's initial state
+/// (1e-16 m) moves its sigma(t) by up to 2.6e-12 and its input by up to
+/// 9e-8 N (non-collocated type 2; 3e-13 to 5e-13 in the other
+/// non-collocated and general tasks, 5e-15 at most in relative
+/// coordinates): the loop there is only that well determined in double
+/// precision, and the natural equations round differently (k (z1 - z2)
+/// against k z1 - k z2), which measured 5.0e-13 and 6.2e-13.
+const SIGMA_TOLERANCE: f64 = 1e-12;
 
 #[test]
 fn file_chains_give_the_built_in_sigma_and_the_papers_tables() {
@@ -68,20 +69,103 @@ fn file_chains_give_the_built_in_sigma_and_the_papers_tables() {
             .with_cell(cell.coordinates, cell.task, cell.method);
         let file = ctc::table::file_cell(&spec, cell, &models()).expect("the chain files load");
         assert!(matches!(file.model, ModelSpec::File { .. }));
+        assert!(
+            file.model() == built_in.model(),
+            "{}: the chain file's linear model is not the built-in one",
+            built_in.name
+        );
+        assert_eq!(
+            file.initial_state(),
+            built_in.initial_state(),
+            "{}",
+            built_in.name
+        );
         let (letter, worst) = sigma_difference(&built_in, &file);
         println!(
             "{}: {letter}, max |sigma difference| {worst:.1e}",
             built_in.name
         );
-        let tolerance = bound(cell.method, cell.coordinates == ChainCoordinates::Absolute);
         assert!(
-            worst <= tolerance,
+            worst <= SIGMA_TOLERANCE,
             "{}: sigma differs by {worst:e}",
+            built_in.name
+        );
+        assert_eq!(
+            worst, 0.0,
+            "{}: the same matrices, the same state",
             built_in.name
         );
         matches += (letter == cell.expected) as usize;
     }
     assert_eq!(matches, 24, "the paper's 24/24 from the model files");
+}
+
+/// A linear model file runs as `LinearModel::of` its natural-coordinate
+/// equations: both give the same M, C, Q, H and phi (to rounding) at
+/// states away from the reference, and a file with a nonlinear element
+/// has no linear model.
+#[test]
+fn linear_model_files_evaluate_as_their_natural_equations() {
+    use ctc_shared::{AnyModel, ModelData};
+    let mut linear = 0;
+    for entry in std::fs::read_dir(models()).expect("models/") {
+        let path = entry.expect("entry").path();
+        let file = FileModel::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        let natural = AnyModel::Natural(file.equations.clone());
+        let Some(lin) = file.linear.clone() else {
+            assert!(!file.equations.is_linear(), "{}", path.display());
+            continue;
+        };
+        linear += 1;
+        assert!(file.equations.is_linear(), "{}", path.display());
+        let lin = AnyModel::Linear(lin);
+        let n = file.reference.len();
+        let (mut a, mut b) = (ModelData::new(&natural), ModelData::new(&lin));
+        for k in 0..5 {
+            let q: Vec<f64> = (0..n)
+                .map(|i| file.reference[i] + 0.1 * ((3 * i + 7 * k) as f64).sin())
+                .collect();
+            let qd: Vec<f64> = (0..n).map(|i| ((5 * i + k) as f64).cos()).collect();
+            a.dynamics(&natural, &q, &qd);
+            b.dynamics(&lin, &q, &qd);
+            // Both sides as Q - C (a constant C(0, 0) moves to Q in the linear model).
+            let net = |d: &ModelData| &d.applied - &d.coupling;
+            let terms = [
+                ("M", a.mass.as_slice().to_vec(), b.mass.as_slice().to_vec()),
+                (
+                    "Q - C",
+                    net(&a).as_slice().to_vec(),
+                    net(&b).as_slice().to_vec(),
+                ),
+                (
+                    "H",
+                    a.input.as_slice().to_vec(),
+                    b.input.as_slice().to_vec(),
+                ),
+                (
+                    "phi",
+                    a.constraint.as_slice().to_vec(),
+                    b.constraint.as_slice().to_vec(),
+                ),
+                (
+                    "phi_q",
+                    a.constraint_jacobian.as_slice().to_vec(),
+                    b.constraint_jacobian.as_slice().to_vec(),
+                ),
+            ];
+            for (name, x, y) in terms {
+                for (i, (x, y)) in x.iter().zip(&y).enumerate() {
+                    assert!(
+                        (x - y).abs() <= 1e-12 * (1.0 + x.abs()),
+                        "{}: {name}[{i}] {x} (natural) vs {y} (linear)",
+                        path.display()
+                    );
+                }
+            }
+        }
+    }
+    // The two chains and the N-mass chain.
+    assert_eq!(linear, 3, "linear model files");
 }
 
 #[test]
@@ -94,7 +178,11 @@ fn file_crane_gives_the_built_in_sigma() {
             let file = document("crane-file.toml", &[&m, &t]).scenario().clone();
             let (letter, worst) = sigma_difference(&built_in, &file);
             println!("crane {task} {}: {letter}, {worst:.1e}", method.key());
-            assert!(worst <= 1e-12, "crane {task} {}: {worst:e}", method.key());
+            assert!(
+                worst <= SIGMA_TOLERANCE,
+                "crane {task} {}: {worst:e}",
+                method.key()
+            );
         }
     }
 }
@@ -121,9 +209,8 @@ fn generated_nchain_file_gives_the_built_in_sigma() {
             println!("nchain N={masses} {}: {letter}, {worst:.1e}", method.key());
             // Diverging runs (B) part at the end; compare those to where they stay bounded.
             if letter == Letter::A {
-                let tolerance = bound(method, true);
                 assert!(
-                    worst <= tolerance,
+                    worst <= SIGMA_TOLERANCE,
                     "N = {masses} {}: {worst:e}",
                     method.key()
                 );
