@@ -312,7 +312,7 @@ fn check_method(scenario: &Scenario, q0: &[f64], qd0: &[f64], samples: &[State])
         let c = match &controller {
             AnyController::OneStep(c) => conditioning(c.matrix()),
             AnyController::TwoStep(c) => {
-                if let Some(lost) = lost_servo(c.matrix()) {
+                if let Some(lost) = lost_servo(c.matrix(), scenario.sizes().l) {
                     servo_lost.get_or_insert((*t, lost));
                 }
                 conditioning(c.matrix())
@@ -375,26 +375,31 @@ fn matrix_name(method: Method) -> &'static str {
 }
 
 /// The 2-step system `[V M, V phi_q^T; phi_q, 0; sigma_q, 0]`: if it is rank
-/// deficient such that its servo row (the last) is not in its range, the
-/// least-squares solution does not enforce the servo constraint. Names the
-/// unknowns whose columns are zero (the paper's explanation of its B cells).
-fn lost_servo(a: &DMatrix<f64>) -> Option<String> {
+/// deficient such that one of its `servo_rows` servo rows (the last ones)
+/// is not in its range, the least-squares solution does not enforce that
+/// row of the servo constraint. Names the row and the unknowns whose columns
+/// are zero (the paper's explanation of its B cells).
+fn lost_servo(a: &DMatrix<f64>, servo_rows: usize) -> Option<String> {
     let k = a.nrows();
     let svd = a.clone().svd(true, false);
     let u = svd.u?;
     let max = svd.singular_values.max();
-    let mut servo_row = DVector::<f64>::zeros(k);
-    servo_row[k - 1] = 1.0;
-    let mut outside = servo_row.clone();
-    for (i, s) in svd.singular_values.iter().enumerate() {
-        if *s > RANK_TOLERANCE * max {
-            let ui = u.column(i);
-            outside -= ui * ui.dot(&servo_row);
+    // The part of each servo row's unit vector outside the range of the matrix.
+    let outside = |row: usize| {
+        let mut e = DVector::<f64>::zeros(k);
+        e[row] = 1.0;
+        let mut rest = e.clone();
+        for (i, s) in svd.singular_values.iter().enumerate() {
+            if *s > RANK_TOLERANCE * max {
+                let ui = u.column(i);
+                rest -= ui * ui.dot(&e);
+            }
         }
-    }
-    // Unknowns: q0''..q(n-1)'', then the multipliers.
-    let n = k - (0..k).rev().take_while(|_| false).count();
-    let _ = n;
+        rest.norm()
+    };
+    let lost: Vec<usize> = (k.saturating_sub(servo_rows)..k)
+        .filter(|row| outside(*row) >= 1e-6)
+        .collect();
     let zero: Vec<String> = (0..k)
         .filter(|j| a.column(*j).amax() <= RANK_TOLERANCE * a.amax())
         .map(|j| format!("unknown {j}"))
@@ -403,12 +408,17 @@ fn lost_servo(a: &DMatrix<f64>) -> Option<String> {
     // construction: its least-squares answer may still converge (the linear
     // analysis decides). A zero column means an acceleration the servo
     // constraint needs is absent from the projected equations altogether.
-    if outside.norm() < 1e-6 || zero.is_empty() {
+    if lost.is_empty() || zero.is_empty() {
         return None;
     }
+    let rows: Vec<String> = lost
+        .iter()
+        .map(|r| (r + servo_rows - k).to_string())
+        .collect();
     Some(format!(
-        "rank {} of {k}, zero column of {}: that acceleration is left to the minimum-norm answer",
+        "rank {} of {k}, servo row {} outside its range, zero column of {}: that acceleration is left to the minimum-norm answer",
         conditioning(a).rank,
+        rows.join(", "),
         zero.join(", ")
     ))
 }
@@ -578,5 +588,27 @@ impl std::fmt::Display for CheckReport {
             writeln!(f, "{line}")?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The hoisting crane's 2-step system at rest (cable vertical), q =
+    /// [cart.x, payload.x, payload.y], l = 2, m = 0: the projected dynamics
+    /// fix payload.x'' = 0, the first servo row asks for it, and nothing
+    /// involves the cart's acceleration.
+    #[test]
+    fn a_lost_servo_row_is_found_whichever_row_it_is() {
+        let a = DMatrix::from_row_slice(3, 3, &[0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]);
+        let lost = lost_servo(&a, 2).expect("the payload.x row is lost");
+        assert!(lost.contains("servo row 0"), "{lost}");
+        assert!(lost.contains("zero column of unknown 0"), "{lost}");
+        // Reading only the last row (the payload height, in the range) misses it.
+        assert_eq!(lost_servo(&a, 1), None);
+        // With the cart in the projected dynamics every row is in the range.
+        let full = DMatrix::from_row_slice(3, 3, &[1.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]);
+        assert_eq!(lost_servo(&full, 2), None);
     }
 }
