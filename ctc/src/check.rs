@@ -3,11 +3,14 @@
 //! hyper-matrix and of the 2-step system at the initial state and along the
 //! desired trajectory, whether the 2-step null-space projection loses the
 //! servo constraint, the inertial coupling between the controlled and the
-//! actuated coordinates, and, for linear models, the eigenvalues of the
-//! closed loop over one period.
+//! actuated coordinates, and the eigenvalues of the closed loop over one
+//! period: exact for linear models, the linearisation at the rest states
+//! the task starts and ends in for nonlinear ones. Where no criterion
+//! decides, the prediction is "cannot predict" with the reason.
 
 use std::fmt::Write;
 
+use ctc_controller::any::Carried;
 use ctc_controller::{AnyController, Controller, StepError};
 use ctc_plant::Simulator;
 use ctc_shared::classify::{SIGMA_TOLERANCE, STATE_BOUND, TAIL_FRACTION};
@@ -60,7 +63,8 @@ fn worst(a: Conditioning, b: Conditioning) -> Conditioning {
 #[derive(Clone, Debug)]
 pub struct MethodCheck {
     pub method: Method,
-    pub predicted: Letter,
+    /// None: check cannot predict (the reason says why).
+    pub predicted: Option<Letter>,
     pub reason: String,
     /// Worst rank/condition of the method's matrix over the sampled states.
     pub matrix: Option<Conditioning>,
@@ -301,13 +305,14 @@ fn input_to_servo_acceleration(model: &AnyModel, servo: &LinearServo, q: &[f64])
 fn check_method(scenario: &Scenario, q0: &[f64], qd0: &[f64], samples: &[State]) -> MethodCheck {
     let method = scenario.controller.method;
     let mut matrix: Option<Conditioning> = None;
-    let mut singular_at: Option<(f64, f64)> = None;
+    // (sample, t, condition); sample 0 is the actual initial state.
+    let mut singular_at: Option<(usize, f64, f64)> = None;
     let mut servo_lost: Option<(f64, String)> = None;
-    for (q, qd, t) in samples {
+    for (k, (q, qd, t)) in samples.iter().enumerate() {
         let mut controller = AnyController::new(scenario);
         let result = controller.step(q, qd, *t);
         if let Err(StepError::Singular { condition }) = result {
-            singular_at.get_or_insert((*t, condition));
+            singular_at.get_or_insert((k, *t, condition));
         }
         let c = match &controller {
             AnyController::OneStep(c) => conditioning(c.matrix()),
@@ -322,40 +327,51 @@ fn check_method(scenario: &Scenario, q0: &[f64], qd0: &[f64], samples: &[State])
         matrix = Some(matrix.map_or(c, |m| worst(m, c)));
     }
     let mut eigenvalues = Vec::new();
-    let (predicted, reason) = if let Some((t, condition)) = singular_at {
+    let why_singular = if method == Method::OneStepMlm {
+        "the servo constraint does not reach the input within one derivative"
+    } else {
+        "no unique command"
+    };
+    let (predicted, reason) = if let Some((0, t, condition)) = singular_at {
+        // The run's first step is this one: it stops at once.
         (
-            Letter::C,
+            Some(Letter::C),
             format!(
-                "the {} matrix is singular at t = {t} s (condition {condition:.1e}): {}",
+                "the {} matrix is singular at t = {t} s (condition {condition:.1e}): {why_singular}",
                 matrix_name(method),
-                if method == Method::OneStepMlm {
-                    "the servo constraint does not reach the input within one derivative"
-                } else {
-                    "no unique command"
-                }
             ),
         )
     } else if let Some((t, lost)) = servo_lost {
         (
-            Letter::B,
+            Some(Letter::B),
             format!("the null-space projection loses the servo constraint at t = {t} s: {lost}"),
         )
-    } else if match &scenario.model {
-        ModelSpec::Chain { .. } | ModelSpec::NChain { .. } => true,
-        ModelSpec::File { model } => model.equations.is_linear(),
-        ModelSpec::Crane { .. } => false,
-    } {
-        let (letter, reason, values) = closed_loop(scenario, q0, qd0);
-        eigenvalues = values;
-        (letter, reason)
-    } else {
+    } else if let Some((_, t, condition)) = singular_at {
+        // Regular where the run starts: it runs toward the singular
+        // configuration, whose input is unbounded, and fails before it.
         (
-            Letter::A,
+            Some(Letter::B),
             format!(
-                "regular {} matrix along the trajectory (nonlinear model: no closed-loop eigenvalues)",
-                matrix_name(method)
+                "the {} matrix is regular at the initial state but singular at the rest state \
+                 of the desired motion at t = {t} s (condition {condition:.1e}: {why_singular}): \
+                 the input grows without bound as the run approaches it",
+                matrix_name(method),
             ),
         )
+    } else {
+        let linear = match &scenario.model {
+            ModelSpec::Chain { .. } | ModelSpec::NChain { .. } => true,
+            ModelSpec::File { model } => model.equations.is_linear(),
+            ModelSpec::Crane { .. } => false,
+        };
+        let (letter, reason, values) = if linear {
+            let (letter, reason, values) = closed_loop(scenario, q0, qd0);
+            (Some(letter), reason, values)
+        } else {
+            linearised_loop(scenario, q0, qd0)
+        };
+        eigenvalues = values;
+        (letter, reason)
     };
     MethodCheck {
         method,
@@ -423,84 +439,139 @@ fn lost_servo(a: &DMatrix<f64>, servo_rows: usize) -> Option<String> {
     ))
 }
 
-/// Linear models: the one-period map of the closed loop (controller step,
-/// zero-order hold, plant period) around the servo-satisfying rest state,
-/// by central differences (exact up to rounding for a linear loop); its
-/// eigenvalues, and the servo error it predicts from the initial state.
+/// The scenario regulated at `value`: z_d held there, started on it.
+fn regulated_at(scenario: &Scenario, value: f64) -> Scenario {
+    let mut regulated = scenario.clone();
+    regulated.trajectory = Trajectory::Constant { value };
+    regulated.initial.sigma = 0.0;
+    regulated.initial.q = None;
+    regulated.initial.qd = None;
+    regulated
+}
+
+/// The letter a run gives a failed controller step (as `classify` does).
+fn step_failure(error: &StepError) -> Letter {
+    match error {
+        StepError::Singular { .. } => Letter::C,
+        _ => Letter::B,
+    }
+}
+
+/// Perturbation of the state for the one-period map's central differences.
+const MAP_STEP: f64 = 1e-6;
+/// The coarser step the nonlinear analysis compares with.
+const COARSE_MAP_STEP: f64 = 1e-5;
+
+/// The one-period map of the closed loop (controller step, zero-order hold,
+/// plant period) of `regulated` around `x_eq`, by central differences
+/// (exact up to rounding for a linear loop, the linearisation otherwise).
+/// A controller step that fails there is the letter the run's failure
+/// would be, with the error.
+fn period_map(
+    regulated: &Scenario,
+    x_eq: &DVector<f64>,
+    warm: Option<&Carried>,
+    step: f64,
+) -> Result<DMatrix<f64>, (Letter, String)> {
+    let n = x_eq.len() / 2;
+    let period = |x: &DVector<f64>| -> Result<DVector<f64>, StepError> {
+        let mut plant = Simulator::new(regulated);
+        plant.set_descriptor_state(&x.as_slice()[..n], &x.as_slice()[n..]);
+        let m = plant.measure();
+        let mut controller = AnyController::new(regulated);
+        if let Some(w) = warm {
+            controller.restore(w);
+        }
+        let u = controller.step(&m.q, &m.qd, m.t)?.u;
+        plant.advance(&u);
+        let m = plant.measure();
+        Ok(join(&m.q, &m.qd))
+    };
+    let mut map = DMatrix::<f64>::zeros(2 * n, 2 * n);
+    for j in 0..2 * n {
+        let mut plus = x_eq.clone();
+        let mut minus = x_eq.clone();
+        plus[j] += step;
+        minus[j] -= step;
+        match (period(&plus), period(&minus)) {
+            (Ok(p), Ok(m)) => map.set_column(j, &((p - m) / (2.0 * step))),
+            (Err(e), _) | (_, Err(e)) => {
+                return Err((
+                    step_failure(&e),
+                    format!(
+                        "the controller fails {step:e} from the rest state (state entry {j}): {e}"
+                    ),
+                ))
+            }
+        }
+    }
+    Ok(map)
+}
+
+/// The largest eigenvalue modulus of a one-period map, leaving out the
+/// projection onto the constraints (moduli below `PROJECTION_EIGENVALUE`).
+fn spectral_radius(eigenvalues: &[Complex<f64>]) -> f64 {
+    eigenvalues
+        .iter()
+        .map(|e| e.norm())
+        .filter(|r| *r > PROJECTION_EIGENVALUE)
+        .fold(0.0, f64::max)
+}
+
+/// What the map does to the initial perturbation over the horizon: B when
+/// the state leaves `STATE_BOUND`, else the tail's largest servo error.
+fn propagate(
+    scenario: &Scenario,
+    map: &DMatrix<f64>,
+    selection: &DMatrix<f64>,
+    mut dx: DVector<f64>,
+) -> Result<f64, ()> {
+    let n = dx.len() / 2;
+    let steps = scenario.steps();
+    let tail_start = ((1.0 - TAIL_FRACTION) * steps as f64) as usize;
+    let mut tail_max = 0.0_f64;
+    for k in 0..=steps {
+        if dx.amax() > STATE_BOUND {
+            return Err(());
+        }
+        if k >= tail_start {
+            let q = dx.rows(0, n);
+            tail_max = tail_max.max((selection * q).amax());
+        }
+        dx = map * dx;
+    }
+    Ok(tail_max)
+}
+
+/// Linear models: the one-period map of the closed loop around the
+/// servo-satisfying rest state; its eigenvalues, and the servo error it
+/// predicts from the initial state.
 fn closed_loop(
     scenario: &Scenario,
     q0: &[f64],
     qd0: &[f64],
 ) -> (Letter, String, Vec<Complex<f64>>) {
-    let mut regulated = scenario.clone();
-    regulated.trajectory = Trajectory::Constant {
-        value: scenario.trajectory.position(0.0),
-    };
-    regulated.initial.sigma = 0.0;
-    regulated.initial.q = None;
-    regulated.initial.qd = None;
+    let regulated = regulated_at(scenario, scenario.trajectory.position(0.0));
     let (q_eq, qd_eq) = regulated.initial_state();
-    let n = q_eq.len();
     let x_eq = join(&q_eq, &qd_eq);
-    let period = |x: &DVector<f64>| -> Option<DVector<f64>> {
-        let mut plant = Simulator::new(&regulated);
-        plant.set_descriptor_state(&x.as_slice()[..n], &x.as_slice()[n..]);
-        let m = plant.measure();
-        let u = AnyController::new(&regulated)
-            .step(&m.q, &m.qd, m.t)
-            .ok()?
-            .u;
-        plant.advance(&u);
-        let m = plant.measure();
-        Some(join(&m.q, &m.qd))
+    let map = match period_map(&regulated, &x_eq, None, MAP_STEP) {
+        Ok(map) => map,
+        Err((letter, reason)) => return (letter, reason, Vec::new()),
     };
-    let eps = 1e-6;
-    let mut map = DMatrix::<f64>::zeros(2 * n, 2 * n);
-    for j in 0..2 * n {
-        let mut plus = x_eq.clone();
-        let mut minus = x_eq.clone();
-        plus[j] += eps;
-        minus[j] -= eps;
-        let (Some(p), Some(m)) = (period(&plus), period(&minus)) else {
-            return (
-                Letter::C,
-                "a controller step fails near the rest state".into(),
-                Vec::new(),
-            );
-        };
-        map.set_column(j, &((p - m) / (2.0 * eps)));
-    }
     let eigenvalues: Vec<Complex<f64>> = map.complex_eigenvalues().iter().copied().collect();
-    let selection_at_rest = regulated.servo().selection;
-    let radius = eigenvalues
-        .iter()
-        .map(|e| e.norm())
-        .filter(|r| *r > PROJECTION_EIGENVALUE)
-        .fold(0.0, f64::max);
+    let radius = spectral_radius(&eigenvalues);
     let rate = radius.ln() / scenario.h;
-
-    // The servo error the linear loop predicts from the initial perturbation.
-    let steps = scenario.steps();
-    let tail_start = ((1.0 - TAIL_FRACTION) * steps as f64) as usize;
-    let mut dx = join(q0, qd0) - &x_eq;
-    let mut tail_max = 0.0_f64;
-    for k in 0..=steps {
-        if dx.amax() > STATE_BOUND {
-            return (
-                Letter::B,
-                format!(
-                    "unstable closed loop: spectral radius {radius:.6} per period ({rate:+.3} /s); diverges"
-                ),
-                eigenvalues,
-            );
-        }
-        if k >= tail_start {
-            let q = dx.rows(0, n);
-            let sigma = (&selection_at_rest * q).amax();
-            tail_max = tail_max.max(sigma);
-        }
-        dx = &map * dx;
-    }
+    let selection = regulated.servo().selection;
+    let dx = join(q0, qd0) - &x_eq;
+    let Ok(tail_max) = propagate(scenario, &map, &selection, dx) else {
+        return (
+            Letter::B,
+            format!(
+                "unstable closed loop: spectral radius {radius:.6} per period ({rate:+.3} /s); diverges"
+            ),
+            eigenvalues,
+        );
+    };
     let summary = format!(
         "spectral radius {radius:.6} per period ({rate:+.3} /s), predicted tail max |sigma| {tail_max:.1e} m"
     );
@@ -517,6 +588,269 @@ fn closed_loop(
             eigenvalues,
         )
     }
+}
+
+/// Growth over the horizon beyond which an unstable mode of the linearised
+/// loop decides B for a nonlinear model: an excitation of 1 um (the size
+/// the motion's nonlinear terms and the Newton tolerance leave, far below
+/// the move itself) then reaches the tail tolerance of 1e-3 m.
+pub const GROWTH_LIMIT: f64 = 1e3;
+
+/// How far the spectral radii of the one-period maps taken over
+/// `MAP_STEP` and `COARSE_MAP_STEP` may differ for the loop to count as
+/// differentiable at a rest state (smooth loops measured below 2e-6).
+pub const SMOOTH_RADIUS: f64 = 1e-4;
+
+/// One rest state's analysis: z_d there, its map over `MAP_STEP`, the
+/// spectral radii over `MAP_STEP` and `COARSE_MAP_STEP`, the state.
+struct RestLoop {
+    value: f64,
+    t: f64,
+    map: DMatrix<f64>,
+    radius: f64,
+    coarse_radius: f64,
+    x_eq: DVector<f64>,
+    eigenvalues: Vec<Complex<f64>>,
+}
+
+/// Nonlinear models: the same one-period map for the linearisation of the
+/// loop regulated at the rest states the task starts and ends in (z_d(0)
+/// and z_d at the horizon, each found by `rest_on_servo`, the controller
+/// warm-started with the input and multipliers that hold it, Newton to
+/// 1e-13): the letter a failed step gives when a controller step fails
+/// next to one; B when its spectral radius r grows a perturbation by more
+/// than `GROWTH_LIMIT` over the horizon (r^steps); else the initial
+/// perturbation propagated through the start's map as for a linear model.
+/// The map is taken over two step sizes: where the radii differ (the loop
+/// is not differentiable there, e.g. a Newton Jacobian singular at rest)
+/// only growth at both sizes decides; otherwise check cannot predict. The
+/// motion between the two rest states is not analysed.
+fn linearised_loop(
+    scenario: &Scenario,
+    q0: &[f64],
+    qd0: &[f64],
+) -> (Option<Letter>, String, Vec<Complex<f64>>) {
+    let mut analysed: Vec<RestLoop> = Vec::new();
+    for t in [0.0, scenario.horizon] {
+        let value = scenario.trajectory.position(t);
+        if analysed.iter().any(|a| a.value == value) {
+            continue;
+        }
+        let mut regulated = regulated_at(scenario, value);
+        // Newton to rounding: the map's columns are differences of two
+        // solutions 2e-6 apart, which a 1e-9 stopping rule would blur.
+        regulated.controller.newton.tolerance = 1e-13;
+        regulated.controller.newton.max_iterations = 50;
+        let (guess, _) = regulated.initial_state();
+        let Some((q_eq, warm)) = rest_on_servo(&regulated, &guess) else {
+            return (
+                None,
+                format!(
+                    "cannot predict: no rest state holds the servo constraint at z_d = {value} \
+                     (Newton on the statics does not converge), so the loop is not linearised \
+                     (nonlinear model)"
+                ),
+                Vec::new(),
+            );
+        };
+        let x_eq = join(&q_eq, &vec![0.0; q_eq.len()]);
+        let mut maps = Vec::new();
+        for step in [MAP_STEP, COARSE_MAP_STEP] {
+            match period_map(&regulated, &x_eq, Some(&warm), step) {
+                Ok(map) => maps.push(map),
+                Err((letter, reason)) => {
+                    return (
+                        Some(letter),
+                        format!("at the rest state of z_d = {value} (t = {t} s): {reason}"),
+                        Vec::new(),
+                    )
+                }
+            }
+        }
+        let coarse: Vec<Complex<f64>> = maps[1].complex_eigenvalues().iter().copied().collect();
+        let map = maps.swap_remove(0);
+        let eigenvalues: Vec<Complex<f64>> = map.complex_eigenvalues().iter().copied().collect();
+        analysed.push(RestLoop {
+            value,
+            t,
+            radius: spectral_radius(&eigenvalues),
+            coarse_radius: spectral_radius(&coarse),
+            map,
+            x_eq,
+            eigenvalues,
+        });
+    }
+    let steps = scenario.steps() as f64;
+    let rate = |r: f64| r.ln() / scenario.h;
+    let describe = |a: &RestLoop| {
+        format!(
+            "z_d = {}: spectral radius {:.6} per period ({:+.3} /s)",
+            a.value,
+            a.radius,
+            rate(a.radius)
+        )
+    };
+    let Some(worst) = analysed.iter().max_by(|a, b| a.radius.total_cmp(&b.radius)) else {
+        return (
+            None,
+            "cannot predict: nothing to linearise".into(),
+            Vec::new(),
+        );
+    };
+    // Not differentiable at a rest state: the secant maps of both sizes must agree on growth.
+    if let Some(rough) = analysed
+        .iter()
+        .find(|a| (a.radius - a.coarse_radius).abs() > SMOOTH_RADIUS)
+    {
+        let slowest = rough.radius.min(rough.coarse_radius);
+        let secants = format!(
+            "the loop is not differentiable at the rest state of z_d = {} (t = {} s): its \
+             one-period maps over {MAP_STEP:e} and {COARSE_MAP_STEP:e} have spectral radii \
+             {:.6} and {:.6}",
+            rough.value, rough.t, rough.radius, rough.coarse_radius
+        );
+        let growth = slowest.powf(steps);
+        let times = growth_text(slowest, steps);
+        return if growth > GROWTH_LIMIT {
+            (
+                Some(Letter::B),
+                format!(
+                    "{secants}: perturbations of both sizes grow at least {slowest:.6} per period \
+                     ({:+.3} /s), {times} times over the horizon (more than \
+                     {GROWTH_LIMIT:.0e}): diverges",
+                    rate(slowest)
+                ),
+                rough.eigenvalues.clone(),
+            )
+        } else {
+            (
+                None,
+                format!("cannot predict: {secants}, so no linearisation decides"),
+                rough.eigenvalues.clone(),
+            )
+        };
+    }
+    let growth = worst.radius.powf(steps);
+    if growth > GROWTH_LIMIT {
+        return (
+            Some(Letter::B),
+            format!(
+                "unstable linearised closed loop at the rest state of {}: a perturbation grows \
+                 {} times over the horizon (more than {GROWTH_LIMIT:.0e}): diverges",
+                describe(worst),
+                growth_text(worst.radius, steps)
+            ),
+            worst.eigenvalues.clone(),
+        );
+    }
+    let start = &analysed[0];
+    let selection = regulated_at(scenario, start.value).servo().selection;
+    let dx = join(q0, qd0) - &start.x_eq;
+    let summary: Vec<String> = analysed.iter().map(describe).collect();
+    let basis = format!(
+        "linearised closed loop at the rest states ({}; nonlinear model: the motion between \
+         them is not analysed)",
+        summary.join("; ")
+    );
+    let values = worst.eigenvalues.clone();
+    match propagate(scenario, &start.map, &selection, dx) {
+        Err(()) => (
+            Some(Letter::B),
+            format!("the initial perturbation diverges through the {basis}"),
+            values,
+        ),
+        Ok(tail_max) if tail_max >= SIGMA_TOLERANCE => (
+            Some(Letter::B),
+            format!(
+                "the servo error is not driven to zero: predicted tail max |sigma| {tail_max:.1e} m, {basis}"
+            ),
+            values,
+        ),
+        Ok(tail_max) => (
+            Some(Letter::A),
+            format!("stable {basis}, predicted tail max |sigma| {tail_max:.1e} m"),
+            values,
+        ),
+    }
+}
+
+/// The rest state on the servo constraint of `regulated` (its z_d held):
+/// q with phi(q) = 0 and sigma(q) = 0 that an input u and multipliers
+/// lambda hold at rest, Q(q) - C(q, 0) + H(q) u - phi_q(q)^T lambda = 0:
+/// n + m + l equations in (q, u, lambda), by Newton from `guess` with the
+/// model's automatic derivatives. What a rest-to-rest motion starts and
+/// ends in, for any model (a translation reaches it only for the machines
+/// that have one). None when Newton does not converge.
+pub fn rest_on_servo(regulated: &Scenario, guess: &[f64]) -> Option<(Vec<f64>, Carried)> {
+    use ctc_shared::Equations;
+    let model = regulated.model();
+    let servo = regulated.servo();
+    let ctc_shared::Sizes { n, m, l } = model.sizes();
+    let s = n + l + m;
+    let zeros = vec![0.0; n];
+    let mut data = ModelData::new(&model);
+    let mut q = guess.to_vec();
+    let mut u = holding_input(&model, &q, &zeros);
+    let mut lambda = vec![0.0; m];
+    let mut sigma = vec![0.0; l];
+    for _ in 0..50 {
+        data.dynamics(&model, &q, &zeros);
+        servo.sigma(&q, 0.0, &mut sigma);
+        let force = &data.applied - &data.coupling + &data.input * DVector::from_column_slice(&u)
+            - data.constraint_jacobian.transpose() * DVector::from_column_slice(&lambda);
+        let mut r = DVector::<f64>::zeros(s);
+        r.rows_mut(0, n).copy_from(&force);
+        r.rows_mut(n, m).copy_from(&data.constraint);
+        r.rows_mut(n + m, l).copy_from_slice(&sigma);
+        let scale = 1.0 + data.applied.amax() + data.coupling.amax();
+        if force.amax() <= 1e-12 * scale && r.rows(n, m + l).amax() <= 1e-13 {
+            return Some((q, Carried { u, lambda }));
+        }
+        data.newton_derivatives(&model, &q, &zeros, &zeros, &u, &lambda);
+        let mut j = DMatrix::<f64>::zeros(s, s);
+        let dq =
+            &data.applied_q - &data.coupling_q + &data.input_action_q - &data.constraint_force_q;
+        j.view_mut((0, 0), (n, n)).copy_from(&dq);
+        j.view_mut((0, n), (n, l)).copy_from(&data.input);
+        j.view_mut((0, n + l), (n, m))
+            .copy_from(&(-data.constraint_jacobian.transpose()));
+        j.view_mut((n, 0), (m, n))
+            .copy_from(&data.constraint_jacobian);
+        j.view_mut((n + m, 0), (l, n)).copy_from(&servo.selection);
+        let step = j
+            .clone()
+            .lu()
+            .solve(&(-&r))
+            .or_else(|| j.svd(true, true).solve(&(-&r), 1e-14).ok())?;
+        if !step.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        for i in 0..n {
+            q[i] += step[i];
+        }
+        for k in 0..l {
+            u[k] += step[n + k];
+        }
+        for c in 0..m {
+            lambda[c] += step[n + l + c];
+        }
+    }
+    None
+}
+
+/// r^steps as text (10^k beyond what an f64 holds).
+fn growth_text(radius: f64, steps: f64) -> String {
+    let exponent = steps * radius.log10();
+    if exponent < 300.0 {
+        format!("{:.1e}", radius.powf(steps))
+    } else {
+        format!("10^{exponent:.0}")
+    }
+}
+
+/// A prediction as printed: its letter, or "?" when check cannot predict.
+pub fn verdict(predicted: Option<Letter>) -> String {
+    predicted.map_or("?".to_string(), |l| l.to_string())
 }
 
 fn join(q: &[f64], qd: &[f64]) -> DVector<f64> {
@@ -562,7 +896,7 @@ impl std::fmt::Display for CheckReport {
             let mut line = format!(
                 "  {:<11} predicted {}: {}",
                 m.method.label(),
-                m.predicted,
+                verdict(m.predicted),
                 m.reason
             );
             if let Some(c) = m.matrix {

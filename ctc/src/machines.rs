@@ -21,7 +21,8 @@ pub struct MachineCell {
     pub letter: Letter,
     /// How the run ended.
     pub detail: String,
-    pub predicted: Letter,
+    /// None: check cannot predict.
+    pub predicted: Option<Letter>,
     pub reason: String,
 }
 
@@ -72,7 +73,7 @@ pub fn evaluate(scenario: &Scenario) -> Vec<MachineCell> {
                 method,
                 letter: ran.letter,
                 detail: crate::runner::describe(&ran),
-                predicted: prediction.map_or(Letter::B, |p| p.predicted),
+                predicted: prediction.and_then(|p| p.predicted),
                 reason: prediction.map_or_else(String::new, |p| p.reason.clone()),
             });
         }
@@ -122,11 +123,11 @@ pub fn format(cells: &[MachineCell]) -> String {
             c.method.label(),
             c.letter,
             c.detail,
-            c.predicted,
-            if c.predicted == c.letter {
-                ""
-            } else {
-                " (DISAGREES)"
+            crate::check::verdict(c.predicted),
+            match c.predicted {
+                Some(p) if p == c.letter => "",
+                Some(_) => " (DISAGREES)",
+                None => " (cannot predict)",
             },
             c.reason
         );

@@ -8,12 +8,13 @@ use ctc_shared::scenario::{Letter, Method, TableSpec};
 const SCENARIOS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios");
 
 fn predicted(report: &ctc::check::CheckReport, method: Method) -> Letter {
-    report
+    let m = report
         .methods
         .iter()
         .find(|m| m.method == method)
-        .map(|m| m.predicted)
-        .expect("every method is checked")
+        .expect("every method is checked");
+    m.predicted
+        .unwrap_or_else(|| panic!("{}: cannot predict: {}", report.scenario, m.reason))
 }
 
 #[test]
@@ -254,4 +255,80 @@ fn check_warns_when_the_trajectory_is_less_smooth_than_the_task() {
             assert!(r.warnings().is_empty());
         }
     }
+}
+
+/// The tilted crane: started with the cable at 0.3 rad (q0 = [0,
+/// sin 0.3, -cos 0.3]), backward Euler converges, and both MLM methods fail
+/// on the way toward the vertical cable, where their matrices lose the
+/// payload (the 1-step one is regular at the tilted start, so the run does
+/// not stop at once: B, not C).
+#[test]
+fn tilted_crane_predictions_agree_with_the_runs() {
+    let mut tilted = ScenarioDocument::load(format!("{SCENARIOS}/crane.toml"))
+        .expect("loads")
+        .scenario()
+        .clone();
+    tilted.initial.q = Some(vec![0.0, 0.3_f64.sin(), -(0.3_f64.cos())]);
+    tilted.initial.qd = Some(vec![0.0; 3]);
+    let report = check(&tilted);
+    println!("{report}");
+    let mut letters = Vec::new();
+    for method in Method::ALL {
+        let mut s = tilted.clone();
+        s.controller.method = method;
+        let ran = ctc::run(&s).letter;
+        letters.push(ran);
+        assert_eq!(predicted(&report, method), ran, "{method:?}");
+    }
+    assert_eq!(letters, [Letter::A, Letter::B, Letter::B]);
+    let one_step = report
+        .methods
+        .iter()
+        .find(|m| m.method == Method::OneStepMlm)
+        .expect("checked");
+    assert!(
+        one_step.reason.contains("regular at the initial state"),
+        "{}",
+        one_step.reason
+    );
+}
+
+/// The rest state a nonlinear task ends in, found from the statics: the
+/// flexible-joint arm's rotor task held at z_d = 0.3 (rotor marker at
+/// R.x = 0.15, the link hanging off the vertical by the spring's pull).
+#[test]
+fn the_rest_state_on_the_servo_constraint_holds_still() {
+    use ctc_shared::scenario::{Scenario, Task};
+    use ctc_shared::trajectory::Trajectory;
+    use ctc_shared::{Equations, ModelData};
+    let arm =
+        Scenario::load(format!("{SCENARIOS}/machines/flexible-joint-arm.toml")).expect("loads");
+    let mut rotor = ctc::machines::tasks(&arm)
+        .into_iter()
+        .find(|s| s.task_key() == "rotor")
+        .expect("the rotor task");
+    rotor.trajectory = Trajectory::Constant { value: 0.3 };
+    assert!(matches!(rotor.task, Task::File(_)));
+    let (guess, _) = rotor.initial_state();
+    let (q, warm) = ctc::check::rest_on_servo(&rotor, &guess).expect("a rest state");
+    let model = rotor.model();
+    let n = q.len();
+    // On the servo constraint: R.x = 0.5 z_d.
+    assert!((rotor.servo().error(&q, 0.0)).abs() < 1e-12, "{q:?}");
+    assert!((q[0] - 0.15).abs() < 1e-12, "{q:?}");
+    // On the bars' constraints, and held still by the input it returns.
+    let mut data = ModelData::new(&model);
+    data.dynamics(&model, &q, &vec![0.0; n]);
+    assert!(data.constraint.amax() < 1e-12, "{:?}", data.constraint);
+    let qdd = ctc::linearise::accelerations(&model, &mut data, &q, &vec![0.0; n], &warm.u)
+        .expect("regular");
+    assert!(qdd.amax() < 1e-9, "{qdd:?}");
+    // The link is pulled off the vertical toward the rotor (P.x > 0), less than the rotor turned.
+    let rotor_angle = (q[0] / 0.5).asin();
+    let link_angle = q[2].atan2(-q[3]);
+    assert!(
+        link_angle > 0.0 && link_angle < rotor_angle,
+        "{rotor_angle} {link_angle}"
+    );
+    assert_eq!(model.sizes().l, warm.u.len());
 }

@@ -328,15 +328,24 @@ fn every_machine_has_its_letters_per_task_and_method() {
             // check's reason names its criterion; a C is predicted from the singular matrix.
             assert!(!c.reason.is_empty());
             if want == Letter::C {
-                assert_eq!(c.predicted, Letter::C, "{file} {task}: {}", c.reason);
                 assert!(c.reason.contains("singular"), "{}", c.reason);
+            }
+            // check agrees with every run, each by its stated criterion.
+            if c.predicted != Some(c.letter) {
+                failures.push(format!(
+                    "{file} {task} {}: run {}, check {}: {}",
+                    method.key(),
+                    c.letter,
+                    ctc::check::verdict(c.predicted),
+                    c.reason
+                ));
             }
             println!(
                 "{file} {task} {}: {} ({}); check {}: {}",
                 method.key(),
                 c.letter,
                 c.detail,
-                c.predicted,
+                ctc::check::verdict(c.predicted),
                 c.reason
             );
         }

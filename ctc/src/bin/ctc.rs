@@ -521,12 +521,12 @@ fn check_tables() -> ExitCode {
             continue;
         };
         let ran = ctc::run(&scenario).letter;
-        let ok = prediction.predicted == cell.expected && prediction.predicted == ran;
+        let ok = prediction.predicted == Some(cell.expected) && prediction.predicted == Some(ran);
         agree += ok as usize;
         println!(
             "{:<40} predicted {} paper {} run {} {}\n    {}",
             scenario.name,
-            prediction.predicted,
+            ctc::check::verdict(prediction.predicted),
             cell.expected,
             ran,
             if ok { "" } else { "MISMATCH" },
