@@ -148,14 +148,11 @@ fn states_along_trajectory(scenario: &Scenario) -> Vec<State> {
     let mut states = vec![(q0, qd0, 0.0)];
     for k in 1..=TRAJECTORY_SAMPLES {
         let t = scenario.horizon * k as f64 / TRAJECTORY_SAMPLES as f64;
-        let mut on_servo = scenario.clone();
-        on_servo.trajectory = Trajectory::Constant {
-            value: scenario.trajectory.position(t),
-        };
-        on_servo.initial.sigma = 0.0;
-        on_servo.initial.q = None;
-        on_servo.initial.qd = None;
-        let (q, qd) = on_servo.initial_state();
+        let on_servo = regulated_at(scenario, scenario.trajectory.position(t));
+        // The rest state that holds the servo constraint (the translated
+        // rest state where the statics do not converge).
+        let (guess, qd) = on_servo.initial_state();
+        let q = rest_on_servo(&on_servo, &guess).map_or(guess, |(q, _)| q);
         states.push((q, qd, t));
     }
     states
