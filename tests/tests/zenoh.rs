@@ -258,9 +258,11 @@ fn a_partition_is_an_outage_with_the_safe_command_and_the_loop_recovers() {
         "the 200 ms partition gave {cut} outage periods: {:?}",
         p.outages
     );
+    // The cut is 2 s after the processes start; the plant's clock starts
+    // after the handshake, which a loaded machine can delay by a second.
     assert!(
-        (1.0..3.5).contains(&partition.start_t),
-        "outage at t = {} s, the link was cut about 2 s after the start",
+        (0.3..2.5).contains(&partition.start_t),
+        "outage at t = {} s, the link was cut 2 s after the processes started",
         partition.start_t
     );
     assert!(
