@@ -3,21 +3,42 @@
 //! derivative by forward-mode automatic differentiation:
 //!
 //! - first derivatives (phi_q, dC/dq, dC/dq', dQ/dq, d(M v)/dq, d(H u)/dq):
-//!   one `Dual64` evaluation per coordinate, seeded with e_j;
-//! - gamma = (d/dt phi_q) q' = d^2/ds^2 phi(q + s q'): one `Dual2_64`
-//!   evaluation along q';
+//!   one [`Grad`] evaluation per [`LANES`] coordinates, seeded with their
+//!   e_j (each lane is bit for bit the `Dual64` pass seeded with its e_j);
+//! - gamma = (d/dt phi_q) q' = d^2/ds^2 phi(q + s q'): along q' in the same
+//!   pass as phi_q ([`Jet`], whose s parts are bit for bit the `Dual2_64`
+//!   pass along q'), or by that `Dual2_64` pass alone when phi_q at q is
+//!   already known;
 //! - d(phi_q^T lambda)/dq, the Hessian of lambda . phi: one `HyperDual64`
 //!   evaluation per pair i <= j.
 //!
 //! Terms that `Structure` declares constant are evaluated once here and
-//! their derivatives are exactly zero. Nothing below allocates after `new`.
+//! their derivatives are exactly zero; linear forces whose (constant)
+//! derivatives are all exactly zero are constant, and C and Q are then
+//! evaluated once as well. phi and phi_q are kept for the q they were last
+//! evaluated at (compared bit for bit): asking again at the same q costs n
+//! comparisons. The public fields are written by these methods only.
+//! Nothing below allocates after `new`.
 
 use nalgebra::{DMatrix, DVector};
-use num_dual::{Dual2_64, Dual64, HyperDual64};
+use num_dual::{Dual2_64, HyperDual64};
 
+use super::jet::{Grad, Jet, Lanes, LANES};
 use super::{Equations, Sizes, Structure};
 
-const D0: Dual64 = Dual64 { re: 0.0, eps: 0.0 };
+type G = Grad<f64, LANES>;
+type J = Jet<f64, LANES>;
+
+const G0: G = Grad {
+    re: 0.0,
+    eps: Lanes([0.0; LANES]),
+};
+const J0: J = Jet {
+    re: 0.0,
+    eps: Lanes([0.0; LANES]),
+    v1: 0.0,
+    v2: 0.0,
+};
 const H0: HyperDual64 = HyperDual64 {
     re: 0.0,
     eps1: 0.0,
@@ -29,6 +50,34 @@ const S0: Dual2_64 = Dual2_64 {
     v1: 0.0,
     v2: 0.0,
 };
+
+/// The q (as bits) a cached term was evaluated at.
+struct Key {
+    bits: Vec<u64>,
+    valid: bool,
+}
+
+impl Key {
+    fn new(n: usize) -> Self {
+        Key {
+            bits: vec![0; n],
+            valid: false,
+        }
+    }
+
+    fn matches(&self, q: &[f64]) -> bool {
+        self.valid
+            && self.bits.len() == q.len()
+            && self.bits.iter().zip(q).all(|(b, x)| *b == x.to_bits())
+    }
+
+    fn set(&mut self, q: &[f64]) {
+        for (b, x) in self.bits.iter_mut().zip(q) {
+            *b = x.to_bits();
+        }
+        self.valid = self.bits.len() == q.len();
+    }
+}
 
 pub struct ModelData {
     pub sizes: Sizes,
@@ -58,10 +107,20 @@ pub struct ModelData {
     pub input_action_q: DMatrix<f64>,
     /// d(phi_q(q)^T lambda)/dq for the lambda of the last `newton_derivatives`.
     pub constraint_force_q: DMatrix<f64>,
+    /// C and Q do not depend on (q, q'): `coupling` and `applied` hold them.
+    constant_forces: bool,
+    /// The q of `constraint` and `constraint_jacobian` after
+    /// `constraint_and_jacobian`, and of `constraint_jacobian`.
+    constraint_at: Key,
+    jacobian_at: Key,
+    /// Counts the evaluations of `constraint_jacobian`.
+    jacobian_generation: u64,
     // Dual-number scratch, sized once.
-    d_q: Vec<Dual64>,
-    d_qd: Vec<Dual64>,
-    d_out: Vec<Dual64>,
+    g_q: Vec<G>,
+    g_qd: Vec<G>,
+    g_out: Vec<G>,
+    j_q: Vec<J>,
+    j_out: Vec<J>,
     h_q: Vec<HyperDual64>,
     h_out: Vec<HyperDual64>,
     s_q: Vec<Dual2_64>,
@@ -89,9 +148,15 @@ impl ModelData {
             applied_q: DMatrix::zeros(n, n),
             input_action_q: DMatrix::zeros(n, n),
             constraint_force_q: DMatrix::zeros(n, n),
-            d_q: vec![D0; n],
-            d_qd: vec![D0; n],
-            d_out: vec![D0; n * n.max(l).max(1)],
+            constant_forces: false,
+            constraint_at: Key::new(n),
+            jacobian_at: Key::new(n),
+            jacobian_generation: 0,
+            g_q: vec![G0; n],
+            g_qd: vec![G0; n],
+            g_out: vec![G0; n * n.max(l).max(m).max(1)],
+            j_q: vec![J0; n],
+            j_out: vec![J0; m],
             h_q: vec![H0; n],
             h_out: vec![H0; m],
             s_q: vec![S0; n],
@@ -110,8 +175,27 @@ impl ModelData {
         }
         if s.linear_forces {
             data.force_derivatives(model, &origin, &origin);
+            let zero = |a: &DMatrix<f64>| a.iter().all(|v| *v == 0.0);
+            if zero(&data.coupling_q) && zero(&data.coupling_qd) && zero(&data.applied_q) {
+                // Affine with zero slopes: C(q, q') = C(0, 0) and Q(q) = Q(0).
+                data.evaluate_forces(model, &origin, &origin);
+                data.constant_forces = true;
+            }
         }
         data
+    }
+
+    /// C and Q do not depend on (q, q') (linear forces whose derivatives
+    /// are all exactly zero): `forces` keeps the values of `new`.
+    pub fn constant_forces(&self) -> bool {
+        self.constant_forces
+    }
+
+    /// The version of `constraint_jacobian`: it changes whenever phi_q is
+    /// evaluated anew, and not when it is asked for again at the same q or
+    /// is constant, so that what is derived from phi_q can be kept with it.
+    pub fn jacobian_generation(&self) -> u64 {
+        self.jacobian_generation
     }
 
     /// M(q) into `mass` (once, for a constant mass matrix).
@@ -121,12 +205,11 @@ impl ModelData {
         }
     }
 
-    /// C(q, q') and Q(q) into `coupling` and `applied`.
+    /// C(q, q') and Q(q) into `coupling` and `applied` (once, for constant forces).
     pub fn forces(&mut self, model: &impl Equations, q: &[f64], qd: &[f64]) {
-        self.coupling.fill(0.0);
-        model.coupling(q, qd, self.coupling.as_mut_slice());
-        self.applied.fill(0.0);
-        model.applied(q, self.applied.as_mut_slice());
+        if !self.constant_forces {
+            self.evaluate_forces(model, q, qd);
+        }
     }
 
     /// H(q) into `input` (once, for a constant input matrix).
@@ -140,13 +223,32 @@ impl ModelData {
     pub fn constraint(&mut self, model: &impl Equations, q: &[f64]) {
         self.constraint.fill(0.0);
         model.constraint(q, self.constraint.as_mut_slice());
+        self.constraint_at.valid = false;
     }
 
     /// phi_q(q) into `constraint_jacobian` (once, for affine constraints).
     pub fn constraint_jacobian(&mut self, model: &impl Equations, q: &[f64]) {
-        if !self.structure.affine_constraints {
+        if !self.structure.affine_constraints && !self.jacobian_at.matches(q) {
             self.evaluate_constraint_jacobian(model, q);
+            self.jacobian_at.set(q);
         }
+    }
+
+    /// phi(q) and phi_q(q), kept for q: nothing is evaluated when both are
+    /// asked for at the q of the last call. Where phi_q is evaluated, phi
+    /// is the value part of the same pass (equal to the f64 evaluation up
+    /// to the rounding of the dual arithmetic).
+    pub fn constraint_and_jacobian(&mut self, model: &impl Equations, q: &[f64]) {
+        if self.constraint_at.matches(q) {
+            return;
+        }
+        if self.structure.affine_constraints || self.jacobian_at.matches(q) {
+            self.constraint(model, q);
+        } else {
+            self.grad_constraint_passes(model, q, true);
+            self.jacobian_at.set(q);
+        }
+        self.constraint_at.set(q);
     }
 
     /// gamma = (d/dt phi_q) q' into `constraint_bias` (zero for affine constraints).
@@ -170,14 +272,50 @@ impl ModelData {
         }
     }
 
+    /// phi_q and gamma at (q, q'): one [`Jet`] pass for the first [`LANES`]
+    /// coordinates (and gamma), [`Grad`] passes for the others; gamma alone
+    /// when phi_q at q is known.
+    fn constraint_jacobian_and_bias(&mut self, model: &impl Equations, q: &[f64], qd: &[f64]) {
+        if self.structure.affine_constraints {
+            return;
+        }
+        if self.jacobian_at.matches(q) {
+            self.constraint_bias(model, q, qd);
+            return;
+        }
+        let Sizes { n, m, .. } = self.sizes;
+        for (i, ((j, q), qd)) in self.j_q.iter_mut().zip(q).zip(qd).enumerate() {
+            *j = J::new(*q, Lanes([0.0; LANES]), *qd, 0.0);
+            if i < LANES {
+                j.eps.0[i] = 1.0;
+            }
+        }
+        let out = &mut self.j_out[..m];
+        out.fill(J0);
+        model.constraint(&self.j_q, out);
+        let jacobian = self.constraint_jacobian.as_mut_slice();
+        for (c, o) in out.iter().enumerate() {
+            for k in 0..LANES.min(n) {
+                jacobian[k * m + c] = o.eps.0[k];
+            }
+            self.constraint_bias[c] = o.v2;
+        }
+        for start in (LANES..n).step_by(LANES) {
+            self.grad_constraint_chunk(model, q, start, false);
+        }
+        self.jacobian_generation += 1;
+        // phi_q no longer belongs to the q of `constraint_and_jacobian`.
+        self.constraint_at.valid = false;
+        self.jacobian_at.set(q);
+    }
+
     /// What the acceleration-level methods and the plant need at (q, q'):
     /// M, C, Q, H, phi_q and gamma.
     pub fn acceleration_terms(&mut self, model: &impl Equations, q: &[f64], qd: &[f64]) {
         self.mass(model, q);
         self.forces(model, q, qd);
         self.input(model, q);
-        self.constraint_jacobian(model, q);
-        self.constraint_bias(model, q, qd);
+        self.constraint_jacobian_and_bias(model, q, qd);
     }
 
     /// Every term at (q, q'): the acceleration terms and phi itself.
@@ -204,29 +342,32 @@ impl ModelData {
             self.force_derivatives(model, q, qd);
         }
         if !(st.constant_mass && st.constant_input) {
-            // d(M v)/dq and d(H u)/dq: one pass per coordinate.
-            seed(&mut self.d_q, q);
-            for j in 0..n {
-                self.d_q[j].eps = 1.0;
+            // d(M v)/dq and d(H u)/dq: one pass per LANES coordinates.
+            for start in (0..n).step_by(LANES) {
+                let lanes = LANES.min(n - start);
+                seed_chunk(&mut self.g_q, q, Some(start));
                 if !st.constant_mass {
-                    let out = &mut self.d_out[..n * n];
-                    out.fill(D0);
-                    model.mass(&self.d_q, out);
-                    for i in 0..n {
-                        self.mass_action_q[(i, j)] =
-                            (0..n).map(|k| out[k * n + i].eps * v[k]).sum();
+                    let out = &mut self.g_out[..n * n];
+                    out.fill(G0);
+                    model.mass(&self.g_q, out);
+                    for k in 0..lanes {
+                        for i in 0..n {
+                            self.mass_action_q[(i, start + k)] =
+                                (0..n).map(|c| out[c * n + i].eps.0[k] * v[c]).sum();
+                        }
                     }
                 }
                 if !st.constant_input {
-                    let out = &mut self.d_out[..n * l];
-                    out.fill(D0);
-                    model.input(&self.d_q, out);
-                    for i in 0..n {
-                        self.input_action_q[(i, j)] =
-                            (0..l).map(|k| out[k * n + i].eps * u[k]).sum();
+                    let out = &mut self.g_out[..n * l];
+                    out.fill(G0);
+                    model.input(&self.g_q, out);
+                    for k in 0..lanes {
+                        for i in 0..n {
+                            self.input_action_q[(i, start + k)] =
+                                (0..l).map(|c| out[c * n + i].eps.0[k] * u[c]).sum();
+                        }
                     }
                 }
-                self.d_q[j].eps = 0.0;
             }
         }
         if !self.structure.affine_constraints {
@@ -237,26 +378,24 @@ impl ModelData {
     /// dC/dq, dQ/dq and dC/dq' at (q, q') (once, for linear forces).
     fn force_derivatives(&mut self, model: &impl Equations, q: &[f64], qd: &[f64]) {
         let n = self.sizes.n;
-        seed(&mut self.d_q, q);
-        seed(&mut self.d_qd, qd);
-        for j in 0..n {
-            self.d_q[j].eps = 1.0;
-            let out = &mut self.d_out[..n];
-            out.fill(D0);
-            model.coupling(&self.d_q, &self.d_qd, out);
-            column_from_eps(&mut self.coupling_q, j, out);
-            out.fill(D0);
-            model.applied(&self.d_q, out);
-            column_from_eps(&mut self.applied_q, j, out);
-            self.d_q[j].eps = 0.0;
+        for start in (0..n).step_by(LANES) {
+            seed_chunk(&mut self.g_q, q, Some(start));
+            seed_chunk(&mut self.g_qd, qd, None);
+            let out = &mut self.g_out[..n];
+            out.fill(G0);
+            model.coupling(&self.g_q, &self.g_qd, out);
+            columns_from_lanes(&mut self.coupling_q, start, out);
+            out.fill(G0);
+            model.applied(&self.g_q, out);
+            columns_from_lanes(&mut self.applied_q, start, out);
         }
-        for j in 0..n {
-            self.d_qd[j].eps = 1.0;
-            let out = &mut self.d_out[..n];
-            out.fill(D0);
-            model.coupling(&self.d_q, &self.d_qd, out);
-            column_from_eps(&mut self.coupling_qd, j, out);
-            self.d_qd[j].eps = 0.0;
+        for start in (0..n).step_by(LANES) {
+            seed_chunk(&mut self.g_q, q, None);
+            seed_chunk(&mut self.g_qd, qd, Some(start));
+            let out = &mut self.g_out[..n];
+            out.fill(G0);
+            model.coupling(&self.g_q, &self.g_qd, out);
+            columns_from_lanes(&mut self.coupling_qd, start, out);
         }
     }
 
@@ -291,36 +430,79 @@ impl ModelData {
         model.mass(q, self.mass.as_mut_slice());
     }
 
+    fn evaluate_forces(&mut self, model: &impl Equations, q: &[f64], qd: &[f64]) {
+        self.coupling.fill(0.0);
+        model.coupling(q, qd, self.coupling.as_mut_slice());
+        self.applied.fill(0.0);
+        model.applied(q, self.applied.as_mut_slice());
+    }
+
     fn evaluate_input(&mut self, model: &impl Equations, q: &[f64]) {
         self.input.fill(0.0);
         model.input(q, self.input.as_mut_slice());
     }
 
     fn evaluate_constraint_jacobian(&mut self, model: &impl Equations, q: &[f64]) {
+        self.grad_constraint_passes(model, q, false);
+    }
+
+    /// phi_q by [`Grad`] passes (and phi from the value parts when `values`).
+    fn grad_constraint_passes(&mut self, model: &impl Equations, q: &[f64], values: bool) {
+        for start in (0..self.sizes.n).step_by(LANES) {
+            self.grad_constraint_chunk(model, q, start, values && start == 0);
+        }
+        self.jacobian_generation += 1;
+        // phi_q no longer belongs to the q of `constraint_and_jacobian`.
+        self.constraint_at.valid = false;
+    }
+
+    /// The columns start.. start + LANES of phi_q by one [`Grad`] pass.
+    fn grad_constraint_chunk(
+        &mut self,
+        model: &impl Equations,
+        q: &[f64],
+        start: usize,
+        values: bool,
+    ) {
         let Sizes { n, m, .. } = self.sizes;
-        seed(&mut self.d_q, q);
-        for j in 0..n {
-            self.d_q[j].eps = 1.0;
-            let out = &mut self.d_out[..m];
-            out.fill(D0);
-            model.constraint(&self.d_q, out);
-            column_from_eps(&mut self.constraint_jacobian, j, out);
-            self.d_q[j].eps = 0.0;
+        seed_chunk(&mut self.g_q, q, Some(start));
+        let out = &mut self.g_out[..m];
+        out.fill(G0);
+        model.constraint(&self.g_q, out);
+        let jacobian = self.constraint_jacobian.as_mut_slice();
+        for (c, o) in out.iter().enumerate() {
+            for k in 0..LANES.min(n - start) {
+                jacobian[(start + k) * m + c] = o.eps.0[k];
+            }
+        }
+        if values {
+            for (phi, o) in self.constraint.as_mut_slice().iter_mut().zip(out.iter()) {
+                *phi = o.re;
+            }
         }
     }
 }
 
-/// Dual numbers with real parts x and no derivative part.
-fn seed(duals: &mut [Dual64], x: &[f64]) {
+/// Dual numbers with real parts x, the coordinates start.. start + LANES
+/// seeded with their unit directions (none for None).
+fn seed_chunk(duals: &mut [G], x: &[f64], start: Option<usize>) {
     for (d, x) in duals.iter_mut().zip(x) {
-        *d = Dual64::new(*x, 0.0);
+        *d = Grad::new(*x, Lanes([0.0; LANES]));
+    }
+    if let Some(start) = start {
+        for (k, d) in duals.iter_mut().skip(start).take(LANES).enumerate() {
+            d.eps.0[k] = 1.0;
+        }
     }
 }
 
-fn column_from_eps(matrix: &mut DMatrix<f64>, j: usize, out: &[Dual64]) {
-    let rows = matrix.nrows();
-    let column = &mut matrix.as_mut_slice()[j * rows..(j + 1) * rows];
-    for (c, o) in column.iter_mut().zip(out) {
-        *c = o.eps;
+/// The columns start.. of `matrix` from the lanes of `out` (one entry per row).
+fn columns_from_lanes(matrix: &mut DMatrix<f64>, start: usize, out: &[G]) {
+    let (rows, columns) = matrix.shape();
+    let data = matrix.as_mut_slice();
+    for k in 0..LANES.min(columns - start) {
+        for (r, o) in out.iter().enumerate().take(rows) {
+            data[(start + k) * rows + r] = o.eps.0[k];
+        }
     }
 }

@@ -18,6 +18,7 @@ pub mod chain;
 pub mod crane;
 mod data;
 pub mod file;
+pub mod jet;
 pub mod linear;
 pub mod natural;
 pub mod nchain;
