@@ -216,6 +216,7 @@ impl<T: DualNum, const K: usize> Mul<&Jet<T, K>> for &Jet<T, K> {
 }
 
 /* quotient rules */
+#[allow(clippy::suspicious_arithmetic_impl)]
 impl<T: DualNum, const K: usize> Div<&Grad<T, K>> for &Grad<T, K> {
     type Output = Grad<T, K>;
     #[inline]
@@ -233,6 +234,7 @@ impl<T: DualNum, const K: usize> Div<&Grad<T, K>> for &Grad<T, K> {
     }
 }
 
+#[allow(clippy::suspicious_arithmetic_impl)]
 impl<T: DualNum, const K: usize> Div<&Jet<T, K>> for &Jet<T, K> {
     type Output = Jet<T, K>;
     #[inline]
