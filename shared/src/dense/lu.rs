@@ -1,13 +1,17 @@
 //! LU with partial pivoting in a workspace sized once, and the 1-norm
-//! condition estimate from its factors (Hager's method as refined by
-//! Higham, the estimator behind LAPACK's gecon): a few O(s^2) solves
-//! instead of the explicit inverse.
+//! condition number from its factors: up to size 8 exactly, the largest
+//! column sum of the inverse from s solves (fewer operations than an
+//! estimate's iterations at these sizes); above, estimated by Hager's
+//! method as refined by Higham (the estimator behind LAPACK's gecon), a few
+//! O(s^2) solves instead of the explicit inverse.
 //!
 //! A matrix bit-for-bit equal to the one last factored successfully is not
 //! factored again, and its condition estimate is computed once: the factors
 //! and the estimate are pure functions of the matrix, so the results are
 //! identical, and the constant KKT, 1-step and Newton matrices of linear
 //! models cost one O(s^2) comparison per step instead of an O(s^3) factorisation.
+
+use crate::by_size;
 
 /// Factors of one square matrix, reused for every solve of a step.
 pub struct Lu {
@@ -30,24 +34,6 @@ pub struct Lu {
 /// Bit-for-bit equality (so that -0.0 and 0.0 differ and NaN never matches).
 fn same_bits(a: &[f64], b: &[f64]) -> bool {
     a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
-}
-
-/// Sizes up to 8 get the kernels compiled for their size (loops unrolled,
-/// bounds checks gone); the arithmetic is the same for every size.
-macro_rules! by_size {
-    ($s:expr, $kernel:ident($($arg:expr),*)) => {
-        match $s {
-            1 => $kernel($($arg,)* 1),
-            2 => $kernel($($arg,)* 2),
-            3 => $kernel($($arg,)* 3),
-            4 => $kernel($($arg,)* 4),
-            5 => $kernel($($arg,)* 5),
-            6 => $kernel($($arg,)* 6),
-            7 => $kernel($($arg,)* 7),
-            8 => $kernel($($arg,)* 8),
-            s => $kernel($($arg,)* s),
-        }
-    };
 }
 
 impl Lu {
@@ -111,8 +97,9 @@ impl Lu {
         );
     }
 
-    /// Estimated 1-norm condition number ||A||_1 ||A^-1||_1 of the matrix
-    /// last factored; infinite when it was singular.
+    /// The 1-norm condition number ||A||_1 ||A^-1||_1 of the matrix last
+    /// factored (exact up to size 8, estimated above); infinite when it
+    /// was singular.
     pub fn condition(&mut self) -> f64 {
         if !self.regular {
             return f64::INFINITY;
@@ -129,6 +116,18 @@ impl Lu {
         let s = self.size;
         if s == 0 {
             return 1.0;
+        }
+        if s <= EXACT_CONDITION_SIZE {
+            let inverse = by_size!(
+                s,
+                inverse_norm1(&self.factors[..s * s], &self.pivots[..s], &mut self.x[..s])
+            );
+            let condition = self.norm1 * inverse;
+            return if condition.is_finite() {
+                condition
+            } else {
+                f64::INFINITY
+            };
         }
         // Moved out for the solves (which borrow self) and put back: no allocation.
         let mut x_buffer = std::mem::take(&mut self.x);
@@ -186,6 +185,27 @@ impl Lu {
             f64::INFINITY
         }
     }
+}
+
+/// Up to this size the condition number is computed exactly.
+const EXACT_CONDITION_SIZE: usize = 8;
+
+/// ||A^-1||_1: the largest absolute column sum of A^-1, column j solved
+/// from e_j (NaN when a column is not finite).
+#[inline(always)]
+fn inverse_norm1(f: &[f64], pivots: &[usize], x: &mut [f64], s: usize) -> f64 {
+    let x = &mut x[..s];
+    let mut worst = 0.0_f64;
+    for j in 0..s {
+        x.fill(0.0);
+        x[j] = 1.0;
+        substitute(f, pivots, x, s);
+        let norm: f64 = x.iter().map(|v| v.abs()).sum();
+        if norm.is_nan() || norm > worst {
+            worst = norm;
+        }
+    }
+    worst
 }
 
 /// In-place LU with partial pivoting of the s x s column-major `f`. False
@@ -314,8 +334,15 @@ mod tests {
     }
 
     #[test]
-    fn condition_estimate_is_a_tight_lower_bound() {
-        for (s, scale) in [(2, 1.0), (3, 1e-6), (5, 1e3), (8, 1.0), (13, 1e-9)] {
+    fn condition_is_exact_up_to_size_8_and_a_tight_lower_bound_above() {
+        for (s, scale) in [
+            (2, 1.0),
+            (3, 1e-6),
+            (5, 1e3),
+            (8, 1.0),
+            (13, 1e-9),
+            (16, 1.0),
+        ] {
             let mut a = DMatrix::from_fn(s, s, |i, j| 1.0 / (i + j + 1) as f64);
             a[(0, 0)] += scale;
             let mut lu = Lu::new(16);
@@ -327,6 +354,12 @@ mod tests {
                 "size {s}: {estimate} > {exact}"
             );
             assert!(estimate >= exact / 10.0, "size {s}: {estimate} << {exact}");
+            if s <= EXACT_CONDITION_SIZE {
+                assert!(
+                    (estimate - exact).abs() <= 1e-6 * exact,
+                    "size {s}: {estimate} != {exact}"
+                );
+            }
         }
     }
 

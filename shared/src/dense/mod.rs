@@ -10,6 +10,28 @@
 mod lu;
 mod svd;
 
+/// `by_size!(s, kernel(args..))` calls `kernel(args.., s)` with s a
+/// constant for each s up to 8, and with the runtime s above: a kernel
+/// marked `#[inline(always)]` that takes its size as its last argument is
+/// compiled for each small size (loops unrolled, bounds checks gone); the
+/// arithmetic is the same for every size.
+#[macro_export]
+macro_rules! by_size {
+    ($s:expr, $kernel:ident($($arg:expr),*)) => {
+        match $s {
+            1 => $kernel($($arg,)* 1),
+            2 => $kernel($($arg,)* 2),
+            3 => $kernel($($arg,)* 3),
+            4 => $kernel($($arg,)* 4),
+            5 => $kernel($($arg,)* 5),
+            6 => $kernel($($arg,)* 6),
+            7 => $kernel($($arg,)* 7),
+            8 => $kernel($($arg,)* 8),
+            s => $kernel($($arg,)* s),
+        }
+    };
+}
+
 pub use lu::Lu;
 pub use svd::{LeastSquares, Svd};
 
