@@ -8,6 +8,7 @@
 //! [ phi_q  0       ] [ mu ]   [ -gamma      ]
 //! ```
 
+use ctc_shared::by_size;
 use ctc_shared::dense::{Lu, Svd};
 use ctc_shared::{AnyModel, Equations, ModelData, Sizes};
 use nalgebra::DMatrix;
@@ -45,13 +46,14 @@ impl Solver {
             return Solver::Assembled;
         }
         let m = data.sizes.m;
-        let Some(mut schur) = MassSchur::new(&data.mass, m, structure.affine_constraints) else {
+        let Some(mut schur) = MassSchur::new(&data.mass, m) else {
             return Solver::Assembled;
         };
         if !structure.affine_constraints {
             return Solver::Schur(schur);
         }
-        if schur.prepare(&data.constraint_jacobian) {
+        let n = data.sizes.n;
+        if schur.prepare(&data.constraint_jacobian, data.jacobian_generation(), n) {
             Solver::Constant(ConstantKkt::new(&mut schur, &data.constraint_jacobian))
         } else {
             Solver::Assembled
@@ -75,20 +77,27 @@ pub struct Integrator {
     kkt_state: KktState,
     /// How the KKT system is solved.
     solver: Solver,
-    /// RK4 stages: positions and velocities at the stage, and their rates.
-    stage_q: Vec<f64>,
-    stage_qd: Vec<f64>,
-    k_q: [Vec<f64>; 4],
-    k_qd: [Vec<f64>; 4],
+    /// M^-1 (Q + H u - C) for the u in `free_for`, when it depends on u
+    /// alone (constant M, H, C and Q: the Schur path keeps it for the period).
+    free: Vec<f64>,
+    free_for: Vec<u64>,
+    free_valid: bool,
+    free_constant: bool,
+    /// RK4 stages, n entries each: the position and velocity at the
+    /// stage, then the four rates of q and the four rates of q'.
+    stages: Vec<f64>,
 }
 
 impl Integrator {
     pub fn new(model: AnyModel) -> Self {
         let structure = model.structure();
-        let Sizes { n, m, .. } = model.sizes();
+        let Sizes { n, m, l } = model.sizes();
         let k = n + m;
         let data = ModelData::new(&model);
         let solver = Solver::for_model(&data, structure);
+        let free_constant = matches!(solver, Solver::Schur(_))
+            && data.constant_forces()
+            && structure.constant_input;
         Integrator {
             data,
             model,
@@ -101,10 +110,11 @@ impl Integrator {
             kkt_constant: structure.constant_mass && structure.affine_constraints,
             kkt_state: KktState::Unfactored,
             solver,
-            stage_q: vec![0.0; n],
-            stage_qd: vec![0.0; n],
-            k_q: std::array::from_fn(|_| vec![0.0; n]),
-            k_qd: std::array::from_fn(|_| vec![0.0; n]),
+            free: vec![0.0; n],
+            free_for: vec![0; l],
+            free_valid: false,
+            free_constant,
+            stages: vec![0.0; 10 * n],
         }
     }
 
@@ -171,46 +181,18 @@ impl Integrator {
 
     /// The constrained acceleration at (q, q') under u into `out`.
     pub fn acceleration(&mut self, q: &[f64], qd: &[f64], u: &[f64], out: &mut [f64]) {
-        let Sizes { n, m, l } = self.data.sizes;
-        self.data.acceleration_terms(&self.model, q, qd);
+        by_size!(self.data.sizes.n, accelerate(self, q, qd, u, out))
+    }
+
+    /// The constrained acceleration by the assembled KKT system (after
+    /// `acceleration_terms`), for a q-dependent M or a singular S.
+    fn assembled_acceleration(&mut self, u: &[f64], out: &mut [f64]) {
+        let Sizes { n, m, .. } = self.data.sizes;
         let d = &self.data;
         let (f, g) = self.rhs.split_at_mut(n);
-        for ((fi, a), c) in f
-            .iter_mut()
-            .zip(d.applied.as_slice())
-            .zip(d.coupling.as_slice())
-        {
-            *fi = a - c;
-        }
-        for (column, uk) in d.input.as_slice().chunks_exact(n).zip(&u[..l]) {
-            for (fi, h) in f.iter_mut().zip(column) {
-                *fi += h * uk;
-            }
-        }
+        force_balance(d, u, f, n);
         for (gc, bias) in g[..m].iter_mut().zip(d.constraint_bias.as_slice()) {
             *gc = -bias;
-        }
-        let solved = match &mut self.solver {
-            Solver::Constant(kkt) => {
-                kkt.acceleration(&self.rhs[..n], out);
-                true
-            }
-            Solver::Schur(schur) => {
-                let regular = schur.prepare(&d.constraint_jacobian);
-                if regular {
-                    let (x, g) = self.rhs.split_at_mut(n);
-                    schur.solve(&d.constraint_jacobian, x, g);
-                    out.copy_from_slice(x);
-                }
-                regular
-            }
-            Solver::Assembled => false,
-        };
-        if solved {
-            if !out.iter().all(|v| v.is_finite()) {
-                out.fill(f64::NAN);
-            }
-            return;
         }
         self.prepare_kkt();
         if self.solve_kkt() {
@@ -222,59 +204,14 @@ impl Integrator {
 
     /// Mass-weighted projection of (q, q') onto phi = 0 and phi_q q' = 0.
     pub fn project(&mut self, q: &mut [f64], qd: &mut [f64]) {
-        let Sizes { n, m, .. } = self.data.sizes;
-        if m == 0 {
-            return;
-        }
-        for _ in 0..PROJECTION_ITERATIONS {
-            self.data.constraint(&self.model, q);
-            if ctc_shared::dense::amax(self.data.constraint.as_slice()) <= POSITION_TOLERANCE {
-                break;
-            }
-            self.data.mass(&self.model, q);
-            self.data.constraint_jacobian(&self.model, q);
-            self.residual
-                .copy_from_slice(self.data.constraint.as_slice());
-            if !self.solve_correction() {
-                break;
-            }
-            for (qi, dq) in q.iter_mut().zip(&self.rhs[..n]) {
-                *qi += dq;
-            }
-        }
-        self.data.mass(&self.model, q);
-        self.data.constraint_jacobian(&self.model, q);
-        for c in 0..m {
-            self.residual[c] = (0..n)
-                .map(|i| self.data.constraint_jacobian[(c, i)] * qd[i])
-                .sum();
-        }
-        if self.solve_correction() {
-            for (v, dv) in qd.iter_mut().zip(&self.rhs[..n]) {
-                *v += dv;
-            }
-        }
+        by_size!(self.data.sizes.n, project(self, q, qd))
     }
 
     /// The mass-weighted least correction x with phi_q x = -r into
     /// `rhs[..n]`, for r in `residual` (phi, or phi_q q' at velocity
-    /// level). False when nothing finite came out.
-    fn solve_correction(&mut self) -> bool {
+    /// level), by the assembled KKT system. False when nothing finite came out.
+    fn assembled_correction(&mut self) -> bool {
         let Sizes { n, m, .. } = self.data.sizes;
-        let x = &mut self.rhs[..n];
-        match &mut self.solver {
-            Solver::Constant(kkt) => {
-                kkt.correction(&self.residual, x);
-                return x.iter().all(|v| v.is_finite());
-            }
-            Solver::Schur(schur) => {
-                if schur.prepare(&self.data.constraint_jacobian) {
-                    schur.correction(&self.residual, x);
-                    return x.iter().all(|v| v.is_finite());
-                }
-            }
-            Solver::Assembled => {}
-        }
         self.prepare_kkt();
         self.rhs[..n].fill(0.0);
         for c in 0..m {
@@ -285,20 +222,7 @@ impl Integrator {
 
     /// max(|phi(q)|, |phi_q q'|).
     pub fn drift(&mut self, q: &[f64], qd: &[f64]) -> f64 {
-        let Sizes { n, m, .. } = self.data.sizes;
-        self.data.constraint(&self.model, q);
-        self.data.constraint_jacobian(&self.model, q);
-        let mut worst = ctc_shared::dense::amax(self.data.constraint.as_slice());
-        for c in 0..m {
-            let row: f64 = (0..n)
-                .map(|i| self.data.constraint_jacobian[(c, i)] * qd[i])
-                .sum();
-            // NaN-propagating (f64::max would hide a NaN residual).
-            if row.is_nan() || row.abs() > worst {
-                worst = row.abs();
-            }
-        }
-        worst
+        by_size!(self.data.sizes.n, drift(self, q, qd))
     }
 
     /// 1/2 q'^T M(q) q'.
@@ -316,40 +240,225 @@ impl Integrator {
 
     /// One RK4 step of length dt with u held, then projection.
     pub fn rk4_step(&mut self, q: &mut [f64], qd: &mut [f64], u: &[f64], dt: f64) {
-        let n = q.len();
-        let weights = [0.0, 0.5, 0.5, 1.0];
-        for stage in 0..4 {
-            // Stage state: x0 + w dt k_{stage-1}.
-            let w = weights[stage] * dt;
-            for i in 0..n {
-                let (dq, dqd) = if stage == 0 {
-                    (0.0, 0.0)
-                } else {
-                    (self.k_q[stage - 1][i], self.k_qd[stage - 1][i])
-                };
-                self.stage_q[i] = q[i] + w * dq;
-                self.stage_qd[i] = qd[i] + w * dqd;
+        by_size!(self.data.sizes.n, rk4_step(self, q, qd, u, dt))
+    }
+}
+
+// The kernels below take n as their last argument and are compiled for
+// each n up to 8 (`by_size!`): the loops over coordinates unroll.
+
+/// The constrained acceleration at (q, q') under u into `out`.
+#[inline(always)]
+fn accelerate(this: &mut Integrator, q: &[f64], qd: &[f64], u: &[f64], out: &mut [f64], n: usize) {
+    let (q, qd, out) = (&q[..n], &qd[..n], &mut out[..n]);
+    this.data.acceleration_terms(&this.model, q, qd);
+    let d = &this.data;
+    match &mut this.solver {
+        Solver::Constant(kkt) => {
+            force_balance(d, u, &mut this.rhs[..n], n);
+            kkt.acceleration(&this.rhs[..n], out);
+        }
+        Solver::Schur(schur) => {
+            if !schur.prepare(&d.constraint_jacobian, d.jacobian_generation(), n) {
+                this.assembled_acceleration(u, out);
+                return;
             }
-            self.k_q[stage].copy_from_slice(&self.stage_qd);
-            let mut rate = std::mem::take(&mut self.k_qd[stage]);
-            let (sq, sqd) = (
-                std::mem::take(&mut self.stage_q),
-                std::mem::take(&mut self.stage_qd),
+            // a = M^-1 f, kept for the period when f depends on u alone.
+            let free = &mut this.free[..n];
+            let same_u =
+                this.free_valid && this.free_for.iter().zip(u).all(|(b, x)| *b == x.to_bits());
+            if !same_u {
+                force_balance(d, u, free, n);
+                schur.apply_mass_inverse(free, n);
+                if this.free_constant {
+                    for (b, x) in this.free_for.iter_mut().zip(u) {
+                        *b = x.to_bits();
+                    }
+                    this.free_valid = true;
+                }
+            }
+            schur.solve_from_free(
+                &d.constraint_jacobian,
+                free,
+                d.constraint_bias.as_slice(),
+                out,
+                n,
             );
-            self.acceleration(&sq, &sqd, u, &mut rate);
-            self.stage_q = sq;
-            self.stage_qd = sqd;
-            self.k_qd[stage] = rate;
         }
-        for i in 0..n {
-            q[i] += dt / 6.0
-                * (self.k_q[0][i] + 2.0 * self.k_q[1][i] + 2.0 * self.k_q[2][i] + self.k_q[3][i]);
-            qd[i] += dt / 6.0
-                * (self.k_qd[0][i]
-                    + 2.0 * self.k_qd[1][i]
-                    + 2.0 * self.k_qd[2][i]
-                    + self.k_qd[3][i]);
+        Solver::Assembled => {
+            this.assembled_acceleration(u, out);
+            return;
         }
-        self.project(q, qd);
+    }
+    if !out.iter().all(|v| v.is_finite()) {
+        out.fill(f64::NAN);
+    }
+}
+
+/// The mass-weighted least correction x with phi_q x = -r into
+/// `rhs[..n]`, for r in `residual`. False when nothing finite came out.
+#[inline(always)]
+fn correct(this: &mut Integrator, n: usize) -> bool {
+    let x = &mut this.rhs[..n];
+    match &mut this.solver {
+        Solver::Constant(kkt) => {
+            kkt.correction(&this.residual, x);
+            x.iter().all(|v| v.is_finite())
+        }
+        Solver::Schur(schur) => {
+            let d = &this.data;
+            if schur.prepare(&d.constraint_jacobian, d.jacobian_generation(), n) {
+                schur.correction(&this.residual, x, n);
+                x.iter().all(|v| v.is_finite())
+            } else {
+                this.assembled_correction()
+            }
+        }
+        Solver::Assembled => this.assembled_correction(),
+    }
+}
+
+/// r = phi_q v into `residual`.
+#[inline(always)]
+fn constraint_rate(this: &mut Integrator, v: &[f64], n: usize) {
+    let m = this.data.sizes.m;
+    let jacobian = &this.data.constraint_jacobian.as_slice()[..m * n];
+    if m == 1 {
+        this.residual[0] = jacobian.iter().zip(&v[..n]).map(|(j, v)| j * v).sum();
+        return;
+    }
+    for c in 0..m {
+        this.residual[c] = (0..n).map(|i| jacobian[i * m + c] * v[i]).sum();
+    }
+}
+
+/// Mass-weighted projection of (q, q') onto phi = 0 and phi_q q' = 0.
+#[inline(always)]
+fn project(this: &mut Integrator, q: &mut [f64], qd: &mut [f64], n: usize) {
+    let (q, qd) = (&mut q[..n], &mut qd[..n]);
+    if this.data.sizes.m == 0 {
+        return;
+    }
+    for _ in 0..PROJECTION_ITERATIONS {
+        // phi_q comes with phi: the correction needs it, and at the last q
+        // the velocity projection, the drift and the next sub-step's first
+        // stage do.
+        this.data.constraint_and_jacobian(&this.model, q);
+        if ctc_shared::dense::amax(this.data.constraint.as_slice()) <= POSITION_TOLERANCE {
+            break;
+        }
+        this.data.mass(&this.model, q);
+        this.residual
+            .copy_from_slice(this.data.constraint.as_slice());
+        if !correct(this, n) {
+            break;
+        }
+        for (qi, dq) in q.iter_mut().zip(&this.rhs[..n]) {
+            *qi += dq;
+        }
+    }
+    this.data.mass(&this.model, q);
+    this.data.constraint_and_jacobian(&this.model, q);
+    constraint_rate(this, qd, n);
+    if correct(this, n) {
+        for (v, dv) in qd.iter_mut().zip(&this.rhs[..n]) {
+            *v += dv;
+        }
+    }
+}
+
+/// max(|phi(q)|, |phi_q q'|).
+#[inline(always)]
+fn drift(this: &mut Integrator, q: &[f64], qd: &[f64], n: usize) -> f64 {
+    this.data.constraint_and_jacobian(&this.model, &q[..n]);
+    let mut worst = ctc_shared::dense::amax(this.data.constraint.as_slice());
+    constraint_rate(this, qd, n);
+    for row in &this.residual {
+        // NaN-propagating (f64::max would hide a NaN residual).
+        if row.is_nan() || row.abs() > worst {
+            worst = row.abs();
+        }
+    }
+    worst
+}
+
+/// One RK4 step of length dt with u held, then projection.
+#[inline(always)]
+fn rk4_step(this: &mut Integrator, q: &mut [f64], qd: &mut [f64], u: &[f64], dt: f64, n: usize) {
+    let (q, qd) = (&mut q[..n], &mut qd[..n]);
+    let weights = [0.0, 0.5, 0.5, 1.0];
+    // Moved out for the stages and put back: no allocation.
+    let mut buffer = std::mem::take(&mut this.stages);
+    {
+        let (state, rates) = buffer[..10 * n].split_at_mut(2 * n);
+        let (stage_q, stage_qd) = state.split_at_mut(n);
+        let (k_q, k_qd) = rates.split_at_mut(4 * n);
+        for stage in 0..4 {
+            // Stage state: x0 + w dt k_{stage-1} (k_{-1} = 0).
+            let w = weights[stage] * dt;
+            if stage == 0 {
+                for (s, x) in stage_q.iter_mut().zip(q.iter()) {
+                    *s = x + w * 0.0;
+                }
+                for (s, x) in stage_qd.iter_mut().zip(qd.iter()) {
+                    *s = x + w * 0.0;
+                }
+            } else {
+                let previous = (stage - 1) * n..stage * n;
+                let (dq, dqd) = (&k_q[previous.clone()], &k_qd[previous]);
+                for (((s, x), r), ((sd, xd), rd)) in stage_q
+                    .iter_mut()
+                    .zip(q.iter())
+                    .zip(dq)
+                    .zip(stage_qd.iter_mut().zip(qd.iter()).zip(dqd))
+                {
+                    *s = x + w * r;
+                    *sd = xd + w * rd;
+                }
+            }
+            k_q[stage * n..(stage + 1) * n].copy_from_slice(stage_qd);
+            accelerate(
+                this,
+                stage_q,
+                stage_qd,
+                u,
+                &mut k_qd[stage * n..(stage + 1) * n],
+                n,
+            );
+        }
+        combine(q, k_q, dt, n);
+        combine(qd, k_qd, dt, n);
+    }
+    this.stages = buffer;
+    project(this, q, qd, n);
+}
+
+/// x += dt/6 (k0 + 2 k1 + 2 k2 + k3) for the four rates k in a row.
+#[inline(always)]
+fn combine(x: &mut [f64], k: &[f64], dt: f64, n: usize) {
+    let (k0, rest) = k[..4 * n].split_at(n);
+    let (k1, rest) = rest.split_at(n);
+    let (k2, k3) = rest.split_at(n);
+    for ((((x, k0), k1), k2), k3) in x[..n].iter_mut().zip(k0).zip(k1).zip(k2).zip(k3) {
+        *x += dt / 6.0 * (k0 + 2.0 * k1 + 2.0 * k2 + k3);
+    }
+}
+
+/// f = Q + H u - C at the data's current terms.
+#[inline(always)]
+fn force_balance(d: &ModelData, u: &[f64], f: &mut [f64], n: usize) {
+    let l = d.sizes.l;
+    let f = &mut f[..n];
+    for ((fi, a), c) in f
+        .iter_mut()
+        .zip(d.applied.as_slice())
+        .zip(d.coupling.as_slice())
+    {
+        *fi = a - c;
+    }
+    for (column, uk) in d.input.as_slice().chunks_exact(n).zip(&u[..l]) {
+        for (fi, h) in f.iter_mut().zip(column) {
+            *fi += h * uk;
+        }
     }
 }

@@ -1,7 +1,8 @@
 //! The KKT system of a model with a constant mass matrix, solved through
 //! the Schur complement of M: M is factored once, and per evaluation only
-//! the m x m matrix S = phi_q M^-1 phi_q^T is formed and factored (once as
-//! well, when phi_q is constant too).
+//! the m x m matrix S = phi_q M^-1 phi_q^T is formed and factored (once per
+//! phi_q: they are kept with the version of phi_q they belong to, so a
+//! constant phi_q costs nothing after the first).
 //!
 //! ```text
 //! [ M      phi_q^T ] [ x  ]   [ f ]       a  = M^-1 f,   B = M^-1 phi_q^T
@@ -9,99 +10,194 @@
 //! ```
 //!
 //! The same solution as the assembled (n + m) system, with O(n^2 m) work
-//! instead of an O((n + m)^3) factorisation at every RK4 stage.
+//! instead of an O((n + m)^3) factorisation at every RK4 stage. A diagonal
+//! M (point masses in natural or absolute coordinates) is applied by its
+//! diagonal (the same divisions as its LU solve), and one constraint by
+//! its 1 x 1 S (the division of the 1 x 1 LU solve).
 
 use ctc_shared::dense::Lu;
 use nalgebra::DMatrix;
 
+/// How M^-1 is applied.
+enum MassInverse {
+    /// M is diagonal: divide by its diagonal.
+    Diagonal(Vec<f64>),
+    Factored(Lu),
+}
+
+impl MassInverse {
+    #[inline(always)]
+    fn apply(&self, x: &mut [f64], n: usize) {
+        match self {
+            MassInverse::Diagonal(d) => {
+                for (xi, di) in x[..n].iter_mut().zip(&d[..n]) {
+                    *xi /= di;
+                }
+            }
+            MassInverse::Factored(lu) => lu.solve(x),
+        }
+    }
+}
+
 pub struct MassSchur {
     n: usize,
     m: usize,
-    mass: Lu,
+    mass: MassInverse,
     /// B = M^-1 phi_q^T, n x m, column-major.
     b: Vec<f64>,
     /// S = phi_q B, m x m, column-major.
     s: Vec<f64>,
     s_lu: Lu,
-    /// phi_q is constant: B and S are formed once.
-    constant_jacobian: bool,
-    /// B and S belong to the current phi_q and S is regular.
-    ready: bool,
+    /// The version of phi_q that B and S belong to, and whether S is regular.
+    prepared: Option<(u64, bool)>,
     r: Vec<f64>,
 }
 
 impl MassSchur {
     /// None when M is singular (the assembled system then decides).
-    pub fn new(mass: &DMatrix<f64>, m: usize, constant_jacobian: bool) -> Option<Self> {
+    pub fn new(mass: &DMatrix<f64>, m: usize) -> Option<Self> {
         let n = mass.nrows();
-        let mut lu = Lu::new(n);
-        if !lu.factor(mass.as_slice(), n) {
-            return None;
-        }
+        let diagonal = (0..n).all(|j| (0..n).all(|i| i == j || mass[(i, j)] == 0.0));
+        let inverse = if diagonal {
+            let d: Vec<f64> = (0..n).map(|i| mass[(i, i)]).collect();
+            if !d.iter().all(|v| *v != 0.0 && v.is_finite()) {
+                return None;
+            }
+            MassInverse::Diagonal(d)
+        } else {
+            let mut lu = Lu::new(n);
+            if !lu.factor(mass.as_slice(), n) {
+                return None;
+            }
+            MassInverse::Factored(lu)
+        };
         Some(MassSchur {
             n,
             m,
-            mass: lu,
+            mass: inverse,
             b: vec![0.0; n * m],
             s: vec![0.0; m * m],
             s_lu: Lu::new(m),
-            constant_jacobian,
-            ready: false,
+            prepared: None,
             r: vec![0.0; m],
         })
     }
 
-    /// Forms B and S for phi_q (m x n), unless phi_q is constant and they
-    /// already are. False when S is singular (redundant constraints).
-    pub fn prepare(&mut self, jacobian: &DMatrix<f64>) -> bool {
-        if self.constant_jacobian && self.ready {
-            return true;
+    /// a := M^-1 a. The methods below take n (the size M was made with)
+    /// as their last argument, so that a caller compiled per size unrolls them.
+    #[inline(always)]
+    pub fn apply_mass_inverse(&self, a: &mut [f64], n: usize) {
+        self.mass.apply(a, n);
+    }
+
+    /// Forms B and S for phi_q (m x n) of version `generation`, unless they
+    /// already belong to it. False when S is singular (redundant constraints).
+    #[inline(always)]
+    pub fn prepare(&mut self, jacobian: &DMatrix<f64>, generation: u64, n: usize) -> bool {
+        if let Some((g, regular)) = self.prepared {
+            if g == generation {
+                return regular;
+            }
         }
-        let (n, m) = (self.n, self.m);
-        let j = jacobian.as_slice();
+        let m = self.m;
+        let j = &jacobian.as_slice()[..m * n];
+        let regular = if m == 1 {
+            // phi_q is one row: B = M^-1 phi_q^T, S = phi_q B, and the 1 x 1
+            // LU's test (a zero or non-finite pivot is singular).
+            let b = &mut self.b[..n];
+            b.copy_from_slice(j);
+            self.mass.apply(b, n);
+            let s: f64 = j.iter().zip(b.iter()).map(|(j, b)| j * b).sum();
+            self.s[0] = s;
+            s != 0.0 && s.is_finite()
+        } else {
+            for c in 0..m {
+                let column = &mut self.b[c * n..(c + 1) * n];
+                for (i, bi) in column.iter_mut().enumerate() {
+                    *bi = j[i * m + c];
+                }
+                self.mass.apply(column, n);
+            }
+            for c2 in 0..m {
+                let column = &self.b[c2 * n..(c2 + 1) * n];
+                for c1 in 0..m {
+                    self.s[c2 * m + c1] = (0..n).map(|i| j[i * m + c1] * column[i]).sum();
+                }
+            }
+            self.s_lu.factor(&self.s, m)
+        };
+        self.prepared = Some((generation, regular));
+        regular
+    }
+
+    /// x := the first block of the KKT solution for right-hand side
+    /// [M a; -gamma], given a = M^-1 f (after a successful `prepare` for
+    /// the same phi_q).
+    #[inline(always)]
+    pub fn solve_from_free(
+        &mut self,
+        jacobian: &DMatrix<f64>,
+        a: &[f64],
+        gamma: &[f64],
+        x: &mut [f64],
+        n: usize,
+    ) {
+        let m = self.m;
+        let (j, a, x) = (&jacobian.as_slice()[..m * n], &a[..n], &mut x[..n]);
+        if m == 1 {
+            let r: f64 = j.iter().zip(a).map(|(j, a)| j * a).sum::<f64>() + gamma[0];
+            let mu = r / self.s[0];
+            for ((xi, ai), bi) in x.iter_mut().zip(a).zip(&self.b[..n]) {
+                *xi = ai - bi * mu;
+            }
+            return;
+        }
         for c in 0..m {
-            let column = &mut self.b[c * n..(c + 1) * n];
-            for (i, bi) in column.iter_mut().enumerate() {
-                *bi = j[i * m + c];
-            }
-            self.mass.solve(column);
+            self.r[c] = (0..n).map(|i| j[i * m + c] * a[i]).sum::<f64>() + gamma[c];
         }
-        for c2 in 0..m {
-            let column = &self.b[c2 * n..(c2 + 1) * n];
-            for c1 in 0..m {
-                self.s[c2 * m + c1] = (0..n).map(|i| j[i * m + c1] * column[i]).sum();
-            }
-        }
-        self.ready = self.s_lu.factor(&self.s, m);
-        self.ready
+        x.copy_from_slice(a);
+        self.subtract_b_s_inverse(x, n);
     }
 
     /// x := the first block of the KKT solution for right-hand side [x; g]
     /// (after a successful `prepare` for the same phi_q).
     pub fn solve(&mut self, jacobian: &DMatrix<f64>, x: &mut [f64], g: &[f64]) {
         let (n, m) = (self.n, self.m);
-        self.mass.solve(x);
+        self.mass.apply(x, n);
         let j = jacobian.as_slice();
         for c in 0..m {
             self.r[c] = (0..n).map(|i| j[i * m + c] * x[i]).sum::<f64>() - g[c];
         }
-        self.subtract_b_s_inverse(x);
+        self.subtract_b_s_inverse(x, n);
     }
 
     /// x := the first block of the KKT solution for right-hand side [0; -r]:
     /// -B S^-1 r, the mass-weighted least correction with phi_q x = -r.
-    pub fn correction(&mut self, r: &[f64], x: &mut [f64]) {
+    #[inline(always)]
+    pub fn correction(&mut self, r: &[f64], x: &mut [f64], n: usize) {
+        let x = &mut x[..n];
+        if self.m == 1 {
+            let mu = r[0] / self.s[0];
+            for (xi, bi) in x.iter_mut().zip(&self.b[..n]) {
+                *xi = 0.0 - bi * mu;
+            }
+            return;
+        }
         self.r.copy_from_slice(r);
         x.fill(0.0);
-        self.subtract_b_s_inverse(x);
+        self.subtract_b_s_inverse(x, n);
     }
 
     /// x -= B S^-1 r.
-    fn subtract_b_s_inverse(&mut self, x: &mut [f64]) {
-        let n = self.n;
-        self.s_lu.solve(&mut self.r);
+    #[inline(always)]
+    fn subtract_b_s_inverse(&mut self, x: &mut [f64], n: usize) {
+        if self.m == 1 {
+            self.r[0] /= self.s[0];
+        } else {
+            self.s_lu.solve(&mut self.r);
+        }
         for (c, mu) in self.r.iter().enumerate() {
-            for (xi, bi) in x.iter_mut().zip(&self.b[c * n..(c + 1) * n]) {
+            for (xi, bi) in x[..n].iter_mut().zip(&self.b[c * n..(c + 1) * n]) {
                 *xi -= bi * mu;
             }
         }
@@ -138,7 +234,7 @@ impl ConstantKkt {
         for k in 0..m {
             unit.fill(0.0);
             unit[k] = 1.0;
-            schur.correction(&unit, &mut c[k * n..(k + 1) * n]);
+            schur.correction(&unit, &mut c[k * n..(k + 1) * n], n);
         }
         ConstantKkt { n, m, g, c }
     }
