@@ -310,7 +310,7 @@ fn check_method(scenario: &Scenario, q0: &[f64], qd0: &[f64], samples: &[State])
             singular_at.get_or_insert((*t, condition));
         }
         let c = match &controller {
-            AnyController::OneStep(c) => conditioning(c.matrix()),
+            AnyController::OneStep(c) => conditioning(&c.matrix()),
             AnyController::TwoStep(c) => {
                 if let Some(lost) = lost_servo(c.matrix()) {
                     servo_lost.get_or_insert((*t, lost));
