@@ -51,6 +51,8 @@ pub struct BackwardEuler<Mo: Equations = AnyModel> {
     q: Vec<f64>,
     dy: Vec<f64>,
     servo_terms: Vec<f64>,
+    /// w zd, w zd' and w zd'' at the step's t (one trajectory evaluation per step).
+    desired: Vec<f64>,
     /// Warm start for u and lambda.
     last_u: Vec<f64>,
     last_lambda: Vec<f64>,
@@ -99,7 +101,8 @@ impl<Mo: Equations> BackwardEuler<Mo> {
             svd: Svd::new(s, s),
             q: vec![0.0; n],
             dy: vec![0.0; n],
-            servo_terms: vec![0.0; 3 * l],
+            servo_terms: vec![0.0; 2 * l],
+            desired: vec![0.0; 3 * l],
             last_u: vec![0.0; l],
             last_lambda: vec![0.0; m],
             history: [0.0; RESIDUAL_HISTORY],
@@ -139,7 +142,7 @@ impl<Mo: Equations> BackwardEuler<Mo> {
         (self.q.clone(), self.z.as_slice()[..n].to_vec())
     }
 
-    fn evaluate_residual(&mut self, q0: &[f64], y0: &[f64], t: f64) {
+    fn evaluate_residual(&mut self, q0: &[f64], y0: &[f64]) {
         let Sizes { n, m, l } = self.data.sizes;
         let h = self.h;
         let (y, rest) = self.z.as_slice().split_at(n);
@@ -173,11 +176,11 @@ impl<Mo: Equations> BackwardEuler<Mo> {
             r[i] = inertia - h * force;
         }
         r[n..n + m].copy_from_slice(d.constraint.as_slice());
-        let (sigma, rest) = self.servo_terms.split_at_mut(l);
-        let (rate, acceleration) = rest.split_at_mut(l);
-        self.servo.sigma(&self.q, t, sigma);
-        self.servo.rate(y, t, rate);
-        self.servo.desired_acceleration(t, acceleration);
+        let (sigma, rate) = self.servo_terms.split_at_mut(l);
+        let (position, rest) = self.desired.split_at(l);
+        let (velocity, acceleration) = rest.split_at(l);
+        self.servo.deviation(&self.q, position, sigma);
+        self.servo.deviation(y, velocity, rate);
         let s = self.servo.selection.as_slice();
         for k in 0..l {
             let mut sdy = 0.0;
@@ -284,8 +287,12 @@ impl<Mo: Equations> Controller for BackwardEuler<Mo> {
         z[n..n + l].copy_from_slice(&self.last_u);
         z[n + l..].copy_from_slice(&self.last_lambda);
         self.history_len = 0;
+        let l3 = self.desired.len();
+        let (position, rest) = self.desired[..l3].split_at_mut(l);
+        let (velocity, acceleration) = rest.split_at_mut(l);
+        self.servo.desired(t, position, velocity, acceleration);
 
-        self.evaluate_residual(q0, y0, t);
+        self.evaluate_residual(q0, y0);
         let mut norm = amax(self.residual.as_slice());
         self.record(norm);
         let mut diagnostics = Diagnostics::default();
@@ -339,7 +346,7 @@ impl<Mo: Equations> Controller for BackwardEuler<Mo> {
                 self.z[i] += self.newton_step[i] * self.column_scale[i];
             }
             diagnostics.iterations += 1;
-            self.evaluate_residual(q0, y0, t);
+            self.evaluate_residual(q0, y0);
             norm = amax(self.residual.as_slice());
             self.record(norm);
         }

@@ -67,6 +67,44 @@ impl LinearServo {
         }
     }
 
+    /// w zd(t), w zd'(t) and w zd''(t) of every row: what `sigma`, `rate`
+    /// and `desired_acceleration` take from the trajectory at t, for a
+    /// caller that evaluates them at one t several times (`deviation`).
+    pub fn desired(
+        &self,
+        t: f64,
+        position: &mut [f64],
+        velocity: &mut [f64],
+        acceleration: &mut [f64],
+    ) {
+        for (i, ((p, v), a)) in position
+            .iter_mut()
+            .zip(velocity.iter_mut())
+            .zip(acceleration.iter_mut())
+            .enumerate()
+        {
+            let (w, zd) = (self.weights[i], &self.desired[i]);
+            *p = w * zd.position(t);
+            *v = w * zd.velocity(t);
+            *a = w * zd.acceleration(t);
+        }
+    }
+
+    /// S x - desired into `out`: sigma(q, t) for x = q and desired = w zd(t),
+    /// its rate for x = q' and desired = w zd'(t) (the same values as
+    /// `sigma` and `rate`).
+    pub fn deviation(&self, x: &[f64], desired: &[f64], out: &mut [f64]) {
+        let l = self.rows();
+        let s = self.selection.as_slice();
+        for (i, (o, d)) in out.iter_mut().zip(desired).enumerate() {
+            let mut v = 0.0;
+            for (j, xj) in x.iter().enumerate() {
+                v += s[j * l + i] * xj;
+            }
+            *o = v - d;
+        }
+    }
+
     /// -w zd'(t): the explicit time derivative c of sigma.
     pub fn time_rate(&self, t: f64, out: &mut [f64]) {
         for (i, o) in out.iter_mut().enumerate() {
@@ -94,10 +132,11 @@ impl LinearServo {
     }
 
     fn row_value(&self, i: usize, x: &[f64], t: f64, zd: impl Fn(&Trajectory, f64) -> f64) -> f64 {
-        let s = &self.selection;
+        let l = self.rows();
+        let s = self.selection.as_slice();
         let mut v = 0.0;
         for (j, xj) in x.iter().enumerate() {
-            v += s[(i, j)] * xj;
+            v += s[j * l + i] * xj;
         }
         v - self.weights[i] * zd(&self.desired[i], t)
     }
