@@ -21,8 +21,8 @@
 use std::hint::black_box;
 
 use ctc_bench::{
-    chain_scenario, crane_scenario, nchain_case, run_to, Case, ControllerBench, Family,
-    NChainTask, State, WARM_PERIODS,
+    chain_scenario, crane_scenario, nchain_case, run_to, Case, ControllerBench, Family, NChainTask,
+    State, WARM_PERIODS,
 };
 use ctc_controller::{AnyController, Controller};
 use ctc_plant::Simulator;
