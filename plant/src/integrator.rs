@@ -251,7 +251,7 @@ impl Integrator {
 #[inline(always)]
 fn accelerate(this: &mut Integrator, q: &[f64], qd: &[f64], u: &[f64], out: &mut [f64], n: usize) {
     let (q, qd, out) = (&q[..n], &qd[..n], &mut out[..n]);
-    this.data.acceleration_terms(&this.model, q, qd);
+    this.data.acceleration_terms_sized(&this.model, q, qd, n);
     let d = &this.data;
     match &mut this.solver {
         Solver::Constant(kkt) => {
@@ -343,7 +343,7 @@ fn project(this: &mut Integrator, q: &mut [f64], qd: &mut [f64], n: usize) {
         // phi_q comes with phi: the correction needs it, and at the last q
         // the velocity projection, the drift and the next sub-step's first
         // stage do.
-        this.data.constraint_and_jacobian(&this.model, q);
+        this.data.constraint_and_jacobian_sized(&this.model, q, n);
         if ctc_shared::dense::amax(this.data.constraint.as_slice()) <= POSITION_TOLERANCE {
             break;
         }
@@ -358,7 +358,7 @@ fn project(this: &mut Integrator, q: &mut [f64], qd: &mut [f64], n: usize) {
         }
     }
     this.data.mass(&this.model, q);
-    this.data.constraint_and_jacobian(&this.model, q);
+    this.data.constraint_and_jacobian_sized(&this.model, q, n);
     constraint_rate(this, qd, n);
     if correct(this, n) {
         for (v, dv) in qd.iter_mut().zip(&this.rhs[..n]) {
@@ -370,7 +370,7 @@ fn project(this: &mut Integrator, q: &mut [f64], qd: &mut [f64], n: usize) {
 /// max(|phi(q)|, |phi_q q'|).
 #[inline(always)]
 fn drift(this: &mut Integrator, q: &[f64], qd: &[f64], n: usize) -> f64 {
-    this.data.constraint_and_jacobian(&this.model, &q[..n]);
+    this.data.constraint_and_jacobian_sized(&this.model, q, n);
     let mut worst = ctc_shared::dense::amax(this.data.constraint.as_slice());
     constraint_rate(this, qd, n);
     for row in &this.residual {

@@ -541,15 +541,28 @@ fn finite_differences_catch_a_false_structure_claim() {
     for what in ["phi_q", "gamma", "d(phi_q^T lambda)/dq"] {
         assert!(shows(&failures, what), "{what} not caught: {failures:?}");
     }
-    // The arm's mass and input matrices claimed constant, its forces linear.
+    // The arm's mass and input matrices claimed constant, its forces
+    // linear, its (trigonometric) constraint quadratic: phi_q, gamma and
+    // the Hessian from the Hessian at q = 0.
     let lie = Structure {
         constant_mass: true,
         constant_input: true,
         affine_constraints: false,
+        quadratic_constraints: true,
         linear_forces: true,
     };
     let failures = check_model(&Claiming(ARM, lie), 3, STATES);
-    for what in ["M at", "H at", "d(M v)/dq", "d(H u)/dq", "dC/dq", "dQ/dq"] {
+    for what in [
+        "M at",
+        "H at",
+        "d(M v)/dq",
+        "d(H u)/dq",
+        "dC/dq",
+        "dQ/dq",
+        "phi_q",
+        "gamma",
+        "d(phi_q^T lambda)/dq",
+    ] {
         assert!(shows(&failures, what), "{what} not caught: {failures:?}");
     }
 }

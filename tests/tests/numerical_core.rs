@@ -699,7 +699,13 @@ impl Equations for ScaledHessianCrane {
         self.0.sizes()
     }
     fn structure(&self) -> Structure {
-        self.0.structure()
+        // Not a polynomial any more (the added term is zero with its
+        // gradient wherever evaluated, only the curvature scales): the
+        // Hessian is taken at every q, as the test needs.
+        Structure {
+            quadratic_constraints: false,
+            ..self.0.structure()
+        }
     }
     fn mass<T: Real>(&self, q: &[T], out: &mut [T]) {
         self.0.mass(q, out)

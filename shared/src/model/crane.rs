@@ -60,6 +60,8 @@ impl Equations for Crane {
             constant_mass: true,
             constant_input: true,
             affine_constraints: false,
+            // (xp - xc)^2 + yp^2 - L^2.
+            quadratic_constraints: true,
             // No coupling forces; gravity is constant.
             linear_forces: true,
         }

@@ -13,7 +13,10 @@
 //!   evaluation per pair i <= j.
 //!
 //! Terms that `Structure` declares constant are evaluated once here and
-//! their derivatives are exactly zero; linear forces whose (constant)
+//! their derivatives are exactly zero; for quadratic constraints phi_q(0)
+//! and the (constant) Hessians are taken once, and phi_q(q) = phi_q(0) + H q,
+//! gamma = q'^T H q' and d(phi_q^T lambda)/dq = sum lambda_c H_c are exact
+//! without a pass; linear forces whose (constant)
 //! derivatives are all exactly zero are constant, and C and Q are then
 //! evaluated once as well. phi and phi_q are kept for the q they were last
 //! evaluated at (compared bit for bit): asking again at the same q costs n
@@ -22,6 +25,8 @@
 
 use nalgebra::{DMatrix, DVector};
 use num_dual::{Dual2_64, HyperDual64};
+
+use crate::by_size;
 
 use super::jet::{Grad, Jet, Lanes, LANES};
 use super::{Equations, Sizes, Structure};
@@ -51,6 +56,22 @@ const S0: Dual2_64 = Dual2_64 {
     v2: 0.0,
 };
 
+/// The constant second derivatives of quadratic constraints.
+struct Quadratic {
+    /// phi_q(0), m x n, column-major.
+    j0: Vec<f64>,
+    /// The Hessians' non-zero rows: (c, i, the range of row i of H_c in `columns`).
+    rows: Vec<(usize, usize, std::ops::Range<usize>)>,
+    /// (j, d^2 phi_c / dq_i dq_j) of the rows.
+    columns: Vec<(usize, f64)>,
+    /// The Hessians dense, m of n x n (column-major), for small n (up to
+    /// 8, and m n^2 up to `DENSE_HESSIANS`): loops compiled per n.
+    dense: Option<Vec<f64>>,
+}
+
+/// Up to this many entries in all the Hessians they are kept dense.
+const DENSE_HESSIANS: usize = 512;
+
 /// The q (as bits) a cached term was evaluated at.
 struct Key {
     bits: Vec<u64>,
@@ -65,12 +86,14 @@ impl Key {
         }
     }
 
+    #[inline]
     fn matches(&self, q: &[f64]) -> bool {
         self.valid
             && self.bits.len() == q.len()
             && self.bits.iter().zip(q).all(|(b, x)| *b == x.to_bits())
     }
 
+    #[inline]
     fn set(&mut self, q: &[f64]) {
         for (b, x) in self.bits.iter_mut().zip(q) {
             *b = x.to_bits();
@@ -115,6 +138,8 @@ pub struct ModelData {
     jacobian_at: Key,
     /// Counts the evaluations of `constraint_jacobian`.
     jacobian_generation: u64,
+    /// phi_q(0) and the Hessians of quadratic (not affine) constraints.
+    quadratic: Option<Quadratic>,
     // Dual-number scratch, sized once.
     g_q: Vec<G>,
     g_qd: Vec<G>,
@@ -152,6 +177,7 @@ impl ModelData {
             constraint_at: Key::new(n),
             jacobian_at: Key::new(n),
             jacobian_generation: 0,
+            quadratic: None,
             g_q: vec![G0; n],
             g_qd: vec![G0; n],
             g_out: vec![G0; n * n.max(l).max(m).max(1)],
@@ -172,6 +198,8 @@ impl ModelData {
         }
         if s.affine_constraints {
             data.evaluate_constraint_jacobian(model, &origin);
+        } else if s.quadratic_constraints {
+            data.quadratic = Some(data.take_quadratic(model, &origin));
         }
         if s.linear_forces {
             data.force_derivatives(model, &origin, &origin);
@@ -244,6 +272,10 @@ impl ModelData {
         }
         if self.structure.affine_constraints || self.jacobian_at.matches(q) {
             self.constraint(model, q);
+        } else if self.quadratic.is_some() {
+            self.constraint(model, q);
+            self.evaluate_constraint_jacobian(model, q);
+            self.jacobian_at.set(q);
         } else {
             self.grad_constraint_passes(model, q, true);
             self.jacobian_at.set(q);
@@ -254,6 +286,10 @@ impl ModelData {
     /// gamma = (d/dt phi_q) q' into `constraint_bias` (zero for affine constraints).
     pub fn constraint_bias(&mut self, model: &impl Equations, q: &[f64], qd: &[f64]) {
         if self.structure.affine_constraints {
+            return;
+        }
+        if let Some(quadratic) = &self.quadratic {
+            quadratic.bias(qd, self.constraint_bias.as_mut_slice());
             return;
         }
         for ((s, q), qd) in self.s_q.iter_mut().zip(q).zip(qd) {
@@ -280,6 +316,12 @@ impl ModelData {
             return;
         }
         if self.jacobian_at.matches(q) {
+            self.constraint_bias(model, q, qd);
+            return;
+        }
+        if self.quadratic.is_some() {
+            self.evaluate_constraint_jacobian(model, q);
+            self.jacobian_at.set(q);
             self.constraint_bias(model, q, qd);
             return;
         }
@@ -316,6 +358,61 @@ impl ModelData {
         self.forces(model, q, qd);
         self.input(model, q);
         self.constraint_jacobian_and_bias(model, q, qd);
+    }
+
+    /// `acceleration_terms` for a caller compiled per n (`by_size!`): with
+    /// constant M, C, Q and H and quadratic constraints with dense Hessians
+    /// (the crane) all of it inline, loops unrolled; otherwise the same call.
+    #[inline(always)]
+    pub fn acceleration_terms_sized(
+        &mut self,
+        model: &impl Equations,
+        q: &[f64],
+        qd: &[f64],
+        n: usize,
+    ) {
+        let st = self.structure;
+        let constant = st.constant_mass && st.constant_input && self.constant_forces;
+        let dense = self.quadratic.as_ref().and_then(|h| h.dense.as_ref());
+        let (Some(h), true) = (dense, constant) else {
+            return self.acceleration_terms(model, q, qd);
+        };
+        let (q, qd, m) = (&q[..n], &qd[..n], self.sizes.m);
+        if !self.jacobian_at.matches(q) {
+            let j0 = &self.quadratic.as_ref().map_or(&[][..], |h| &h.j0[..]);
+            dense_jacobian(j0, h, q, m, self.constraint_jacobian.as_mut_slice(), n);
+            self.jacobian_generation += 1;
+            self.constraint_at.valid = false;
+            self.jacobian_at.set(q);
+        }
+        dense_bias(h, qd, self.constraint_bias.as_mut_slice(), n);
+    }
+
+    /// `constraint_and_jacobian` for a caller compiled per n: for quadratic
+    /// constraints with dense Hessians phi_q inline, loops unrolled.
+    #[inline(always)]
+    pub fn constraint_and_jacobian_sized(&mut self, model: &impl Equations, q: &[f64], n: usize) {
+        let q = &q[..n];
+        if self.structure.affine_constraints {
+            // phi_q is constant and phi is affine: evaluated, not kept.
+            return self.constraint(model, q);
+        }
+        if self.constraint_at.matches(q) {
+            return;
+        }
+        let Some(h) = self.quadratic.as_ref().and_then(|h| h.dense.as_ref()) else {
+            return self.constraint_and_jacobian(model, q);
+        };
+        if !self.jacobian_at.matches(q) {
+            let j0 = &self.quadratic.as_ref().map_or(&[][..], |h| &h.j0[..]);
+            let m = self.sizes.m;
+            dense_jacobian(j0, h, q, m, self.constraint_jacobian.as_mut_slice(), n);
+            self.jacobian_generation += 1;
+            self.jacobian_at.set(q);
+        }
+        self.constraint.fill(0.0);
+        model.constraint(q, self.constraint.as_mut_slice());
+        self.constraint_at.set(q);
     }
 
     /// Every term at (q, q'): the acceleration terms and phi itself.
@@ -401,6 +498,11 @@ impl ModelData {
 
     /// The Hessian of lambda . phi at q into `constraint_force_q`.
     fn constraint_hessian(&mut self, model: &impl Equations, q: &[f64], lambda: &[f64]) {
+        if let Some(quadratic) = &self.quadratic {
+            let n = self.sizes.n;
+            quadratic.weighted(lambda, n, self.constraint_force_q.as_mut_slice());
+            return;
+        }
         let n = self.sizes.n;
         for (h, q) in self.h_q.iter_mut().zip(q) {
             *h = HyperDual64::new(*q, 0.0, 0.0, 0.0);
@@ -443,7 +545,70 @@ impl ModelData {
     }
 
     fn evaluate_constraint_jacobian(&mut self, model: &impl Equations, q: &[f64]) {
+        if let Some(quadratic) = &self.quadratic {
+            quadratic.jacobian(q, self.sizes.m, self.constraint_jacobian.as_mut_slice());
+            self.jacobian_generation += 1;
+            // phi_q no longer belongs to the q of `constraint_and_jacobian`.
+            self.constraint_at.valid = false;
+            return;
+        }
         self.grad_constraint_passes(model, q, false);
+    }
+
+    /// phi_q(0) by `Grad` passes and every Hessian entry by one
+    /// `HyperDual64` pass per pair i <= j, at q = 0.
+    fn take_quadratic(&mut self, model: &impl Equations, origin: &[f64]) -> Quadratic {
+        let Sizes { n, m, .. } = self.sizes;
+        self.grad_constraint_passes(model, origin, false);
+        let j0 = self.constraint_jacobian.as_slice().to_vec();
+        let mut entries = Vec::new();
+        let mut h_q: Vec<HyperDual64> = origin
+            .iter()
+            .map(|q| HyperDual64::new(*q, 0.0, 0.0, 0.0))
+            .collect();
+        let mut out = vec![H0; m];
+        for i in 0..n {
+            h_q[i].eps1 = 1.0;
+            for j in i..n {
+                h_q[j].eps2 = 1.0;
+                out.fill(H0);
+                model.constraint(&h_q, &mut out);
+                for (c, o) in out.iter().enumerate() {
+                    if o.eps1eps2 != 0.0 {
+                        entries.push((c, i, j, o.eps1eps2));
+                        if i != j {
+                            entries.push((c, j, i, o.eps1eps2));
+                        }
+                    }
+                }
+                h_q[j].eps2 = 0.0;
+            }
+            h_q[i].eps1 = 0.0;
+        }
+        entries.sort_by_key(|&(c, i, j, _)| (c, i, j));
+        let (mut rows, mut columns) = (Vec::new(), Vec::new());
+        for (k, &(c, i, j, v)) in entries.iter().enumerate() {
+            if k == 0 || (entries[k - 1].0, entries[k - 1].1) != (c, i) {
+                rows.push((c, i, columns.len()..columns.len()));
+            }
+            columns.push((j, v));
+            if let Some(last) = rows.last_mut() {
+                last.2.end = columns.len();
+            }
+        }
+        let dense = (n <= 8 && m * n * n <= DENSE_HESSIANS).then(|| {
+            let mut h = vec![0.0; m * n * n];
+            for &(c, i, j, v) in &entries {
+                h[c * n * n + j * n + i] = v;
+            }
+            h
+        });
+        Quadratic {
+            j0,
+            rows,
+            columns,
+            dense,
+        }
     }
 
     /// phi_q by [`Grad`] passes (and phi from the value parts when `values`).
@@ -483,6 +648,84 @@ impl ModelData {
     }
 }
 
+impl Quadratic {
+    /// phi_q(q) = phi_q(0) + H q into `jacobian` (m x n, column-major).
+    fn jacobian(&self, q: &[f64], m: usize, jacobian: &mut [f64]) {
+        if let Some(h) = &self.dense {
+            let n = q.len();
+            return by_size!(n, dense_jacobian(&self.j0, h, q, m, jacobian));
+        }
+        jacobian.copy_from_slice(&self.j0);
+        for (c, i, range) in &self.rows {
+            let row: f64 = self.columns[range.clone()]
+                .iter()
+                .map(|(j, v)| v * q[*j])
+                .sum();
+            jacobian[i * m + c] += row;
+        }
+    }
+
+    /// gamma_c = sum_i q'_i (H_c q')_i into `gamma`.
+    fn bias(&self, qd: &[f64], gamma: &mut [f64]) {
+        if let Some(h) = &self.dense {
+            let n = qd.len();
+            return by_size!(n, dense_bias(h, qd, gamma));
+        }
+        gamma.fill(0.0);
+        for (c, i, range) in &self.rows {
+            let row: f64 = self.columns[range.clone()]
+                .iter()
+                .map(|(j, v)| v * qd[*j])
+                .sum();
+            gamma[*c] += qd[*i] * row;
+        }
+    }
+
+    /// sum_c lambda_c H_c into `hessian` (n x n, column-major).
+    fn weighted(&self, lambda: &[f64], n: usize, hessian: &mut [f64]) {
+        hessian.fill(0.0);
+        for (c, i, range) in &self.rows {
+            for (j, v) in &self.columns[range.clone()] {
+                hessian[j * n + i] += lambda[*c] * v;
+            }
+        }
+    }
+}
+
+/// `Quadratic::jacobian` on the dense Hessians, compiled per n.
+#[inline(always)]
+fn dense_jacobian(j0: &[f64], h: &[f64], q: &[f64], m: usize, jacobian: &mut [f64], n: usize) {
+    let q = &q[..n];
+    for c in 0..m {
+        let hc = &h[c * n * n..(c + 1) * n * n];
+        for i in 0..n {
+            let mut row = 0.0;
+            for (j, qj) in q.iter().enumerate() {
+                row += hc[j * n + i] * qj;
+            }
+            jacobian[i * m + c] = j0[i * m + c] + row;
+        }
+    }
+}
+
+/// `Quadratic::bias` on the dense Hessians, compiled per n.
+#[inline(always)]
+fn dense_bias(h: &[f64], qd: &[f64], gamma: &mut [f64], n: usize) {
+    let qd = &qd[..n];
+    for (c, g) in gamma.iter_mut().enumerate() {
+        let hc = &h[c * n * n..(c + 1) * n * n];
+        let mut sum = 0.0;
+        for (i, qi) in qd.iter().enumerate() {
+            let mut row = 0.0;
+            for (j, qj) in qd.iter().enumerate() {
+                row += hc[j * n + i] * qj;
+            }
+            sum += qi * row;
+        }
+        *g = sum;
+    }
+}
+
 /// Dual numbers with real parts x, the coordinates start.. start + LANES
 /// seeded with their unit directions (none for None).
 fn seed_chunk(duals: &mut [G], x: &[f64], start: Option<usize>) {
@@ -503,6 +746,90 @@ fn columns_from_lanes(matrix: &mut DMatrix<f64>, start: usize, out: &[G]) {
     for k in 0..LANES.min(columns - start) {
         for (r, o) in out.iter().enumerate().take(rows) {
             data[(start + k) * rows + r] = o.eps.0[k];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::crane::{Crane, CraneParameters};
+    use crate::model::Real;
+
+    /// The crane without its quadratic claim: every derivative by passes.
+    struct ByPasses(Crane);
+
+    impl Equations for ByPasses {
+        fn sizes(&self) -> Sizes {
+            self.0.sizes()
+        }
+        fn structure(&self) -> Structure {
+            Structure {
+                quadratic_constraints: false,
+                ..self.0.structure()
+            }
+        }
+        fn mass<T: Real>(&self, q: &[T], out: &mut [T]) {
+            self.0.mass(q, out)
+        }
+        fn coupling<T: Real>(&self, q: &[T], qd: &[T], out: &mut [T]) {
+            self.0.coupling(q, qd, out)
+        }
+        fn applied<T: Real>(&self, q: &[T], out: &mut [T]) {
+            self.0.applied(q, out)
+        }
+        fn input<T: Real>(&self, q: &[T], out: &mut [T]) {
+            self.0.input(q, out)
+        }
+        fn constraint<T: Real>(&self, q: &[T], out: &mut [T]) {
+            self.0.constraint(q, out)
+        }
+    }
+
+    #[test]
+    fn quadratic_constraints_give_the_passes_derivatives() {
+        let crane = Crane {
+            p: CraneParameters {
+                mc: 10.0,
+                mp: 1.0,
+                length: 1.0,
+                g: 9.81,
+            },
+        };
+        let mut quadratic = ModelData::new(&crane);
+        let mut passes = ModelData::new(&ByPasses(crane));
+        assert!(quadratic.quadratic.is_some() && passes.quadratic.is_none());
+        for (q, qd) in [
+            ([0.3, 0.9, -0.7], [1.5, -0.2, 0.4]),
+            ([120.0, 120.4, -0.9], [10.0, 10.01, 0.3]),
+        ] {
+            let lambda = [0.7];
+            for d in [&mut quadratic, &mut passes] {
+                d.dynamics(&crane, &q, &qd);
+                d.newton_derivatives(&crane, &q, &qd, &qd, &[0.0], &lambda);
+            }
+            let close = |a: &[f64], b: &[f64]| {
+                a.iter()
+                    .zip(b)
+                    .all(|(x, y)| (x - y).abs() <= 1e-14 * (1.0 + y.abs()))
+            };
+            assert!(close(
+                quadratic.constraint_jacobian.as_slice(),
+                passes.constraint_jacobian.as_slice()
+            ));
+            assert!(
+                close(
+                    quadratic.constraint_bias.as_slice(),
+                    passes.constraint_bias.as_slice()
+                ),
+                "{} {}",
+                quadratic.constraint_bias,
+                passes.constraint_bias
+            );
+            assert!(close(
+                quadratic.constraint_force_q.as_slice(),
+                passes.constraint_force_q.as_slice()
+            ));
         }
     }
 }

@@ -92,6 +92,7 @@ impl Equations for LinearModel {
             constant_mass: true,
             constant_input: true,
             affine_constraints: true,
+            quadratic_constraints: true,
             linear_forces: true,
         }
     }

@@ -52,6 +52,11 @@ pub struct Structure {
     pub constant_input: bool,
     /// phi is affine in q: phi_q is constant, gamma and the Hessian vanish.
     pub affine_constraints: bool,
+    /// phi is a polynomial of degree at most 2 in q (bars, distances and
+    /// sliders in natural coordinates): its Hessians are constant (taken
+    /// once, at q = 0), so phi_q(q) = phi_q(0) + H q and gamma = q'^T H q'
+    /// exactly, without evaluating the equations.
+    pub quadratic_constraints: bool,
     /// C is affine in (q, q') and Q in q: dC/dq, dC/dq' and dQ/dq are
     /// constant (taken once).
     pub linear_forces: bool,

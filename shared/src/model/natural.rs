@@ -348,6 +348,9 @@ impl Equations for NaturalModel {
                 Constraint::Slider { line, .. } => fixed(line.0) && fixed(line.1),
                 Constraint::Distance { .. } => false,
             }),
+            // |p_b - p_a|^2 - L^2, (p - a) x (b - a) and sums of
+            // coordinates, of q_natural = T q + c: degree 2 at most.
+            quadratic_constraints: true,
             // Their derivatives are taken once, at q = q' = 0.
             linear_forces: self.linear_forces(),
         }
