@@ -692,10 +692,33 @@ impl Quadratic {
     }
 }
 
-/// `Quadratic::jacobian` on the dense Hessians, compiled per n.
+/// `by_m!(m, kernel(args.., n))`: the kernel with m a constant up to 4.
+macro_rules! by_m {
+    ($m:expr, $kernel:ident($($arg:expr),*)) => {
+        match $m {
+            1 => $kernel($($arg,)* 1),
+            2 => $kernel($($arg,)* 2),
+            3 => $kernel($($arg,)* 3),
+            4 => $kernel($($arg,)* 4),
+            m => $kernel($($arg,)* m),
+        }
+    };
+}
+
+/// `Quadratic::jacobian` on the dense Hessians, compiled per n (and m).
 #[inline(always)]
 fn dense_jacobian(j0: &[f64], h: &[f64], q: &[f64], m: usize, jacobian: &mut [f64], n: usize) {
-    let q = &q[..n];
+    by_m!(m, dense_jacobian_mn(j0, h, q, jacobian, n))
+}
+
+#[inline(always)]
+fn dense_jacobian_mn(j0: &[f64], h: &[f64], q: &[f64], jacobian: &mut [f64], n: usize, m: usize) {
+    let (j0, h, q, jacobian) = (
+        &j0[..m * n],
+        &h[..m * n * n],
+        &q[..n],
+        &mut jacobian[..m * n],
+    );
     for c in 0..m {
         let hc = &h[c * n * n..(c + 1) * n * n];
         for i in 0..n {
@@ -708,10 +731,16 @@ fn dense_jacobian(j0: &[f64], h: &[f64], q: &[f64], m: usize, jacobian: &mut [f6
     }
 }
 
-/// `Quadratic::bias` on the dense Hessians, compiled per n.
+/// `Quadratic::bias` on the dense Hessians, compiled per n (and m).
 #[inline(always)]
 fn dense_bias(h: &[f64], qd: &[f64], gamma: &mut [f64], n: usize) {
-    let qd = &qd[..n];
+    let m = gamma.len();
+    by_m!(m, dense_bias_mn(h, qd, gamma, n))
+}
+
+#[inline(always)]
+fn dense_bias_mn(h: &[f64], qd: &[f64], gamma: &mut [f64], n: usize, m: usize) {
+    let (h, qd, gamma) = (&h[..m * n * n], &qd[..n], &mut gamma[..m]);
     for (c, g) in gamma.iter_mut().enumerate() {
         let hc = &h[c * n * n..(c + 1) * n * n];
         let mut sum = 0.0;
