@@ -83,30 +83,37 @@ impl<Mo: Equations> Controller for TwoStepMlm<Mo> {
             });
         }
         let p = n - l;
-        let v = &self.projection.null_rows;
-        let a = &mut self.a;
+        let k = n + m;
+        // Column-major k x k on slices: row r of column j at j * k + r; V is
+        // p x n, M n x n, phi_q m x n, S l x n (the sums in the same order
+        // as the matrix products).
+        let v = self.projection.null_rows.as_slice();
+        let (mass, jacobian) = (d.mass.as_slice(), d.constraint_jacobian.as_slice());
+        let (applied, coupling) = (d.applied.as_slice(), d.coupling.as_slice());
+        let a = self.a.as_mut_slice();
+        let b = self.b.as_mut_slice();
         a.fill(0.0);
         for r in 0..p {
+            let vr = |kk: usize| v[kk * p + r];
             for j in 0..n {
-                a[(r, j)] = (0..n).map(|k| v[(r, k)] * d.mass[(k, j)]).sum();
+                let mj = &mass[j * n..(j + 1) * n];
+                a[j * k + r] = (0..n).map(|kk| vr(kk) * mj[kk]).sum();
             }
             for i in 0..m {
-                a[(r, n + i)] = (0..n)
-                    .map(|k| v[(r, k)] * d.constraint_jacobian[(i, k)])
-                    .sum();
+                a[(n + i) * k + r] = (0..n).map(|kk| vr(kk) * jacobian[kk * m + i]).sum();
             }
-            self.b[r] = (0..n)
-                .map(|k| v[(r, k)] * (d.applied[k] - d.coupling[k]))
-                .sum();
+            b[r] = (0..n).map(|kk| vr(kk) * (applied[kk] - coupling[kk])).sum();
         }
         for i in 0..m {
             for j in 0..n {
-                a[(p + i, j)] = d.constraint_jacobian[(i, j)];
+                a[j * k + p + i] = jacobian[j * m + i];
             }
-            self.b[p + i] = -d.constraint_bias[i];
+            b[p + i] = -d.constraint_bias[i];
         }
-        a.view_mut((p + m, 0), (l, n))
-            .copy_from(&self.servo.selection);
+        let selection = self.servo.selection.as_slice();
+        for j in 0..n {
+            a[j * k + p + m..j * k + p + m + l].copy_from_slice(&selection[j * l..(j + 1) * l]);
+        }
         self.servo.target_acceleration(
             q,
             qd,
@@ -116,7 +123,6 @@ impl<Mo: Equations> Controller for TwoStepMlm<Mo> {
             &mut self.b.as_mut_slice()[p + m..],
         );
 
-        let k = n + m;
         let solution = self
             .svd
             .solve(
@@ -130,13 +136,14 @@ impl<Mo: Equations> Controller for TwoStepMlm<Mo> {
             .ok_or(StepError::NonFiniteOutput)?;
         // u = H^+ (M q'' + C + phi_q^T lambda - Q).
         let (qdd, lambda) = self.x.as_slice().split_at(n);
+        let (mass, jacobian) = (d.mass.as_slice(), d.constraint_jacobian.as_slice());
         for i in 0..n {
             let mut f = d.coupling[i] - d.applied[i];
             for j in 0..n {
-                f += d.mass[(i, j)] * qdd[j];
+                f += mass[j * n + i] * qdd[j];
             }
             for c in 0..m {
-                f += d.constraint_jacobian[(c, i)] * lambda[c];
+                f += jacobian[i * m + c] * lambda[c];
             }
             self.force[i] = f;
         }
@@ -146,8 +153,9 @@ impl<Mo: Equations> Controller for TwoStepMlm<Mo> {
             return Err(StepError::NonFiniteOutput);
         }
         let mut residual = 0.0_f64;
+        let (a, x) = (self.a.as_slice(), self.x.as_slice());
         for r in 0..k {
-            let ax: f64 = (0..k).map(|j| self.a[(r, j)] * self.x[j]).sum();
+            let ax: f64 = (0..k).map(|j| a[j * k + r] * x[j]).sum();
             residual = residual.max((ax - self.b[r]).abs());
         }
         Ok(Command {

@@ -9,6 +9,8 @@
 //! matrix of a linear model costs one O(rows cols) comparison per step
 //! instead of the Jacobi sweeps.
 
+use crate::by_size;
+
 /// What a least-squares solve found.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LeastSquares {
@@ -70,7 +72,13 @@ impl Svd {
                 .all(|(x, y)| x.to_bits() == y.to_bits());
         if !hit {
             self.cached = false;
-            self.rotate_columns(a, r, c);
+            let (w, v) = (&mut self.w[..r * c], &mut self.v[..c * c]);
+            if r == c {
+                // The 2-step systems are square: the sweeps compiled per size.
+                by_size!(c, jacobi_square(w, v, a));
+            } else {
+                jacobi(w, v, a, r, c);
+            }
             self.last[..r * c].copy_from_slice(a);
             self.last_shape = (r, c);
             self.cached = true;
@@ -115,53 +123,61 @@ impl Svd {
         };
         Some(LeastSquares { rank, condition })
     }
+}
 
-    /// The one-sided Jacobi sweeps: `w` = A V with orthogonal columns, `v` = V.
-    fn rotate_columns(&mut self, a: &[f64], r: usize, c: usize) {
-        let w = &mut self.w[..r * c];
-        let v = &mut self.v[..c * c];
-        w.copy_from_slice(a);
-        v.fill(0.0);
-        for j in 0..c {
-            v[j * c + j] = 1.0;
-        }
-        for _ in 0..MAX_SWEEPS {
-            let mut rotated = false;
-            for p in 0..c {
-                for q in p + 1..c {
-                    let (wp, wq) = column_pair(w, r, p, q);
-                    let (mut alpha, mut beta, mut gamma) = (0.0, 0.0, 0.0);
-                    for (a, b) in wp.iter().zip(wq.iter()) {
-                        alpha += a * a;
-                        beta += b * b;
-                        gamma += a * b;
-                    }
-                    if gamma == 0.0 || gamma.abs() <= f64::EPSILON * (alpha * beta).sqrt() {
-                        continue;
-                    }
-                    rotated = true;
-                    let zeta = (beta - alpha) / (2.0 * gamma);
-                    let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
-                    let cs = 1.0 / (1.0 + t * t).sqrt();
-                    let sn = cs * t;
-                    rotate(wp, wq, cs, sn);
-                    let (vp, vq) = column_pair(v, c, p, q);
-                    rotate(vp, vq, cs, sn);
+/// The one-sided Jacobi sweeps of a square matrix, compiled per size.
+#[inline(always)]
+fn jacobi_square(w: &mut [f64], v: &mut [f64], a: &[f64], s: usize) {
+    jacobi(w, v, a, s, s);
+}
+
+/// The one-sided Jacobi sweeps: `w` = A V with orthogonal columns, `v` = V.
+#[inline(always)]
+fn jacobi(w: &mut [f64], v: &mut [f64], a: &[f64], r: usize, c: usize) {
+    let (w, v) = (&mut w[..r * c], &mut v[..c * c]);
+    w.copy_from_slice(&a[..r * c]);
+    v.fill(0.0);
+    for j in 0..c {
+        v[j * c + j] = 1.0;
+    }
+    for _ in 0..MAX_SWEEPS {
+        let mut rotated = false;
+        for p in 0..c {
+            for q in p + 1..c {
+                let (wp, wq) = column_pair(w, r, p, q);
+                let (mut alpha, mut beta, mut gamma) = (0.0, 0.0, 0.0);
+                for (a, b) in wp.iter().zip(wq.iter()) {
+                    alpha += a * a;
+                    beta += b * b;
+                    gamma += a * b;
                 }
+                if gamma == 0.0 || gamma.abs() <= f64::EPSILON * (alpha * beta).sqrt() {
+                    continue;
+                }
+                rotated = true;
+                let zeta = (beta - alpha) / (2.0 * gamma);
+                let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
+                let cs = 1.0 / (1.0 + t * t).sqrt();
+                let sn = cs * t;
+                rotate(wp, wq, cs, sn);
+                let (vp, vq) = column_pair(v, c, p, q);
+                rotate(vp, vq, cs, sn);
             }
-            if !rotated {
-                break;
-            }
+        }
+        if !rotated {
+            break;
         }
     }
 }
 
 /// Columns p < q of a column-major matrix with `rows` rows, both mutable.
+#[inline(always)]
 fn column_pair(m: &mut [f64], rows: usize, p: usize, q: usize) -> (&mut [f64], &mut [f64]) {
     let (left, right) = m.split_at_mut(q * rows);
     (&mut left[p * rows..(p + 1) * rows], &mut right[..rows])
 }
 
+#[inline(always)]
 fn rotate(a: &mut [f64], b: &mut [f64], cs: f64, sn: f64) {
     for (x, y) in a.iter_mut().zip(b.iter_mut()) {
         let (xv, yv) = (*x, *y);
