@@ -18,6 +18,7 @@
 //! equilibrated Jacobian's condition estimate exceeds
 //! `svd_fallback_condition` the Newton step is the SVD least-squares step.
 
+use ctc_shared::by_size;
 use ctc_shared::dense::{amax, Lu, Svd};
 use ctc_shared::scenario::NewtonSettings;
 use ctc_shared::{AnyModel, Equations, Inputs, LinearServo, ModelData, Sizes};
@@ -161,11 +162,10 @@ impl<Mo: Equations> BackwardEuler<Mo> {
         let r = self.residual.as_mut_slice();
         let (mass, input) = (d.mass.as_slice(), d.input.as_slice());
         let jacobian = d.constraint_jacobian.as_slice();
+        // M (y - y0) column by column into r (the sums in the same order
+        // as row by row, but over contiguous columns).
+        by_size!(n, mass_times(mass, &self.dy, r));
         for i in 0..n {
-            let mut inertia = 0.0;
-            for (j, dyj) in self.dy.iter().enumerate() {
-                inertia += mass[j * n + i] * dyj;
-            }
             let mut force = d.applied[i] - d.coupling[i];
             for (k, uk) in u.iter().enumerate() {
                 force += input[k * n + i] * uk;
@@ -173,7 +173,7 @@ impl<Mo: Equations> BackwardEuler<Mo> {
             for (c, lc) in lambda.iter().enumerate() {
                 force -= jacobian[i * m + c] * lc;
             }
-            r[i] = inertia - h * force;
+            r[i] -= h * force;
         }
         r[n..n + m].copy_from_slice(d.constraint.as_slice());
         let (sigma, rate) = self.servo_terms.split_at_mut(l);
@@ -183,10 +183,7 @@ impl<Mo: Equations> BackwardEuler<Mo> {
         self.servo.deviation(y, velocity, rate);
         let s = self.servo.selection.as_slice();
         for k in 0..l {
-            let mut sdy = 0.0;
-            for (j, dyj) in self.dy.iter().enumerate() {
-                sdy += s[j * l + k] * dyj;
-            }
+            let sdy = ctc_shared::servo::row_dot(s, l, k, &self.dy);
             r[n + m + k] = sdy / h - acceleration[k] + self.kd * rate[k] + self.kp * sigma[k];
         }
     }
@@ -366,6 +363,20 @@ impl<Mo: Equations> Controller for BackwardEuler<Mo> {
         self.last_u.fill(0.0);
         self.last_lambda.fill(0.0);
         self.history_len = 0;
+    }
+}
+
+/// out[..n] = M v for the column-major n x n M, column by column.
+#[inline(always)]
+fn mass_times(mass: &[f64], v: &[f64], out: &mut [f64], n: usize) {
+    let (mass, v, out) = (&mass[..n * n], &v[..n], &mut out[..n]);
+    for o in out.iter_mut() {
+        *o = 0.0;
+    }
+    for (column, vj) in mass.chunks_exact(n).zip(v) {
+        for (o, mij) in out.iter_mut().zip(column) {
+            *o += mij * vj;
+        }
     }
 }
 

@@ -97,11 +97,7 @@ impl LinearServo {
         let l = self.rows();
         let s = self.selection.as_slice();
         for (i, (o, d)) in out.iter_mut().zip(desired).enumerate() {
-            let mut v = 0.0;
-            for (j, xj) in x.iter().enumerate() {
-                v += s[j * l + i] * xj;
-            }
-            *o = v - d;
+            *o = row_dot(s, l, i, x) - d;
         }
     }
 
@@ -134,10 +130,20 @@ impl LinearServo {
     fn row_value(&self, i: usize, x: &[f64], t: f64, zd: impl Fn(&Trajectory, f64) -> f64) -> f64 {
         let l = self.rows();
         let s = self.selection.as_slice();
-        let mut v = 0.0;
-        for (j, xj) in x.iter().enumerate() {
-            v += s[j * l + i] * xj;
-        }
-        v - self.weights[i] * zd(&self.desired[i], t)
+        row_dot(s, l, i, x) - self.weights[i] * zd(&self.desired[i], t)
     }
+}
+
+/// Row i of the column-major l x n `s` times x, summed in column order (a
+/// contiguous row for l = 1).
+#[inline]
+pub fn row_dot(s: &[f64], l: usize, i: usize, x: &[f64]) -> f64 {
+    if l == 1 {
+        return s.iter().zip(x).fold(0.0, |v, (s, x)| v + s * x);
+    }
+    let mut v = 0.0;
+    for (j, xj) in x.iter().enumerate() {
+        v += s[j * l + i] * xj;
+    }
+    v
 }
