@@ -15,7 +15,9 @@
 //! it by CALLS (default 1000). Cases: `be/chain`, `two-step/chain`,
 //! `one-step/chain`, `be/crane`, `two-step/crane`, `one-step/crane`,
 //! `plant/chain`, `plant/crane`, and `STEP/nchain-N`, `plant/nchain-N`
-//! (STEP one of `be`, `two-step`, `one-step`; the collocated task).
+//! (STEP one of `be`, `two-step`, `one-step`; the collocated task), and
+//! any other case of `compute_report` by its name (the machines: found by
+//! running every machine cell first; `prof list` names them).
 //! Without valgrind it prints the commands' first entries, as a check.
 
 use std::hint::black_box;
@@ -97,7 +99,24 @@ fn main() {
     let mut args = std::env::args().skip(1);
     let name = args.next().unwrap_or_else(|| "be/crane".to_string());
     let calls: usize = args.next().and_then(|s| s.parse().ok()).unwrap_or(1000);
-    let Some(case) = case(&name) else {
+    if name == "list" {
+        for c in ctc_bench::machine_cases().into_iter().flatten() {
+            println!("{}", c.name);
+        }
+        for c in ctc_bench::machine_plant_cases().into_iter().flatten() {
+            println!("{}", c.name);
+        }
+        return;
+    }
+    let found = case(&name).or_else(|| {
+        let cases = if name.starts_with("plant/") {
+            ctc_bench::machine_plant_cases()
+        } else {
+            ctc_bench::machine_cases()
+        };
+        cases.ok()?.into_iter().find(|c| c.name == name)
+    });
+    let Some(case) = found else {
         eprintln!("prof: unknown case `{name}`");
         std::process::exit(2);
     };
