@@ -18,6 +18,7 @@
 //! equilibrated Jacobian's condition estimate exceeds
 //! `svd_fallback_condition` the Newton step is the SVD least-squares step.
 
+use ctc_shared::by_size;
 use ctc_shared::dense::{amax, Lu, Svd};
 use ctc_shared::scenario::NewtonSettings;
 use ctc_shared::{AnyModel, Equations, Inputs, LinearServo, ModelData, Sizes};
@@ -51,6 +52,8 @@ pub struct BackwardEuler<Mo: Equations = AnyModel> {
     q: Vec<f64>,
     dy: Vec<f64>,
     servo_terms: Vec<f64>,
+    /// w zd, w zd' and w zd'' at the step's t (one trajectory evaluation per step).
+    desired: Vec<f64>,
     /// Warm start for u and lambda.
     last_u: Vec<f64>,
     last_lambda: Vec<f64>,
@@ -99,7 +102,8 @@ impl<Mo: Equations> BackwardEuler<Mo> {
             svd: Svd::new(s, s),
             q: vec![0.0; n],
             dy: vec![0.0; n],
-            servo_terms: vec![0.0; 3 * l],
+            servo_terms: vec![0.0; 2 * l],
+            desired: vec![0.0; 3 * l],
             last_u: vec![0.0; l],
             last_lambda: vec![0.0; m],
             history: [0.0; RESIDUAL_HISTORY],
@@ -139,7 +143,7 @@ impl<Mo: Equations> BackwardEuler<Mo> {
         (self.q.clone(), self.z.as_slice()[..n].to_vec())
     }
 
-    fn evaluate_residual(&mut self, q0: &[f64], y0: &[f64], t: f64) {
+    fn evaluate_residual(&mut self, q0: &[f64], y0: &[f64]) {
         let Sizes { n, m, l } = self.data.sizes;
         let h = self.h;
         let (y, rest) = self.z.as_slice().split_at(n);
@@ -158,11 +162,10 @@ impl<Mo: Equations> BackwardEuler<Mo> {
         let r = self.residual.as_mut_slice();
         let (mass, input) = (d.mass.as_slice(), d.input.as_slice());
         let jacobian = d.constraint_jacobian.as_slice();
+        // M (y - y0) column by column into r (the sums in the same order
+        // as row by row, but over contiguous columns).
+        by_size!(n, mass_times(mass, &self.dy, r));
         for i in 0..n {
-            let mut inertia = 0.0;
-            for (j, dyj) in self.dy.iter().enumerate() {
-                inertia += mass[j * n + i] * dyj;
-            }
             let mut force = d.applied[i] - d.coupling[i];
             for (k, uk) in u.iter().enumerate() {
                 force += input[k * n + i] * uk;
@@ -170,20 +173,17 @@ impl<Mo: Equations> BackwardEuler<Mo> {
             for (c, lc) in lambda.iter().enumerate() {
                 force -= jacobian[i * m + c] * lc;
             }
-            r[i] = inertia - h * force;
+            r[i] -= h * force;
         }
         r[n..n + m].copy_from_slice(d.constraint.as_slice());
-        let (sigma, rest) = self.servo_terms.split_at_mut(l);
-        let (rate, acceleration) = rest.split_at_mut(l);
-        self.servo.sigma(&self.q, t, sigma);
-        self.servo.rate(y, t, rate);
-        self.servo.desired_acceleration(t, acceleration);
+        let (sigma, rate) = self.servo_terms.split_at_mut(l);
+        let (position, rest) = self.desired.split_at(l);
+        let (velocity, acceleration) = rest.split_at(l);
+        self.servo.deviation(&self.q, position, sigma);
+        self.servo.deviation(y, velocity, rate);
         let s = self.servo.selection.as_slice();
         for k in 0..l {
-            let mut sdy = 0.0;
-            for (j, dyj) in self.dy.iter().enumerate() {
-                sdy += s[j * l + k] * dyj;
-            }
+            let sdy = ctc_shared::servo::row_dot(s, l, k, &self.dy);
             r[n + m + k] = sdy / h - acceleration[k] + self.kd * rate[k] + self.kp * sigma[k];
         }
     }
@@ -284,8 +284,12 @@ impl<Mo: Equations> Controller for BackwardEuler<Mo> {
         z[n..n + l].copy_from_slice(&self.last_u);
         z[n + l..].copy_from_slice(&self.last_lambda);
         self.history_len = 0;
+        let l3 = self.desired.len();
+        let (position, rest) = self.desired[..l3].split_at_mut(l);
+        let (velocity, acceleration) = rest.split_at_mut(l);
+        self.servo.desired(t, position, velocity, acceleration);
 
-        self.evaluate_residual(q0, y0, t);
+        self.evaluate_residual(q0, y0);
         let mut norm = amax(self.residual.as_slice());
         self.record(norm);
         let mut diagnostics = Diagnostics::default();
@@ -339,7 +343,7 @@ impl<Mo: Equations> Controller for BackwardEuler<Mo> {
                 self.z[i] += self.newton_step[i] * self.column_scale[i];
             }
             diagnostics.iterations += 1;
-            self.evaluate_residual(q0, y0, t);
+            self.evaluate_residual(q0, y0);
             norm = amax(self.residual.as_slice());
             self.record(norm);
         }
@@ -359,6 +363,20 @@ impl<Mo: Equations> Controller for BackwardEuler<Mo> {
         self.last_u.fill(0.0);
         self.last_lambda.fill(0.0);
         self.history_len = 0;
+    }
+}
+
+/// out[..n] = M v for the column-major n x n M, column by column.
+#[inline(always)]
+fn mass_times(mass: &[f64], v: &[f64], out: &mut [f64], n: usize) {
+    let (mass, v, out) = (&mass[..n * n], &v[..n], &mut out[..n]);
+    for o in out.iter_mut() {
+        *o = 0.0;
+    }
+    for (column, vj) in mass.chunks_exact(n).zip(v) {
+        for (o, mij) in out.iter_mut().zip(column) {
+            *o += mij * vj;
+        }
     }
 }
 
