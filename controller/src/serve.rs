@@ -122,6 +122,7 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
             if state.status == PlantStatus::Finished as u32 {
                 return Ok(Exit::Finished);
             }
+            self.waiter.received_sample_published_at(state.sent_ns);
             self.wake_up
                 .record(monotonic_ns().saturating_sub(state.sent_ns));
             if self.serve(&state)? {

@@ -548,6 +548,25 @@ impl std::fmt::Display for LoopRun {
         }
         if let Some(d) = &p.deadlines {
             writeln!(f, "  {d}")?;
+            let peer = d.peer_stalls(&c.waiting.off_cpu);
+            if d.misses > d.machine_stalls {
+                write!(
+                    f,
+                    "    of the other {}, {} in periods the controller was held off its CPU across the deadline \
+                     (controller stalls); loop alone {:.4} %",
+                    d.misses - d.machine_stalls,
+                    peer.stalls,
+                    d.loop_alone_percent(peer)
+                )?;
+                if peer.unknown > 0 {
+                    write!(
+                        f,
+                        " ({} not itemised, counted against the loop)",
+                        peer.unknown
+                    )?;
+                }
+                writeln!(f)?;
+            }
         }
         writeln!(
             f,

@@ -5,11 +5,12 @@
 //! (a bounded list) and, on request, a per-period timeline for `ctc plot`.
 //! All storage is reserved at construction: recording never allocates.
 
+use crate::offcpu::OffCpuSummary;
 use std::io::Write;
 use std::path::Path;
 
 /// Misses itemised in the report; later ones are only counted.
-pub const MAX_MISSES_ITEMISED: usize = 1000;
+pub const MAX_MISSES_ITEMISED: usize = 10_000;
 
 /// One missed deadline.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -21,6 +22,9 @@ pub struct MissRecord {
     pub tick_lateness_us: f64,
     /// The plant's own wake-up or publish was already past the deadline.
     pub machine_stall: bool,
+    /// The deadline, CLOCK_MONOTONIC ns (0 in reports from before it was kept).
+    #[serde(default)]
+    pub deadline_ns: u64,
 }
 
 /// One period of the timeline.
@@ -133,6 +137,7 @@ impl DeadlineRecord {
                 t,
                 tick_lateness_us,
                 machine_stall: stall,
+                deadline_ns,
             };
             if self.itemised.len() < self.itemised.capacity() {
                 self.itemised.push(record);
@@ -276,6 +281,43 @@ pub fn parse_timeline_csv(text: &str) -> Result<Vec<TimelinePoint>, String> {
     Ok(points)
 }
 
+/// The misses that were not the plant's own stalls, against the gaps of the
+/// controller (both processes on one machine, one clock).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PeerStalls {
+    /// Misses whose deadline fell in a gap of the controller.
+    pub stalls: u64,
+    /// Misses that cannot be told (not itemised, or from an older report).
+    pub unknown: u64,
+}
+
+impl DeadlineSummary {
+    /// Classifies the misses that were not machine stalls of the plant by
+    /// `peer`'s gaps: a stall of the peer when it was off its CPU at the deadline.
+    pub fn peer_stalls(&self, peer: &OffCpuSummary) -> PeerStalls {
+        let mut found = PeerStalls {
+            stalls: 0,
+            unknown: self.misses_not_itemised,
+        };
+        for m in self.misses_itemised.iter().filter(|m| !m.machine_stall) {
+            if m.deadline_ns == 0 {
+                found.unknown += 1;
+            } else if peer.covers(m.deadline_ns) {
+                found.stalls += 1;
+            }
+        }
+        found
+    }
+
+    /// Misses that were neither stall, in percent of the periods.
+    pub fn loop_alone_percent(&self, peer: PeerStalls) -> f64 {
+        if self.periods == 0 {
+            return 0.0;
+        }
+        100.0 * (self.misses - self.machine_stalls - peer.stalls) as f64 / self.periods as f64
+    }
+}
+
 impl std::fmt::Display for DeadlineSummary {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
@@ -369,6 +411,39 @@ mod tests {
         assert!(parse_timeline_csv("t,x\n").unwrap_err().contains("header"));
         let bad = format!("{TIMELINE_HEADER}\n1,0.001,3,4,2,0\n");
         assert!(parse_timeline_csv(&bad).unwrap_err().contains("line 2"));
+    }
+
+    #[test]
+    fn misses_in_a_gap_of_the_controller_are_its_stalls() {
+        let h = 1_000_000;
+        let mut r = DeadlineRecord::new(h);
+        for seq in 0..10u64 {
+            let tick = seq * h;
+            let missed = matches!(seq, 2 | 3 | 6 | 8);
+            let woke = if seq == 8 {
+                tick + 900_000
+            } else {
+                tick + 5_000
+            };
+            let answered = (!missed).then_some(tick + 20_000);
+            r.period(seq, 0.0, tick, woke, woke, tick + 800_000, answered);
+        }
+        let s = r.summary();
+        let mut controller = crate::offcpu::OffCpu::new();
+        // Off its CPU across the deadlines of periods 2 and 3, and of the
+        // plant's own stall 8; back before period 6's deadline.
+        controller.held_off(2_500_000, 3_900_000);
+        controller.held_off(6_100_000, 6_700_000);
+        controller.held_off(8_000_000, 8_900_000);
+        let peer = s.peer_stalls(&controller.summary());
+        assert_eq!(
+            peer,
+            PeerStalls {
+                stalls: 2,
+                unknown: 0
+            }
+        );
+        assert!((s.loop_alone_percent(peer) - 10.0).abs() < 1e-9);
     }
 
     #[test]

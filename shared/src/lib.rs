@@ -18,6 +18,7 @@ pub mod latency;
 pub mod linalg;
 pub mod model;
 pub mod monitor;
+pub mod offcpu;
 pub mod periods;
 pub mod rt;
 pub mod sample;

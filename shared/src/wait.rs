@@ -17,6 +17,7 @@
 
 use crate::cpu::{CpuMeter, CpuUse};
 use crate::latency::{Latency, LatencySummary};
+use crate::offcpu::{OffCpu, OffCpuSummary};
 use crate::rt::{monotonic_ns, sleep_until_ns, stop_requested};
 use crate::throttling::{self, RtThrottling};
 use crate::transport::Endpoint;
@@ -215,28 +216,29 @@ impl SpinGuard {
         }
     }
 
-    /// Called while spinning: sleeps when the slice is used up.
+    /// Called while spinning: sleeps when the slice is used up; returns the
+    /// rest's planned end and the wake-up when it did.
     #[inline]
-    pub fn check(&mut self, now: u64) {
-        self.rest_if_busy_for(now, self.slice_ns);
+    pub fn check(&mut self, now: u64) -> Option<(u64, u64)> {
+        self.rest_if_busy_for(now, self.slice_ns)
     }
 
     /// Called where a pause costs nothing (a cycle was just served and the
     /// next sample is most of a period away): rests already after a quarter
     /// slice, so that the mid-wait `check` rarely has to.
     #[inline]
-    pub fn between_cycles(&mut self, now: u64) {
-        self.rest_if_busy_for(now, self.slice_ns / 4);
+    pub fn between_cycles(&mut self, now: u64) -> Option<(u64, u64)> {
+        self.rest_if_busy_for(now, self.slice_ns / 4)
     }
 
     #[inline]
-    fn rest_if_busy_for(&mut self, now: u64, threshold_ns: u64) {
+    fn rest_if_busy_for(&mut self, now: u64, threshold_ns: u64) -> Option<(u64, u64)> {
         if !self.active {
-            return;
+            return None;
         }
         let busy = now.saturating_sub(self.busy_since);
         if busy < threshold_ns {
-            return;
+            return None;
         }
         let rest = self.owed_rest(busy).max(1_000);
         sleep_until_ns(now + rest);
@@ -244,14 +246,17 @@ impl SpinGuard {
         self.sleeps += 1;
         self.slept_ns += woke - now;
         self.busy_since = woke;
+        Some((now + rest, woke))
     }
 }
 
 /// When the controller expects the next state: the plant ticks at
 /// `phase + seq * h` and publishes right after its tick, so the earliest
 /// `sent_ns - seq * h` over a run of periodic states estimates the phase.
-/// States that come faster than half a period apart (lockstep, a plant
-/// catching up) or out of order reset the estimate.
+/// The estimate is trusted after two periodic arrivals in a row and kept
+/// through a plant catching up after a stall (late states back to back
+/// keep its schedule); a state published more than half a period before
+/// its slot (lockstep, a new schedule) or out of order resets it.
 #[derive(Clone, Copy, Debug)]
 pub struct Arrivals {
     period_ns: u64,
@@ -259,6 +264,9 @@ pub struct Arrivals {
     last: Option<(u64, u64)>,
     streak: u32,
 }
+
+/// Periodic arrivals in a row before the phase is trusted.
+const TRUSTED_STREAK: u32 = 2;
 
 impl Arrivals {
     pub fn new(period_ns: u64) -> Self {
@@ -272,17 +280,23 @@ impl Arrivals {
 
     /// A state `seq` published at `sent_ns` arrived.
     pub fn observe(&mut self, seq: u64, sent_ns: u64) {
-        let periodic = self.last.is_some_and(|(last_seq, last_sent)| {
-            seq == last_seq + 1 && sent_ns.saturating_sub(last_sent) >= self.period_ns / 2
-        });
         let candidate = seq
             .checked_mul(self.period_ns)
             .and_then(|offset| sent_ns.checked_sub(offset));
-        if periodic {
-            self.streak = self.streak.saturating_add(1);
-        } else {
+        let in_order = self.last.is_none_or(|(last_seq, _)| seq > last_seq);
+        let early = matches!((self.phase, candidate), (Some(p), Some(c)) if c + self.period_ns / 2 < p)
+            || (self.phase.is_some() && candidate.is_none());
+        if !in_order || early {
             self.streak = 0;
             self.phase = None;
+        }
+        let periodic = self.last.is_some_and(|(last_seq, last_sent)| {
+            seq == last_seq + 1 && sent_ns.saturating_sub(last_sent) >= self.period_ns / 2
+        });
+        if periodic {
+            self.streak = self.streak.saturating_add(1);
+        } else if self.streak < TRUSTED_STREAK {
+            self.streak = 0;
         }
         self.phase = match (self.phase, candidate) {
             (Some(p), Some(c)) => Some(p.min(c)),
@@ -295,7 +309,7 @@ impl Arrivals {
     /// When the next state should be published, once the states come periodically.
     pub fn expected_next(&self) -> Option<u64> {
         let (seq, _) = self.last?;
-        if self.streak < 2 {
+        if self.streak < TRUSTED_STREAK {
             return None;
         }
         Some(self.phase? + (seq + 1) * self.period_ns)
@@ -326,6 +340,9 @@ pub struct WaitSummary {
     pub event_fallbacks: u64,
     /// How late the process's own timed sleeps woke up.
     pub sleep_overshoot: LatencySummary,
+    /// When the process was held off its CPU (late wake-ups, gaps between polls).
+    #[serde(default)]
+    pub off_cpu: OffCpuSummary,
 }
 
 /// One process's waiting strategy with its margin, guard and records.
@@ -338,6 +355,9 @@ pub struct Waiter {
     throttling: RtThrottling,
     overshoot: Latency,
     event_fallbacks: u64,
+    off_cpu: OffCpu,
+    /// The last `receive` returned from an event wait begun then.
+    event_wait_from: Option<u64>,
     cpu: CpuMeter,
 }
 
@@ -351,6 +371,9 @@ pub struct Waiter {
 /// Without an expected moment, a hybrid wait spins this long (or the
 /// margin, if longer) before it blocks on the event.
 pub const SPIN_BEFORE_EVENT_NS: u64 = 50_000;
+/// With an expected moment, a hybrid wait spins past it for this fraction
+/// of the period before it blocks on the event.
+pub const LATE_SPIN_FRACTION: f64 = 1.0;
 
 impl Waiter {
     /// `period_ns`: the control period, when known (None: the guard slices
@@ -376,6 +399,8 @@ impl Waiter {
             throttling,
             overshoot: Latency::new("sleep overshoot"),
             event_fallbacks: 0,
+            off_cpu: OffCpu::new(),
+            event_wait_from: None,
             cpu: CpuMeter::start(),
         }
     }
@@ -398,9 +423,11 @@ impl Waiter {
         self.throttling.explain(self.wait, self.rt_scheduled)
     }
 
-    /// Sleeps until `deadline_ns` with an absolute clock_nanosleep, records the overshoot.
+    /// Sleeps until `deadline_ns` with an absolute clock_nanosleep, records
+    /// the overshoot; waking after `needed_ns` (the moment the process has
+    /// work: its tick, the expected state) is a gap off the CPU.
     #[inline]
-    fn sleep_to(&mut self, deadline_ns: u64) -> u64 {
+    fn sleep_to(&mut self, deadline_ns: u64, needed_ns: u64) -> u64 {
         let before = monotonic_ns();
         if before >= deadline_ns {
             return before;
@@ -410,17 +437,21 @@ impl Waiter {
         let overshoot = woke.saturating_sub(deadline_ns);
         self.overshoot.record(overshoot);
         self.margin.observe(overshoot);
+        self.off_cpu.held_off(needed_ns, woke);
         self.guard.rested(before, woke);
         woke
     }
 
     #[inline]
     fn spin_to(&mut self, deadline_ns: u64) -> u64 {
+        let mut last = monotonic_ns();
         loop {
             let now = monotonic_ns();
+            self.off_cpu.held_off(last, now);
             if now >= deadline_ns {
                 return now;
             }
+            last = now;
             std::hint::spin_loop();
         }
     }
@@ -431,14 +462,14 @@ impl Waiter {
     pub fn tick(&mut self, tick_ns: u64) -> u64 {
         match self.wait {
             Wait::Hybrid => {
-                let woke = self.sleep_to(tick_ns.saturating_sub(self.margin.get()));
+                let woke = self.sleep_to(tick_ns.saturating_sub(self.margin.get()), tick_ns);
                 if woke >= tick_ns {
                     woke
                 } else {
                     self.spin_to(tick_ns)
                 }
             }
-            Wait::Spin | Wait::Event => self.sleep_to(tick_ns),
+            Wait::Spin | Wait::Event => self.sleep_to(tick_ns, tick_ns),
         }
     }
 
@@ -452,8 +483,16 @@ impl Waiter {
         deadline_ns: u64,
         expected_ns: Option<u64>,
     ) -> Option<L::Rx> {
+        self.event_wait_from = None;
         match self.wait {
-            Wait::Event => link.receive_until(deadline_ns),
+            Wait::Event => {
+                let from = monotonic_ns();
+                let sample = link.receive_until(deadline_ns);
+                if sample.is_some() {
+                    self.event_wait_from = Some(from);
+                }
+                sample
+            }
             Wait::Spin => {
                 if let Some(sample) = link.try_receive() {
                     return Some(sample);
@@ -463,7 +502,9 @@ impl Waiter {
                 // With the period known the controller is here right after
                 // a cycle, the next state most of a period away.
                 if self.period_ns.is_some() && expected_ns.is_some() {
-                    self.guard.between_cycles(monotonic_ns());
+                    if let Some((planned, woke)) = self.guard.between_cycles(monotonic_ns()) {
+                        self.off_cpu.held_off(planned, woke);
+                    }
                 }
                 self.spin_receive(link, deadline_ns)
             }
@@ -476,11 +517,17 @@ impl Waiter {
                     Some(expected) if expected > margin => {
                         let wake = (expected - margin).min(deadline_ns);
                         if wake > monotonic_ns() {
-                            self.sleep_to(wake);
+                            self.sleep_to(wake, expected);
                         }
-                        // Spin past the expected moment by a margin too:
-                        // the peer's own wake-up may be late.
-                        expected + margin.max(SPIN_BEFORE_EVENT_NS / 2)
+                        // Spin past the expected moment too: the peer's
+                        // own wake-up may be late, and an event wait on an
+                        // idle vCPU wakes up late (the vCPU halts). Up to
+                        // the next state's slot: by then the plant's
+                        // deadline for this one has passed.
+                        let late_spin = self.period_ns.map_or(SPIN_BEFORE_EVENT_NS / 2, |h| {
+                            (h as f64 * LATE_SPIN_FRACTION) as u64
+                        });
+                        expected.max(monotonic_ns()) + margin.max(late_spin)
                     }
                     _ => monotonic_ns() + margin.max(SPIN_BEFORE_EVENT_NS),
                 };
@@ -494,6 +541,9 @@ impl Waiter {
                 let from = monotonic_ns();
                 let sample = link.receive_until(deadline_ns);
                 self.guard.rested(from, monotonic_ns());
+                if sample.is_some() {
+                    self.event_wait_from = Some(from);
+                }
                 sample
             }
         }
@@ -502,16 +552,40 @@ impl Waiter {
     /// Busy-polls until a sample arrives or `deadline_ns`, the guard sleeping when due.
     #[inline]
     fn spin_receive<L: Endpoint>(&mut self, link: &L, deadline_ns: u64) -> Option<L::Rx> {
+        let mut last = monotonic_ns();
         loop {
             if let Some(sample) = link.try_receive() {
                 return Some(sample);
             }
             let now = monotonic_ns();
+            self.off_cpu.held_off(last, now);
             if now >= deadline_ns || stop_requested() {
                 return None;
             }
-            self.guard.check(now);
+            // The guard's rest is voluntary, only oversleeping it is a gap;
+            // the next poll gap starts after it.
+            last = match self.guard.check(now) {
+                Some((planned, woke)) => {
+                    self.off_cpu.held_off(planned, woke);
+                    woke
+                }
+                None => now,
+            };
             std::hint::spin_loop();
+        }
+    }
+
+    /// The sample the last `receive` returned was published at
+    /// `published_ns` (the controller's states carry it). When an event wait
+    /// returned it, the process had work from its publication (or the
+    /// wait's start) on: waking a quarter period later than that is a gap
+    /// off the CPU, as a timed sleep waking late is.
+    #[inline]
+    pub fn received_sample_published_at(&mut self, published_ns: u64) {
+        if let Some(from) = self.event_wait_from.take() {
+            let slow = self.period_ns.map_or(0, |h| h / 4);
+            self.off_cpu
+                .held_off_longer_than(published_ns.max(from), monotonic_ns(), slow);
         }
     }
 
@@ -537,6 +611,7 @@ impl Waiter {
             widest_margin_us: self.margin.widest() as f64 / 1000.0,
             event_fallbacks: self.event_fallbacks,
             sleep_overshoot: self.overshoot.summary(),
+            off_cpu: self.off_cpu.summary(),
         }
     }
 }
@@ -566,6 +641,9 @@ impl std::fmt::Display for WaitSummary {
                 "; {} throttling-guard sleeps ({:.1} ms)",
                 self.guard_sleeps, self.guard_sleep_ms
             )?;
+        }
+        if self.off_cpu.gaps > 0 {
+            write!(f, "; {}", self.off_cpu)?;
         }
         Ok(())
     }
@@ -631,6 +709,29 @@ mod tests {
             b.observe(seq, 2 * start + seq * h + 1_000);
         }
         assert_eq!(b.expected_next(), Some(2 * start + 4 * h + 1_000));
+    }
+
+    #[test]
+    fn arrivals_keep_the_schedule_while_the_plant_catches_up() {
+        let h = 1_000_000;
+        let start = 10_000_000_000;
+        let mut a = Arrivals::new(h);
+        for seq in 0..5u64 {
+            a.observe(seq, start + seq * h + 5_000);
+        }
+        // The plant stalled 3 ms and publishes 5, 6, 7 back to back.
+        a.observe(5, start + 8 * h + 10_000);
+        a.observe(6, start + 8 * h + 20_000);
+        assert_eq!(a.expected_next(), Some(start + 7 * h + 5_000));
+        a.observe(7, start + 8 * h + 30_000);
+        a.observe(8, start + 8 * h + 40_000);
+        assert_eq!(a.expected_next(), Some(start + 9 * h + 5_000));
+        // Back-to-back states before the schedule is trusted: no prediction.
+        let mut b = Arrivals::new(h);
+        b.observe(0, start);
+        b.observe(1, start + 10_000);
+        b.observe(2, start + 20_000);
+        assert_eq!(b.expected_next(), None);
     }
 
     #[test]

@@ -248,6 +248,35 @@ fn realtime_at_one_khz_completes_and_records_every_cycle() {
         "{d:?}"
     );
     assert!(d.misses_itemised.iter().all(|m| m.seq < 3000), "{d:?}");
+    // Each miss keeps its deadline on the clock both processes share: the
+    // plant's absolute ticks, one period (1 ms) per sequence number apart.
+    assert!(d.misses_itemised.iter().all(|m| m.deadline_ns > 0), "{d:?}");
+    assert!(
+        d.misses_itemised
+            .windows(2)
+            .all(|w| w[1].deadline_ns - w[0].deadline_ns == (w[1].seq - w[0].seq) * 1_000_000),
+        "{d:?}"
+    );
+    // The gaps of both processes are real gaps, in time order, counted.
+    for off in [&p.waiting.off_cpu, &run.controller.waiting.off_cpu] {
+        assert_eq!(
+            off.itemised.len() as u64 + off.not_itemised,
+            off.gaps,
+            "{off:?}"
+        );
+        assert!(
+            off.itemised
+                .iter()
+                .all(|g| g.to_ns - g.from_ns > ctc_shared::offcpu::GAP_NS),
+            "{off:?}"
+        );
+        assert!(
+            off.itemised.windows(2).all(|w| w[0].to_ns <= w[1].from_ns),
+            "{off:?}"
+        );
+    }
+    let peer = d.peer_stalls(&run.controller.waiting.off_cpu);
+    assert!(peer.stalls + d.machine_stalls <= d.misses, "{d:?} {peer:?}");
     assert_eq!(d.longest_miss_run == 0, d.misses == 0, "{d:?}");
     assert!(d.longest_miss_run <= d.misses, "{d:?}");
     // An outage is a run of at least OUTAGE_AFTER_MISSES misses, and only that.

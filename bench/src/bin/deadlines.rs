@@ -321,14 +321,16 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
     let _ = writeln!(
         out,
         "\n## Runs\n\nmisses: periods without a timely command, machine stalls included; stalls: \
-         misses in periods where the plant's own wake-up or publish was already past the deadline; \
-         loop %: misses without stalls over periods; tick p99: the plant's wake-up after its tick; \
+         misses in periods where the plant's own wake-up or publish was already past the deadline \
+         (plant), or where the controller was held off its CPU across the deadline (controller: \
+         a late wake-up or a gap in its spin, see `ctc_shared::offcpu`); \
+         loop %: misses without either stall over periods; tick p99: the plant's wake-up after its tick; \
          floor p99: the timer floor's p99 on the plant's core under the same load and scheduling; \
          CPU: CPU time over wall time per process; guard: the spin guard's sleeps (plant + controller).\n"
     );
     let _ = writeln!(
         out,
-        "| load | rate | wait | rt | misses | stalls | miss % | loop % | misses/s | longest run | outages | worst tick us | tick p99 us | floor p99 us | round trip p50 / p99 us | CPU plant / controller % | guard | load average before -> after |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "| load | rate | wait | rt | misses | stalls plant / controller | miss % | loop % | misses/s | longest run | outages | worst tick us | tick p99 us | floor p99 us | round trip p50 / p99 us | CPU plant / controller % | guard | load average before -> after |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
     for r in rows {
         let rt = if r.rt { "yes" } else { "no" };
@@ -349,19 +351,21 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
                     );
                     continue;
                 };
+                let peer = d.peer_stalls(&c.waiting.off_cpu);
                 let tick_p99 = p.tick_jitter.as_ref().map_or(f64::NAN, |t| t.p99_us);
                 let floor = floor_p99(floors, r.load, r.rt, args.cores[0])
                     .map_or("-".to_string(), |v| format!("{v:.1}"));
                 let _ = writeln!(
                     out,
-                    "| {} | {} Hz | {} | {rt} | {} | {} | {:.4} | {:.4} | {:.2} | {} | {} | {:.0} | {:.1} | {floor} | {:.2} / {:.1} | {:.1} / {:.1} | {} | {} -> {} |",
+                    "| {} | {} Hz | {} | {rt} | {} | {} / {} | {:.4} | {:.4} | {:.2} | {} | {} | {:.0} | {:.1} | {floor} | {:.2} / {:.1} | {:.1} / {:.1} | {} | {} -> {} |",
                     r.load,
                     r.rate,
                     r.wait,
                     d.misses,
                     d.machine_stalls,
+                    peer.stalls,
                     d.miss_percent,
-                    d.loop_miss_percent,
+                    d.loop_alone_percent(peer),
                     d.misses_per_second,
                     d.longest_miss_run,
                     p.outages.len() as u64 + p.outages_not_itemised,
