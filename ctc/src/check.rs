@@ -20,9 +20,13 @@ use ctc_shared::{AnyModel, LinearServo, ModelData};
 use nalgebra::{Complex, DMatrix, DVector};
 
 use crate::linearise::{holding_input, linearise, relative_degree, RelativeDegree};
+use crate::motion::{desired_motion, DesiredMotion, MotionFailure};
 
-/// Points of the desired trajectory at which the matrices are checked.
+/// Rest states on the servo constraint at which the relative degree is read.
 pub const TRAJECTORY_SAMPLES: usize = 20;
+/// States of the desired motion (evenly spaced) at which the matrices'
+/// singular values are taken; every state is stepped for a nonlinear model.
+pub const MATRIX_SAMPLES: usize = 200;
 /// Singular values at or below this fraction of the largest count as zero.
 pub const RANK_TOLERANCE: f64 = 1e-9;
 /// Eigenvalues of the one-period map below this are the projection onto
@@ -84,6 +88,8 @@ pub struct CheckReport {
     pub input_to_servo_acceleration: f64,
     /// Each servo row's relative degree against its trajectory's smoothness.
     pub smoothness: Vec<Smoothness>,
+    /// The desired motion the matrices and the loop are examined along.
+    pub motion: MotionSummary,
     pub methods: Vec<MethodCheck>,
 }
 
@@ -122,27 +128,72 @@ pub fn check(scenario: &Scenario) -> CheckReport {
     let model = scenario.model();
     let servo = scenario.servo();
     let (q0, qd0) = scenario.initial_state();
-    let samples = states_along_trajectory(scenario);
+    let rest = states_along_trajectory(scenario);
+    let motion = desired_motion(scenario);
+    let linear = is_linear(scenario);
     CheckReport {
         scenario: scenario.name.clone(),
         mass_coupling: mass_coupling(&model, &servo, &q0),
         input_to_servo_acceleration: input_to_servo_acceleration(&model, &servo, &q0),
-        smoothness: smoothness(&model, &servo, &samples, scenario.h),
+        smoothness: smoothness(&model, &servo, &rest, scenario.h),
+        motion: MotionSummary::of(&motion),
         methods: Method::ALL
             .into_iter()
             .map(|method| {
                 let mut s = scenario.clone();
                 s.controller.method = method;
-                check_method(&s, &q0, &qd0, &samples)
+                check_method(&s, &q0, &qd0, &motion, linear)
             })
             .collect(),
+    }
+}
+
+/// Linear models: M, H, phi_q constant and the forces affine, so that the
+/// one-period map is exact and the same at every state.
+fn is_linear(scenario: &Scenario) -> bool {
+    match &scenario.model {
+        ModelSpec::Chain { .. } | ModelSpec::NChain { .. } => true,
+        ModelSpec::File { model } => model.equations.is_linear(),
+        ModelSpec::Crane { .. } => false,
+    }
+}
+
+/// What `check` found of the desired motion.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MotionSummary {
+    /// States found (one per control period from t = 0).
+    pub states: usize,
+    /// The last time reached.
+    pub end: f64,
+    pub failure: Option<MotionFailure>,
+    /// The largest Newton iteration count of a period.
+    pub max_iterations: usize,
+    /// max |u| along the motion.
+    pub peak_input: f64,
+}
+
+impl MotionSummary {
+    fn of(motion: &DesiredMotion) -> Self {
+        MotionSummary {
+            states: motion.states.len(),
+            end: motion.end(),
+            failure: motion.failure.clone(),
+            max_iterations: motion.max_iterations,
+            peak_input: motion
+                .states
+                .iter()
+                .flat_map(|s| s.u.iter())
+                .fold(0.0, |a: f64, u| a.max(u.abs())),
+        }
     }
 }
 
 type State = (Vec<f64>, Vec<f64>, f64);
 
 /// The initial state, then states at rest on the servo constraint at
-/// `TRAJECTORY_SAMPLES` times of the desired trajectory.
+/// `TRAJECTORY_SAMPLES` times of the desired trajectory: where the
+/// relative degree of the task is read (the trajectory's jumps are at the
+/// ends of the move, where the machine is at rest).
 fn states_along_trajectory(scenario: &Scenario) -> Vec<State> {
     let (q0, qd0) = scenario.initial_state();
     let mut states = vec![(q0, qd0, 0.0)];
@@ -299,23 +350,60 @@ fn input_to_servo_acceleration(model: &AnyModel, servo: &LinearServo, q: &[f64])
     (&servo.selection * projected * &data.input).amax()
 }
 
-fn check_method(scenario: &Scenario, q0: &[f64], qd0: &[f64], samples: &[State]) -> MethodCheck {
+fn check_method(
+    scenario: &Scenario,
+    q0: &[f64],
+    qd0: &[f64],
+    motion: &DesiredMotion,
+    linear: bool,
+) -> MethodCheck {
     let method = scenario.controller.method;
     let mut matrix: Option<Conditioning> = None;
-    // (sample, t, condition); sample 0 is the actual initial state.
+    // (probe, t, condition); probe 0 is the actual initial state.
     let mut singular_at: Option<(usize, f64, f64)> = None;
     let mut servo_lost: Option<(f64, String)> = None;
-    for (k, (q, qd, t)) in samples.iter().enumerate() {
-        let mut controller = AnyController::new(scenario);
-        let result = controller.step(q, qd, *t);
-        if let Err(StepError::Singular { condition }) = result {
-            singular_at.get_or_insert((k, *t, condition));
+    let states = &motion.states;
+    let last = states.len().saturating_sub(1);
+    let measure_every = (states.len() / MATRIX_SAMPLES).max(1);
+    // A linear model's matrices are the same at every state.
+    let step_every = if linear { measure_every } else { 1 };
+    // The actual initial state, stepped cold as the run's first step; then
+    // the desired motion's states, each warm-started with the input and
+    // multipliers that brought the motion there.
+    let initial = std::iter::once((q0, qd0, 0.0, None, true));
+    let along = states
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| i % step_every == 0 || *i == last)
+        .map(|(i, s)| {
+            let warm = Carried {
+                u: s.u.clone(),
+                lambda: s.lambda.clone(),
+            };
+            let measure = i % measure_every == 0 || i == last;
+            (&s.q[..], &s.qd[..], s.t, Some(warm), measure)
+        });
+    let mut controller = AnyController::new(scenario);
+    for (k, (q, qd, t, warm, measure)) in initial.chain(along).enumerate() {
+        match &warm {
+            Some(w) => controller.restore(w),
+            None => controller.reset(),
+        }
+        let result = controller.step(q, qd, t);
+        let singular = if let Err(StepError::Singular { condition }) = result {
+            singular_at.get_or_insert((k, t, condition));
+            true
+        } else {
+            false
+        };
+        if !(measure || singular) {
+            continue;
         }
         let c = match &controller {
             AnyController::OneStep(c) => conditioning(&c.matrix()),
             AnyController::TwoStep(c) => {
                 if let Some(lost) = lost_servo(c.matrix(), scenario.sizes().l) {
-                    servo_lost.get_or_insert((*t, lost));
+                    servo_lost.get_or_insert((t, lost));
                 }
                 conditioning(c.matrix())
             }
@@ -334,14 +422,18 @@ fn check_method(scenario: &Scenario, q0: &[f64], qd0: &[f64], samples: &[State])
         (
             Some(Letter::C),
             format!(
-                "the {} matrix is singular at t = {t} s (condition {condition:.1e}): {why_singular}",
+                "the {} matrix is singular at the initial state, t = {t} s (condition \
+                 {condition:.1e}): {why_singular}",
                 matrix_name(method),
             ),
         )
     } else if let Some((t, lost)) = servo_lost {
         (
             Some(Letter::B),
-            format!("the null-space projection loses the servo constraint at t = {t} s: {lost}"),
+            format!(
+                "the null-space projection loses the servo constraint at the desired motion's \
+                 state at t = {t} s: {lost}"
+            ),
         )
     } else if let Some((_, t, condition)) = singular_at {
         // Regular where the run starts: it runs toward the singular
@@ -349,23 +441,18 @@ fn check_method(scenario: &Scenario, q0: &[f64], qd0: &[f64], samples: &[State])
         (
             Some(Letter::B),
             format!(
-                "the {} matrix is regular at the initial state but singular at the rest state \
-                 of the desired motion at t = {t} s (condition {condition:.1e}: {why_singular}): \
-                 the input grows without bound as the run approaches it",
+                "the {} matrix is regular at the initial state but singular at the desired \
+                 motion's state at t = {t} s (condition {condition:.1e}: {why_singular}): the \
+                 input grows without bound as the run approaches it",
                 matrix_name(method),
             ),
         )
     } else {
-        let linear = match &scenario.model {
-            ModelSpec::Chain { .. } | ModelSpec::NChain { .. } => true,
-            ModelSpec::File { model } => model.equations.is_linear(),
-            ModelSpec::Crane { .. } => false,
-        };
         let (letter, reason, values) = if linear {
             let (letter, reason, values) = closed_loop(scenario, q0, qd0);
             (Some(letter), reason, values)
         } else {
-            linearised_loop(scenario, q0, qd0)
+            motion_loop(scenario, q0, qd0, motion)
         };
         eigenvalues = values;
         (letter, reason)
@@ -437,7 +524,7 @@ fn lost_servo(a: &DMatrix<f64>, servo_rows: usize) -> Option<String> {
 }
 
 /// The scenario regulated at `value`: z_d held there, started on it.
-fn regulated_at(scenario: &Scenario, value: f64) -> Scenario {
+pub(crate) fn regulated_at(scenario: &Scenario, value: f64) -> Scenario {
     let mut regulated = scenario.clone();
     regulated.trajectory = Trajectory::Constant { value };
     regulated.initial.sigma = 0.0;
@@ -459,50 +546,85 @@ const MAP_STEP: f64 = 1e-6;
 /// The coarser step the nonlinear analysis compares with.
 const COARSE_MAP_STEP: f64 = 1e-5;
 
-/// The one-period map of the closed loop (controller step, zero-order hold,
-/// plant period) of `regulated` around `x_eq`, by central differences
-/// (exact up to rounding for a linear loop, the linearisation otherwise).
-/// A controller step that fails there is the letter the run's failure
-/// would be, with the error.
+/// The closed loop over one period (controller step, zero-order hold,
+/// plant period) of a scenario, built once and set to each state asked for.
+struct Loop {
+    plant: Simulator,
+    controller: AnyController,
+}
+
+impl Loop {
+    fn new(scenario: &Scenario) -> Self {
+        Loop {
+            plant: Simulator::new(scenario),
+            controller: AnyController::new(scenario),
+        }
+    }
+
+    /// One period from x at t, the controller carrying `warm` (None: a cold start).
+    fn period(
+        &mut self,
+        x: &DVector<f64>,
+        warm: Option<&Carried>,
+        t: f64,
+    ) -> Result<DVector<f64>, StepError> {
+        let n = x.len() / 2;
+        self.plant
+            .set_descriptor_state(&x.as_slice()[..n], &x.as_slice()[n..]);
+        let m = self.plant.measure();
+        match warm {
+            Some(w) => self.controller.restore(w),
+            None => self.controller.reset(),
+        }
+        let u = self.controller.step(&m.q, &m.qd, t)?.u;
+        self.plant.advance(&u);
+        let m = self.plant.measure();
+        Ok(join(&m.q, &m.qd))
+    }
+
+    /// The one-period map around x at t by central differences of size
+    /// `step` (exact up to rounding for a linear loop, the linearisation
+    /// otherwise). A controller step that fails there is the letter the
+    /// run's failure would be, with the error.
+    fn map(
+        &mut self,
+        x: &DVector<f64>,
+        warm: Option<&Carried>,
+        t: f64,
+        step: f64,
+    ) -> Result<DMatrix<f64>, (Letter, String)> {
+        let n2 = x.len();
+        let mut map = DMatrix::<f64>::zeros(n2, n2);
+        for j in 0..n2 {
+            let mut plus = x.clone();
+            let mut minus = x.clone();
+            plus[j] += step;
+            minus[j] -= step;
+            match (self.period(&plus, warm, t), self.period(&minus, warm, t)) {
+                (Ok(p), Ok(m)) => map.set_column(j, &((p - m) / (2.0 * step))),
+                (Err(e), _) | (_, Err(e)) => {
+                    return Err((
+                        step_failure(&e),
+                        format!(
+                            "the controller fails {step:e} from the state (state entry {j}): {e}"
+                        ),
+                    ))
+                }
+            }
+        }
+        Ok(map)
+    }
+}
+
+/// The one-period map of the closed loop of `regulated` around the rest
+/// state `x_eq` (at t = 0).
 fn period_map(
     regulated: &Scenario,
     x_eq: &DVector<f64>,
     warm: Option<&Carried>,
     step: f64,
 ) -> Result<DMatrix<f64>, (Letter, String)> {
-    let n = x_eq.len() / 2;
-    let period = |x: &DVector<f64>| -> Result<DVector<f64>, StepError> {
-        let mut plant = Simulator::new(regulated);
-        plant.set_descriptor_state(&x.as_slice()[..n], &x.as_slice()[n..]);
-        let m = plant.measure();
-        let mut controller = AnyController::new(regulated);
-        if let Some(w) = warm {
-            controller.restore(w);
-        }
-        let u = controller.step(&m.q, &m.qd, m.t)?.u;
-        plant.advance(&u);
-        let m = plant.measure();
-        Ok(join(&m.q, &m.qd))
-    };
-    let mut map = DMatrix::<f64>::zeros(2 * n, 2 * n);
-    for j in 0..2 * n {
-        let mut plus = x_eq.clone();
-        let mut minus = x_eq.clone();
-        plus[j] += step;
-        minus[j] -= step;
-        match (period(&plus), period(&minus)) {
-            (Ok(p), Ok(m)) => map.set_column(j, &((p - m) / (2.0 * step))),
-            (Err(e), _) | (_, Err(e)) => {
-                return Err((
-                    step_failure(&e),
-                    format!(
-                        "the controller fails {step:e} from the rest state (state entry {j}): {e}"
-                    ),
-                ))
-            }
-        }
-    }
-    Ok(map)
+    Loop::new(regulated).map(x_eq, warm, 0.0, step)
 }
 
 /// The largest eigenvalue modulus of a one-period map, leaving out the
@@ -598,174 +720,335 @@ pub const GROWTH_LIMIT: f64 = 1e3;
 /// differentiable at a rest state (smooth loops measured below 2e-6).
 pub const SMOOTH_RADIUS: f64 = 1e-4;
 
-/// One rest state's analysis: z_d there, its map over `MAP_STEP`, the
-/// spectral radii over `MAP_STEP` and `COARSE_MAP_STEP`, the state.
-struct RestLoop {
-    value: f64,
+/// At most this many states of the desired motion at which a nonlinear
+/// loop is linearised: every `steps / LOOP_SAMPLES` periods, each map
+/// standing for the periods up to the next state (raised to their number).
+pub const LOOP_SAMPLES: usize = 200;
+
+/// One stretch of the desired motion: the loop's one-period maps (over
+/// `MAP_STEP` and `COARSE_MAP_STEP`) at its first state, and each raised to
+/// the stretch's number of periods.
+struct Stretch {
     t: f64,
+    periods: usize,
     map: DMatrix<f64>,
+    powers: [Scaled; 2],
     radius: f64,
     coarse_radius: f64,
-    x_eq: DVector<f64>,
     eigenvalues: Vec<Complex<f64>>,
 }
 
-/// Nonlinear models: the same one-period map for the linearisation of the
-/// loop regulated at the rest states the task starts and ends in (z_d(0)
-/// and z_d at the horizon, each found by `rest_on_servo`, the controller
-/// warm-started with the input and multipliers that hold it, Newton to
-/// 1e-13): the letter a failed step gives when a controller step fails
-/// next to one; B when its spectral radius r grows a perturbation by more
-/// than `GROWTH_LIMIT` over the horizon (r^steps); else the initial
-/// perturbation propagated through the start's map as for a linear model.
-/// The map is taken over two step sizes: where the radii differ (the loop
-/// is not differentiable there, e.g. a Newton Jacobian singular at rest)
-/// only growth at both sizes decides; otherwise check cannot predict. The
-/// motion between the two rest states is not analysed.
-fn linearised_loop(
+/// A matrix as e^log times a matrix of Frobenius norm one (products over
+/// thousands of periods leave the range of an f64).
+#[derive(Clone)]
+struct Scaled {
+    matrix: DMatrix<f64>,
+    log: f64,
+}
+
+impl Scaled {
+    fn identity(size: usize) -> Self {
+        Scaled {
+            matrix: DMatrix::identity(size, size),
+            log: 0.0,
+        }
+    }
+
+    /// self = a self, renormalised.
+    fn premultiply(&mut self, a: &DMatrix<f64>, a_log: f64) {
+        self.matrix = a * &self.matrix;
+        self.log += a_log;
+        let norm = self.matrix.norm();
+        if norm > 0.0 && norm.is_finite() {
+            self.matrix /= norm;
+            self.log += norm.ln();
+        } else {
+            self.log = f64::NEG_INFINITY;
+        }
+    }
+}
+
+fn power(map: &DMatrix<f64>, periods: usize) -> Scaled {
+    let mut p = Scaled::identity(map.nrows());
+    for _ in 0..periods {
+        p.premultiply(map, 0.0);
+    }
+    p
+}
+
+/// The largest growth of a perturbation entering at the start of one
+/// stretch and measured at the end of a later (or the same) one: max over
+/// a <= b of ln |P_b ... P_a| (Frobenius norm, P_j = the j-th stretch's map
+/// raised to its periods), with (a, b).
+fn largest_growth(powers: &[&Scaled]) -> (f64, usize, usize) {
+    let mut best = (f64::NEG_INFINITY, 0, 0);
+    for a in 0..powers.len() {
+        let mut p = Scaled::identity(powers[a].matrix.nrows());
+        // I's norm is not 1: start from the first factor itself.
+        p.matrix = powers[a].matrix.clone();
+        p.log = powers[a].log;
+        for b in a..powers.len() {
+            if b > a {
+                p.premultiply(&powers[b].matrix, powers[b].log);
+            }
+            if p.log > best.0 {
+                best = (p.log, a, b);
+            }
+            if p.log == f64::NEG_INFINITY {
+                break;
+            }
+        }
+    }
+    best
+}
+
+/// e^log as text (10^k beyond what an f64 holds).
+fn exp_text(log: f64) -> String {
+    let exponent = log / std::f64::consts::LN_10;
+    if exponent < 300.0 {
+        format!("{:.1e}", log.exp())
+    } else {
+        format!("10^{exponent:.0}")
+    }
+}
+
+/// Nonlinear models: the closed loop linearised along the desired motion
+/// ([`crate::motion`]): the one-period map (controller step, zero-order
+/// hold, plant period; central differences, the controller warm-started
+/// with the motion's input and multipliers, Newton to 1e-13) at the
+/// motion's state every `steps / LOOP_SAMPLES` periods, standing for the
+/// periods up to the next. B when a perturbation entering at any of those
+/// states grows by more than `GROWTH_LIMIT` (the norm of the product of the
+/// maps raised to their periods), or when a controller step fails next to
+/// the motion (the letter that failure gives a run); else the initial
+/// perturbation (the actual initial state against the motion's) propagated
+/// period by period through the maps, as for a linear model: A when the
+/// tail's predicted |sigma| stays below the tolerance. The maps are taken
+/// over two step sizes: where their spectral radii differ by more than
+/// `SMOOTH_RADIUS` the loop is not differentiable there (a Newton Jacobian
+/// singular at rest), and only growth at both sizes decides; otherwise
+/// check cannot predict. A desired motion that diverges is B; one that
+/// cannot be found leaves the loop unanalysed (cannot predict).
+fn motion_loop(
     scenario: &Scenario,
     q0: &[f64],
     qd0: &[f64],
+    motion: &DesiredMotion,
 ) -> (Option<Letter>, String, Vec<Complex<f64>>) {
-    let mut analysed: Vec<RestLoop> = Vec::new();
-    for t in [0.0, scenario.horizon] {
-        let value = scenario.trajectory.position(t);
-        if analysed.iter().any(|a| a.value == value) {
-            continue;
+    // Where the motion ends early (Newton finds no solution), the loop is
+    // analysed as far as it goes: growth there decides B, nothing else does.
+    let ended = match &motion.failure {
+        Some(f @ MotionFailure::Diverged { .. }) => {
+            return (
+                Some(Letter::B),
+                format!(
+                    "the desired motion is unbounded: {f}; a loop that holds the servo \
+                     constraint diverges with it (nonlinear model)"
+                ),
+                Vec::new(),
+            )
         }
-        let mut regulated = regulated_at(scenario, value);
-        // Newton to rounding: the map's columns are differences of two
-        // solutions 2e-6 apart, which a 1e-9 stopping rule would blur.
-        regulated.controller.newton.tolerance = 1e-13;
-        regulated.controller.newton.max_iterations = 50;
-        let (guess, _) = regulated.initial_state();
-        let Some((q_eq, warm)) = rest_on_servo(&regulated, &guess) else {
+        Some(f @ MotionFailure::NoRestState) => {
             return (
                 None,
                 format!(
-                    "cannot predict: no rest state holds the servo constraint at z_d = {value} \
-                     (Newton on the statics does not converge), so the loop is not linearised \
+                    "cannot predict: {f}, so the loop is not linearised along the desired motion \
                      (nonlinear model)"
                 ),
                 Vec::new(),
-            );
+            )
+        }
+        Some(f) => Some(format!("the desired motion ends at t = {:.3} s: {f}", motion.end())),
+        None => None,
+    };
+    if motion.states.len() < 2 {
+        let why = ended.unwrap_or_else(|| "the desired motion has no period".into());
+        return (
+            None,
+            format!("cannot predict: {why}, so the loop is not linearised along it"),
+            Vec::new(),
+        );
+    }
+    let mut s = scenario.clone();
+    // Newton to rounding: the map's columns are differences of two
+    // solutions 2e-6 apart, which a 1e-9 stopping rule would blur.
+    s.controller.newton.tolerance = 1e-13;
+    s.controller.newton.max_iterations = 50;
+    let states = &motion.states;
+    let last = states.len() - 1;
+    let every = (last / LOOP_SAMPLES).max(1);
+    let mut closed = Loop::new(&s);
+    let mut stretches: Vec<Stretch> = Vec::new();
+    for start in (0..last).step_by(every) {
+        let state = &states[start];
+        let x = join(&state.q, &state.qd);
+        let warm = Carried {
+            u: state.u.clone(),
+            lambda: state.lambda.clone(),
         };
-        let x_eq = join(&q_eq, &vec![0.0; q_eq.len()]);
         let mut maps = Vec::new();
         for step in [MAP_STEP, COARSE_MAP_STEP] {
-            match period_map(&regulated, &x_eq, Some(&warm), step) {
+            match closed.map(&x, Some(&warm), state.t, step) {
                 Ok(map) => maps.push(map),
                 Err((letter, reason)) => {
                     return (
                         Some(letter),
-                        format!("at the rest state of z_d = {value} (t = {t} s): {reason}"),
+                        format!("at the desired motion's state at t = {} s: {reason}", state.t),
                         Vec::new(),
                     )
                 }
             }
         }
+        let periods = every.min(last - start);
+        let eigenvalues: Vec<Complex<f64>> =
+            maps[0].complex_eigenvalues().iter().copied().collect();
         let coarse: Vec<Complex<f64>> = maps[1].complex_eigenvalues().iter().copied().collect();
-        let map = maps.swap_remove(0);
-        let eigenvalues: Vec<Complex<f64>> = map.complex_eigenvalues().iter().copied().collect();
-        analysed.push(RestLoop {
-            value,
-            t,
+        stretches.push(Stretch {
+            t: state.t,
+            periods,
+            powers: [power(&maps[0], periods), power(&maps[1], periods)],
             radius: spectral_radius(&eigenvalues),
             coarse_radius: spectral_radius(&coarse),
-            map,
-            x_eq,
+            map: maps.swap_remove(0),
             eigenvalues,
         });
     }
-    let steps = scenario.steps() as f64;
-    let rate = |r: f64| r.ln() / scenario.h;
-    let describe = |a: &RestLoop| {
-        format!(
-            "z_d = {}: spectral radius {:.6} per period ({:+.3} /s)",
-            a.value,
-            a.radius,
-            rate(a.radius)
-        )
-    };
-    let Some(worst) = analysed.iter().max_by(|a, b| a.radius.total_cmp(&b.radius)) else {
+    let Some(worst) = stretches
+        .iter()
+        .max_by(|a, b| a.radius.total_cmp(&b.radius))
+    else {
         return (
             None,
             "cannot predict: nothing to linearise".into(),
             Vec::new(),
         );
     };
-    // Not differentiable at a rest state: the secant maps of both sizes must agree on growth.
-    if let Some(rough) = analysed
+    let rate = |r: f64| r.ln() / scenario.h;
+    let end = |b: usize| stretches[b].t + stretches[b].periods as f64 * scenario.h;
+    let fine: Vec<&Scaled> = stretches.iter().map(|s| &s.powers[0]).collect();
+    let coarse: Vec<&Scaled> = stretches.iter().map(|s| &s.powers[1]).collect();
+    let (growth, a, b) = largest_growth(&fine);
+    let (coarse_growth, ..) = largest_growth(&coarse);
+    let limit = GROWTH_LIMIT.ln();
+    let note = ended
+        .as_ref()
+        .map_or(String::new(), |e| format!(" ({e}; the loop is analysed up to there)"));
+    let sampling = if every == 1 {
+        "its one-period maps at every state of the motion, multiplied".to_string()
+    } else {
+        format!(
+            "its one-period maps at the motion's states every {every} periods, each raised to \
+             the {every}-th power and multiplied"
+        )
+    };
+    let along = format!(
+        "the loop linearised along the desired motion ({sampling}): largest spectral radius \
+         {:.6} per period ({:+.3} /s) at t = {:.3} s",
+        worst.radius,
+        rate(worst.radius),
+        worst.t
+    );
+    let grows = format!(
+        "a perturbation entering at t = {:.3} s grows {} times by t = {:.3} s",
+        stretches[a].t,
+        exp_text(growth),
+        end(b)
+    );
+    if let Some(rough) = stretches
         .iter()
-        .find(|a| (a.radius - a.coarse_radius).abs() > SMOOTH_RADIUS)
+        .find(|s| (s.radius - s.coarse_radius).abs() > SMOOTH_RADIUS)
     {
-        let slowest = rough.radius.min(rough.coarse_radius);
         let secants = format!(
-            "the loop is not differentiable at the rest state of z_d = {} (t = {} s): its \
+            "the loop is not differentiable at the desired motion's state at t = {:.3} s: its \
              one-period maps over {MAP_STEP:e} and {COARSE_MAP_STEP:e} have spectral radii \
              {:.6} and {:.6}",
-            rough.value, rough.t, rough.radius, rough.coarse_radius
+            rough.t, rough.radius, rough.coarse_radius
         );
-        let growth = slowest.powf(steps);
-        let times = growth_text(slowest, steps);
-        return if growth > GROWTH_LIMIT {
+        return if growth > limit && coarse_growth > limit {
             (
                 Some(Letter::B),
                 format!(
-                    "{secants}: perturbations of both sizes grow at least {slowest:.6} per period \
-                     ({:+.3} /s), {times} times over the horizon (more than \
-                     {GROWTH_LIMIT:.0e}): diverges",
-                    rate(slowest)
+                    "{secants}, but perturbations of both sizes grow: {grows} ({} times with the \
+                     coarser maps; more than {GROWTH_LIMIT:.0e}); {along}: diverges{note}",
+                    exp_text(coarse_growth)
                 ),
-                rough.eigenvalues.clone(),
+                worst.eigenvalues.clone(),
             )
         } else {
             (
                 None,
-                format!("cannot predict: {secants}, so no linearisation decides"),
+                format!(
+                    "cannot predict: {secants}, so no linearisation decides ({grows}; {} with the \
+                     coarser maps)",
+                    exp_text(coarse_growth)
+                ),
                 rough.eigenvalues.clone(),
             )
         };
     }
-    let growth = worst.radius.powf(steps);
-    if growth > GROWTH_LIMIT {
+    if growth > limit {
         return (
             Some(Letter::B),
+            format!("unstable {along}: {grows} (more than {GROWTH_LIMIT:.0e}): diverges{note}"),
+            worst.eigenvalues.clone(),
+        );
+    }
+    if let Some(ended) = ended {
+        return (
+            None,
             format!(
-                "unstable linearised closed loop at the rest state of {}: a perturbation grows \
-                 {} times over the horizon (more than {GROWTH_LIMIT:.0e}): diverges",
-                describe(worst),
-                growth_text(worst.radius, steps)
+                "cannot predict: {ended}; up to there, {along}, and a perturbation grows at most \
+                 {} times",
+                exp_text(growth)
             ),
             worst.eigenvalues.clone(),
         );
     }
-    let start = &analysed[0];
-    let selection = regulated_at(scenario, start.value).servo().selection;
-    let dx = join(q0, qd0) - &start.x_eq;
-    let summary: Vec<String> = analysed.iter().map(describe).collect();
-    let basis = format!(
-        "linearised closed loop at the rest states ({}; nonlinear model: the motion between \
-         them is not analysed)",
-        summary.join("; ")
+    // The initial perturbation, period by period through the maps.
+    let selection = scenario.servo().selection;
+    let n = q0.len();
+    let mut dx = join(q0, qd0) - join(&states[0].q, &states[0].qd);
+    let tail_start = ((1.0 - TAIL_FRACTION) * scenario.steps() as f64) as usize;
+    let mut tail_max = 0.0_f64;
+    let mut k = 0;
+    let mut diverged = None;
+    'stretches: for stretch in &stretches {
+        for _ in 0..stretch.periods {
+            dx = &stretch.map * dx;
+            k += 1;
+            if dx.amax() > STATE_BOUND || !dx.amax().is_finite() {
+                diverged = Some(k as f64 * scenario.h);
+                break 'stretches;
+            }
+            if k >= tail_start {
+                tail_max = tail_max.max((&selection * dx.rows(0, n)).amax());
+            }
+        }
+    }
+    let summary = format!(
+        "{along}; largest growth of a perturbation {} (from t = {:.3} s to {:.3} s)",
+        exp_text(growth),
+        stretches[a].t,
+        end(b)
     );
     let values = worst.eigenvalues.clone();
-    match propagate(scenario, &start.map, &selection, dx) {
-        Err(()) => (
+    match diverged {
+        Some(t) => (
             Some(Letter::B),
-            format!("the initial perturbation diverges through the {basis}"),
+            format!("the initial perturbation diverges (t = {t:.3} s) through {summary}"),
             values,
         ),
-        Ok(tail_max) if tail_max >= SIGMA_TOLERANCE => (
+        None if tail_max >= SIGMA_TOLERANCE => (
             Some(Letter::B),
             format!(
-                "the servo error is not driven to zero: predicted tail max |sigma| {tail_max:.1e} m, {basis}"
+                "the servo error is not driven to zero: predicted tail max |sigma| {tail_max:.1e} m \
+                 through {summary}"
             ),
             values,
         ),
-        Ok(tail_max) => (
+        None => (
             Some(Letter::A),
-            format!("stable {basis}, predicted tail max |sigma| {tail_max:.1e} m"),
+            format!("stable: predicted tail max |sigma| {tail_max:.1e} m through {summary}"),
             values,
         ),
     }
@@ -835,16 +1118,6 @@ pub fn rest_on_servo(regulated: &Scenario, guess: &[f64]) -> Option<(Vec<f64>, C
     None
 }
 
-/// r^steps as text (10^k beyond what an f64 holds).
-fn growth_text(radius: f64, steps: f64) -> String {
-    let exponent = steps * radius.log10();
-    if exponent < 300.0 {
-        format!("{:.1e}", radius.powf(steps))
-    } else {
-        format!("10^{exponent:.0}")
-    }
-}
-
 /// A prediction as printed: its letter, or "?" when check cannot predict.
 pub fn verdict(predicted: Option<Letter>) -> String {
     predicted.map_or("?".to_string(), |l| l.to_string())
@@ -872,6 +1145,21 @@ impl std::fmt::Display for CheckReport {
                 ""
             }
         )?;
+        let m = &self.motion;
+        match &m.failure {
+            None => writeln!(
+                f,
+                "  desired motion (servo-constrained inverse dynamics along z_d, backward Euler \
+                 at h): {} states to t = {} s, peak |u| {:.3e}, at most {} Newton iterations a period",
+                m.states, m.end, m.peak_input, m.max_iterations
+            )?,
+            Some(failure) => writeln!(
+                f,
+                "  desired motion (servo-constrained inverse dynamics along z_d, backward Euler \
+                 at h): ends at t = {} s after {} states: {failure}",
+                m.end, m.states
+            )?,
+        }
         for s in &self.smoothness {
             let degree = s
                 .relative_degree
@@ -899,7 +1187,7 @@ impl std::fmt::Display for CheckReport {
             if let Some(c) = m.matrix {
                 let _ = write!(
                     line,
-                    "\n              worst matrix along the trajectory: rank {} of {}, condition {:.2e}",
+                    "\n              worst matrix at the initial state and along the desired motion: rank {} of {}, condition {:.2e}",
                     c.rank, c.size, c.condition
                 );
             }

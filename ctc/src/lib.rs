@@ -13,6 +13,7 @@ pub mod launch;
 pub mod linearise;
 pub mod machines;
 pub mod monitor;
+pub mod motion;
 pub mod picture;
 pub mod plot;
 pub mod replay;
