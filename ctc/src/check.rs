@@ -858,7 +858,10 @@ fn motion_loop(
                 Vec::new(),
             )
         }
-        Some(f) => Some(format!("the desired motion ends at t = {:.3} s: {f}", motion.end())),
+        Some(f) => Some(format!(
+            "the desired motion ends at t = {:.3} s: {f}",
+            motion.end()
+        )),
         None => None,
     };
     if motion.states.len() < 2 {
@@ -893,7 +896,10 @@ fn motion_loop(
                 Err((letter, reason)) => {
                     return (
                         Some(letter),
-                        format!("at the desired motion's state at t = {} s: {reason}", state.t),
+                        format!(
+                            "at the desired motion's state at t = {} s: {reason}",
+                            state.t
+                        ),
                         Vec::new(),
                     )
                 }
@@ -930,9 +936,9 @@ fn motion_loop(
     let (growth, a, b) = largest_growth(&fine);
     let (coarse_growth, ..) = largest_growth(&coarse);
     let limit = GROWTH_LIMIT.ln();
-    let note = ended
-        .as_ref()
-        .map_or(String::new(), |e| format!(" ({e}; the loop is analysed up to there)"));
+    let note = ended.as_ref().map_or(String::new(), |e| {
+        format!(" ({e}; the loop is analysed up to there)")
+    });
     let sampling = if every == 1 {
         "its one-period maps at every state of the motion, multiplied".to_string()
     } else {

@@ -393,7 +393,11 @@ fn newton_step(mut j: DMatrix<f64>, mut rhs: DVector<f64>) -> Option<DVector<f64
 
 /// The residuals of the period from `from` to `to` of a motion of
 /// `scenario` (for tests and reports: what `desired_motion` solved).
-pub fn period_residual(scenario: &Scenario, from: &MotionState, to: &MotionState) -> PeriodResidual {
+pub fn period_residual(
+    scenario: &Scenario,
+    from: &MotionState,
+    to: &MotionState,
+) -> PeriodResidual {
     let model = scenario.model();
     let servo = scenario.servo();
     let mut period = Period::new(&model, &servo, scenario.h);
@@ -404,3 +408,126 @@ pub fn period_residual(scenario: &Scenario, from: &MotionState, to: &MotionState
     period.residual(from, &z, to.t).1
 }
 
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ctc_shared::scenario::Scenario;
+
+    const SCENARIOS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios");
+
+    fn load(file: &str) -> Scenario {
+        Scenario::load_with(format!("{SCENARIOS}/{file}"), &crate::shipped::Files)
+            .unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// Every state on phi = 0 and on the servo constraint to 1e-9, and each
+    /// period the backward-Euler difference equations of the dynamics,
+    /// evaluated here from the states alone with the model's own terms.
+    fn assert_consistent(scenario: &Scenario) -> DesiredMotion {
+        let motion = desired_motion(scenario);
+        assert_eq!(motion.failure, None, "{}", scenario.name);
+        assert_eq!(motion.states.len(), scenario.steps() + 1);
+        let model = scenario.model();
+        let servo = scenario.servo();
+        let mut data = ModelData::new(&model);
+        let h = scenario.h;
+        let mut sigma = vec![0.0; servo.rows()];
+        let mut worst_force = 0.0_f64;
+        for (i, s) in motion.states.iter().enumerate() {
+            assert!((s.t - i as f64 * h).abs() < 1e-12);
+            data.dynamics(&model, &s.q, &s.qd);
+            assert!(
+                data.constraint.amax() < 1e-9,
+                "t = {}: phi = {}",
+                s.t,
+                data.constraint
+            );
+            servo.sigma(&s.q, s.t, &mut sigma);
+            assert!(
+                sigma.iter().all(|v| v.abs() < 1e-9),
+                "t = {}: sigma = {sigma:?}",
+                s.t
+            );
+            if i == 0 {
+                // At rest, held by its input.
+                assert!(s.qd.iter().all(|v| *v == 0.0));
+                continue;
+            }
+            let prev = &motion.states[i - 1];
+            for j in 0..s.q.len() {
+                assert!((s.q[j] - prev.q[j] - h * s.qd[j]).abs() < 1e-12);
+            }
+            let qdd =
+                (DVector::from_column_slice(&s.qd) - DVector::from_column_slice(&prev.qd)) / h;
+            let force = &data.mass * qdd + &data.coupling
+                - &data.applied
+                - &data.input * DVector::from_column_slice(&s.u)
+                + data.constraint_jacobian.transpose() * DVector::from_column_slice(&s.lambda);
+            let scale = 1.0
+                + data.applied.amax()
+                + data.coupling.amax()
+                + (&data.input * DVector::from_column_slice(&s.u)).amax();
+            worst_force = worst_force.max(force.amax() / scale);
+        }
+        assert!(
+            worst_force < 1e-9,
+            "{}: dynamics residual {worst_force:e}",
+            scenario.name
+        );
+        // The motion moves: the servo output reaches the end of z_d.
+        let end = motion.states.last().expect("states");
+        let last = scenario.trajectory.position(end.t);
+        assert!(last != scenario.trajectory.position(0.0));
+        motion
+    }
+
+    #[test]
+    fn the_desired_motion_holds_the_constraints_and_the_dynamics_on_the_crane() {
+        let crane = load("crane.toml");
+        let motion = assert_consistent(&crane);
+        // The payload moves 1 m with the cable swinging: the cart leads it
+        // during the move and the cable is vertical again at the end.
+        let mid = &motion.states[2000];
+        assert!(mid.q[1] > 0.3 && mid.q[1] < 0.7, "{:?}", mid.q);
+        let end = motion.states.last().expect("states");
+        assert!(
+            (end.q[0] - 1.0).abs() < 1e-6 && (end.q[1] - 1.0).abs() < 1e-9,
+            "{:?}",
+            end.q
+        );
+        // The cart task as well.
+        let mut cart = crane.clone();
+        cart.task =
+            ctc_shared::scenario::Task::Crane(ctc_shared::model::crane::CraneTask::CartPosition);
+        assert_consistent(&cart);
+    }
+
+    #[test]
+    fn the_desired_motion_holds_the_constraints_and_the_dynamics_on_machine_files() {
+        let arm = load("machines/flexible-joint-arm.toml");
+        for task in crate::machines::tasks(&arm) {
+            assert_consistent(&task);
+        }
+        let four_bar = load("machines/four-bar.toml");
+        for task in crate::machines::tasks(&four_bar) {
+            assert_consistent(&task);
+        }
+    }
+
+    /// A motion that needs more than double precision is reported, not
+    /// panicked on: the double pendulum's payload along a quintic (relative
+    /// degree 6, z_d with 2 continuous derivatives) ends where Newton finds
+    /// no solution, with the time and the residual.
+    #[test]
+    fn a_motion_newton_cannot_follow_ends_with_the_reason() {
+        let double = load("machines/double-pendulum-crane.toml");
+        let motion = desired_motion(&double);
+        let Some(MotionFailure::NotConverged { t, residual, .. }) = motion.failure else {
+            panic!("{:?}", motion.failure);
+        };
+        assert!(t > 0.0 && t < double.horizon && residual > 0.0);
+        assert!((motion.end() - (t - double.h)).abs() < 1e-12);
+        let text = motion.failure.as_ref().expect("failed").to_string();
+        assert!(text.contains(&format!("t = {t:.3} s")), "{text}");
+    }
+}
