@@ -1,12 +1,15 @@
 //! `ctc check`: before any run, predict each method's letter (SPEC §3) from
 //! the structure of its equations: the rank and conditioning of the 1-step
-//! hyper-matrix and of the 2-step system at the initial state and along the
-//! desired trajectory, whether the 2-step null-space projection loses the
-//! servo constraint, the inertial coupling between the controlled and the
-//! actuated coordinates, and the eigenvalues of the closed loop over one
-//! period: exact for linear models, the linearisation at the rest states
-//! the task starts and ends in for nonlinear ones. Where no criterion
-//! decides, the prediction is "cannot predict" with the reason.
+//! hyper-matrix, of the 2-step system and of backward Euler's Newton
+//! Jacobian at the actual initial state and along the desired motion (the
+//! consistent states the servo-constrained inverse dynamics passes through
+//! along z_d, [`crate::motion`]), whether the 2-step null-space projection
+//! loses the servo constraint there, the inertial coupling between the
+//! controlled and the actuated coordinates, the relative degree of the task
+//! against the trajectory's smoothness, and the closed loop over one
+//! period: exact for linear models, linearised along the desired motion
+//! (the product of its one-period maps) for nonlinear ones. Where no
+//! criterion decides, the prediction is "cannot predict" with the reason.
 
 use std::fmt::Write;
 
@@ -70,9 +73,10 @@ pub struct MethodCheck {
     /// None: check cannot predict (the reason says why).
     pub predicted: Option<Letter>,
     pub reason: String,
-    /// Worst rank/condition of the method's matrix over the sampled states.
+    /// Worst rank/condition of the method's matrix at the initial state and along the desired motion.
     pub matrix: Option<Conditioning>,
-    /// Linear models: eigenvalues of the closed loop over one period.
+    /// Eigenvalues of the closed loop over one period (linear models; for
+    /// nonlinear ones, at the motion's state of largest spectral radius).
     pub eigenvalues: Vec<Complex<f64>>,
 }
 

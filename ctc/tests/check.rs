@@ -332,3 +332,53 @@ fn the_rest_state_on_the_servo_constraint_holds_still() {
     );
     assert_eq!(model.sizes().l, warm.u.len());
 }
+
+/// Nonlinear models: the loop is linearised along the desired motion, and
+/// the reason names that criterion with its numbers: the flexible-joint
+/// arm's rotor task with backward Euler grows a perturbation more than 1e3
+/// times (B, as its run), the crane's payload with backward Euler decays
+/// (A, as its run).
+#[test]
+fn nonlinear_predictions_come_from_the_loop_along_the_desired_motion() {
+    use ctc_shared::scenario::Scenario;
+    let arm = Scenario::load_with(
+        format!("{SCENARIOS}/machines/flexible-joint-arm.toml"),
+        &ctc::shipped::Files,
+    )
+    .expect("loads");
+    let rotor = ctc::machines::tasks(&arm)
+        .into_iter()
+        .find(|s| s.task_key() == "rotor")
+        .expect("the rotor task");
+    let report = check(&rotor);
+    assert_eq!(report.motion.failure, None, "{report}");
+    assert_eq!(report.motion.end, rotor.horizon);
+    let be = report
+        .methods
+        .iter()
+        .find(|m| m.method == Method::BackwardEuler)
+        .expect("checked");
+    assert_eq!(be.predicted, Some(Letter::B), "{}", be.reason);
+    assert!(
+        be.reason.contains("along the desired motion") && be.reason.contains("grows"),
+        "{}",
+        be.reason
+    );
+    let mut s = rotor.clone();
+    s.controller.method = Method::BackwardEuler;
+    assert_eq!(ctc::run(&s).letter, Letter::B);
+
+    let crane = ScenarioDocument::load(format!("{SCENARIOS}/crane.toml")).expect("loads");
+    let report = check(crane.scenario());
+    let be = report
+        .methods
+        .iter()
+        .find(|m| m.method == Method::BackwardEuler)
+        .expect("checked");
+    assert_eq!(be.predicted, Some(Letter::A), "{}", be.reason);
+    assert!(
+        be.reason.contains("along the desired motion") && be.reason.contains("tail max"),
+        "{}",
+        be.reason
+    );
+}
