@@ -236,7 +236,7 @@ impl<'a> Period<'a> {
         d.input(self.model, &q);
         d.constraint(self.model, &q);
         d.constraint_jacobian(self.model, &q);
-        let dy = &y - DVector::from_column_slice(&from.qd);
+        let dy = y - DVector::from_column_slice(&from.qd);
         let input = &d.input * u;
         let reaction = d.constraint_jacobian.transpose() * lambda;
         let force = &d.mass * &dy / h + &d.coupling - &d.applied - &input + &reaction;
