@@ -999,7 +999,7 @@ fn motion_loop(
     if growth > limit {
         return (
             Some(Letter::B),
-            format!("unstable {along}: {grows} (more than {GROWTH_LIMIT:.0e}): diverges{note}"),
+            format!("unstable: {along}: {grows} (more than {GROWTH_LIMIT:.0e}): diverges{note}"),
             worst.eigenvalues.clone(),
         );
     }
