@@ -721,7 +721,7 @@ pub const GROWTH_LIMIT: f64 = 1e3;
 
 /// How far the spectral radii of the one-period maps taken over
 /// `MAP_STEP` and `COARSE_MAP_STEP` may differ for the loop to count as
-/// differentiable at a rest state (smooth loops measured below 2e-6).
+/// differentiable at a state (smooth loops measured below 2e-6 at rest).
 pub const SMOOTH_RADIUS: f64 = 1e-4;
 
 /// At most this many states of the desired motion at which a nonlinear
