@@ -51,6 +51,16 @@ pub fn pin_to_core(core: usize) -> Result<(), String> {
     }
 }
 
+/// Whether the calling thread may run on one core only (pinned).
+pub fn pinned_to_one_core() -> bool {
+    // SAFETY: a zeroed cpu_set_t filled by the kernel for the calling thread.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) == 0
+            && libc::CPU_COUNT(&set) == 1
+    }
+}
+
 /// Locks memory (mlockall) and switches to SCHED_FIFO at `priority`.
 pub fn set_realtime(priority: i32) -> Result<(), String> {
     // SAFETY: plain syscalls on the calling process.

@@ -18,7 +18,7 @@
 use crate::cpu::{CpuMeter, CpuUse};
 use crate::latency::{Latency, LatencySummary};
 use crate::offcpu::{OffCpu, OffCpuSummary};
-use crate::rt::{monotonic_ns, sleep_until_ns, stop_requested};
+use crate::rt::{monotonic_ns, pinned_to_one_core, sleep_until_ns, stop_requested};
 use crate::throttling::{self, RtThrottling};
 use crate::transport::Endpoint;
 use std::fmt::Debug;
@@ -358,6 +358,8 @@ pub struct Waiter {
     off_cpu: OffCpu,
     /// The last `receive` returned from an event wait begun then.
     event_wait_from: Option<u64>,
+    /// How long a hybrid wait spins past the expected moment.
+    late_spin_ns: u64,
     cpu: CpuMeter,
 }
 
@@ -371,8 +373,11 @@ pub struct Waiter {
 /// Without an expected moment, a hybrid wait spins this long (or the
 /// margin, if longer) before it blocks on the event.
 pub const SPIN_BEFORE_EVENT_NS: u64 = 50_000;
-/// With an expected moment, a hybrid wait spins past it for this fraction
-/// of the period before it blocks on the event.
+/// With an expected moment, a pinned SCHED_FIFO/RR hybrid wait spins past
+/// it for this fraction of the period before it blocks on the event: an
+/// event wait on an idle vCPU wakes up late (the vCPU halts), and by the
+/// next state's slot the plant's deadline for this one has passed. Other
+/// hybrid waits spin past it for half of `SPIN_BEFORE_EVENT_NS` or the margin.
 pub const LATE_SPIN_FRACTION: f64 = 1.0;
 
 impl Waiter {
@@ -401,6 +406,15 @@ impl Waiter {
             event_fallbacks: 0,
             off_cpu: OffCpu::new(),
             event_wait_from: None,
+            late_spin_ns: match period_ns {
+                // Only on a core of its own under SCHED_FIFO/RR: a longer
+                // spin beside the peer, or under normal scheduling beside
+                // other work, would hold off what it waits for.
+                Some(h) if rt_scheduled && pinned_to_one_core() => {
+                    (h as f64 * LATE_SPIN_FRACTION) as u64
+                }
+                _ => SPIN_BEFORE_EVENT_NS / 2,
+            },
             cpu: CpuMeter::start(),
         }
     }
@@ -520,14 +534,8 @@ impl Waiter {
                             self.sleep_to(wake, expected);
                         }
                         // Spin past the expected moment too: the peer's
-                        // own wake-up may be late, and an event wait on an
-                        // idle vCPU wakes up late (the vCPU halts). Up to
-                        // the next state's slot: by then the plant's
-                        // deadline for this one has passed.
-                        let late_spin = self.period_ns.map_or(SPIN_BEFORE_EVENT_NS / 2, |h| {
-                            (h as f64 * LATE_SPIN_FRACTION) as u64
-                        });
-                        expected.max(monotonic_ns()) + margin.max(late_spin)
+                        // own wake-up may be late (`late_spin_ns`).
+                        expected.max(monotonic_ns()) + margin.max(self.late_spin_ns)
                     }
                     _ => monotonic_ns() + margin.max(SPIN_BEFORE_EVENT_NS),
                 };
