@@ -14,6 +14,7 @@ use ctc_shared::{AnyModel, Equations, ModelData, Sizes};
 use nalgebra::DMatrix;
 
 use crate::schur::{ConstantKkt, MassSchur};
+use crate::small::SmallPeriod;
 
 /// Position projection stops below this |phi(q)|.
 const POSITION_TOLERANCE: f64 = 1e-14;
@@ -120,6 +121,16 @@ impl Integrator {
 
     pub fn sizes(&self) -> Sizes {
         self.data.sizes
+    }
+
+    /// The period compiled for this model's sizes, where it applies (a
+    /// constant M solved by its Schur complement, quadratic constraints
+    /// with dense Hessians, a constant input matrix: see `crate::small`).
+    pub(crate) fn small_period(&self) -> Option<Box<dyn SmallPeriod>> {
+        if !matches!(self.solver, Solver::Schur(_)) {
+            return None;
+        }
+        crate::small::for_model(&self.model, &self.data)
     }
 
     /// Every equation is affine in (q, q', u): constant M and H, affine

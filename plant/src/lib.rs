@@ -13,5 +13,6 @@ mod period_map;
 mod schur;
 pub mod serve;
 pub mod simulator;
+mod small;
 
 pub use simulator::{Measurement, Simulator};

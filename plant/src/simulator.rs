@@ -8,6 +8,7 @@ use ctc_shared::{Coordinates, Sizes};
 
 use crate::integrator::Integrator;
 use crate::period_map::PeriodMap;
+use crate::small::SmallPeriod;
 
 /// Descriptor state as measured: (q, q') at time t.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -35,16 +36,39 @@ pub struct Simulator {
     drift: f64,
     /// The period as one affine map, for a model whose equations are affine.
     period_map: Option<PeriodMap>,
+    /// Otherwise the period compiled for a small model's sizes, where it applies.
+    small: Option<Box<dyn SmallPeriod>>,
 }
 
 impl Simulator {
     /// The plant of a scenario, at the scenario's initial state.
     pub fn new(scenario: &Scenario) -> Self {
+        Self::build(scenario, true)
+    }
+
+    /// The plant of a scenario with every period by the general path (no
+    /// period compiled for the model's sizes): what the fast path is
+    /// compared with. The affine map of a linear model is kept.
+    pub fn general(scenario: &Scenario) -> Self {
+        Self::build(scenario, false)
+    }
+
+    /// Whether periods are taken by the path compiled for the model's sizes.
+    pub fn has_small_path(&self) -> bool {
+        self.small.is_some()
+    }
+
+    fn build(scenario: &Scenario, small_path: bool) -> Self {
         let mut integrator = Integrator::new(scenario.plant_equations());
         let n = integrator.sizes().n;
         let dt = scenario.h / scenario.plant_substeps as f64;
         let period_map = if integrator.is_affine() {
             PeriodMap::new(&mut integrator, dt, scenario.plant_substeps)
+        } else {
+            None
+        };
+        let small = if period_map.is_none() && small_path {
+            integrator.small_period()
         } else {
             None
         };
@@ -57,6 +81,7 @@ impl Simulator {
             substeps: scenario.plant_substeps,
             drift: 0.0,
             period_map,
+            small,
         };
         let (q, qd) = scenario.initial_state();
         sim.set_descriptor_state(&q, &qd);
@@ -111,6 +136,16 @@ impl Simulator {
                 self.integrator.project(&mut self.q, &mut self.qd);
                 self.drift = self.integrator.drift(&self.q, &self.qd);
             }
+        } else if let Some(small) = self.small.as_mut() {
+            let dt = self.h / self.substeps as f64;
+            self.drift = small.period(
+                &mut self.integrator,
+                &mut self.q,
+                &mut self.qd,
+                u,
+                dt,
+                self.substeps,
+            );
         } else {
             let dt = self.h / self.substeps as f64;
             for _ in 0..self.substeps {

@@ -219,6 +219,15 @@ impl ModelData {
         self.constant_forces
     }
 
+    /// phi_q(0) (m x n, column-major) and the constant Hessians, m of
+    /// n x n (column-major, H_c from entry c n^2), of quadratic constraints
+    /// whose Hessians are kept dense: what a caller compiled per size
+    /// evaluates phi_q(q) = phi_q(0) + H q and gamma = q'^T H q' from.
+    pub fn dense_quadratic(&self) -> Option<(&[f64], &[f64])> {
+        let quadratic = self.quadratic.as_ref()?;
+        Some((&quadratic.j0, quadratic.dense.as_deref()?))
+    }
+
     /// The version of `constraint_jacobian`: it changes whenever phi_q is
     /// evaluated anew, and not when it is asked for again at the same q or
     /// is constant, so that what is derived from phi_q can be kept with it.
