@@ -59,7 +59,8 @@ pub(crate) fn for_model(model: &AnyModel, data: &ModelData) -> Option<Box<dyn Sm
     }
     match model {
         AnyModel::Crane(crane) if (data.sizes.n, data.sizes.m) == (3, 1) => {
-            boxed(Small::<Crane, 3, 1>::new(*crane, data))
+            boxed(Small::<Crane, 3, 1, true>::new(*crane, data))
+                .or_else(|| boxed(Small::<Crane, 3, 1, false>::new(*crane, data)))
         }
         model => {
             let model = model.clone();
@@ -80,10 +81,10 @@ pub(crate) fn for_model(model: &AnyModel, data: &ModelData) -> Option<Box<dyn Sm
 
 fn for_m<const N: usize>(model: AnyModel, data: &ModelData) -> Option<Box<dyn SmallPeriod>> {
     match data.sizes.m {
-        1 => boxed(Small::<AnyModel, N, 1>::new(model, data)),
-        2 => boxed(Small::<AnyModel, N, 2>::new(model, data)),
-        3 => boxed(Small::<AnyModel, N, 3>::new(model, data)),
-        4 => boxed(Small::<AnyModel, N, 4>::new(model, data)),
+        1 => boxed(Small::<AnyModel, N, 1, false>::new(model, data)),
+        2 => boxed(Small::<AnyModel, N, 2, false>::new(model, data)),
+        3 => boxed(Small::<AnyModel, N, 3, false>::new(model, data)),
+        4 => boxed(Small::<AnyModel, N, 4, false>::new(model, data)),
         _ => None,
     }
 }
@@ -112,33 +113,43 @@ impl<const N: usize> MassInverse<N> {
     }
 }
 
-struct Small<E, const N: usize, const M: usize> {
+/// `FIXED`: M is diagonal and C and Q are constant (known at construction:
+/// the crane and the natural-coordinate machines under gravity alone).
+struct Small<E, const N: usize, const M: usize, const FIXED: bool> {
     model: E,
     /// phi_q(0), row c in `j0[c]`.
     j0: [[f64; N]; M],
     /// The Hessians: d^2 phi_c / dq_i dq_j in `h[c][j][i]`.
     h: [[[f64; N]; N]; M],
     mass: MassInverse<N>,
+    /// M's diagonal, when M is diagonal.
+    diagonal: [f64; N],
     l: usize,
     /// H, column k in `input[k]`.
     input: [[f64; N]; MAX_L],
     /// Q and C, when they are constant (else evaluated at each stage).
     constant_forces: Option<([f64; N], [f64; N])>,
-    /// phi_q at the last q it was evaluated at.
-    jacobian: [[f64; N]; M],
-    /// B = M^-1 phi_q^T (column c in `b[c]`) and S = phi_q B (m x m,
-    /// column-major) for `jacobian`, when `prepared`; whether S is regular.
-    b: [[f64; N]; M],
-    s: [[f64; M]; M],
+    /// The factors of S (m > 1): those of the last `Schur` formed.
     s_lu: Lu,
-    prepared: bool,
-    regular: bool,
-    /// phi at the q of `at`.
-    phi: [f64; M],
-    /// The q (as bits) that `jacobian` and `phi` belong to, if any.
-    at: Option<[u64; N]>,
+    /// phi_q (with B and S) and phi at the q (as bits) the last period ended at.
+    end: Option<([u64; N], Schur<N, M>, [f64; M])>,
     /// M^-1 (Q + H u - C) for this period's u (constant forces).
     free: [f64; N],
+}
+
+/// phi_q, B = M^-1 phi_q^T and S = phi_q B at one q (row c of phi_q in
+/// `jacobian[c]`, column c of B in `b[c]`, S column-major; for m > 1 the
+/// factors of S are `Small::s_lu`'s while this is the last one formed).
+#[derive(Clone, Copy)]
+struct Schur<const N: usize, const M: usize> {
+    jacobian: [[f64; N]; M],
+    b: [[f64; N]; M],
+    s: [[f64; M]; M],
+}
+
+fn diagonal(data: &ModelData) -> bool {
+    let (mass, n) = (&data.mass, data.sizes.n);
+    (0..n).all(|j| (0..n).all(|i| i == j || mass[(i, j)] == 0.0))
 }
 
 fn bits<const N: usize>(q: &[f64; N]) -> [u64; N] {
@@ -149,15 +160,31 @@ fn bits<const N: usize>(q: &[f64; N]) -> [u64; N] {
     b
 }
 
-fn finite<const N: usize>(x: &[f64; N]) -> bool {
-    x.iter().all(|v| v.is_finite())
+/// Every entry finite: their sum is (t - t is NaN for an infinite or NaN
+/// t; a sum that overflows only sends the sub-step to the general path).
+#[inline(always)]
+fn finite<const N: usize>(x: &[f64; N], y: &[f64; N]) -> bool {
+    let mut t = -0.0;
+    for i in 0..N {
+        t += x[i] + y[i];
+    }
+    t - t == 0.0
 }
 
-impl<E: Equations, const N: usize, const M: usize> Small<E, N, M> {
+#[inline(always)]
+fn axpy<const N: usize>(x: &[f64; N], w: f64, y: &[f64; N]) -> [f64; N] {
+    let mut out = [0.0; N];
+    for i in 0..N {
+        out[i] = x[i] + w * y[i];
+    }
+    out
+}
+
+impl<E: Equations, const N: usize, const M: usize, const FIXED: bool> Small<E, N, M, FIXED> {
     fn new(model: E, data: &ModelData) -> Option<Self> {
         let (j0_flat, h_flat) = data.dense_quadratic()?;
         let (n, m, l) = (data.sizes.n, data.sizes.m, data.sizes.l);
-        if n != N || m != M || l > MAX_L {
+        if n != N || m != M || l > MAX_L || (FIXED && !(diagonal(data) && data.constant_forces())) {
             return None;
         }
         let mut j0 = [[0.0; N]; M];
@@ -171,9 +198,8 @@ impl<E: Equations, const N: usize, const M: usize> Small<E, N, M> {
             }
         }
         let mass = &data.mass;
-        let diagonal = (0..N).all(|j| (0..N).all(|i| i == j || mass[(i, j)] == 0.0));
-        let mass = if diagonal {
-            let mut d = [0.0; N];
+        let mut d = [0.0; N];
+        let mass = if diagonal(data) {
             for i in 0..N {
                 d[i] = mass[(i, i)];
             }
@@ -204,35 +230,46 @@ impl<E: Equations, const N: usize, const M: usize> Small<E, N, M> {
             j0,
             h,
             mass,
+            diagonal: d,
             l,
             input,
             constant_forces,
-            jacobian: [[0.0; N]; M],
-            b: [[0.0; N]; M],
-            s: [[0.0; M]; M],
             s_lu: Lu::new(M),
-            prepared: false,
-            regular: false,
-            phi: [0.0; M],
-            at: None,
+            end: None,
             free: [0.0; N],
         })
     }
 
+    /// x := M^-1 x.
+    #[inline(always)]
+    fn apply_mass(&self, x: &mut [f64; N]) {
+        if FIXED {
+            for i in 0..N {
+                x[i] /= self.diagonal[i];
+            }
+        } else {
+            self.mass.apply(x);
+        }
+    }
+
     /// phi_q(q) = phi_q(0) + H q (the sums of `ModelData`'s dense kernel).
     #[inline(always)]
-    fn evaluate_jacobian(&mut self, q: &[f64; N]) {
+    fn jacobian(&self, q: &[f64; N]) -> [[f64; N]; M] {
+        let mut jacobian = [[0.0; N]; M];
         for c in 0..M {
+            // Row i: (H_c q)_i summed over j in order, all rows at once.
             let hc = &self.h[c];
-            for i in 0..N {
-                let mut row = 0.0;
-                for j in 0..N {
-                    row += hc[j][i] * q[j];
+            let mut row = [-0.0; N];
+            for j in 0..N {
+                for i in 0..N {
+                    row[i] += hc[j][i] * q[j];
                 }
-                self.jacobian[c][i] = self.j0[c][i] + row;
+            }
+            for i in 0..N {
+                jacobian[c][i] = self.j0[c][i] + row[i];
             }
         }
-        self.prepared = false;
+        jacobian
     }
 
     /// gamma_c = sum_i q'_i (H_c q')_i.
@@ -241,13 +278,15 @@ impl<E: Equations, const N: usize, const M: usize> Small<E, N, M> {
         let mut gamma = [0.0; M];
         for c in 0..M {
             let hc = &self.h[c];
-            let mut sum = 0.0;
-            for i in 0..N {
-                let mut row = 0.0;
-                for j in 0..N {
-                    row += hc[j][i] * qd[j];
+            let mut row = [-0.0; N];
+            for j in 0..N {
+                for i in 0..N {
+                    row[i] += hc[j][i] * qd[j];
                 }
-                sum += qd[i] * row;
+            }
+            let mut sum = -0.0;
+            for i in 0..N {
+                sum += qd[i] * row[i];
             }
             gamma[c] = sum;
         }
@@ -262,101 +301,98 @@ impl<E: Equations, const N: usize, const M: usize> Small<E, N, M> {
         phi
     }
 
-    /// B and S for `jacobian` (once per phi_q); false when S is singular.
+    /// B and S for phi_q (`MassSchur::prepare`); None when S is singular.
     #[inline(always)]
-    fn prepare(&mut self) -> bool {
-        if self.prepared {
-            return self.regular;
-        }
-        let regular = if M == 1 {
-            let j = &self.jacobian[0];
-            let mut b = *j;
-            self.mass.apply(&mut b);
-            let s: f64 = j.iter().zip(&b).map(|(j, b)| j * b).sum();
-            self.b[0] = b;
-            self.s[0][0] = s;
-            s != 0.0 && s.is_finite()
+    fn schur(&mut self, jacobian: [[f64; N]; M]) -> Option<Schur<N, M>> {
+        let mut b = jacobian;
+        let mut s = [[0.0; M]; M];
+        if M == 1 {
+            self.apply_mass(&mut b[0]);
+            let s0: f64 = jacobian[0].iter().zip(&b[0]).map(|(j, b)| j * b).sum();
+            // Not zero, and finite (s - s is NaN otherwise).
+            if !(s0 != 0.0 && s0 - s0 == 0.0) {
+                return None;
+            }
+            s[0][0] = s0;
         } else {
-            for c in 0..M {
-                let mut column = self.jacobian[c];
-                self.mass.apply(&mut column);
-                self.b[c] = column;
+            for column in b.iter_mut() {
+                self.apply_mass(column);
             }
             for c2 in 0..M {
                 for c1 in 0..M {
-                    self.s[c2][c1] = (0..N).map(|i| self.jacobian[c1][i] * self.b[c2][i]).sum();
+                    s[c2][c1] = (0..N).map(|i| jacobian[c1][i] * b[c2][i]).sum();
                 }
             }
-            self.s_lu.factor(self.s.as_flattened(), M)
-        };
-        self.prepared = true;
-        self.regular = regular;
-        regular
+            if !self.s_lu.factor(s.as_flattened(), M) {
+                return None;
+            }
+        }
+        Some(Schur { jacobian, b, s })
     }
 
-    /// x -= B S^-1 r (after a successful `prepare`).
+    /// x -= B S^-1 r (S the last one formed).
     #[inline(always)]
-    fn subtract_b_s_inverse(&self, x: &mut [f64; N], mut r: [f64; M]) {
+    fn subtract_b_s_inverse(&self, schur: &Schur<N, M>, x: &mut [f64; N], mut r: [f64; M]) {
         self.s_lu.solve(&mut r);
         for c in 0..M {
             for i in 0..N {
-                x[i] -= self.b[c][i] * r[c];
+                x[i] -= schur.b[c][i] * r[c];
             }
         }
     }
 
     /// The KKT solution's first block for [M a; -gamma] (a = M^-1 f).
     #[inline(always)]
-    fn solve_from_free(&self, a: &[f64; N], gamma: &[f64; M]) -> [f64; N] {
-        let mut x = [0.0; N];
+    fn solve_from_free(&self, schur: &Schur<N, M>, a: &[f64; N], gamma: &[f64; M]) -> [f64; N] {
         if M == 1 {
-            let j = &self.jacobian[0];
+            let j = &schur.jacobian[0];
             let r: f64 = j.iter().zip(a).map(|(j, a)| j * a).sum::<f64>() + gamma[0];
-            let mu = r / self.s[0][0];
+            let mu = r / schur.s[0][0];
+            let mut x = [0.0; N];
             for i in 0..N {
-                x[i] = a[i] - self.b[0][i] * mu;
+                x[i] = a[i] - schur.b[0][i] * mu;
             }
             return x;
         }
         let mut r = [0.0; M];
         for c in 0..M {
-            r[c] = (0..N).map(|i| self.jacobian[c][i] * a[i]).sum::<f64>() + gamma[c];
+            r[c] = (0..N).map(|i| schur.jacobian[c][i] * a[i]).sum::<f64>() + gamma[c];
         }
-        x = *a;
-        self.subtract_b_s_inverse(&mut x, r);
+        let mut x = *a;
+        self.subtract_b_s_inverse(schur, &mut x, r);
         x
     }
 
     /// The mass-weighted least correction x with phi_q x = -r.
     #[inline(always)]
-    fn correction(&self, r: &[f64; M]) -> [f64; N] {
+    fn correction(&self, schur: &Schur<N, M>, r: &[f64; M]) -> [f64; N] {
         let mut x = [0.0; N];
         if M == 1 {
-            let mu = r[0] / self.s[0][0];
+            let mu = r[0] / schur.s[0][0];
             for i in 0..N {
-                x[i] = 0.0 - self.b[0][i] * mu;
+                x[i] = 0.0 - schur.b[0][i] * mu;
             }
             return x;
         }
-        self.subtract_b_s_inverse(&mut x, *r);
+        self.subtract_b_s_inverse(schur, &mut x, *r);
         x
     }
 
     /// r = phi_q v.
     #[inline(always)]
-    fn rate(&self, v: &[f64; N]) -> [f64; M] {
+    fn rate(schur: &Schur<N, M>, v: &[f64; N]) -> [f64; M] {
         let mut r = [0.0; M];
         if M == 1 {
-            r[0] = self.jacobian[0].iter().zip(v).map(|(j, v)| j * v).sum();
+            r[0] = schur.jacobian[0].iter().zip(v).map(|(j, v)| j * v).sum();
             return r;
         }
         for c in 0..M {
-            r[c] = (0..N).map(|i| self.jacobian[c][i] * v[i]).sum();
+            r[c] = (0..N).map(|i| schur.jacobian[c][i] * v[i]).sum();
         }
         r
     }
 
-    /// M^-1 (Q + H u - C) at (q, q') (`force_balance` and the mass inverse).
+    /// M^-1 (Q + H u - C) (`force_balance` and the mass inverse).
     #[inline(always)]
     fn free_acceleration(&self, applied: &[f64; N], coupling: &[f64; N], u: &[f64]) -> [f64; N] {
         let mut f = [0.0; N];
@@ -368,29 +404,16 @@ impl<E: Equations, const N: usize, const M: usize> Small<E, N, M> {
                 f[i] += column[i] * uk;
             }
         }
-        self.mass.apply(&mut f);
+        self.apply_mass(&mut f);
         f
     }
 
-    /// The constrained acceleration at a stage; None where the general
-    /// path would not take the Schur solution (S singular) or would give
-    /// NaN (a non-finite acceleration).
+    /// The constrained acceleration at a stage, phi_q's Schur complement given.
     #[inline(always)]
-    fn accelerate(
-        &mut self,
-        q: &[f64; N],
-        qd: &[f64; N],
-        u: &[f64],
-        known: bool,
-    ) -> Option<[f64; N]> {
-        if !known {
-            self.evaluate_jacobian(q);
-        }
+    fn accelerate(&self, schur: &Schur<N, M>, q: &[f64; N], qd: &[f64; N], u: &[f64]) -> [f64; N] {
         let gamma = self.bias(qd);
-        if !self.prepare() {
-            return None;
-        }
         let a = match &self.constant_forces {
+            _ if FIXED => self.free,
             Some(_) => self.free,
             None => {
                 let mut applied = [0.0; N];
@@ -400,119 +423,85 @@ impl<E: Equations, const N: usize, const M: usize> Small<E, N, M> {
                 self.free_acceleration(&applied, &coupling, u)
             }
         };
-        let out = self.solve_from_free(&a, &gamma);
-        finite(&out).then_some(out)
+        self.solve_from_free(schur, &a, &gamma)
     }
 
-    /// One RK4 sub-step and projection (the general path's `rk4_step`
-    /// and `project`); false, with (q, q') untouched, where the general
-    /// path must take it.
+    /// The constrained acceleration at a stage at which phi_q is evaluated.
     #[inline(always)]
-    fn rk4_step(&mut self, q: &mut [f64; N], qd: &mut [f64; N], u: &[f64], dt: f64) -> bool {
-        let weights = [0.0, 0.5, 0.5, 1.0];
-        let mut k_q = [[0.0; N]; 4];
-        let mut k_qd = [[0.0; N]; 4];
-        let known = self.at == Some(bits(q));
-        for stage in 0..4 {
-            // Stage state: x0 + w dt k_{stage-1}.
-            let (mut stage_q, mut stage_qd) = (*q, *qd);
-            if stage > 0 {
-                let w = weights[stage] * dt;
-                for i in 0..N {
-                    stage_q[i] = q[i] + w * k_q[stage - 1][i];
-                    stage_qd[i] = qd[i] + w * k_qd[stage - 1][i];
-                }
-            }
-            k_q[stage] = stage_qd;
-            match self.accelerate(&stage_q, &stage_qd, u, stage == 0 && known) {
-                Some(a) => k_qd[stage] = a,
-                None => {
-                    self.at = None;
-                    return false;
-                }
-            }
-        }
-        self.at = None;
-        let (mut x, mut v) = (*q, *qd);
-        combine(&mut x, &k_q, dt);
-        combine(&mut v, &k_qd, dt);
-        if !self.project(&mut x, &mut v) {
-            return false;
-        }
-        (*q, *qd) = (x, v);
-        true
+    fn accelerate_at(&mut self, q: &[f64; N], qd: &[f64; N], u: &[f64]) -> Option<[f64; N]> {
+        let schur = self.schur(self.jacobian(q))?;
+        Some(self.accelerate(&schur, q, qd, u))
     }
 
-    /// Mass-weighted projection onto phi = 0 and phi_q q' = 0; false where
-    /// the general path takes another solution (S singular, a non-finite
-    /// position correction).
+    /// One RK4 sub-step and projection (the general path's `rk4_step` and
+    /// `project`, the same operations): the new (q, q'), with phi_q's Schur
+    /// complement and phi there. None where the general path takes another
+    /// solution: S singular, or anything not finite (which then reaches
+    /// (q, q'): NaN and infinity propagate through every stage, and a
+    /// non-finite correction of q leaves S non-finite).
     #[inline(always)]
-    fn project(&mut self, q: &mut [f64; N], qd: &mut [f64; N]) -> bool {
-        let mut current = false;
+    #[allow(clippy::type_complexity)]
+    fn rk4_step(
+        &mut self,
+        start: Option<Schur<N, M>>,
+        q0: &[f64; N],
+        v0: &[f64; N],
+        u: &[f64],
+        dt: f64,
+    ) -> Option<([f64; N], [f64; N], Schur<N, M>, [f64; M])> {
+        let start = match start {
+            Some(schur) => schur,
+            None => self.schur(self.jacobian(q0))?,
+        };
+        // Stage states x0 + w dt k_{stage-1}, w = 0, 1/2, 1/2, 1.
+        let a0 = self.accelerate(&start, q0, v0, u);
+        let w = 0.5 * dt;
+        let (q1, v1) = (axpy(q0, w, v0), axpy(v0, w, &a0));
+        let a1 = self.accelerate_at(&q1, &v1, u)?;
+        let (q2, v2) = (axpy(q0, w, &v1), axpy(v0, w, &a1));
+        let a2 = self.accelerate_at(&q2, &v2, u)?;
+        let w = 1.0 * dt;
+        let (q3, v3) = (axpy(q0, w, &v2), axpy(v0, w, &a2));
+        let a3 = self.accelerate_at(&q3, &v3, u)?;
+        let (mut q, mut v) = (*q0, *v0);
+        combine(&mut q, [v0, &v1, &v2, &v3], dt);
+        combine(&mut v, [&a0, &a1, &a2, &a3], dt);
+        // Projection onto phi = 0, then phi_q q' = 0.
+        let mut at_q = None;
         for _ in 0..PROJECTION_ITERATIONS {
-            self.evaluate_jacobian(q);
-            self.phi = self.constraint(q);
-            current = true;
-            if amax(&self.phi) <= POSITION_TOLERANCE {
+            let jacobian = self.jacobian(&q);
+            let phi = self.constraint(&q);
+            if amax(&phi) <= POSITION_TOLERANCE {
+                at_q = Some((jacobian, phi));
                 break;
             }
-            if !self.prepare() {
-                return false;
-            }
-            let x = self.correction(&self.phi);
-            if !finite(&x) {
-                return false;
-            }
+            let schur = self.schur(jacobian)?;
+            let dq = self.correction(&schur, &phi);
             for i in 0..N {
-                q[i] += x[i];
-            }
-            current = false;
-        }
-        if !current {
-            self.evaluate_jacobian(q);
-            self.phi = self.constraint(q);
-        }
-        let r = self.rate(qd);
-        if !self.prepare() {
-            return false;
-        }
-        let x = self.correction(&r);
-        if finite(&x) {
-            for i in 0..N {
-                qd[i] += x[i];
+                q[i] += dq[i];
             }
         }
-        self.at = Some(bits(q));
-        true
-    }
-
-    /// max(|phi(q)|, |phi_q q'|), NaN-propagating (the general path's `drift`).
-    #[inline(always)]
-    fn drift(&mut self, q: &[f64; N], qd: &[f64; N]) -> f64 {
-        if self.at != Some(bits(q)) {
-            self.evaluate_jacobian(q);
-            self.phi = self.constraint(q);
-            self.at = Some(bits(q));
+        let (jacobian, phi) = at_q.unwrap_or_else(|| (self.jacobian(&q), self.constraint(&q)));
+        let schur = self.schur(jacobian)?;
+        let dv = self.correction(&schur, &Self::rate(&schur, &v));
+        for i in 0..N {
+            v[i] += dv[i];
         }
-        let mut worst = amax(&self.phi);
-        for row in self.rate(qd) {
-            if row.is_nan() || row.abs() > worst {
-                worst = row.abs();
-            }
-        }
-        worst
+        finite(&q, &v).then_some((q, v, schur, phi))
     }
 }
 
 /// x += dt/6 (k0 + 2 k1 + 2 k2 + k3).
 #[inline(always)]
-fn combine<const N: usize>(x: &mut [f64; N], k: &[[f64; N]; 4], dt: f64) {
+fn combine<const N: usize>(x: &mut [f64; N], k: [&[f64; N]; 4], dt: f64) {
     for i in 0..N {
         x[i] += dt / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);
     }
 }
 
-impl<E: Equations + Send, const N: usize, const M: usize> SmallPeriod for Small<E, N, M> {
+impl<E: Equations + Send, const N: usize, const M: usize, const FIXED: bool> SmallPeriod
+    for Small<E, N, M, FIXED>
+{
     fn period(
         &mut self,
         general: &mut Integrator,
@@ -531,12 +520,42 @@ impl<E: Equations + Send, const N: usize, const M: usize> SmallPeriod for Small<
         if let Some((applied, coupling)) = &self.constant_forces {
             self.free = self.free_acceleration(applied, coupling, u);
         }
+        // phi_q at the period's start, if the last period ended there.
+        let mut end = match self.end.take() {
+            Some((at, schur, phi)) if at == bits(q) => Some((schur, phi)),
+            _ => None,
+        };
         for _ in 0..substeps {
-            if !self.rk4_step(q, qd, u, dt) {
-                general.rk4_step(q, qd, u, dt);
+            match self.rk4_step(end.map(|(schur, _)| schur), q, qd, u, dt) {
+                Some((q1, v1, schur, phi)) => {
+                    (*q, *qd) = (q1, v1);
+                    end = Some((schur, phi));
+                }
+                None => {
+                    general.rk4_step(q, qd, u, dt);
+                    end = None;
+                }
             }
         }
-        self.drift(q, qd)
+        // max(|phi(q)|, |phi_q q'|), NaN-propagating (the general path's `drift`).
+        let (jacobian, phi) = match &end {
+            Some((schur, phi)) => (schur.jacobian, *phi),
+            None => (self.jacobian(q), self.constraint(q)),
+        };
+        let mut worst = amax(&phi);
+        let mut rate = [0.0; M];
+        for c in 0..M {
+            rate[c] = (0..N).map(|i| jacobian[c][i] * qd[i]).sum();
+        }
+        for row in rate {
+            if row.is_nan() || row.abs() > worst {
+                worst = row.abs();
+            }
+        }
+        if let Some((schur, phi)) = end {
+            self.end = Some((bits(q), schur, phi));
+        }
+        worst
     }
 }
 
