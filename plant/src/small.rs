@@ -116,6 +116,8 @@ struct Small<E, const N: usize, const M: usize, const P: usize, const FIXED: boo
     h: [[Vector<P>; N]; M],
     /// M's diagonal (padded with ones) when M is diagonal, else its factors.
     diagonal: Option<Vector<P>>,
+    /// The diagonal again, for `FIXED` (M is diagonal).
+    divisors: Vector<P>,
     mass_lu: Lu,
     l: usize,
     /// H, column k in `input[k]`.
@@ -246,6 +248,7 @@ impl<E: Equations, const N: usize, const M: usize, const P: usize, const FIXED: 
             model,
             j0,
             h,
+            divisors: diagonal.unwrap_or([1.0; P]),
             diagonal,
             mass_lu,
             l,
@@ -261,6 +264,11 @@ impl<E: Equations, const N: usize, const M: usize, const P: usize, const FIXED: 
     #[inline(always)]
     fn apply_mass(&self, x: &mut Vector<P>) {
         match &self.diagonal {
+            Some(_) | None if FIXED => {
+                for i in 0..P {
+                    x[i] /= self.divisors[i];
+                }
+            }
             Some(d) => {
                 for i in 0..P {
                     x[i] /= d[i];
