@@ -241,9 +241,12 @@ impl<E: Equations, const N: usize, const M: usize, const P: usize, const FIXED: 
         for (k, column) in data.input.as_slice().chunks_exact(N).enumerate() {
             input[k] = padded(column);
         }
-        let constant_forces = data
-            .constant_forces()
-            .then(|| (padded(data.applied.as_slice()), padded(data.coupling.as_slice())));
+        let constant_forces = data.constant_forces().then(|| {
+            (
+                padded(data.applied.as_slice()),
+                padded(data.coupling.as_slice()),
+            )
+        });
         Some(Small {
             model,
             j0,
