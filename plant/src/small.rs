@@ -161,15 +161,15 @@ fn padded<const P: usize>(x: &[f64]) -> Vector<P> {
     v
 }
 
-/// Every entry finite: their sum is (t - t is NaN for an infinite or NaN
-/// t; a sum that overflows only sends the sub-step to the general path).
+/// Every entry finite: their sum is (a sum that overflows only sends the
+/// sub-step to the general path).
 #[inline(always)]
 fn finite<const P: usize>(x: &Vector<P>, y: &Vector<P>) -> bool {
     let mut t = -0.0;
     for i in 0..P {
         t += x[i] + y[i];
     }
-    t - t == 0.0
+    t.is_finite()
 }
 
 /// x + w y.
@@ -326,8 +326,8 @@ impl<E: Equations, const N: usize, const M: usize, const P: usize, const FIXED: 
         }
         if M == 1 {
             let s0 = dot(&jacobian[0], &b[0]);
-            // Not zero, and finite (s - s is NaN otherwise).
-            if !(s0 != 0.0 && s0 - s0 == 0.0) {
+            // Not zero, and finite (the 1 x 1 LU's test).
+            if !(s0 != 0.0 && s0.is_finite()) {
                 return None;
             }
             s[0][0] = s0;
