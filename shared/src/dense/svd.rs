@@ -2,14 +2,16 @@
 //! columns of A V are rotated until orthogonal; their norms are the
 //! singular values. Accurate for the small, possibly rank-deficient
 //! systems of the 2-step method, and free of allocation once sized.
+//! Columns start in order of decreasing norm (de Rijk), which saves sweeps;
+//! square matrices up to 8 are swept in stack arrays compiled per size,
+//! with the same arithmetic as the general sweeps (a test holds the two to
+//! the bit).
 //!
 //! A matrix bit-for-bit equal to the one of the previous solve is not
 //! rotated again: the rotated columns and the rotations are a pure function
 //! of the matrix, so the answer is identical, and the constant 2-step
 //! matrix of a linear model costs one O(rows cols) comparison per step
 //! instead of the Jacobi sweeps.
-
-use crate::by_size;
 
 /// What a least-squares solve found.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -30,7 +32,13 @@ pub struct Svd {
     last: Vec<f64>,
     last_shape: (usize, usize),
     cached: bool,
+    /// Column norms and their order, for matrices wider than the stack's.
+    norms: Vec<f64>,
+    order: Vec<usize>,
 }
+
+/// Widths whose singular values are kept on the stack.
+const MAX_NORMS: usize = 16;
 
 /// Sweeps before giving up (Jacobi converges quadratically; 3-10 are typical).
 const MAX_SWEEPS: usize = 60;
@@ -43,6 +51,8 @@ impl Svd {
             last: vec![0.0; rows * cols],
             last_shape: (0, 0),
             cached: false,
+            norms: vec![0.0; cols],
+            order: vec![0; cols],
         }
     }
 
@@ -60,6 +70,33 @@ impl Svd {
     ) -> Option<LeastSquares> {
         assert!(a.len() == rows * cols && b.len() == rows && x.len() == cols);
         assert!(rows * cols <= self.w.len() && cols * cols <= self.v.len());
+        // The 2-step systems are square: the small ones compiled per size
+        // (loops unrolled, columns swept in stack arrays).
+        match (rows == cols).then_some(cols) {
+            Some(1) => self.solve_sized(a, 1, 1, b, rank_tolerance, x),
+            Some(2) => self.solve_sized(a, 2, 2, b, rank_tolerance, x),
+            Some(3) => self.solve_sized(a, 3, 3, b, rank_tolerance, x),
+            Some(4) => self.solve_sized(a, 4, 4, b, rank_tolerance, x),
+            Some(5) => self.solve_sized(a, 5, 5, b, rank_tolerance, x),
+            Some(6) => self.solve_sized(a, 6, 6, b, rank_tolerance, x),
+            Some(7) => self.solve_sized(a, 7, 7, b, rank_tolerance, x),
+            Some(8) => self.solve_sized(a, 8, 8, b, rank_tolerance, x),
+            _ => self.solve_sized(a, rows, cols, b, rank_tolerance, x),
+        }
+    }
+
+    /// `solve`, inlined into each call so that constant sizes fold.
+    #[inline(always)]
+    fn solve_sized(
+        &mut self,
+        a: &[f64],
+        rows: usize,
+        cols: usize,
+        b: &[f64],
+        rank_tolerance: f64,
+        x: &mut [f64],
+    ) -> Option<LeastSquares> {
+        let (a, b, x) = (&a[..rows * cols], &b[..rows], &mut x[..cols]);
         if !a.iter().all(|v| v.is_finite()) || !b.iter().all(|v| v.is_finite()) {
             return None;
         }
@@ -73,11 +110,10 @@ impl Svd {
         if !hit {
             self.cached = false;
             let (w, v) = (&mut self.w[..r * c], &mut self.v[..c * c]);
-            if r == c {
-                // The 2-step systems are square: the sweeps compiled per size.
-                by_size!(c, jacobi_square(w, v, a));
+            if r == c && c <= 8 {
+                jacobi_square(c, w, v, a);
             } else {
-                jacobi(w, v, a, r, c);
+                jacobi(w, v, a, r, c, &mut self.norms, &mut self.order);
             }
             self.last[..r * c].copy_from_slice(a);
             self.last_shape = (r, c);
@@ -85,30 +121,29 @@ impl Svd {
         }
         let w = &self.w[..r * c];
         let v = &self.v[..c * c];
-        let norm = |j: usize| -> f64 {
-            w[j * r..(j + 1) * r]
-                .iter()
-                .map(|x| x * x)
-                .sum::<f64>()
-                .sqrt()
+        // The singular values: the rotated columns' norms.
+        let mut norms = [0.0; MAX_NORMS];
+        let norms = if c <= MAX_NORMS {
+            &mut norms[..c]
+        } else {
+            &mut self.norms[..c]
         };
         let (mut s_max, mut s_min) = (0.0_f64, f64::INFINITY);
-        for j in 0..c {
-            let s = norm(j);
-            s_max = s_max.max(s);
-            s_min = s_min.min(s);
+        for (j, s) in norms.iter_mut().enumerate() {
+            *s = squared_norm(&w[j * r..(j + 1) * r]).sqrt();
+            s_max = s_max.max(*s);
+            s_min = s_min.min(*s);
         }
         let threshold = rank_tolerance * s_max;
         x.fill(0.0);
         let mut rank = 0;
-        for j in 0..c {
-            let s = norm(j);
+        for (j, &s) in norms.iter().enumerate() {
             if s <= threshold || s == 0.0 {
                 continue;
             }
             rank += 1;
             let wj = &w[j * r..(j + 1) * r];
-            let coefficient = wj.iter().zip(b).map(|(u, b)| u * b).sum::<f64>() / (s * s);
+            let coefficient = dot(wj, b) / (s * s);
             for (xi, vij) in x.iter_mut().zip(&v[j * c..(j + 1) * c]) {
                 *xi += coefficient * vij;
             }
@@ -125,41 +160,158 @@ impl Svd {
     }
 }
 
-/// The one-sided Jacobi sweeps of a square matrix, compiled per size.
-#[inline(always)]
-fn jacobi_square(w: &mut [f64], v: &mut [f64], a: &[f64], s: usize) {
-    jacobi(w, v, a, s, s);
+/// `jacobi_fixed` for a square matrix of size 1 to 8.
+fn jacobi_square(s: usize, w: &mut [f64], v: &mut [f64], a: &[f64]) {
+    match s {
+        1 => jacobi_fixed::<1>(w, v, a),
+        2 => jacobi_fixed::<2>(w, v, a),
+        3 => jacobi_fixed::<3>(w, v, a),
+        4 => jacobi_fixed::<4>(w, v, a),
+        5 => jacobi_fixed::<5>(w, v, a),
+        6 => jacobi_fixed::<6>(w, v, a),
+        7 => jacobi_fixed::<7>(w, v, a),
+        8 => jacobi_fixed::<8>(w, v, a),
+        _ => panic!("jacobi_square: size {s} above 8"),
+    }
 }
 
-/// The one-sided Jacobi sweeps: `w` = A V with orthogonal columns, `v` = V.
+/// The sweeps of `jacobi` for an S x S matrix on stack arrays: the same
+/// arithmetic in the same order, so the same answer to the bit.
+fn jacobi_fixed<const S: usize>(w_out: &mut [f64], v_out: &mut [f64], a: &[f64]) {
+    let mut w = [[0.0; S]; S];
+    let mut v = [[0.0; S]; S];
+    let mut norm = [0.0; S];
+    let mut order = [0usize; S];
+    for (j, n) in norm.iter_mut().enumerate() {
+        *n = squared_norm(&a[j * S..(j + 1) * S]);
+    }
+    decreasing_order(&norm, &mut order);
+    let unsorted = norm;
+    for j in 0..S {
+        let o = order[j];
+        w[j].copy_from_slice(&a[o * S..(o + 1) * S]);
+        v[j][o] = 1.0;
+        norm[j] = unsorted[o];
+    }
+    for _ in 0..MAX_SWEEPS {
+        let mut rotated = false;
+        for p in 0..S {
+            for q in p + 1..S {
+                // Columns by value: a few registers, no aliasing to prove.
+                let (wp, wq) = (w[p], w[q]);
+                let Some((cs, sn)) = rotation(norm[p], norm[q], dot(&wp, &wq)) else {
+                    continue;
+                };
+                rotated = true;
+                (w[p], w[q]) = rotated_pair(&wp, &wq, cs, sn);
+                (v[p], v[q]) = rotated_pair(&v[p], &v[q], cs, sn);
+                (norm[p], norm[q]) = (squared_norm(&w[p]), squared_norm(&w[q]));
+            }
+        }
+        if !rotated {
+            break;
+        }
+    }
+    for j in 0..S {
+        w_out[j * S..(j + 1) * S].copy_from_slice(&w[j]);
+        v_out[j * S..(j + 1) * S].copy_from_slice(&v[j]);
+    }
+}
+
+/// `rotate` on two columns held by value.
 #[inline(always)]
-fn jacobi(w: &mut [f64], v: &mut [f64], a: &[f64], r: usize, c: usize) {
+fn rotated_pair<const S: usize>(
+    a: &[f64; S],
+    b: &[f64; S],
+    cs: f64,
+    sn: f64,
+) -> ([f64; S], [f64; S]) {
+    let (mut x, mut y) = ([0.0; S], [0.0; S]);
+    for i in 0..S {
+        x[i] = cs * a[i] - sn * b[i];
+        y[i] = sn * a[i] + cs * b[i];
+    }
+    (x, y)
+}
+
+/// The rotation (cos, sin) that makes two columns with squared norms alpha,
+/// beta and product gamma orthogonal; None when they already are.
+#[inline(always)]
+fn rotation(alpha: f64, beta: f64, gamma: f64) -> Option<(f64, f64)> {
+    if gamma == 0.0 || gamma.abs() <= f64::EPSILON * (alpha * beta).sqrt() {
+        return None;
+    }
+    let zeta = (beta - alpha) / (2.0 * gamma);
+    let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
+    let cs = 1.0 / (1.0 + t * t).sqrt();
+    Some((cs, cs * t))
+}
+
+/// Summed in index order, so a column's norm has the same bits wherever it
+/// is computed.
+#[inline(always)]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).fold(0.0, |sum, (x, y)| sum + x * y)
+}
+
+#[inline(always)]
+fn squared_norm(a: &[f64]) -> f64 {
+    dot(a, a)
+}
+
+/// The column indices by decreasing norm, ties in index order (de Rijk's
+/// ordering: the sweeps converge in fewer rounds).
+#[inline(always)]
+fn decreasing_order(norm: &[f64], order: &mut [usize]) {
+    for (j, o) in order.iter_mut().enumerate() {
+        *o = j;
+    }
+    for i in 1..order.len() {
+        let mut k = i;
+        while k > 0 && norm[order[k - 1]] < norm[order[k]] {
+            order.swap(k - 1, k);
+            k -= 1;
+        }
+    }
+}
+
+/// The one-sided Jacobi sweeps: `w` = A V with orthogonal columns, `v` = V;
+/// `norm` and `order` are workspaces of `c`.
+#[inline(always)]
+fn jacobi(
+    w: &mut [f64],
+    v: &mut [f64],
+    a: &[f64],
+    r: usize,
+    c: usize,
+    norm: &mut [f64],
+    order: &mut [usize],
+) {
     let (w, v) = (&mut w[..r * c], &mut v[..c * c]);
-    w.copy_from_slice(&a[..r * c]);
+    let (norm, order) = (&mut norm[..c], &mut order[..c]);
+    for (j, n) in norm.iter_mut().enumerate() {
+        *n = squared_norm(&a[j * r..(j + 1) * r]);
+    }
+    decreasing_order(norm, order);
     v.fill(0.0);
-    for j in 0..c {
-        v[j * c + j] = 1.0;
+    for (j, &o) in order.iter().enumerate() {
+        w[j * r..(j + 1) * r].copy_from_slice(&a[o * r..(o + 1) * r]);
+        v[j * c + o] = 1.0;
+    }
+    for (j, n) in norm.iter_mut().enumerate() {
+        *n = squared_norm(&w[j * r..(j + 1) * r]);
     }
     for _ in 0..MAX_SWEEPS {
         let mut rotated = false;
         for p in 0..c {
             for q in p + 1..c {
                 let (wp, wq) = column_pair(w, r, p, q);
-                let (mut alpha, mut beta, mut gamma) = (0.0, 0.0, 0.0);
-                for (a, b) in wp.iter().zip(wq.iter()) {
-                    alpha += a * a;
-                    beta += b * b;
-                    gamma += a * b;
-                }
-                if gamma == 0.0 || gamma.abs() <= f64::EPSILON * (alpha * beta).sqrt() {
+                let Some((cs, sn)) = rotation(norm[p], norm[q], dot(wp, wq)) else {
                     continue;
-                }
+                };
                 rotated = true;
-                let zeta = (beta - alpha) / (2.0 * gamma);
-                let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
-                let cs = 1.0 / (1.0 + t * t).sqrt();
-                let sn = cs * t;
                 rotate(wp, wq, cs, sn);
+                (norm[p], norm[q]) = (squared_norm(wp), squared_norm(wq));
                 let (vp, vq) = column_pair(v, c, p, q);
                 rotate(vp, vq, cs, sn);
             }
@@ -230,6 +382,35 @@ mod tests {
                 .expect("finite");
             assert_eq!(ls, fresh);
             assert_eq!(x, y);
+        }
+    }
+
+    #[test]
+    fn the_sweeps_per_size_equal_the_general_sweeps_to_the_bit() {
+        for s in 1..=8 {
+            for deficient in [false, true] {
+                let mut a = DMatrix::from_fn(s, s, |i, j| {
+                    ((i * 7 + j * 11 + s) % 17) as f64 * 0.37 - 3.0 + (i * j) as f64 * 1e-7
+                });
+                if deficient && s > 1 {
+                    let c0 = a.column(0).clone_owned();
+                    a.column_mut(s - 1).copy_from(&(c0 * -0.5));
+                }
+                let (mut w1, mut v1) = (vec![0.0; s * s], vec![0.0; s * s]);
+                let (mut w2, mut v2) = (vec![0.0; s * s], vec![0.0; s * s]);
+                jacobi_square(s, &mut w1, &mut v1, a.as_slice());
+                let (mut norm, mut order) = (vec![0.0; s], vec![0; s]);
+                jacobi(&mut w2, &mut v2, a.as_slice(), s, s, &mut norm, &mut order);
+                let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&w1), bits(&w2), "size {s}, deficient {deficient}");
+                assert_eq!(bits(&v1), bits(&v2), "size {s}, deficient {deficient}");
+                // And they are a decomposition: W = A V with V orthogonal.
+                let w = DMatrix::from_column_slice(s, s, &w1);
+                let v = DMatrix::from_column_slice(s, s, &v1);
+                assert!((&a * &v - &w).amax() < 1e-12, "size {s}");
+                let identity = DMatrix::<f64>::identity(s, s);
+                assert!((v.transpose() * &v - identity).amax() < 1e-12, "size {s}");
+            }
         }
     }
 
