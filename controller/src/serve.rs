@@ -4,7 +4,7 @@
 
 use ctc_shared::classify::within_bounds;
 use ctc_shared::latency::{Latency, LatencySummary};
-use ctc_shared::rt::{monotonic_ns, stop_requested};
+use ctc_shared::rt::{monotonic_ns, stop_requested, thread_cpu_ns};
 use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample, MAX_N};
 use ctc_shared::transport::{ControllerEndpoint, ControllerLink, SendError};
 use ctc_shared::wait::{Arrivals, WaitSummary, Waiter};
@@ -164,6 +164,9 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
             })?;
             return Ok(false);
         }
+        // Realtime only (where deadlines are): a system call, about 0.3 us.
+        let realtime = self.waiter.period_ns().is_some();
+        let cpu_start = if realtime { thread_cpu_ns() } else { 0 };
         let start = monotonic_ns();
         let result = step_on(&mut self.controller, self.sizes, state);
         let compute_ns = monotonic_ns() - start;
@@ -174,9 +177,14 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
             Ok(_) => {}
         }
         let answer = reply(state.seq, compute_ns, &result);
-        self.link
-            .send(CommandSample::EMPTY, |c| *c = answer)
-            .map(|()| true)
+        let sent = self.link.send(CommandSample::EMPTY, |c| *c = answer);
+        // Held off the CPU inside the step or the publish: a gap like one
+        // in a wait (the plant's deadline may fall in it).
+        if realtime {
+            let cpu_ns = thread_cpu_ns().saturating_sub(cpu_start);
+            self.waiter.worked(start, monotonic_ns(), cpu_ns);
+        }
+        sent.map(|()| true)
     }
 
     /// Tells the plant that no more commands follow (a clean stop, not a crash).

@@ -105,6 +105,45 @@ pub struct LoopRun {
     pub wall_time: Duration,
 }
 
+/// Why `LoopRun::write_reports` could not write a report.
+#[derive(Debug, thiserror::Error)]
+pub enum WriteReportsError {
+    #[error("{}: cannot write the {name}'s report: {source}", file.display())]
+    Io {
+        name: &'static str,
+        file: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("cannot encode the {name}'s report as TOML: {source}")]
+    Encode {
+        name: &'static str,
+        source: toml::ser::Error,
+    },
+}
+
+impl LoopRun {
+    /// Both processes' full reports (every itemised miss and gap) as
+    /// `plant.toml` and `controller.toml` in `dir`, created if missing.
+    pub fn write_reports(&self, dir: &Path) -> Result<(), WriteReportsError> {
+        let io = |name, file: PathBuf| move |source| WriteReportsError::Io { name, file, source };
+        std::fs::create_dir_all(dir).map_err(io("plant", dir.to_path_buf()))?;
+        let plant = toml::to_string(&self.plant).map_err(|source| WriteReportsError::Encode {
+            name: "plant",
+            source,
+        })?;
+        let controller =
+            toml::to_string(&self.controller).map_err(|source| WriteReportsError::Encode {
+                name: "controller",
+                source,
+            })?;
+        for (name, text) in [("plant", plant), ("controller", controller)] {
+            let file = dir.join(format!("{name}.toml"));
+            std::fs::write(&file, text).map_err(io(name, file.clone()))?;
+        }
+        Ok(())
+    }
+}
+
 /// A loop name no other launch on this machine uses at the same time.
 pub fn unique_loop_name(prefix: &str) -> String {
     static NEXT: AtomicU64 = AtomicU64::new(0);

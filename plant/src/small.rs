@@ -608,6 +608,36 @@ mod tests {
         worst
     }
 
+    /// A period the compiled path cannot take (an input that is not
+    /// finite) is handed to the general path: the two plants end in the
+    /// same state, bit for bit where it is finite, and both report the
+    /// drift as not finite rather than hiding it.
+    #[test]
+    fn a_period_it_cannot_take_goes_to_the_general_path() {
+        let s = scenario("crane.toml");
+        let mut fast = Simulator::new(&s);
+        let mut general = Simulator::general(&s);
+        for _ in 0..50 {
+            fast.advance(&[1.5]);
+            general.advance(&[1.5]);
+        }
+        fast.advance(&[f64::NAN]);
+        general.advance(&[f64::NAN]);
+        let ((q, qd), (gq, gqd)) = (fast.state(), general.state());
+        for (a, b) in q.iter().chain(qd).zip(gq.iter().chain(gqd)) {
+            assert_eq!(a.is_nan(), b.is_nan(), "{a} against {b}");
+            if !a.is_nan() {
+                assert_eq!(a.to_bits(), b.to_bits(), "{a} against {b}");
+            }
+        }
+        assert!(
+            q.iter().chain(qd).any(|x| x.is_nan()),
+            "NaN input left no trace: {q:?}"
+        );
+        assert!(!fast.constraint_drift().is_finite());
+        assert!(!general.constraint_drift().is_finite());
+    }
+
     #[test]
     fn compiled_period_agrees_with_the_general_path() {
         for name in [

@@ -9,6 +9,10 @@
 //! (both processes on one machine, one CLOCK_MONOTONIC) counts a miss as a
 //! controller stall when the controller was off its CPU across the
 //! deadline, the controller's counterpart of the plant waking after it.
+//! Work is measured too: a stretch of work (the controller's step and
+//! publish) whose wall time exceeds its thread CPU time by more than
+//! `GAP_NS` was preempted or stalled somewhere inside it; the whole stretch
+//! is recorded, since where inside it is not known.
 //! Voluntary waits (the throttling guard's rests, an event wait until its
 //! sample is published) are not gaps; waking from an event wait later than
 //! a quarter period after the sample's publication is (event wake-ups take
@@ -87,6 +91,25 @@ impl OffCpu {
         }
     }
 
+    /// Work from `from_ns` to `to_ns` that ran for `cpu_ns` of it: kept
+    /// (the whole stretch, counted as its time off the CPU) when the rest is
+    /// longer than `GAP_NS`.
+    #[inline]
+    pub fn worked(&mut self, from_ns: u64, to_ns: u64, cpu_ns: u64) {
+        let off = to_ns.saturating_sub(from_ns).saturating_sub(cpu_ns);
+        if off <= GAP_NS {
+            return;
+        }
+        self.gaps += 1;
+        self.total_ns += off;
+        self.longest_ns = self.longest_ns.max(off);
+        if self.itemised.len() < self.itemised.capacity() {
+            self.itemised.push(Gap { from_ns, to_ns });
+        } else {
+            self.not_itemised += 1;
+        }
+    }
+
     pub fn summary(&self) -> OffCpuSummary {
         OffCpuSummary {
             gaps: self.gaps,
@@ -145,6 +168,26 @@ mod tests {
         assert!(!s.covers(300_000));
         assert!(s.covers(520_000));
         assert!(!s.covers(600_000));
+    }
+
+    #[test]
+    fn work_that_ran_less_than_its_wall_time_is_a_gap_of_the_missing_time() {
+        let mut off = OffCpu::new();
+        off.worked(0, 15_000, 1_000); // 14 us missing: below the threshold
+        off.worked(100_000, 130_000, 29_000); // ran nearly all of it
+        off.worked(200_000, 2_400_000, 3_000); // 2.197 ms missing
+        let s = off.summary();
+        assert_eq!(s.gaps, 1);
+        assert_eq!(
+            s.itemised,
+            vec![Gap {
+                from_ns: 200_000,
+                to_ns: 2_400_000
+            }]
+        );
+        assert!((s.longest_us - 2197.0).abs() < 1e-9);
+        assert!(s.covers(1_000_000));
+        assert!(!s.covers(120_000));
     }
 
     #[test]

@@ -15,6 +15,19 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// CPU time of the calling thread (ns): wall time minus it over a stretch
+/// of work is how long the thread was held off its CPU meanwhile (a system
+/// call, about 0.3 us here).
+pub fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes into the timespec we own.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
 /// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns` (no drift).
 pub fn sleep_until_ns(deadline_ns: u64) {
     let ts = libc::timespec {

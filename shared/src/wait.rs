@@ -597,6 +597,14 @@ impl Waiter {
         }
     }
 
+    /// Work (a step and its publish) from `from_ns` to `to_ns` during which
+    /// the thread ran for `cpu_ns`: the rest, when longer than `GAP_NS`, was
+    /// time held off the CPU (`OffCpu::worked`).
+    #[inline]
+    pub fn worked(&mut self, from_ns: u64, to_ns: u64, cpu_ns: u64) {
+        self.off_cpu.worked(from_ns, to_ns, cpu_ns);
+    }
+
     /// CPU use since the start of the run.
     pub fn cpu_use(&self) -> CpuUse {
         self.cpu.read()

@@ -63,6 +63,10 @@ enum Command {
         /// Realtime: write the plant's per-period deadline timeline (CSV) for `ctc plot --timeline`.
         #[arg(long)]
         timeline: Option<PathBuf>,
+        /// Write both processes' full reports (plant.toml, controller.toml:
+        /// every itemised deadline miss and time off the CPU) into this folder.
+        #[arg(long, value_name = "DIR")]
+        reports: Option<PathBuf>,
         /// iceoryx2 (shared memory) or zenoh (on loopback here, as across
         /// machines; needs a build with `--features zenoh`).
         #[arg(long, value_enum, default_value = "iceoryx2")]
@@ -206,6 +210,7 @@ fn main() -> ExitCode {
             mcap,
             hgrm_dir,
             timeline,
+            reports,
             transport,
             tls_dir,
             insecure,
@@ -300,6 +305,12 @@ fn main() -> ExitCode {
                     }
                     if let Some(path) = timeline {
                         println!("  deadline timeline written to {}", path.display());
+                    }
+                    if let Some(dir) = reports {
+                        match run.write_reports(&dir) {
+                            Ok(()) => println!("  reports written to {}", dir.display()),
+                            Err(e) => return fail(e, 1),
+                        }
                     }
                     ExitCode::SUCCESS
                 }
