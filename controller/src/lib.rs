@@ -11,6 +11,7 @@ pub mod backward_euler;
 pub mod command;
 pub mod one_step;
 pub mod serve;
+pub mod slow;
 pub mod solve;
 pub mod two_step;
 

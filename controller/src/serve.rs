@@ -11,6 +11,7 @@ use ctc_shared::wait::{Arrivals, WaitSummary, Waiter};
 use ctc_shared::Sizes;
 
 use crate::command::{Command, Controller, StepError};
+use crate::slow::{SlowCycle, SlowCycles};
 
 /// Why the controller loop ended.
 #[derive(Debug, PartialEq, Eq)]
@@ -40,6 +41,9 @@ pub struct ControllerReport {
     /// another sender, a wrong size, type or loop): dropped.
     #[serde(default)]
     pub refused_samples: u64,
+    /// Realtime: cycles answered more than half a period after their state.
+    #[serde(default)]
+    pub slow_cycles: SlowCycles,
 }
 
 pub struct ControllerLoop<'a, C: Controller, L: ControllerEndpoint = ControllerLink> {
@@ -62,6 +66,9 @@ pub struct ControllerLoop<'a, C: Controller, L: ControllerEndpoint = ControllerL
     waiter: Waiter,
     /// When the next state is due (known once the period is, see `period`).
     arrivals: Option<Arrivals>,
+    slow: SlowCycles,
+    /// When the last answer was published (realtime).
+    answered_ns: u64,
 }
 
 impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
@@ -86,6 +93,8 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
             served_any: false,
             waiter: Waiter::new(link.wait(), None),
             arrivals: None,
+            slow: SlowCycles::new(),
+            answered_ns: 0,
         }
     }
 
@@ -109,6 +118,7 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
         let link = self.link;
         loop {
             let expected = self.arrivals.as_ref().and_then(Arrivals::expected_next);
+            let wait_from = monotonic_ns();
             let Some(state) =
                 self.waiter
                     .receive(link, monotonic_ns() + self.state_timeout_ns, expected)
@@ -122,10 +132,24 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
             if state.status == PlantStatus::Finished as u32 {
                 return Ok(Exit::Finished);
             }
+            let via_event = self.waiter.returned_from_event();
             self.waiter.received_sample_published_at(state.sent_ns);
-            self.wake_up
-                .record(monotonic_ns().saturating_sub(state.sent_ns));
-            if self.serve(&state)? {
+            let received = monotonic_ns();
+            self.wake_up.record(received.saturating_sub(state.sent_ns));
+            let served = self.serve(&state)?;
+            if let Some(h) = self.waiter.period_ns() {
+                let cycle = SlowCycle {
+                    seq: state.seq,
+                    published_ns: state.sent_ns,
+                    wait_from_ns: wait_from,
+                    expected_ns: expected.unwrap_or(0),
+                    received_ns: received,
+                    via_event,
+                    answered_ns: self.answered_ns,
+                };
+                self.slow.observe(cycle, h / 2);
+            }
+            if served {
                 if let Some(arrivals) = &mut self.arrivals {
                     arrivals.observe(state.seq, state.sent_ns);
                 }
@@ -162,6 +186,7 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
                 c.residual = f64::NAN;
                 c.condition = f64::NAN;
             })?;
+            self.answered_ns = monotonic_ns();
             return Ok(false);
         }
         // Realtime only (where deadlines are): a system call, about 0.3 us.
@@ -182,7 +207,8 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
         // in a wait (the plant's deadline may fall in it).
         if realtime {
             let cpu_ns = thread_cpu_ns().saturating_sub(cpu_start);
-            self.waiter.worked(start, monotonic_ns(), cpu_ns);
+            self.answered_ns = monotonic_ns();
+            self.waiter.worked(start, self.answered_ns, cpu_ns);
         }
         sent.map(|()| true)
     }
@@ -206,6 +232,7 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
             wake_up: self.wake_up.summary(),
             waiting: self.waiter.summary(),
             refused_samples: self.link.refused_samples(),
+            slow_cycles: self.slow.clone(),
         }
     }
 }
@@ -220,6 +247,13 @@ impl std::fmt::Display for ControllerReport {
         writeln!(f, "  {}", self.compute)?;
         writeln!(f, "  {}", self.wake_up)?;
         writeln!(f, "  {}", self.waiting)?;
+        if self.slow_cycles.count() > 0 {
+            writeln!(
+                f,
+                "  {} cycles answered more than half a period after their state (itemised in the report)",
+                self.slow_cycles.count()
+            )?;
+        }
         if self.refused_samples > 0 {
             writeln!(
                 f,

@@ -174,13 +174,18 @@ impl Margin {
 }
 
 /// Keeps a spinning process under SCHED_FIFO below the RT throttling limit:
-/// after `slice_ns` of spinning without a long enough sleep it sleeps for
-/// `busy * (1 - f) / f`, f the allowed busy fraction.
+/// each stretch of running owes `busy * (1 - f) / f` of rest (f the allowed
+/// busy fraction), each sleep pays its length off that debt, and once a
+/// slice's worth is owed (`slice_ns` of running without sleeping) the
+/// process rests for what it owes.
 pub struct SpinGuard {
     active: bool,
     busy_fraction: f64,
     slice_ns: u64,
-    busy_since: u64,
+    /// When the process last woke (the current stretch of running began).
+    running_since: u64,
+    /// Rest owed for the stretches before it (ns).
+    debt_ns: u64,
     sleeps: u64,
     slept_ns: u64,
 }
@@ -192,7 +197,8 @@ impl SpinGuard {
             active: rt_scheduled && (throttling.limits() || throttling.unknown()),
             busy_fraction: throttling.safe_busy_fraction(),
             slice_ns: slice_ns.max(10_000),
-            busy_since: monotonic_ns(),
+            running_since: monotonic_ns(),
+            debt_ns: 0,
             sleeps: 0,
             slept_ns: 0,
         }
@@ -206,14 +212,18 @@ impl SpinGuard {
         (busy_ns as f64 * (1.0 - self.busy_fraction) / self.busy_fraction) as u64
     }
 
-    /// The process slept from `from` to `to`: counts as rest when long enough
-    /// for the busy time before it.
+    /// What the process owes at `now`.
+    fn owed_at(&self, now: u64) -> u64 {
+        self.debt_ns + self.owed_rest(now.saturating_sub(self.running_since))
+    }
+
+    /// The process slept from `from` to `to`: the sleep pays off what it
+    /// owed (a short sleep only part of it; the rest stays owed, and only
+    /// the running between sleeps adds to it).
     #[inline]
     pub fn rested(&mut self, from: u64, to: u64) {
-        let busy = from.saturating_sub(self.busy_since);
-        if to.saturating_sub(from) >= self.owed_rest(busy) {
-            self.busy_since = to;
-        }
+        self.debt_ns = self.owed_at(from).saturating_sub(to.saturating_sub(from));
+        self.running_since = to;
     }
 
     /// Called while spinning: sleeps when the slice is used up; returns the
@@ -236,16 +246,17 @@ impl SpinGuard {
         if !self.active {
             return None;
         }
-        let busy = now.saturating_sub(self.busy_since);
-        if busy < threshold_ns {
+        let owed = self.owed_at(now);
+        if owed < self.owed_rest(threshold_ns) {
             return None;
         }
-        let rest = self.owed_rest(busy).max(1_000);
+        let rest = owed.max(1_000);
         sleep_until_ns(now + rest);
         let woke = monotonic_ns();
         self.sleeps += 1;
         self.slept_ns += woke - now;
-        self.busy_since = woke;
+        self.debt_ns = 0;
+        self.running_since = woke;
         Some((now + rest, woke))
     }
 }
@@ -379,6 +390,9 @@ pub const SPIN_BEFORE_EVENT_NS: u64 = 50_000;
 /// next state's slot the plant's deadline for this one has passed. Other
 /// hybrid waits spin past it for half of `SPIN_BEFORE_EVENT_NS` or the margin.
 pub const LATE_SPIN_FRACTION: f64 = 1.0;
+/// The busy stretch after which the guard of a hybrid (or event) wait
+/// rests: 10 ms, then about 1.1 ms of rest at the 90 % a guard allows.
+pub const HYBRID_GUARD_SLICE_NS: u64 = 10_000_000;
 
 impl Waiter {
     /// `period_ns`: the control period, when known (None: the guard slices
@@ -394,7 +408,15 @@ impl Waiter {
         let max_margin = period_ns.map_or(MAX_MARGIN_NS, |p| {
             ((p as f64 * fraction) as u64).min(MAX_MARGIN_NS)
         });
-        let slice = period_ns.map_or(1_000_000, |p| (p / 2).min(1_000_000));
+        // A pure spin rests every half period (or 1 ms); a hybrid wait
+        // sleeps every period and spins at most its margin and the late
+        // spin at a stretch, so its guard only acts on a spin that went on
+        // for `HYBRID_GUARD_SLICE_NS`: resting after half a period (as it
+        // once did) cost the deadline of a state arriving late.
+        let slice = match wait {
+            Wait::Spin => period_ns.map_or(1_000_000, |p| (p / 2).min(1_000_000)),
+            Wait::Hybrid | Wait::Event => HYBRID_GUARD_SLICE_NS,
+        };
         Waiter {
             wait,
             period_ns,
@@ -583,6 +605,11 @@ impl Waiter {
         }
     }
 
+    /// Whether the last `receive` returned from an event wait.
+    pub fn returned_from_event(&self) -> bool {
+        self.event_wait_from.is_some()
+    }
+
     /// The sample the last `receive` returned was published at
     /// `published_ns` (the controller's states carry it). When an event wait
     /// returned it, the process had work from its publication (or the
@@ -751,6 +778,16 @@ mod tests {
     }
 
     #[test]
+    fn a_hybrid_guard_slices_long_and_a_spin_guard_at_half_a_period() {
+        let h = 1_000_000;
+        let hybrid = Waiter::new(Wait::Hybrid, Some(h));
+        assert_eq!(hybrid.guard.slice_ns, HYBRID_GUARD_SLICE_NS);
+        let spin = Waiter::new(Wait::Spin, Some(h));
+        assert_eq!(spin.guard.slice_ns, h / 2);
+        assert_eq!(Waiter::new(Wait::Spin, None).guard.slice_ns, 1_000_000);
+    }
+
+    #[test]
     fn guard_forces_rest_only_when_active() {
         let limited = RtThrottling {
             runtime_us: Some(950_000),
@@ -763,18 +800,55 @@ mod tests {
         let start = monotonic_ns();
         guard.check(start + 1_000);
         assert_eq!(guard.sleeps, 0, "within the slice");
-        let busy_from = guard.busy_since;
+        let busy_from = guard.running_since;
         guard.check(busy_from + 100_000);
         assert_eq!(guard.sleeps, 1);
         // 100 us busy at a 90 % busy fraction owes 11 us of rest.
         assert!(guard.slept_ns >= 11_000, "{}", guard.slept_ns);
-        // A sleep long enough for the busy time before it counts as rest.
-        let t = guard.busy_since + 50_000;
+        assert_eq!(guard.debt_ns, 0);
+        // A sleep long enough for the running before it pays it all.
+        let t = guard.running_since + 50_000;
         guard.rested(t, t + 10_000);
-        assert_eq!(guard.busy_since, t + 10_000);
-        // One too short does not.
-        let t2 = guard.busy_since + 500_000;
+        assert_eq!((guard.running_since, guard.debt_ns), (t + 10_000, 0));
+        // One too short leaves the rest owed: 500 us of running owe 55 us.
+        let t2 = guard.running_since + 500_000;
         guard.rested(t2, t2 + 1_000);
-        assert_eq!(guard.busy_since, t + 10_000);
+        assert_eq!(guard.debt_ns, 55_555 - 1_000);
+        // The time asleep is not running: a later long sleep pays it all,
+        // however long ago the debt began (it once counted as running, and
+        // a hybrid wait sleeping every period ended up resting 7.7 ms).
+        let t3 = t2 + 1_000 + 100_000;
+        guard.rested(t3, t3 + 700_000);
+        assert_eq!(guard.debt_ns, 0);
+    }
+
+    /// A hybrid wait catching up after a stall sleeps little for a few
+    /// periods, then its usual 700 us a period: what it owed is paid, and
+    /// its guard never rests. (The time asleep once counted as running:
+    /// the debt then outgrew any period's sleep, and the guard rested up
+    /// to 7.7 ms in the middle of a run.)
+    #[test]
+    fn a_hybrid_guard_catching_up_pays_its_debt_by_sleeping() {
+        let limited = RtThrottling {
+            runtime_us: Some(950_000),
+            period_us: Some(1_000_000),
+        };
+        let mut guard = SpinGuard::new(&limited, true, HYBRID_GUARD_SLICE_NS);
+        let mut t = guard.running_since;
+        for _ in 0..12 {
+            // 950 us running, 50 us asleep.
+            t += 950_000;
+            assert!(guard.check(t).is_none());
+            guard.rested(t, t + 50_000);
+            t += 50_000;
+        }
+        assert!(guard.debt_ns > 0);
+        for _ in 0..100 {
+            t += 300_000;
+            assert!(guard.check(t).is_none());
+            guard.rested(t, t + 700_000);
+            t += 700_000;
+        }
+        assert_eq!((guard.sleeps, guard.debt_ns), (0, 0));
     }
 }
