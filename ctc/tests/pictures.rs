@@ -516,6 +516,7 @@ fn deadline_timeline_plots_with_its_misses_and_refuses_a_broken_file() {
             woke + 500,
             tick + 800_000,
             answered,
+            false,
         );
     }
     let csv = dir.join("run.csv");

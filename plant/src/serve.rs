@@ -8,7 +8,7 @@ use ctc_shared::deadline::{DeadlineRecord, DeadlineSummary};
 use ctc_shared::latency::{Latency, LatencySummary};
 use ctc_shared::monitor::{Mirror, MonitorSample, MIRROR_INTERVAL_S};
 use ctc_shared::periods::{Applied, Arrival, Period, PeriodLog, Received};
-use ctc_shared::rt::{monotonic_ns, stop_requested};
+use ctc_shared::rt::{monotonic_ns, stop_requested, thread_cpu_ns};
 use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample, MAX_L};
 use ctc_shared::scenario::{Letter, LoopMode, SafeCommand, Scenario};
 use ctc_shared::trace::{Row, Trace};
@@ -279,6 +279,10 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
                 }
                 break;
             }
+            let realtime = self.options.mode == LoopMode::Realtime;
+            // Realtime: held off the CPU inside the publish (after the stamp)
+            // is a gap like one in a wait (a system call, about 0.3 us).
+            let cpu_before_send = if realtime { thread_cpu_ns() } else { 0 };
             let sent_ns = monotonic_ns();
             self.link.send(StateSample::EMPTY, |s| {
                 s.seq = seq;
@@ -290,6 +294,10 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
                 s.q = m.q.padded();
                 s.qd = m.qd.padded();
             })?;
+            if realtime {
+                let cpu_ns = thread_cpu_ns().saturating_sub(cpu_before_send);
+                self.waiter.worked(sent_ns, monotonic_ns(), cpu_ns);
+            }
 
             let mut period = Period {
                 seq,
@@ -316,6 +324,7 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
                         sent_ns,
                         deadline,
                         answer.map(|(_, received_ns)| received_ns),
+                        self.waiter.held_off_at(deadline),
                     );
                     answer
                 }

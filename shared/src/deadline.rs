@@ -20,7 +20,8 @@ pub struct MissRecord {
     pub t: f64,
     /// How late the plant woke for that period's tick (us).
     pub tick_lateness_us: f64,
-    /// The plant's own wake-up or publish was already past the deadline.
+    /// The plant's own wake-up or publish was already past the deadline,
+    /// or the plant was held off its CPU across it (`offcpu`).
     pub machine_stall: bool,
     /// The deadline, CLOCK_MONOTONIC ns (0 in reports from before it was kept).
     #[serde(default)]
@@ -48,7 +49,8 @@ pub struct DeadlineSummary {
     pub seconds: f64,
     /// Periods without a timely command, machine stalls included.
     pub misses: u64,
-    /// Of those, periods in which the plant's own wake-up or publish was already past the deadline.
+    /// Of those, periods in which the plant's own wake-up or publish was already
+    /// past the deadline, or the plant was held off its CPU across it.
     pub machine_stalls: u64,
     /// misses / periods, in percent; and misses per second of run.
     pub miss_percent: f64,
@@ -122,11 +124,13 @@ impl DeadlineRecord {
         sent_ns: u64,
         deadline_ns: u64,
         answered_ns: Option<u64>,
+        held_off_at_deadline: bool,
     ) -> bool {
         self.periods += 1;
         let tick_lateness_us = woke_ns.saturating_sub(tick_ns) as f64 / 1000.0;
         let missed = answered_ns.is_none();
-        let stall = missed && (woke_ns > deadline_ns || sent_ns > deadline_ns);
+        let stall =
+            missed && (woke_ns > deadline_ns || sent_ns > deadline_ns || held_off_at_deadline);
         if missed {
             self.misses += 1;
             self.stalls += stall as u64;
@@ -366,10 +370,11 @@ mod tests {
         for seq in 0..10u64 {
             let tick = 1_000_000_000 + seq * h;
             let deadline = tick + 800_000;
-            let (woke, answered) = match seq {
-                2..=4 => (tick + 10_000, None), // the controller is late three times
-                7 => (tick + 900_000, None),    // the plant itself woke after the deadline
-                _ => (tick + 5_000, Some(tick + 20_000)),
+            let (woke, answered, held_off) = match seq {
+                2..=4 => (tick + 10_000, None, false), // the controller is late three times
+                7 => (tick + 900_000, None, false),    // the plant itself woke after the deadline
+                9 => (tick + 5_000, None, true),       // the plant was off its CPU across it
+                _ => (tick + 5_000, Some(tick + 20_000), false),
             };
             r.tick(woke - tick);
             r.period(
@@ -380,18 +385,20 @@ mod tests {
                 woke + 1_000,
                 deadline,
                 answered,
+                held_off,
             );
         }
         let s = r.summary();
-        assert_eq!((s.periods, s.misses, s.machine_stalls), (10, 4, 1));
+        assert_eq!((s.periods, s.misses, s.machine_stalls), (10, 5, 2));
         assert_eq!(s.longest_miss_run, 3);
-        assert!((s.miss_percent - 40.0).abs() < 1e-9);
+        assert!((s.miss_percent - 50.0).abs() < 1e-9);
         assert!((s.loop_miss_percent - 30.0).abs() < 1e-9);
-        assert!((s.misses_per_second - 400.0).abs() < 1e-6);
+        assert!((s.misses_per_second - 500.0).abs() < 1e-6);
         assert_eq!(s.worst_tick_lateness_us, 900.0);
         let seqs: Vec<u64> = s.misses_itemised.iter().map(|m| m.seq).collect();
-        assert_eq!(seqs, [2, 3, 4, 7]);
+        assert_eq!(seqs, [2, 3, 4, 7, 9]);
         assert!(s.misses_itemised[3].machine_stall);
+        assert!(s.misses_itemised[4].machine_stall);
         assert_eq!(r.timeline().len(), 10);
         assert_eq!(r.timeline()[0].round_trip_us, 14.0);
 
@@ -426,7 +433,7 @@ mod tests {
                 tick + 5_000
             };
             let answered = (!missed).then_some(tick + 20_000);
-            r.period(seq, 0.0, tick, woke, woke, tick + 800_000, answered);
+            r.period(seq, 0.0, tick, woke, woke, tick + 800_000, answered, false);
         }
         let s = r.summary();
         let mut controller = crate::offcpu::OffCpu::new();
@@ -450,7 +457,7 @@ mod tests {
     fn the_itemised_list_is_bounded() {
         let mut r = DeadlineRecord::new(1000);
         for seq in 0..(MAX_MISSES_ITEMISED as u64 + 5) {
-            r.period(seq, 0.0, 0, 0, 0, 800, None);
+            r.period(seq, 0.0, 0, 0, 0, 800, None, false);
         }
         let s = r.summary();
         assert_eq!(s.misses_itemised.len(), MAX_MISSES_ITEMISED);

@@ -48,6 +48,7 @@ pub struct OffCpu {
     longest_ns: u64,
     itemised: Vec<Gap>,
     not_itemised: u64,
+    latest: Option<Gap>,
 }
 
 impl Default for OffCpu {
@@ -64,6 +65,7 @@ impl OffCpu {
             longest_ns: 0,
             itemised: Vec::with_capacity(MAX_GAPS_ITEMISED),
             not_itemised: 0,
+            latest: None,
         }
     }
 
@@ -81,6 +83,7 @@ impl OffCpu {
         if length <= threshold_ns.max(GAP_NS) {
             return;
         }
+        self.latest = Some(Gap { from_ns, to_ns });
         self.gaps += 1;
         self.total_ns += length;
         self.longest_ns = self.longest_ns.max(length);
@@ -100,6 +103,7 @@ impl OffCpu {
         if off <= GAP_NS {
             return;
         }
+        self.latest = Some(Gap { from_ns, to_ns });
         self.gaps += 1;
         self.total_ns += off;
         self.longest_ns = self.longest_ns.max(off);
@@ -108,6 +112,13 @@ impl OffCpu {
         } else {
             self.not_itemised += 1;
         }
+    }
+
+    /// Whether the latest gap (itemised or not) held the process off at
+    /// `t_ns`: for a moment just past, as a deadline the process waited for.
+    pub fn latest_covers(&self, t_ns: u64) -> bool {
+        self.latest
+            .is_some_and(|g| g.from_ns < t_ns && g.to_ns >= t_ns)
     }
 
     pub fn summary(&self) -> OffCpuSummary {
@@ -188,6 +199,8 @@ mod tests {
         assert!((s.longest_us - 2197.0).abs() < 1e-9);
         assert!(s.covers(1_000_000));
         assert!(!s.covers(120_000));
+        assert!(off.latest_covers(2_400_000) && !off.latest_covers(2_400_001));
+        assert!(!off.latest_covers(200_000), "a gap starting at the moment");
     }
 
     #[test]

@@ -549,11 +549,12 @@ impl Waiter {
                     return Some(sample);
                 }
                 let margin = self.margin.get();
+                let mut running_since = monotonic_ns();
                 let spin_end = match expected_ns {
                     Some(expected) if expected > margin => {
                         let wake = (expected - margin).min(deadline_ns);
-                        if wake > monotonic_ns() {
-                            self.sleep_to(wake, expected);
+                        if wake > running_since {
+                            running_since = self.sleep_to(wake, expected);
                         }
                         // Spin past the expected moment too: the peer's
                         // own wake-up may be late (`late_spin_ns`).
@@ -561,7 +562,9 @@ impl Waiter {
                     }
                     _ => monotonic_ns() + margin.max(SPIN_BEFORE_EVENT_NS),
                 };
-                if let Some(sample) = self.spin_receive(link, spin_end.min(deadline_ns)) {
+                if let Some(sample) =
+                    self.spin_receive_from(link, spin_end.min(deadline_ns), running_since)
+                {
                     return Some(sample);
                 }
                 if monotonic_ns() >= deadline_ns || stop_requested() {
@@ -582,9 +585,23 @@ impl Waiter {
     /// Busy-polls until a sample arrives or `deadline_ns`, the guard sleeping when due.
     #[inline]
     fn spin_receive<L: Endpoint>(&mut self, link: &L, deadline_ns: u64) -> Option<L::Rx> {
-        let mut last = monotonic_ns();
+        self.spin_receive_from(link, deadline_ns, monotonic_ns())
+    }
+
+    /// `spin_receive`, the process known to be running at `since` (a
+    /// sleep's wake-up): a gap before the first poll, or inside the poll
+    /// that finds the sample, counts too.
+    #[inline]
+    fn spin_receive_from<L: Endpoint>(
+        &mut self,
+        link: &L,
+        deadline_ns: u64,
+        since: u64,
+    ) -> Option<L::Rx> {
+        let mut last = since;
         loop {
             if let Some(sample) = link.try_receive() {
+                self.off_cpu.held_off(last, monotonic_ns());
                 return Some(sample);
             }
             let now = monotonic_ns();
@@ -603,6 +620,12 @@ impl Waiter {
             };
             std::hint::spin_loop();
         }
+    }
+
+    /// Whether this process's latest gap off the CPU spans `t_ns` (a
+    /// deadline just past: the process could not look in time).
+    pub fn held_off_at(&self, t_ns: u64) -> bool {
+        self.off_cpu.latest_covers(t_ns)
     }
 
     /// Whether the last `receive` returned from an event wait.

@@ -322,7 +322,7 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
         out,
         "\n## Runs\n\nmisses: periods without a timely command, machine stalls included; stalls: \
          misses in periods where the plant's own wake-up or publish was already past the deadline \
-         (plant), or where the controller was held off its CPU across the deadline (controller: \
+         or the plant was held off its CPU across it (plant), or where the controller was held off its CPU across the deadline (controller: \
          a late wake-up or a gap in its spin, see `ctc_shared::offcpu`); \
          loop %: misses without either stall over periods; tick p99: the plant's wake-up after its tick; \
          floor p99: the timer floor's p99 on the plant's core under the same load and scheduling; \
