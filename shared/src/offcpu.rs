@@ -80,17 +80,8 @@ impl OffCpu {
     #[inline]
     pub fn held_off_longer_than(&mut self, from_ns: u64, to_ns: u64, threshold_ns: u64) {
         let length = to_ns.saturating_sub(from_ns);
-        if length <= threshold_ns.max(GAP_NS) {
-            return;
-        }
-        self.latest = Some(Gap { from_ns, to_ns });
-        self.gaps += 1;
-        self.total_ns += length;
-        self.longest_ns = self.longest_ns.max(length);
-        if self.itemised.len() < self.itemised.capacity() {
-            self.itemised.push(Gap { from_ns, to_ns });
-        } else {
-            self.not_itemised += 1;
+        if length > threshold_ns.max(GAP_NS) {
+            self.record(Gap { from_ns, to_ns }, length);
         }
     }
 
@@ -100,15 +91,20 @@ impl OffCpu {
     #[inline]
     pub fn worked(&mut self, from_ns: u64, to_ns: u64, cpu_ns: u64) {
         let off = to_ns.saturating_sub(from_ns).saturating_sub(cpu_ns);
-        if off <= GAP_NS {
-            return;
+        if off > GAP_NS {
+            self.record(Gap { from_ns, to_ns }, off);
         }
-        self.latest = Some(Gap { from_ns, to_ns });
+    }
+
+    /// Keeps `gap`, `off_ns` of which were off the CPU.
+    #[inline]
+    fn record(&mut self, gap: Gap, off_ns: u64) {
+        self.latest = Some(gap);
         self.gaps += 1;
-        self.total_ns += off;
-        self.longest_ns = self.longest_ns.max(off);
+        self.total_ns += off_ns;
+        self.longest_ns = self.longest_ns.max(off_ns);
         if self.itemised.len() < self.itemised.capacity() {
-            self.itemised.push(Gap { from_ns, to_ns });
+            self.itemised.push(gap);
         } else {
             self.not_itemised += 1;
         }

@@ -13,6 +13,8 @@
 //! matrix of a linear model costs one O(rows cols) comparison per step
 //! instead of the Jacobi sweeps.
 
+use crate::by_size;
+
 /// What a least-squares solve found.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LeastSquares {
@@ -72,16 +74,10 @@ impl Svd {
         assert!(rows * cols <= self.w.len() && cols * cols <= self.v.len());
         // The 2-step systems are square: the small ones compiled per size
         // (loops unrolled, columns swept in stack arrays).
-        match (rows == cols).then_some(cols) {
-            Some(1) => self.solve_sized(a, 1, 1, b, rank_tolerance, x),
-            Some(2) => self.solve_sized(a, 2, 2, b, rank_tolerance, x),
-            Some(3) => self.solve_sized(a, 3, 3, b, rank_tolerance, x),
-            Some(4) => self.solve_sized(a, 4, 4, b, rank_tolerance, x),
-            Some(5) => self.solve_sized(a, 5, 5, b, rank_tolerance, x),
-            Some(6) => self.solve_sized(a, 6, 6, b, rank_tolerance, x),
-            Some(7) => self.solve_sized(a, 7, 7, b, rank_tolerance, x),
-            Some(8) => self.solve_sized(a, 8, 8, b, rank_tolerance, x),
-            _ => self.solve_sized(a, rows, cols, b, rank_tolerance, x),
+        if rows == cols {
+            by_size!(cols, solve_square(self, a, b, rank_tolerance, x))
+        } else {
+            self.solve_sized(a, rows, cols, b, rank_tolerance, x)
         }
     }
 
@@ -158,6 +154,19 @@ impl Svd {
         };
         Some(LeastSquares { rank, condition })
     }
+}
+
+/// `Svd::solve` of a square matrix of size `s` (a `by_size!` kernel).
+#[inline(always)]
+fn solve_square(
+    svd: &mut Svd,
+    a: &[f64],
+    b: &[f64],
+    rank_tolerance: f64,
+    x: &mut [f64],
+    s: usize,
+) -> Option<LeastSquares> {
+    svd.solve_sized(a, s, s, b, rank_tolerance, x)
 }
 
 /// `jacobi_fixed` for a square matrix of size 1 to 8.
