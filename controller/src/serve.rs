@@ -41,7 +41,7 @@ pub struct ControllerReport {
     /// another sender, a wrong size, type or loop): dropped.
     #[serde(default)]
     pub refused_samples: u64,
-    /// Realtime: cycles answered more than half a period after their state.
+    /// Realtime: cycles answered more than a tenth of a period after their state.
     #[serde(default)]
     pub slow_cycles: SlowCycles,
 }
@@ -67,8 +67,10 @@ pub struct ControllerLoop<'a, C: Controller, L: ControllerEndpoint = ControllerL
     /// When the next state is due (known once the period is, see `period`).
     arrivals: Option<Arrivals>,
     slow: SlowCycles,
-    /// When the last answer was published (realtime).
+    /// When the last answer was published (realtime), by the wall and the
+    /// thread CPU clock.
     answered_ns: u64,
+    answered_cpu_ns: u64,
 }
 
 impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
@@ -95,6 +97,7 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
             arrivals: None,
             slow: SlowCycles::new(),
             answered_ns: 0,
+            answered_cpu_ns: 0,
         }
     }
 
@@ -116,9 +119,16 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
     pub fn run(&mut self) -> Result<Exit, SendError> {
         self.waiter.restart_cpu_meter();
         let link = self.link;
+        // Realtime: the wall and thread CPU clocks when the last answer went
+        // out, to measure the bookkeeping from there to the next wait.
+        let mut answered_cpu: Option<(u64, u64)> = None;
         loop {
             let expected = self.arrivals.as_ref().and_then(Arrivals::expected_next);
             let wait_from = monotonic_ns();
+            if let Some((answered, cpu)) = answered_cpu.take() {
+                let cpu_ns = thread_cpu_ns().saturating_sub(cpu);
+                self.waiter.worked(answered, wait_from, cpu_ns);
+            }
             let Some(state) =
                 self.waiter
                     .receive(link, monotonic_ns() + self.state_timeout_ns, expected)
@@ -137,17 +147,21 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
             let received = monotonic_ns();
             self.wake_up.record(received.saturating_sub(state.sent_ns));
             let served = self.serve(&state)?;
-            if let Some(h) = self.waiter.period_ns() {
+            // Only with a schedule (realtime): lockstep has no deadlines (a
+            // peer on the same core preempts the bookkeeping every cycle
+            // there), and its report stays small.
+            if let (Some(h), Some(expected_ns)) = (self.waiter.period_ns(), expected) {
                 let cycle = SlowCycle {
                     seq: state.seq,
                     published_ns: state.sent_ns,
                     wait_from_ns: wait_from,
-                    expected_ns: expected.unwrap_or(0),
+                    expected_ns,
                     received_ns: received,
                     via_event,
                     answered_ns: self.answered_ns,
                 };
-                self.slow.observe(cycle, h / 2);
+                self.slow.observe(cycle, h / 10);
+                answered_cpu = Some((self.answered_ns, self.answered_cpu_ns));
             }
             if served {
                 if let Some(arrivals) = &mut self.arrivals {
@@ -186,6 +200,9 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
                 c.residual = f64::NAN;
                 c.condition = f64::NAN;
             })?;
+            if self.waiter.period_ns().is_some() {
+                self.answered_cpu_ns = thread_cpu_ns();
+            }
             self.answered_ns = monotonic_ns();
             return Ok(false);
         }
@@ -206,8 +223,9 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
         // Held off the CPU inside the step or the publish: a gap like one
         // in a wait (the plant's deadline may fall in it).
         if realtime {
-            let cpu_ns = thread_cpu_ns().saturating_sub(cpu_start);
+            self.answered_cpu_ns = thread_cpu_ns();
             self.answered_ns = monotonic_ns();
+            let cpu_ns = self.answered_cpu_ns.saturating_sub(cpu_start);
             self.waiter.worked(start, self.answered_ns, cpu_ns);
         }
         sent.map(|()| true)
@@ -250,7 +268,7 @@ impl std::fmt::Display for ControllerReport {
         if self.slow_cycles.count() > 0 {
             writeln!(
                 f,
-                "  {} cycles answered more than half a period after their state (itemised in the report)",
+                "  {} cycles answered more than a tenth of a period after their state (itemised in the report)",
                 self.slow_cycles.count()
             )?;
         }

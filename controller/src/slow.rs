@@ -1,5 +1,5 @@
-//! Realtime cycles the controller answered more than half a period after
-//! their state was published: when it began waiting, what it expected,
+//! Realtime cycles the controller answered more than a tenth of a period
+//! after their state was published (ten times a normal cycle at 1 kHz): when it began waiting, what it expected,
 //! when the state reached it and how, and when its answer went out. The
 //! plant's deadline record says which periods missed; these say where in
 //! the controller the time went (beside its time off the CPU). Storage is
@@ -16,7 +16,7 @@ pub struct SlowCycle {
     pub published_ns: u64,
     /// The controller began waiting for it (after its previous answer).
     pub wait_from_ns: u64,
-    /// When the controller expected it (0: no schedule yet).
+    /// When the controller expected it (cycles are kept only once it has a schedule).
     pub expected_ns: u64,
     /// The state reached the controller.
     pub received_ns: u64,

@@ -33,6 +33,12 @@ pub enum LaunchError {
         dir: PathBuf,
         source: std::io::Error,
     },
+    #[error("{}: cannot create the folder for the plant's {what}: {source}", dir.display())]
+    OutputDir {
+        what: &'static str,
+        dir: PathBuf,
+        source: std::io::Error,
+    },
     #[error("cannot start {name}: {source}")]
     Spawn {
         name: &'static str,
@@ -121,7 +127,55 @@ pub enum WriteReportsError {
     },
 }
 
+/// Why `LoopRun::mark_timeline` could not mark the plant's timeline (the
+/// plant's file is left as it wrote it).
+#[derive(Debug, thiserror::Error)]
+pub enum MarkTimelineError {
+    #[error("{}: cannot read the plant's timeline: {source}", file.display())]
+    Read {
+        file: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}: {message}", file.display())]
+    Invalid { file: PathBuf, message: String },
+    #[error("{}: cannot write the marked timeline: {source}", file.display())]
+    Write {
+        file: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("the run has no deadline record (not realtime)")]
+    NotRealtime,
+}
+
 impl LoopRun {
+    /// Adds the `controller_stall` column to the plant's timeline CSV at
+    /// `path`, from both reports (written beside it, then renamed over it).
+    pub fn mark_timeline(&self, path: &Path) -> Result<(), MarkTimelineError> {
+        let deadlines = self
+            .plant
+            .deadlines
+            .as_ref()
+            .ok_or(MarkTimelineError::NotRealtime)?;
+        let text = std::fs::read_to_string(path).map_err(|source| MarkTimelineError::Read {
+            file: path.to_path_buf(),
+            source,
+        })?;
+        let mut points = ctc_shared::deadline::parse_timeline_csv(&text).map_err(|message| {
+            MarkTimelineError::Invalid {
+                file: path.to_path_buf(),
+                message,
+            }
+        })?;
+        deadlines.mark_peer_stalls(&mut points, &self.controller.waiting);
+        let mut marked = path.as_os_str().to_owned();
+        marked.push(".marking");
+        let marked = PathBuf::from(marked);
+        let write = |file: PathBuf| move |source| MarkTimelineError::Write { file, source };
+        ctc_shared::deadline::write_timeline_csv(&points, &marked)
+            .map_err(write(marked.clone()))?;
+        std::fs::rename(&marked, path).map_err(write(path.to_path_buf()))
+    }
+
     /// Both processes' full reports (every itemised miss and gap) as
     /// `plant.toml` and `controller.toml` in `dir`, created if missing.
     pub fn write_reports(&self, dir: &Path) -> Result<(), WriteReportsError> {
@@ -296,6 +350,24 @@ impl LaunchBuilder {
         let timeout = self
             .timeout
             .unwrap_or(Duration::from_secs_f64(60.0 + 4.0 * scenario.horizon));
+        // The plant writes these at the end of the run: a missing folder
+        // would lose the run there, so it is made (or refused) now.
+        for (what, file) in [
+            ("trajectory CSV", &self.csv),
+            ("deadline timeline", &self.timeline),
+            ("MCAP recording", &self.mcap),
+        ] {
+            let Some(dir) = file.as_deref().and_then(Path::parent) else {
+                continue;
+            };
+            if !dir.as_os_str().is_empty() {
+                std::fs::create_dir_all(dir).map_err(|source| LaunchError::OutputDir {
+                    what,
+                    dir: dir.to_path_buf(),
+                    source,
+                })?;
+            }
+        }
         let dir = RunDir::create(&loop_name)?;
         let scenario_file = self.document.write_in(&dir.path)?;
 
@@ -587,7 +659,7 @@ impl std::fmt::Display for LoopRun {
         }
         if let Some(d) = &p.deadlines {
             writeln!(f, "  {d}")?;
-            let peer = d.peer_stalls(&c.waiting.off_cpu);
+            let peer = d.peer_stalls(&c.waiting);
             if d.misses > d.machine_stalls {
                 write!(
                     f,

@@ -1,7 +1,8 @@
 //! `ctc plot --timeline`: a realtime run's deadline timeline (the plant's
 //! `--timeline` CSV): the plant's tick lateness and the round trip per
 //! period on a log axis, against the deadline, with every missed period
-//! marked (machine stalls apart).
+//! marked (machine stalls of the plant, and of the controller where `ctc
+//! run` marked them, apart).
 
 use std::path::{Path, PathBuf};
 
@@ -53,6 +54,19 @@ impl Timeline {
     pub fn stalls(&self) -> usize {
         self.points.iter().filter(|p| p.machine_stall).count()
     }
+
+    /// Misses marked as controller stalls (None: the file does not say).
+    pub fn controller_stalls(&self) -> Option<usize> {
+        self.points
+            .iter()
+            .any(|p| p.controller_stall.is_some())
+            .then(|| {
+                self.points
+                    .iter()
+                    .filter(|p| p.missed && p.controller_stall == Some(true))
+                    .count()
+            })
+    }
 }
 
 /// Draws the timeline to `stem.png` and `stem.svg`; `deadline_us`, if
@@ -94,14 +108,17 @@ impl Picture for TimelineFigure<'_> {
             .fold(10.0_f64, f64::max)
             * 2.0;
         let title = format!(
-            "{}: {} periods, {} missed ({} machine stalls)",
+            "{}: {} periods, {} missed ({} machine stalls{})",
             self.timeline
                 .file
                 .file_name()
                 .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
             points.len(),
             self.timeline.misses(),
-            self.timeline.stalls()
+            self.timeline.stalls(),
+            self.timeline
+                .controller_stalls()
+                .map_or_else(String::new, |c| format!(", {c} controller stalls"))
         );
         let mut chart = ChartBuilder::on(root)
             .caption(title, (FAMILY, 18))
@@ -161,20 +178,41 @@ impl Picture for TimelineFigure<'_> {
                 });
         }
         // Every miss as a mark at the top of the picture: red when the
-        // controller was late, orange when the machine stalled the plant.
+        // loop itself was late, purple when the machine stalled the
+        // controller, orange when it stalled the plant.
         let top = y_max / 1.5;
         let miss = RGBColor(214, 39, 40);
         let stall = RGBColor(255, 127, 14);
+        let controller_stall = RGBColor(148, 103, 189);
+        let stalled_controller = |p: &TimelinePoint| p.controller_stall == Some(true);
         chart
             .draw_series(
                 points
                     .iter()
-                    .filter(|p| p.missed && !p.machine_stall)
+                    .filter(|p| p.missed && !p.machine_stall && !stalled_controller(p))
                     .map(|p| Circle::new((p.t, top), 3, miss.filled())),
             )
             .map_err(text)?
-            .label("missed deadline (controller late)")
+            .label(if self.timeline.controller_stalls().is_some() {
+                "missed deadline (loop alone)"
+            } else {
+                "missed deadline (controller late)"
+            })
             .legend(move |(x, y)| Circle::new((x + 9, y), 3, miss.filled()));
+        if self.timeline.controller_stalls().is_some() {
+            chart
+                .draw_series(
+                    points
+                        .iter()
+                        .filter(|p| p.missed && !p.machine_stall && stalled_controller(p))
+                        .map(|p| {
+                            Cross::new((p.t, top / 1.25), 4, controller_stall.stroke_width(2))
+                        }),
+                )
+                .map_err(text)?
+                .label("missed deadline, controller stall (held off its CPU)")
+                .legend(move |(x, y)| Cross::new((x + 9, y), 4, controller_stall.stroke_width(2)));
+        }
         chart
             .draw_series(
                 points

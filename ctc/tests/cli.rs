@@ -44,6 +44,61 @@ fn run_prints_one_summary() {
 }
 
 #[test]
+fn a_realtime_run_keeps_its_reports_and_a_timeline_with_controller_stalls_marked() {
+    let dir = std::env::temp_dir().join(format!("ctc-run-reports-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    // Neither folder exists yet: `ctc run` makes them.
+    let timeline = dir.join("timeline.csv");
+    let reports = dir.join("reports");
+    let out = ctc()
+        .args(["run", "--mode", "realtime", "--set", "timing.horizon=0.5"])
+        .arg("--timeline")
+        .arg(&timeline)
+        .arg("--reports")
+        .arg(&reports)
+        .output()
+        .expect("ctc runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert!(
+        stdout.contains("(controller stalls marked)"),
+        "{stdout}\n{stderr}"
+    );
+    let text = std::fs::read_to_string(&timeline).expect("the timeline is written");
+    let points = ctc_shared::deadline::parse_timeline_csv(&text).expect("it parses");
+    assert!(text.starts_with(ctc_shared::deadline::TIMELINE_HEADER_MARKED));
+    assert_eq!(points.len(), 500, "one line per period");
+    assert!(points.iter().all(|p| p.controller_stall.is_some()));
+    // Only a miss can be a controller stall.
+    assert!(points
+        .iter()
+        .all(|p| p.missed || p.controller_stall == Some(false)));
+    for report in ["plant.toml", "controller.toml"] {
+        let text = std::fs::read_to_string(reports.join(report)).expect("the report is written");
+        assert!(text.contains("[waiting"), "{report}: {text}");
+    }
+    // A folder that cannot be made is refused before the run, by name.
+    let out = ctc()
+        .args(["run", "--mode", "realtime", "--set", "timing.horizon=0.1"])
+        .args(["--timeline", "/dev/null/below-a-file/timeline.csv"])
+        .output()
+        .expect("ctc runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("/dev/null/below-a-file")
+            && stderr.contains("cannot create the folder for the plant's deadline timeline"),
+        "{stderr}"
+    );
+    assert!(
+        !stderr.contains("plant failed"),
+        "refused before the run: {stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn bad_assignment_names_the_field() {
     let out = ctc()
         .args(["run", "--set", "controller.kd=-3"])
@@ -81,6 +136,12 @@ fn doctor_reports_findings_and_a_measured_floor() {
         "clocksource:",
         "core 0",
         "p99.9",
+        "stalls of a thread spinning on each core",
+        "stalls over 20 us in",
+        "CPU clock ran on through",
+        // One core: nothing to wake across.
+        "event wake-ups",
+        "not measured: needs two cores",
     ] {
         assert!(stdout.contains(topic), "`{topic}` missing:\n{stdout}");
     }

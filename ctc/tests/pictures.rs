@@ -514,6 +514,7 @@ fn deadline_timeline_plots_with_its_misses_and_refuses_a_broken_file() {
             tick,
             woke,
             woke + 500,
+            woke + 1_500,
             tick + 800_000,
             answered,
             false,
@@ -533,6 +534,25 @@ fn deadline_timeline_plots_with_its_misses_and_refuses_a_broken_file() {
         "round trip",
         "deadline (800 µs after the tick)",
         "machine stall",
+    ] {
+        assert!(texts.contains(expected), "`{expected}` not in\n{texts}");
+    }
+    assert_eq!(timeline.controller_stalls(), None);
+    // Marked by `ctc run`: four of the twelve controller misses were its stalls.
+    let mut points = record.timeline().to_vec();
+    for p in &mut points {
+        p.controller_stall = Some(p.missed && (1000..1004).contains(&p.seq));
+    }
+    let marked = dir.join("marked.csv");
+    ctc_shared::deadline::write_timeline_csv(&points, &marked).expect("written");
+    let timeline = Timeline::load(&marked).expect("parses");
+    assert_eq!(timeline.controller_stalls(), Some(4));
+    let written = write_timeline(&timeline, Some(800.0), &dir.join("marked")).expect("drawn");
+    let texts = svg_texts(&written.svg).join("\n");
+    for expected in [
+        "2000 periods, 13 missed (1 machine stalls, 4 controller stalls)",
+        "missed deadline (loop alone)",
+        "controller stall (held off its CPU)",
     ] {
         assert!(texts.contains(expected), "`{expected}` not in\n{texts}");
     }

@@ -240,6 +240,11 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
         let mut completed = 0u64;
         let start_ns = monotonic_ns() + 2_000_000;
         let mut seq = 0u64;
+        let realtime = self.options.mode == LoopMode::Realtime;
+        // Realtime: the wall and thread CPU clocks when the last period's
+        // wait for its command ended, to measure the work from there (the
+        // integration, the records) to the next tick.
+        let mut waited: Option<(u64, u64)> = None;
 
         while seq <= steps as u64 {
             if stop_requested() {
@@ -248,8 +253,14 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
             }
             let tick_ns = start_ns + seq * period_ns;
             let mut woke_ns = 0;
-            if self.options.mode == LoopMode::Realtime {
+            let mut woke_cpu_ns = 0;
+            if realtime {
+                if let Some((from, cpu)) = waited.take() {
+                    let cpu_ns = thread_cpu_ns().saturating_sub(cpu);
+                    self.waiter.worked(from, monotonic_ns(), cpu_ns);
+                }
                 woke_ns = self.waiter.tick(tick_ns);
+                woke_cpu_ns = thread_cpu_ns();
                 let lateness = woke_ns.saturating_sub(tick_ns);
                 self.tick_jitter.record(lateness);
                 self.deadlines.tick(lateness);
@@ -279,10 +290,6 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
                 }
                 break;
             }
-            let realtime = self.options.mode == LoopMode::Realtime;
-            // Realtime: held off the CPU inside the publish (after the stamp)
-            // is a gap like one in a wait (a system call, about 0.3 us).
-            let cpu_before_send = if realtime { thread_cpu_ns() } else { 0 };
             let sent_ns = monotonic_ns();
             self.link.send(StateSample::EMPTY, |s| {
                 s.seq = seq;
@@ -294,9 +301,15 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
                 s.q = m.q.padded();
                 s.qd = m.qd.padded();
             })?;
+            // Realtime: held off the CPU from the wake-up to the end of the
+            // publish is a gap like one in a wait (a thread CPU clock read
+            // is a system call, about 0.3 us).
+            // The state is visible to the controller by the publish's end
+            // (a stall inside it, charged to the thread or not, delays that).
+            let published_ns = monotonic_ns();
             if realtime {
-                let cpu_ns = thread_cpu_ns().saturating_sub(cpu_before_send);
-                self.waiter.worked(sent_ns, monotonic_ns(), cpu_ns);
+                let cpu_ns = thread_cpu_ns().saturating_sub(woke_cpu_ns);
+                self.waiter.worked(woke_ns, published_ns, cpu_ns);
             }
 
             let mut period = Period {
@@ -314,6 +327,7 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
                 LoopMode::Realtime => {
                     let deadline = tick_ns + (period_ns as f64 * DEADLINE_FRACTION) as u64;
                     let answer = self.await_realtime(seq, m.t, sent_ns, deadline);
+                    waited = Some((monotonic_ns(), thread_cpu_ns()));
                     period.tick_lateness_ns = Some(woke_ns.saturating_sub(tick_ns));
                     period.deadline_missed = answer.is_none();
                     period.machine_stall = self.deadlines.period(
@@ -322,6 +336,7 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
                         tick_ns,
                         woke_ns,
                         sent_ns,
+                        published_ns,
                         deadline,
                         answer.map(|(_, received_ns)| received_ns),
                         self.waiter.held_off_at(deadline),
@@ -503,7 +518,10 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
         deadline: u64,
     ) -> Option<(CommandSample, u64)> {
         let link = self.link;
-        while let Some(command) = self.waiter.receive(link, deadline, None) {
+        // The answer is due from the state's publication on: a pinned
+        // SCHED_FIFO hybrid wait spins for it up to the deadline instead of
+        // waking late from an event wait on a halted vCPU.
+        while let Some(command) = self.waiter.receive(link, deadline, Some(sent_ns)) {
             let received_ns = monotonic_ns();
             if command.seq == seq {
                 self.round_trip.record(received_ns - sent_ns);

@@ -1,11 +1,13 @@
 //! The plant's deadline record of a realtime run: misses, machine stalls
 //! (misses in periods where the plant itself woke or published after the
-//! deadline, so the controller could not have made it), the longest run of
+//! deadline, or so shortly before it that not even the run's fastest round
+//! trip would have made it, or was held off its CPU across it: the
+//! controller could not have made it), the longest run of
 //! consecutive misses, the worst tick lateness, the periods of the misses
 //! (a bounded list) and, on request, a per-period timeline for `ctc plot`.
 //! All storage is reserved at construction: recording never allocates.
 
-use crate::offcpu::OffCpuSummary;
+use crate::wait::WaitSummary;
 use std::io::Write;
 use std::path::Path;
 
@@ -20,12 +22,17 @@ pub struct MissRecord {
     pub t: f64,
     /// How late the plant woke for that period's tick (us).
     pub tick_lateness_us: f64,
-    /// The plant's own wake-up or publish was already past the deadline,
-    /// or the plant was held off its CPU across it (`offcpu`).
+    /// The plant's own wake-up or publish was already past the deadline
+    /// (or closer to it than the run's fastest round trip), or the plant was
+    /// held off its CPU across it (`offcpu`).
     pub machine_stall: bool,
     /// The deadline, CLOCK_MONOTONIC ns (0 in reports from before it was kept).
     #[serde(default)]
     pub deadline_ns: u64,
+    /// When the plant had published the period's state (the publish's
+    /// end), CLOCK_MONOTONIC ns (0 in reports from before it was kept).
+    #[serde(default)]
+    pub published_ns: u64,
 }
 
 /// One period of the timeline.
@@ -39,6 +46,10 @@ pub struct TimelinePoint {
     pub round_trip_us: f64,
     pub missed: bool,
     pub machine_stall: bool,
+    /// A miss in a period the controller was stalled (`peer_stalls`); None
+    /// where not known: the plant writes its file without the column, `ctc
+    /// run` adds it.
+    pub controller_stall: Option<bool>,
 }
 
 /// What the report says about deadlines.
@@ -50,7 +61,8 @@ pub struct DeadlineSummary {
     /// Periods without a timely command, machine stalls included.
     pub misses: u64,
     /// Of those, periods in which the plant's own wake-up or publish was already
-    /// past the deadline, or the plant was held off its CPU across it.
+    /// past the deadline (or closer to it than the run's fastest round trip),
+    /// or the plant was held off its CPU across it.
     pub machine_stalls: u64,
     /// misses / periods, in percent; and misses per second of run.
     pub miss_percent: f64,
@@ -63,6 +75,10 @@ pub struct DeadlineSummary {
     /// The first `MAX_MISSES_ITEMISED` misses, and how many more there were.
     pub misses_itemised: Vec<MissRecord>,
     pub misses_not_itemised: u64,
+    /// The run's fastest round trip, state published to command received
+    /// (ns; 0 when none arrived or in reports from before it was kept).
+    #[serde(default)]
+    pub fastest_round_trip_ns: u64,
 }
 
 pub struct DeadlineRecord {
@@ -77,6 +93,8 @@ pub struct DeadlineRecord {
     not_itemised: u64,
     timeline: Vec<TimelinePoint>,
     record_timeline: bool,
+    /// The fastest round trip so far (None before the first answer).
+    fastest_round_trip_ns: Option<u64>,
 }
 
 impl DeadlineRecord {
@@ -93,6 +111,7 @@ impl DeadlineRecord {
             not_itemised: 0,
             timeline: Vec::new(),
             record_timeline: false,
+            fastest_round_trip_ns: None,
         }
     }
 
@@ -110,9 +129,12 @@ impl DeadlineRecord {
     }
 
     /// One period with a deadline: the plant ticked at `tick_ns`, woke at
-    /// `woke_ns`, published at `sent_ns`; the command was due at
+    /// `woke_ns`, stamped its state at `sent_ns` and had published it by
+    /// `published_ns`; the command was due at
     /// `deadline_ns` and arrived at `answered_ns` (None: missed). Returns
-    /// whether the period was a machine stall.
+    /// whether the period was a machine stall: a miss in a period the plant
+    /// woke or published too late for any round trip the run has made, or
+    /// was held off its CPU across the deadline.
     #[allow(clippy::too_many_arguments)]
     #[inline]
     pub fn period(
@@ -122,6 +144,7 @@ impl DeadlineRecord {
         tick_ns: u64,
         woke_ns: u64,
         sent_ns: u64,
+        published_ns: u64,
         deadline_ns: u64,
         answered_ns: Option<u64>,
         held_off_at_deadline: bool,
@@ -129,8 +152,19 @@ impl DeadlineRecord {
         self.periods += 1;
         let tick_lateness_us = woke_ns.saturating_sub(tick_ns) as f64 / 1000.0;
         let missed = answered_ns.is_none();
-        let stall =
-            missed && (woke_ns > deadline_ns || sent_ns > deadline_ns || held_off_at_deadline);
+        if let Some(answered) = answered_ns {
+            let round_trip = answered.saturating_sub(sent_ns);
+            self.fastest_round_trip_ns = Some(
+                self.fastest_round_trip_ns
+                    .map_or(round_trip, |f| f.min(round_trip)),
+            );
+        }
+        let too_late_to_answer = self
+            .fastest_round_trip_ns
+            .map_or(published_ns > deadline_ns, |f| {
+                published_ns + f > deadline_ns
+            });
+        let stall = missed && (woke_ns > deadline_ns || too_late_to_answer || held_off_at_deadline);
         if missed {
             self.misses += 1;
             self.stalls += stall as u64;
@@ -142,6 +176,7 @@ impl DeadlineRecord {
                 tick_lateness_us,
                 machine_stall: stall,
                 deadline_ns,
+                published_ns,
             };
             if self.itemised.len() < self.itemised.capacity() {
                 self.itemised.push(record);
@@ -160,6 +195,7 @@ impl DeadlineRecord {
                     .map_or(f64::NAN, |a| a.saturating_sub(sent_ns) as f64 / 1000.0),
                 missed,
                 machine_stall: stall,
+                controller_stall: None,
             });
         }
         stall
@@ -208,6 +244,7 @@ impl DeadlineRecord {
             worst_tick_lateness_us: self.worst_tick_ns as f64 / 1000.0,
             misses_itemised: self.itemised.clone(),
             misses_not_itemised: self.not_itemised,
+            fastest_round_trip_ns: self.fastest_round_trip_ns.unwrap_or(0),
         }
     }
 
@@ -218,16 +255,34 @@ impl DeadlineRecord {
 }
 
 pub const TIMELINE_HEADER: &str = "seq,t,tick_lateness_us,round_trip_us,missed,machine_stall";
+/// The header once the controller's stalls are marked (`ctc run`).
+pub const TIMELINE_HEADER_MARKED: &str =
+    "seq,t,tick_lateness_us,round_trip_us,missed,machine_stall,controller_stall";
 
+/// Writes the timeline, with the `controller_stall` column when the points
+/// know it.
 pub fn write_timeline_csv(points: &[TimelinePoint], path: &Path) -> std::io::Result<()> {
     let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
-    writeln!(w, "{TIMELINE_HEADER}")?;
+    let marked = points.iter().any(|p| p.controller_stall.is_some());
+    writeln!(
+        w,
+        "{}",
+        if marked {
+            TIMELINE_HEADER_MARKED
+        } else {
+            TIMELINE_HEADER
+        }
+    )?;
     for p in points {
-        writeln!(
+        write!(
             w,
             "{},{},{},{},{},{}",
             p.seq, p.t, p.tick_lateness_us, p.round_trip_us, p.missed as u8, p.machine_stall as u8
         )?;
+        if marked {
+            write!(w, ",{}", p.controller_stall.unwrap_or(false) as u8)?;
+        }
+        writeln!(w)?;
     }
     w.flush()
 }
@@ -235,15 +290,16 @@ pub fn write_timeline_csv(points: &[TimelinePoint], path: &Path) -> std::io::Res
 /// Reads a timeline CSV; the error names the line and what is wrong.
 pub fn parse_timeline_csv(text: &str) -> Result<Vec<TimelinePoint>, String> {
     let mut lines = text.lines();
-    match lines.next() {
-        Some(h) if h.trim() == TIMELINE_HEADER => {}
+    let columns = match lines.next() {
+        Some(h) if h.trim() == TIMELINE_HEADER => 6,
+        Some(h) if h.trim() == TIMELINE_HEADER_MARKED => 7,
         Some(h) => {
             return Err(format!(
-                "line 1: header `{h}`, expected `{TIMELINE_HEADER}`"
+                "line 1: header `{h}`, expected `{TIMELINE_HEADER}` or `{TIMELINE_HEADER_MARKED}`"
             ))
         }
         None => return Err("empty file, expected the header".into()),
-    }
+    };
     let mut points = Vec::new();
     for (i, line) in lines.enumerate() {
         let n = i + 2;
@@ -251,8 +307,11 @@ pub fn parse_timeline_csv(text: &str) -> Result<Vec<TimelinePoint>, String> {
             continue;
         }
         let cols: Vec<&str> = line.split(',').collect();
-        if cols.len() != 6 {
-            return Err(format!("line {n}: {} columns, expected 6", cols.len()));
+        if cols.len() != columns {
+            return Err(format!(
+                "line {n}: {} columns, expected {columns}",
+                cols.len()
+            ));
         }
         let number = |k: usize| -> Result<f64, String> {
             cols[k]
@@ -280,6 +339,7 @@ pub fn parse_timeline_csv(text: &str) -> Result<Vec<TimelinePoint>, String> {
             round_trip_us: number(3)?,
             missed: flag(4)?,
             machine_stall: flag(5)?,
+            controller_stall: if columns == 7 { Some(flag(6)?) } else { None },
         });
     }
     Ok(points)
@@ -297,8 +357,13 @@ pub struct PeerStalls {
 
 impl DeadlineSummary {
     /// Classifies the misses that were not machine stalls of the plant by
-    /// `peer`'s gaps: a stall of the peer when it was off its CPU at the deadline.
-    pub fn peer_stalls(&self, peer: &OffCpuSummary) -> PeerStalls {
+    /// how `peer` waited: a stall of the peer when it was off its CPU at the
+    /// deadline or until less than the run's fastest round trip before it
+    /// (no answer fits in that), or asleep in an event wait from before the state's
+    /// publication (which notified it) until after the deadline, with at
+    /// least a quarter period between the two (a wake-up takes tens of
+    /// microseconds on a healthy machine).
+    pub fn peer_stalls(&self, peer: &WaitSummary) -> PeerStalls {
         let mut found = PeerStalls {
             stalls: 0,
             unknown: self.misses_not_itemised,
@@ -306,11 +371,46 @@ impl DeadlineSummary {
         for m in self.misses_itemised.iter().filter(|m| !m.machine_stall) {
             if m.deadline_ns == 0 {
                 found.unknown += 1;
-            } else if peer.covers(m.deadline_ns) {
+            } else if self.peer_stall(m, peer) {
                 found.stalls += 1;
             }
         }
         found
+    }
+
+    /// Whether miss `m` (not a machine stall) was a stall of `peer`
+    /// (`peer_stalls`).
+    pub fn peer_stall(&self, m: &MissRecord, peer: &WaitSummary) -> bool {
+        if m.machine_stall || m.deadline_ns == 0 {
+            return false;
+        }
+        let quarter_period = if self.periods > 0 {
+            (self.seconds * 1e9 / self.periods as f64 / 4.0) as u64
+        } else {
+            0
+        };
+        let slept_through =
+            m.published_ns != 0 && m.deadline_ns >= m.published_ns + quarter_period && {
+                // In time order, not overlapping: the last one begun by then.
+                let waits = &peer.event_waits;
+                let after = waits.partition_point(|w| w.from_ns <= m.published_ns);
+                after > 0 && waits[after - 1].to_ns > m.deadline_ns
+            };
+        let came_back_from = m.deadline_ns.saturating_sub(self.fastest_round_trip_ns);
+        slept_through || peer.off_cpu.held_off_within(came_back_from, m.deadline_ns)
+    }
+
+    /// Marks each missed point of `timeline` with whether it was a stall of
+    /// `peer`; misses not itemised stay unknown (false).
+    pub fn mark_peer_stalls(&self, timeline: &mut [TimelinePoint], peer: &WaitSummary) {
+        for p in timeline.iter_mut() {
+            let miss = self
+                .misses_itemised
+                .binary_search_by_key(&p.seq, |m| m.seq)
+                .ok()
+                .map(|i| &self.misses_itemised[i]);
+            p.controller_stall = Some(miss.is_some_and(|m| self.peer_stall(m, peer)));
+        }
     }
 
     /// Misses that were neither stall, in percent of the periods.
@@ -383,6 +483,7 @@ mod tests {
                 tick,
                 woke,
                 woke + 1_000,
+                woke + 2_000,
                 deadline,
                 answered,
                 held_off,
@@ -433,7 +534,17 @@ mod tests {
                 tick + 5_000
             };
             let answered = (!missed).then_some(tick + 20_000);
-            r.period(seq, 0.0, tick, woke, woke, tick + 800_000, answered, false);
+            r.period(
+                seq,
+                0.0,
+                tick,
+                woke,
+                woke,
+                woke,
+                tick + 800_000,
+                answered,
+                false,
+            );
         }
         let s = r.summary();
         let mut controller = crate::offcpu::OffCpu::new();
@@ -442,22 +553,147 @@ mod tests {
         controller.held_off(2_500_000, 3_900_000);
         controller.held_off(6_100_000, 6_700_000);
         controller.held_off(8_000_000, 8_900_000);
-        let peer = s.peer_stalls(&controller.summary());
+        let mut peer = crate::wait::Waiter::new(crate::wait::Wait::Hybrid, Some(h)).summary();
+        peer.off_cpu = controller.summary();
+        let stalls = s.peer_stalls(&peer);
         assert_eq!(
-            peer,
+            stalls,
             PeerStalls {
                 stalls: 2,
                 unknown: 0
             }
         );
-        assert!((s.loop_alone_percent(peer) - 10.0).abs() < 1e-9);
+        assert!((s.loop_alone_percent(stalls) - 10.0).abs() < 1e-9);
+
+        // Asleep in an event wait from before period 6's publication (at
+        // 6 005 000) to after its deadline: notified, not run: a stall too.
+        // One that began after the publication, or ended before the
+        // deadline, is not.
+        let wait = |from_ns, to_ns| crate::offcpu::Gap { from_ns, to_ns };
+        peer.event_waits = vec![wait(5_900_000, 6_850_000)];
+        assert_eq!(s.peer_stalls(&peer).stalls, 3);
+        peer.event_waits = vec![wait(6_010_000, 6_850_000)];
+        assert_eq!(s.peer_stalls(&peer).stalls, 2);
+        peer.event_waits = vec![wait(5_900_000, 6_790_000)];
+        assert_eq!(s.peer_stalls(&peer).stalls, 2);
+
+        // Back on its CPU 10 us before period 6's deadline, less than the
+        // fastest round trip (15 us): no answer fits, a stall; 20 us before
+        // one might have.
+        peer.event_waits.clear();
+        assert_eq!(s.fastest_round_trip_ns, 15_000);
+        for (back, stalls) in [(6_790_000, 3), (6_780_000, 2)] {
+            let mut off = crate::offcpu::OffCpu::new();
+            off.held_off(2_500_000, 3_900_000);
+            off.held_off(6_100_000, back);
+            peer.off_cpu = off.summary();
+            assert_eq!(s.peer_stalls(&peer).stalls, stalls, "back at {back}");
+        }
+    }
+
+    #[test]
+    fn a_publish_closer_to_the_deadline_than_the_fastest_round_trip_is_a_stall() {
+        let h = 1_000_000;
+        let mut r = DeadlineRecord::new(h);
+        let mut period = |seq: u64, sent_before_deadline: u64, answered_after_sent: Option<u64>| {
+            let tick = seq * h;
+            let deadline = tick + 800_000;
+            let sent = deadline - sent_before_deadline;
+            let answered = answered_after_sent.map(|a| sent + a);
+            r.period(seq, 0.0, tick, sent, sent, sent, deadline, answered, false)
+        };
+        // Before any answer there is no round trip to compare with.
+        assert!(!period(0, 3_000, None));
+        assert!(!period(1, 795_000, Some(40_000)));
+        assert!(!period(2, 795_000, Some(12_000)));
+        // 11 us left against a fastest round trip of 12 us: no loop makes it.
+        assert!(period(3, 11_000, None));
+        // 13 us left: the fastest round trip would have made it.
+        assert!(!period(4, 13_000, None));
+        // Stamped 30 us before the deadline, but the publish ended only
+        // 5 us before it (stalled inside): too late as well.
+        let (tick, deadline) = (5 * h, 5 * h + 800_000);
+        assert!(r.period(
+            5,
+            0.0,
+            tick,
+            deadline - 31_000,
+            deadline - 30_000,
+            deadline - 5_000,
+            deadline,
+            None,
+            false
+        ));
+        let s = r.summary();
+        assert_eq!((s.misses, s.machine_stalls), (4, 2));
+        assert_eq!(s.misses_itemised[1].published_ns, 3 * h + 800_000 - 11_000);
+    }
+
+    #[test]
+    fn the_timeline_marks_controller_stalls_and_reads_back_both_headers() {
+        let h = 1_000_000;
+        let mut r = DeadlineRecord::new(h);
+        r.keep_timeline(6);
+        for seq in 0..6u64 {
+            let tick = seq * h;
+            let answered = (!matches!(seq, 2 | 4)).then_some(tick + 20_000);
+            r.period(
+                seq,
+                seq as f64 * 1e-3,
+                tick,
+                tick + 5_000,
+                tick + 5_000,
+                tick + 5_000,
+                tick + 800_000,
+                answered,
+                false,
+            );
+        }
+        let s = r.summary();
+        let mut off = crate::offcpu::OffCpu::new();
+        off.held_off(2_500_000, 2_900_000); // across period 2's deadline, not 4's
+        let mut peer = crate::wait::Waiter::new(crate::wait::Wait::Hybrid, Some(h)).summary();
+        peer.off_cpu = off.summary();
+        let mut points = r.timeline().to_vec();
+        assert!(points.iter().all(|p| p.controller_stall.is_none()));
+        s.mark_peer_stalls(&mut points, &peer);
+        let stalled: Vec<u64> = points
+            .iter()
+            .filter(|p| p.controller_stall == Some(true))
+            .map(|p| p.seq)
+            .collect();
+        assert_eq!(stalled, [2]);
+
+        let file = std::env::temp_dir().join(format!("marked-{}.csv", std::process::id()));
+        write_timeline_csv(&points, &file).expect("temp dir is writable");
+        let marked = std::fs::read_to_string(&file).expect("written");
+        r.write_timeline_csv(&file).expect("temp dir is writable");
+        let plain = std::fs::read_to_string(&file).expect("written");
+        let _ = std::fs::remove_file(&file);
+        assert!(marked.starts_with(TIMELINE_HEADER_MARKED));
+        assert!(plain.starts_with(TIMELINE_HEADER) && !plain.starts_with(TIMELINE_HEADER_MARKED));
+        let flags = |ps: &[TimelinePoint]| -> Vec<(u64, bool, bool, Option<bool>)> {
+            ps.iter()
+                .map(|p| (p.seq, p.missed, p.machine_stall, p.controller_stall))
+                .collect()
+        };
+        assert_eq!(
+            flags(&parse_timeline_csv(&marked).expect("parses")),
+            flags(&points)
+        );
+        let back = parse_timeline_csv(&plain).expect("parses");
+        assert!(back.iter().all(|p| p.controller_stall.is_none()));
+        let short = format!("{TIMELINE_HEADER_MARKED}\n1,0.001,3,4,1,0\n");
+        assert!(parse_timeline_csv(&short)
+            .unwrap_err()
+            .contains("expected 7"));
     }
 
     #[test]
     fn the_itemised_list_is_bounded() {
         let mut r = DeadlineRecord::new(1000);
         for seq in 0..(MAX_MISSES_ITEMISED as u64 + 5) {
-            r.period(seq, 0.0, 0, 0, 0, 800, None, false);
+            r.period(seq, 0.0, 0, 0, 0, 0, 800, None, false);
         }
         let s = r.summary();
         assert_eq!(s.misses_itemised.len(), MAX_MISSES_ITEMISED);

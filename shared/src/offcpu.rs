@@ -9,10 +9,12 @@
 //! (both processes on one machine, one CLOCK_MONOTONIC) counts a miss as a
 //! controller stall when the controller was off its CPU across the
 //! deadline, the controller's counterpart of the plant waking after it.
-//! Work is measured too: a stretch of work (the controller's step and
-//! publish) whose wall time exceeds its thread CPU time by more than
-//! `GAP_NS` was preempted or stalled somewhere inside it; the whole stretch
-//! is recorded, since where inside it is not known.
+//! Work is measured too: a stretch of work between two waits (the
+//! controller's step and publish, its bookkeeping up to the next wait; the
+//! plant's wake-up to its publish, its integration up to the next tick)
+//! whose wall time exceeds its thread CPU time by more than `GAP_NS` was
+//! preempted or stalled somewhere inside it; the whole stretch is
+//! recorded, since where inside it is not known.
 //! Voluntary waits (the throttling guard's rests, an event wait until its
 //! sample is published) are not gaps; waking from an event wait later than
 //! a quarter period after the sample's publication is (event wake-ups take
@@ -132,9 +134,15 @@ impl OffCpuSummary {
     /// Whether the process was off its CPU at `t_ns` (a gap began before it
     /// and ended at or after it). Only the itemised gaps are known.
     pub fn covers(&self, t_ns: u64) -> bool {
+        self.held_off_within(t_ns, t_ns)
+    }
+
+    /// Whether a gap began before `to_ns` and ended at or after `from_ns`:
+    /// the process was off its CPU at some moment of `from_ns..=to_ns`.
+    pub fn held_off_within(&self, from_ns: u64, to_ns: u64) -> bool {
         // Gaps are recorded in time order and do not overlap.
-        let after = self.itemised.partition_point(|g| g.from_ns < t_ns);
-        after > 0 && self.itemised[after - 1].to_ns >= t_ns
+        let after = self.itemised.partition_point(|g| g.from_ns < to_ns);
+        after > 0 && self.itemised[after - 1].to_ns >= from_ns
     }
 }
 
@@ -175,6 +183,13 @@ mod tests {
         assert!(!s.covers(300_000));
         assert!(s.covers(520_000));
         assert!(!s.covers(600_000));
+        // Back at 530 us: held off within 525..=540 us, not within 531..=540.
+        assert!(s.held_off_within(525_000, 540_000));
+        assert!(!s.held_off_within(531_000, 540_000));
+        assert!(
+            !s.held_off_within(40_000, 100_000),
+            "the gap began at 100 us"
+        );
     }
 
     #[test]

@@ -75,20 +75,24 @@ pub fn pinned_to_one_core() -> bool {
 
 /// Locks memory (mlockall) and switches to SCHED_FIFO at `priority`.
 pub fn set_realtime(priority: i32) -> Result<(), String> {
-    // SAFETY: plain syscalls on the calling process.
-    unsafe {
-        if libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) != 0 {
-            return Err(format!("mlockall: {}", std::io::Error::last_os_error()));
-        }
-        let param = libc::sched_param {
-            sched_priority: priority,
-        };
-        if libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) != 0 {
-            return Err(format!(
-                "SCHED_FIFO priority {priority}: {}",
-                std::io::Error::last_os_error()
-            ));
-        }
+    // SAFETY: plain syscall on the calling process.
+    if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
+        return Err(format!("mlockall: {}", std::io::Error::last_os_error()));
+    }
+    set_fifo(priority)
+}
+
+/// Switches the calling thread to SCHED_FIFO at `priority`.
+pub fn set_fifo(priority: i32) -> Result<(), String> {
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: sched_setscheduler(0) applies to the calling thread on Linux.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+        return Err(format!(
+            "SCHED_FIFO priority {priority}: {}",
+            std::io::Error::last_os_error()
+        ));
     }
     Ok(())
 }

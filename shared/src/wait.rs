@@ -17,7 +17,7 @@
 
 use crate::cpu::{CpuMeter, CpuUse};
 use crate::latency::{Latency, LatencySummary};
-use crate::offcpu::{OffCpu, OffCpuSummary};
+use crate::offcpu::{Gap, OffCpu, OffCpuSummary};
 use crate::rt::{monotonic_ns, pinned_to_one_core, sleep_until_ns, stop_requested};
 use crate::throttling::{self, RtThrottling};
 use crate::transport::Endpoint;
@@ -354,6 +354,14 @@ pub struct WaitSummary {
     /// When the process was held off its CPU (late wake-ups, gaps between polls).
     #[serde(default)]
     pub off_cpu: OffCpuSummary,
+    /// The first `MAX_EVENT_WAITS_ITEMISED` event waits that returned an
+    /// expected sample (from the wait's start to the return; realtime), and how many more:
+    /// a peer's publication inside one notified this process, so a
+    /// deadline it slept through was the machine not running it.
+    #[serde(default)]
+    pub event_waits: Vec<Gap>,
+    #[serde(default)]
+    pub event_waits_not_itemised: u64,
 }
 
 /// One process's waiting strategy with its margin, guard and records.
@@ -369,6 +377,8 @@ pub struct Waiter {
     off_cpu: OffCpu,
     /// The last `receive` returned from an event wait begun then.
     event_wait_from: Option<u64>,
+    event_waits: Vec<Gap>,
+    event_waits_not_itemised: u64,
     /// How long a hybrid wait spins past the expected moment.
     late_spin_ns: u64,
     cpu: CpuMeter,
@@ -384,15 +394,27 @@ pub struct Waiter {
 /// Without an expected moment, a hybrid wait spins this long (or the
 /// margin, if longer) before it blocks on the event.
 pub const SPIN_BEFORE_EVENT_NS: u64 = 50_000;
+/// Event waits itemised in the report; later ones are only counted.
+pub const MAX_EVENT_WAITS_ITEMISED: usize = 10_000;
 /// With an expected moment, a pinned SCHED_FIFO/RR hybrid wait spins past
-/// it for this fraction of the period before it blocks on the event: an
-/// event wait on an idle vCPU wakes up late (the vCPU halts), and by the
-/// next state's slot the plant's deadline for this one has passed. Other
-/// hybrid waits spin past it for half of `SPIN_BEFORE_EVENT_NS` or the margin.
-pub const LATE_SPIN_FRACTION: f64 = 1.0;
+/// it for this long (at least a period) before it blocks on the event: an
+/// event wait on an idle vCPU wakes up late (the vCPU halts; hundreds of
+/// microseconds after a burst of states on this VM), and a peer held off
+/// its CPU for milliseconds answers or publishes as soon as it runs again.
+/// 20 ms bridges the stalls seen here (the longest 7 to 15 ms in a
+/// minute; an event wake-up across vCPUs took 106 us on average and up to
+/// 4.5 ms, and once 18 ms after a stall) and costs only the periods the
+/// peer is late. Other hybrid waits spin past it for half of
+/// `SPIN_BEFORE_EVENT_NS` or the margin.
+pub const LATE_SPIN_NS: u64 = 20_000_000;
 /// The busy stretch after which the guard of a hybrid (or event) wait
-/// rests: 10 ms, then about 1.1 ms of rest at the 90 % a guard allows.
-pub const HYBRID_GUARD_SLICE_NS: u64 = 10_000_000;
+/// rests: 100 ms, then about 11 ms of rest at the 90 % a guard allows (the
+/// kernel's budget is 950 ms of every second). A hybrid wait sleeps every
+/// period and spins at most `LATE_SPIN_NS` past an expected sample, so in
+/// a realtime run it never owes that much; a 10 ms slice made it rest
+/// right after a stall of the vCPU (counted as running), when the peer
+/// came back.
+pub const HYBRID_GUARD_SLICE_NS: u64 = 100_000_000;
 
 impl Waiter {
     /// `period_ns`: the control period, when known (None: the guard slices
@@ -428,13 +450,13 @@ impl Waiter {
             event_fallbacks: 0,
             off_cpu: OffCpu::new(),
             event_wait_from: None,
+            event_waits: Vec::with_capacity(MAX_EVENT_WAITS_ITEMISED),
+            event_waits_not_itemised: 0,
             late_spin_ns: match period_ns {
                 // Only on a core of its own under SCHED_FIFO/RR: a longer
                 // spin beside the peer, or under normal scheduling beside
                 // other work, would hold off what it waits for.
-                Some(h) if rt_scheduled && pinned_to_one_core() => {
-                    (h as f64 * LATE_SPIN_FRACTION) as u64
-                }
+                Some(h) if rt_scheduled && pinned_to_one_core() => h.max(LATE_SPIN_NS),
                 _ => SPIN_BEFORE_EVENT_NS / 2,
             },
             cpu: CpuMeter::start(),
@@ -525,7 +547,7 @@ impl Waiter {
                 let from = monotonic_ns();
                 let sample = link.receive_until(deadline_ns);
                 if sample.is_some() {
-                    self.event_wait_from = Some(from);
+                    self.returned_from_event_wait(from, expected_ns.is_some());
                 }
                 sample
             }
@@ -536,9 +558,11 @@ impl Waiter {
                 // Pure spinning under SCHED_FIFO: the guard's rest, if one
                 // is due, now rather than while the sample may be arriving.
                 // With the period known the controller is here right after
-                // a cycle, the next state most of a period away.
-                if self.period_ns.is_some() && expected_ns.is_some() {
-                    if let Some((planned, woke)) = self.guard.between_cycles(monotonic_ns()) {
+                // a cycle, the next state most of a period away (not so the
+                // plant waiting for the answer to the state it just sent).
+                let now = monotonic_ns();
+                if self.period_ns.is_some() && expected_ns.is_some_and(|e| e > now) {
+                    if let Some((planned, woke)) = self.guard.between_cycles(now) {
                         self.off_cpu.held_off(planned, woke);
                     }
                 }
@@ -560,6 +584,10 @@ impl Waiter {
                         // own wake-up may be late (`late_spin_ns`).
                         expected.max(monotonic_ns()) + margin.max(self.late_spin_ns)
                     }
+                    // No schedule yet (the start of a run, lockstep). Not
+                    // the late spin: spinning 20 ms here made the first 20
+                    // periods of a SCHED_FIFO run miss, in CI, right after
+                    // the soak test (not found why).
                     _ => monotonic_ns() + margin.max(SPIN_BEFORE_EVENT_NS),
                 };
                 if let Some(sample) =
@@ -575,7 +603,7 @@ impl Waiter {
                 let sample = link.receive_until(deadline_ns);
                 self.guard.rested(from, monotonic_ns());
                 if sample.is_some() {
-                    self.event_wait_from = Some(from);
+                    self.returned_from_event_wait(from, expected_ns.is_some());
                 }
                 sample
             }
@@ -628,6 +656,25 @@ impl Waiter {
         self.off_cpu.latest_covers(t_ns)
     }
 
+    /// An event wait begun at `from_ns` returned a sample: kept when the
+    /// sample had an expected moment (a realtime loop's; lockstep has no
+    /// deadline to sleep through, and its report stays small).
+    #[inline]
+    fn returned_from_event_wait(&mut self, from_ns: u64, expected: bool) {
+        self.event_wait_from = Some(from_ns);
+        if !expected {
+            return;
+        }
+        if self.event_waits.len() < self.event_waits.capacity() {
+            self.event_waits.push(Gap {
+                from_ns,
+                to_ns: monotonic_ns(),
+            });
+        } else {
+            self.event_waits_not_itemised += 1;
+        }
+    }
+
     /// Whether the last `receive` returned from an event wait.
     pub fn returned_from_event(&self) -> bool {
         self.event_wait_from.is_some()
@@ -678,6 +725,8 @@ impl Waiter {
             event_fallbacks: self.event_fallbacks,
             sleep_overshoot: self.overshoot.summary(),
             off_cpu: self.off_cpu.summary(),
+            event_waits: self.event_waits.clone(),
+            event_waits_not_itemised: self.event_waits_not_itemised,
         }
     }
 }

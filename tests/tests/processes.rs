@@ -275,7 +275,7 @@ fn realtime_at_one_khz_completes_and_records_every_cycle() {
             "{off:?}"
         );
     }
-    let peer = d.peer_stalls(&run.controller.waiting.off_cpu);
+    let peer = d.peer_stalls(&run.controller.waiting);
     assert!(peer.stalls + d.machine_stalls <= d.misses, "{d:?} {peer:?}");
     assert_eq!(d.longest_miss_run == 0, d.misses == 0, "{d:?}");
     assert!(d.longest_miss_run <= d.misses, "{d:?}");

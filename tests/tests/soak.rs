@@ -326,7 +326,16 @@ fn soak(cycles: u64, wait: Wait) {
             .iter()
             .find(|r| r.at >= WARM_UP)
             .unwrap_or_else(|| panic!("{role}: no reading after the warm-up: {readings:?}"));
-        let end = readings.last().expect("a reading after the warm-up");
+        // Not the last reading: it may catch the process building and
+        // writing its report on the way out (a megabyte or two of TOML),
+        // which is not the loop's memory. The last one at 95 % of the
+        // sampled time is as late in the loop as any growth could hide.
+        let last_at = readings.last().map_or(Duration::ZERO, |r| r.at);
+        let end = readings
+            .iter()
+            .rev()
+            .find(|r| r.at.as_secs_f64() <= 0.95 * last_at.as_secs_f64())
+            .unwrap_or(start);
         assert!(
             end.at > start.at,
             "{role}: a single reading after the warm-up: {readings:?}"

@@ -322,8 +322,10 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
         out,
         "\n## Runs\n\nmisses: periods without a timely command, machine stalls included; stalls: \
          misses in periods where the plant's own wake-up or publish was already past the deadline \
-         or the plant was held off its CPU across it (plant), or where the controller was held off its CPU across the deadline (controller: \
-         a late wake-up or a gap in its spin, see `ctc_shared::offcpu`); \
+         (or closer to it than the run's fastest round trip) or the plant was held off its CPU across it (plant), \
+         or where the controller was held off its CPU across the deadline or until less than the fastest round trip before it, \
+         or slept in an event wait from before the state's publication until after the deadline (controller: \
+         see `ctc_shared::offcpu` and `DeadlineSummary::peer_stall`); \
          loop %: misses without either stall over periods; tick p99: the plant's wake-up after its tick; \
          floor p99: the timer floor's p99 on the plant's core under the same load and scheduling; \
          CPU: CPU time over wall time per process; guard: the spin guard's sleeps (plant + controller).\n"
@@ -351,7 +353,7 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
                     );
                     continue;
                 };
-                let peer = d.peer_stalls(&c.waiting.off_cpu);
+                let peer = d.peer_stalls(&c.waiting);
                 let tick_p99 = p.tick_jitter.as_ref().map_or(f64::NAN, |t| t.p99_us);
                 let floor = floor_p99(floors, r.load, r.rt, args.cores[0])
                     .map_or("-".to_string(), |v| format!("{v:.1}"));

@@ -304,7 +304,16 @@ fn main() -> ExitCode {
                         println!("  histograms written to {}", dir.display());
                     }
                     if let Some(path) = timeline {
-                        println!("  deadline timeline written to {}", path.display());
+                        match run.mark_timeline(&path) {
+                            Ok(()) => println!(
+                                "  deadline timeline written to {} (controller stalls marked)",
+                                path.display()
+                            ),
+                            Err(e) => {
+                                println!("  deadline timeline written to {}", path.display());
+                                eprintln!("ctc: warning: controller stalls not marked: {e}");
+                            }
+                        }
                     }
                     if let Some(dir) = reports {
                         match run.write_reports(&dir) {

@@ -2,13 +2,18 @@
 //! throttling, the CPU frequency governor, isolated cores, SMT siblings,
 //! memlock and rtprio limits, timer slack and the clocksource, each with
 //! what to change and how; then a cyclictest-style measurement of timer
-//! wake-up lateness on the chosen cores: the floor the plant's tick can reach.
+//! wake-up lateness on the chosen cores (the floor the plant's tick can
+//! reach), the stalls of a thread spinning on each and the cost of an
+//! event wake-up from one to the other (`stalls`).
 
 use std::time::Duration;
 
 use ctc_shared::latency::Latency;
-use ctc_shared::rt::{monotonic_ns, pin_to_core, sleep_until_ns};
+use ctc_shared::rt::{monotonic_ns, sleep_until_ns};
 use ctc_shared::throttling::RtThrottling;
+
+pub mod stalls;
+pub use stalls::{measure_stalls, measure_wake_ups, Stalls, WakeUps};
 
 /// How a finding reads.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -516,27 +521,9 @@ fn floor_thread(
     end: u64,
     interval_ns: u64,
 ) -> Result<Floor, String> {
-    let mut refused = Vec::new();
-    if let Err(e) = pin_to_core(core) {
-        return Err(format!("core {core}: {e}"));
-    }
+    let (rt_scheduled, refused) = stalls::prepare(core, rt_priority)?;
     // SAFETY: plain prctl on the calling thread.
     unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) };
-    let mut rt_scheduled = false;
-    if let Some(priority) = rt_priority {
-        let param = libc::sched_param {
-            sched_priority: priority,
-        };
-        // SAFETY: sched_setscheduler(0) applies to the calling thread on Linux.
-        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
-            rt_scheduled = true;
-        } else {
-            refused.push(format!(
-                "SCHED_FIFO priority {priority}: {}",
-                std::io::Error::last_os_error()
-            ));
-        }
-    }
     let mut latency = Latency::new("timer wake-up");
     let mut next = start;
     while next < end {
@@ -559,7 +546,7 @@ fn floor_thread(
         p99_us: s.p99_us,
         p999_us: s.p999_us,
         max_us: s.max_us,
-        refused: (!refused.is_empty()).then(|| refused.join("; ")),
+        refused,
     })
 }
 
@@ -569,15 +556,21 @@ pub struct Diagnosis {
     pub findings: Vec<Finding>,
     pub options: FloorOptions,
     pub floors: Result<Vec<Floor>, String>,
+    pub stalls: Result<Vec<Stalls>, String>,
+    pub wake_ups: Result<WakeUps, String>,
 }
 
-/// Inspects this machine and measures the floor on `cores`.
+/// Inspects this machine and measures on `cores`, one after the other for
+/// `options.duration` each: the timer floor, the stalls of a spinning
+/// thread, the event wake-ups from the first core to the second.
 pub fn diagnose(cores: &[usize], options: FloorOptions) -> Diagnosis {
     Diagnosis {
         cores: cores.to_vec(),
         findings: inspect(&Machine::this(), cores),
         options,
         floors: measure_floor(cores, options),
+        stalls: measure_stalls(cores, options),
+        wake_ups: measure_wake_ups(cores, options),
     }
 }
 
@@ -641,6 +634,29 @@ impl std::fmt::Display for Diagnosis {
                     writeln!(f, "  {floor}")?;
                 }
             }
+            Err(e) => writeln!(f, "  not measured: {e}")?,
+        }
+        writeln!(
+            f,
+            "stalls of a thread spinning on each core ({:.1} s, resting 12 ms every 100 ms): what the machine takes from a spinning wait; \
+             a stall the CPU clock ran on through is one the loop's wall-against-CPU test cannot see inside its work",
+            o.duration.as_secs_f64()
+        )?;
+        match &self.stalls {
+            Ok(all) => {
+                for s in all {
+                    writeln!(f, "  {s}")?;
+                }
+            }
+            Err(e) => writeln!(f, "  not measured: {e}")?,
+        }
+        writeln!(
+            f,
+            "event wake-ups (an eventfd written every {} us, a thread blocked in ppoll on it): what an event wait costs here",
+            o.interval.as_micros()
+        )?;
+        match &self.wake_ups {
+            Ok(w) => writeln!(f, "  {w}")?,
             Err(e) => writeln!(f, "  not measured: {e}")?,
         }
         Ok(())
