@@ -264,7 +264,8 @@ impl SpinGuard {
 /// When the controller expects the next state: the plant ticks at
 /// `phase + seq * h` and publishes right after its tick, so the earliest
 /// `sent_ns - seq * h` over a run of periodic states estimates the phase.
-/// The estimate is trusted after two periodic arrivals in a row and kept
+/// The estimate is trusted after two periodic arrivals in a row (a state
+/// may skip ahead, as long as its publication keeps to the period) and kept
 /// through a plant catching up after a stall (late states back to back
 /// keep its schedule); a state published more than half a period before
 /// its slot (lockstep, a new schedule) or out of order resets it.
@@ -301,8 +302,15 @@ impl Arrivals {
             self.streak = 0;
             self.phase = None;
         }
+        // A state may skip ahead (the newest wins while the controller is
+        // off in an event wait or a stall): it is periodic if it came at
+        // least half a period per sequence number after the last one. Only
+        // states one after the other would let a controller that keeps
+        // missing states at the start of a fast run never learn the schedule.
         let periodic = self.last.is_some_and(|(last_seq, last_sent)| {
-            seq == last_seq + 1 && sent_ns.saturating_sub(last_sent) >= self.period_ns / 2
+            seq > last_seq
+                && sent_ns.saturating_sub(last_sent)
+                    >= (seq - last_seq).saturating_mul(self.period_ns / 2)
         });
         if periodic {
             self.streak = self.streak.saturating_add(1);
@@ -846,6 +854,25 @@ mod tests {
         b.observe(0, start);
         b.observe(1, start + 10_000);
         b.observe(2, start + 20_000);
+        assert_eq!(b.expected_next(), None);
+    }
+
+    #[test]
+    fn arrivals_learn_the_schedule_from_states_that_skip_ahead() {
+        // 5 kHz: the controller sees only every second or third state at the
+        // start of a run (the newest wins while it is in an event wait).
+        let h = 200_000;
+        let start = 10_000_000_000;
+        let mut a = Arrivals::new(h);
+        for seq in [0u64, 2, 5] {
+            a.observe(seq, start + seq * h + 3_000);
+        }
+        assert_eq!(a.expected_next(), Some(start + 6 * h + 3_000));
+        // States that skip ahead but come back to back are no schedule.
+        let mut b = Arrivals::new(h);
+        b.observe(0, start);
+        b.observe(3, start + 10_000);
+        b.observe(7, start + 20_000);
         assert_eq!(b.expected_next(), None);
     }
 

@@ -4,7 +4,9 @@
 //! under a CPU load this benchmark starts itself (`stress-ng --cpu N` if it
 //! is installed, else its own busy threads); beside them, in the same
 //! report, the cyclictest-style timer floor of `ctc doctor` on the same
-//! cores, idle and loaded, with and without SCHED_FIFO.
+//! cores, idle and loaded, with and without SCHED_FIFO, and right after
+//! each run the floor at that run's period, load and scheduling (the VM's
+//! wake-ups drift over minutes, so each tick is compared with its own).
 //!
 //! `cargo build --release --workspace && cargo run --release -p ctc-bench --bin deadlines -- [--seconds 60] [--out FILE]`
 
@@ -33,6 +35,9 @@ struct Args {
     /// Length of each floor measurement (s).
     #[arg(long, default_value_t = 10.0)]
     floor_seconds: f64,
+    /// Length of the floor measured right after each run, at its period (s; 0: none).
+    #[arg(long, default_value_t = 5.0)]
+    row_floor_seconds: f64,
     /// Plant core, controller core.
     #[arg(long, default_value = "0,1", value_delimiter = ',')]
     cores: Vec<usize>,
@@ -68,6 +73,8 @@ struct Row {
     loadavg_before: String,
     loadavg_after: String,
     result: Result<LoopRun, String>,
+    /// The timer floor right after the run, at the run's period (None: not asked for).
+    floor: Option<Result<Vec<Floor>, String>>,
 }
 
 /// One floor measurement: load, SCHED_FIFO or not, the result, the load average before.
@@ -165,6 +172,17 @@ fn main() -> ExitCode {
         eprintln!("error: --seconds {}: must be positive", args.seconds);
         return ExitCode::from(2);
     }
+    if !(args.row_floor_seconds.is_finite() && args.row_floor_seconds >= 0.0) {
+        eprintln!(
+            "error: --row-floor-seconds {}: must be zero or positive",
+            args.row_floor_seconds
+        );
+        return ExitCode::from(2);
+    }
+    if let Some(bad) = args.rates.iter().find(|r| **r == 0) {
+        eprintln!("error: --rates: {bad} Hz: a rate must be positive");
+        return ExitCode::from(2);
+    }
     let [plant_core, controller_core] = args.cores[..] else {
         eprintln!(
             "error: --cores {:?}: expected two cores, plant then controller",
@@ -237,14 +255,24 @@ fn main() -> ExitCode {
                     if let Err(e) = &result {
                         eprintln!("  failed: {e}");
                     }
+                    let loadavg_after = loadavg();
+                    let floor = (args.row_floor_seconds > 0.0).then(|| {
+                        let options = FloorOptions {
+                            interval: Duration::from_nanos(1_000_000_000 / rate as u64),
+                            duration: Duration::from_secs_f64(args.row_floor_seconds),
+                            rt_priority: rt.then_some(args.rt_priority),
+                        };
+                        measure_floor(&cores, options)
+                    });
                     rows.push(Row {
                         load,
                         rate,
                         wait,
                         rt,
                         loadavg_before,
-                        loadavg_after: loadavg(),
+                        loadavg_after,
                         result,
+                        floor,
                     });
                 }
             }
@@ -261,14 +289,25 @@ fn main() -> ExitCode {
     ExitCode::SUCCESS
 }
 
-/// The floor p99 of the plant's core for a load and scheduling.
-fn floor_p99(floors: &[FloorRow], load: &str, rt: bool, core: usize) -> Option<f64> {
-    floors
-        .iter()
-        .find(|(l, r, _, _)| *l == load && *r == rt)
-        .and_then(|(_, _, f, _)| f.as_ref().ok())
+/// The floor p99 of `core` in a measurement.
+fn core_p99(floor: &Result<Vec<Floor>, String>, core: usize) -> Option<f64> {
+    floor
+        .as_ref()
+        .ok()
         .and_then(|f| f.iter().find(|x| x.core == core))
         .map(|x| x.p99_us)
+}
+
+/// The floor p99 of the plant's core for a row: the one measured right
+/// after it, else the load's and scheduling's at 1 ms.
+fn floor_p99(floors: &[FloorRow], row: &Row, core: usize) -> Option<f64> {
+    if let Some(own) = &row.floor {
+        return core_p99(own, core);
+    }
+    floors
+        .iter()
+        .find(|(l, r, _, _)| *l == row.load && *r == row.rt)
+        .and_then(|(_, _, f, _)| core_p99(f, core))
 }
 
 fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows: &[Row]) -> String {
@@ -327,7 +366,8 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
          or slept in an event wait from before the state's publication until after the deadline (controller: \
          see `ctc_shared::offcpu` and `DeadlineSummary::peer_stall`); \
          loop %: misses without either stall over periods; tick p99: the plant's wake-up after its tick; \
-         floor p99: the timer floor's p99 on the plant's core under the same load and scheduling; \
+         floor p99: the timer floor's p99 on the plant's core, measured right after the run at its period \
+         (--row-floor-seconds; with 0, the table above at 1 ms) under the same load and scheduling; \
          CPU: CPU time over wall time per process; guard: the spin guard's sleeps (plant + controller).\n"
     );
     let _ = writeln!(
@@ -355,7 +395,7 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
                 };
                 let peer = d.peer_stalls(&c.waiting);
                 let tick_p99 = p.tick_jitter.as_ref().map_or(f64::NAN, |t| t.p99_us);
-                let floor = floor_p99(floors, r.load, r.rt, args.cores[0])
+                let floor = floor_p99(floors, r, args.cores[0])
                     .map_or("-".to_string(), |v| format!("{v:.1}"));
                 let _ = writeln!(
                     out,
@@ -389,6 +429,41 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
                     "| {} | {} Hz | {} | {rt} | failed: {first} ||||||||||||| {} -> {} |",
                     r.load, r.rate, r.wait, r.loadavg_before, r.loadavg_after
                 );
+            }
+        }
+    }
+    if rows.iter().any(|r| r.floor.is_some()) {
+        let _ = writeln!(
+            out,
+            "\n## Timer floor right after each run (at its period, {} s, both cores at once)\n\n\
+             | load | rate | wait | rt | core | min us | avg us | p99 us | p99.9 us | max us |\n|---|---|---|---|---|---|---|---|---|---|",
+            args.row_floor_seconds
+        );
+        for r in rows {
+            let rt = if r.rt { "yes" } else { "no" };
+            match &r.floor {
+                None => {}
+                Some(Ok(fs)) => {
+                    for f in fs {
+                        let rt = if r.rt && !f.rt_scheduled {
+                            "refused"
+                        } else {
+                            rt
+                        };
+                        let _ = writeln!(
+                            out,
+                            "| {} | {} Hz | {} | {rt} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
+                            r.load, r.rate, r.wait, f.core, f.min_us, f.avg_us, f.p99_us, f.p999_us, f.max_us
+                        );
+                    }
+                }
+                Some(Err(e)) => {
+                    let _ = writeln!(
+                        out,
+                        "| {} | {} Hz | {} | {rt} | - | not measured: {e} |||||",
+                        r.load, r.rate, r.wait
+                    );
+                }
             }
         }
     }
