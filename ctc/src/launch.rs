@@ -691,6 +691,7 @@ impl std::fmt::Display for LoopRun {
         for summary in [
             Some(&p.round_trip),
             p.tick_jitter.as_ref(),
+            p.tick_wake_up.as_ref(),
             Some(&c.compute),
             Some(&c.wake_up),
         ]

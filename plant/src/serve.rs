@@ -69,6 +69,13 @@ pub struct PlantReport {
     pub outages_not_itemised: u64,
     pub round_trip: LatencySummary,
     pub tick_jitter: Option<LatencySummary>,
+    /// Realtime: the lateness of the ticks the plant waited for (not yet
+    /// due when its wait began), as cyclictest counts wake-ups. After a
+    /// stall the plant runs the periods it owes back to back, each tick
+    /// already late; `tick_jitter` counts those too, this does not, so this
+    /// is the one to hold against the timer floor.
+    #[serde(default)]
+    pub tick_wake_up: Option<LatencySummary>,
     /// Realtime: misses, machine stalls, the longest run, the periods of the misses.
     pub deadlines: Option<DeadlineSummary>,
     /// How the plant waited, and its CPU use.
@@ -120,6 +127,7 @@ pub struct PlantLoop<'a, D: PlantDriver, L: PlantEndpoint = PlantLink> {
     pub trace: Trace,
     pub round_trip: Latency,
     pub tick_jitter: Latency,
+    pub tick_wake_up: Latency,
     counters: Counters,
     outages: Vec<Outage>,
     /// Missed deadlines in a row (realtime).
@@ -176,6 +184,7 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
             last_q: Coordinates::zeros(scenario.sizes().n),
             round_trip: Latency::new("plant round trip"),
             tick_jitter: Latency::new("plant tick jitter"),
+            tick_wake_up: Latency::new("plant tick wake-up (ticks waited for)"),
             counters: Counters::default(),
             outages: Vec::with_capacity(MAX_OUTAGES),
             misses_in_row: 0,
@@ -259,10 +268,14 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
                     let cpu_ns = thread_cpu_ns().saturating_sub(cpu);
                     self.waiter.worked(from, monotonic_ns(), cpu_ns);
                 }
+                let waited_for_tick = monotonic_ns() < tick_ns;
                 woke_ns = self.waiter.tick(tick_ns);
                 woke_cpu_ns = thread_cpu_ns();
                 let lateness = woke_ns.saturating_sub(tick_ns);
                 self.tick_jitter.record(lateness);
+                if waited_for_tick {
+                    self.tick_wake_up.record(lateness);
+                }
                 self.deadlines.tick(lateness);
             }
             let m = self.driver.read_state();
@@ -478,6 +491,8 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
             round_trip: self.round_trip.summary(),
             tick_jitter: (self.options.mode == LoopMode::Realtime)
                 .then(|| self.tick_jitter.summary()),
+            tick_wake_up: (self.options.mode == LoopMode::Realtime)
+                .then(|| self.tick_wake_up.summary()),
             deadlines: (self.options.mode == LoopMode::Realtime).then(|| self.deadlines.summary()),
             waiting: self.waiter.summary(),
         })
@@ -742,7 +757,10 @@ impl std::fmt::Display for PlantReport {
             writeln!(f, "  {} more outages", self.outages_not_itemised)?;
         }
         writeln!(f, "  {}", self.round_trip)?;
-        if let Some(j) = &self.tick_jitter {
+        for j in [&self.tick_jitter, &self.tick_wake_up]
+            .into_iter()
+            .flatten()
+        {
             writeln!(f, "  {j}")?;
         }
         if let Some(d) = &self.deadlines {

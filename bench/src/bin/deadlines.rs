@@ -365,14 +365,16 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
          or where the controller was held off its CPU across the deadline or until less than the fastest round trip before it, \
          or slept in an event wait from before the state's publication until after the deadline (controller: \
          see `ctc_shared::offcpu` and `DeadlineSummary::peer_stall`); \
-         loop %: misses without either stall over periods; tick p99: the plant's wake-up after its tick; \
+         loop %: misses without either stall over periods; tick p99: the plant's wake-up after its tick, \
+         over all ticks / over the ticks it waited for (cyclictest's count: not the ticks owed after a stall, \
+         run back to back and already late); \
          floor p99: the timer floor's p99 on the plant's core, measured right after the run at its period \
          (--row-floor-seconds; with 0, the table above at 1 ms) under the same load and scheduling; \
          CPU: CPU time over wall time per process; guard: the spin guard's sleeps (plant + controller).\n"
     );
     let _ = writeln!(
         out,
-        "| load | rate | wait | rt | misses | stalls plant / controller | miss % | loop % | misses/s | longest run | outages | worst tick us | tick p99 us | floor p99 us | round trip p50 / p99 us | CPU plant / controller % | guard | load average before -> after |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "| load | rate | wait | rt | misses | stalls plant / controller | miss % | loop % | misses/s | longest run | outages | worst tick us | tick p99 all / waited for us | floor p99 us | round trip p50 / p99 us | CPU plant / controller % | guard | load average before -> after |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
     for r in rows {
         let rt = if r.rt { "yes" } else { "no" };
@@ -395,11 +397,12 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
                 };
                 let peer = d.peer_stalls(&c.waiting);
                 let tick_p99 = p.tick_jitter.as_ref().map_or(f64::NAN, |t| t.p99_us);
+                let wake_up_p99 = p.tick_wake_up.as_ref().map_or(f64::NAN, |t| t.p99_us);
                 let floor = floor_p99(floors, r, args.cores[0])
                     .map_or("-".to_string(), |v| format!("{v:.1}"));
                 let _ = writeln!(
                     out,
-                    "| {} | {} Hz | {} | {rt} | {} | {} / {} | {:.4} | {:.4} | {:.2} | {} | {} | {:.0} | {:.1} | {floor} | {:.2} / {:.1} | {:.1} / {:.1} | {} | {} -> {} |",
+                    "| {} | {} Hz | {} | {rt} | {} | {} / {} | {:.4} | {:.4} | {:.2} | {} | {} | {:.0} | {:.1} / {:.1} | {floor} | {:.2} / {:.1} | {:.1} / {:.1} | {} | {} -> {} |",
                     r.load,
                     r.rate,
                     r.wait,
@@ -413,6 +416,7 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
                     p.outages.len() as u64 + p.outages_not_itemised,
                     d.worst_tick_lateness_us,
                     tick_p99,
+                    wake_up_p99,
                     p.round_trip.p50_us,
                     p.round_trip.p99_us,
                     p.waiting.cpu_percent,

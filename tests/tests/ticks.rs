@@ -1,0 +1,110 @@
+//! The plant's tick records: after a stall the plant runs the periods it
+//! owes back to back, each tick already late. The tick jitter counts them
+//! (the loop's truth); the tick wake-ups count only the ticks the plant
+//! waited for, as cyclictest counts its wake-ups, so that one can be held
+//! against `ctc doctor`'s timer floor.
+
+use std::time::Duration;
+
+use ctc_controller::serve::{ControllerLoop, Exit};
+use ctc_controller::AnyController;
+use ctc_plant::driver::{PlantDriver, SimulatedPlant};
+use ctc_plant::serve::{PlantLoop, PlantOptions};
+use ctc_plant::{Measurement, Simulator};
+use ctc_shared::scenario::LoopMode;
+use ctc_shared::transport::{Endpoint, LinkBuilder, LoopIdentity};
+use ctc_tests::{document, unique};
+
+const PEER_TIMEOUT: Duration = Duration::from_secs(30);
+/// The driver stalls this long once (a plant held off its CPU).
+const STALL: Duration = Duration::from_millis(30);
+const STALL_AT_PERIOD: u64 = 100;
+
+/// The simulator, stalling once in one period's integration.
+struct StallingPlant {
+    plant: SimulatedPlant,
+    periods: u64,
+}
+
+impl PlantDriver for StallingPlant {
+    fn read_state(&mut self) -> Measurement {
+        self.plant.read_state()
+    }
+    fn apply_command(&mut self, u: &[f64]) {
+        self.periods += 1;
+        if self.periods == STALL_AT_PERIOD {
+            std::thread::sleep(STALL);
+        }
+        self.plant.apply_command(u);
+    }
+}
+
+#[test]
+fn catch_up_ticks_after_a_stall_are_jitter_but_not_wake_ups() {
+    let scenario = document(
+        "canonical.toml",
+        &["loop.mode=realtime", "timing.horizon=0.4"],
+    )
+    .scenario()
+    .clone();
+    let name = unique("ticks");
+    let controller_scenario = scenario.clone();
+    let controller_name = name.clone();
+    let controller = std::thread::spawn(move || {
+        let link = LinkBuilder::new(&controller_name, LoopIdentity::of(&controller_scenario))
+            .controller()
+            .expect("controller link");
+        assert!(link.wait_for_peer(PEER_TIMEOUT));
+        let mut control_loop = ControllerLoop::new(
+            AnyController::new(&controller_scenario),
+            controller_scenario.sizes(),
+            &link,
+            PEER_TIMEOUT,
+        )
+        .period(controller_scenario.h);
+        control_loop.run()
+    });
+    let link = LinkBuilder::new(&name, LoopIdentity::of_plant(&scenario))
+        .plant()
+        .expect("plant link");
+    assert!(link.wait_for_peer(PEER_TIMEOUT));
+    let options = PlantOptions {
+        mode: LoopMode::Realtime,
+        command_timeout: PEER_TIMEOUT,
+        record_trace: false,
+    };
+    let driver = StallingPlant {
+        plant: SimulatedPlant(Simulator::new(&scenario)),
+        periods: 0,
+    };
+    let mut plant_loop = PlantLoop::new(&scenario, driver, &link, options);
+    let report = plant_loop.run().expect("plant loop runs");
+    let exit = controller.join().expect("controller thread");
+    assert!(matches!(exit, Ok(Exit::Finished)), "{exit:?}");
+
+    let jitter = report
+        .tick_jitter
+        .expect("realtime records the tick jitter");
+    let wake_up = report
+        .tick_wake_up
+        .expect("realtime records the tick wake-ups");
+    let periods = scenario.steps() as u64;
+    // One tick per period and the final measurement, whatever the machine did.
+    assert_eq!(jitter.count, periods + 1, "{jitter:?}");
+    // The stall made the next tick at least the stall, less a period, late.
+    let h_us = scenario.h * 1e6;
+    assert!(
+        jitter.max_us >= STALL.as_secs_f64() * 1e6 - h_us,
+        "{jitter:?}"
+    );
+    // The periods the stall owed (30 at 1 kHz, less one) were run without
+    // waiting: not wake-ups. The machine's own stalls may add more.
+    let owed = (STALL.as_secs_f64() / scenario.h) as u64 - 1;
+    assert!(wake_up.count >= 1, "{wake_up:?}");
+    assert!(
+        wake_up.count <= jitter.count - owed,
+        "wake-ups {} of {} ticks, {owed} owed: {wake_up:?}",
+        wake_up.count,
+        jitter.count
+    );
+}
