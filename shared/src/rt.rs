@@ -97,6 +97,29 @@ pub fn set_fifo(priority: i32) -> Result<(), String> {
     Ok(())
 }
 
+/// The PM QoS request file: while a process holds it open with a value
+/// written, no CPU enters an idle state slower to leave than that (us).
+pub const CPU_LATENCY_FILE: &str = "/dev/cpu_dma_latency";
+
+/// Keeps every CPU out of idle states whose exit latency exceeds `max_us`
+/// for as long as the returned file stays open (the kernel drops the
+/// request when it closes). With 0 an idle CPU polls instead of halting: a
+/// halted vCPU waits for its host to run it again before it sees its timer
+/// or a peer's wake-up (cyclictest makes the same request by default).
+pub fn limit_cpu_exit_latency(max_us: i32) -> Result<std::fs::File, String> {
+    use std::io::Write as _;
+    let mut file = std::fs::OpenOptions::new()
+        .write(true)
+        .open(CPU_LATENCY_FILE)
+        .map_err(|e| format!("{CPU_LATENCY_FILE}: {e}"))?;
+    file.write_all(&max_us.to_ne_bytes())
+        .map_err(|e| format!("{CPU_LATENCY_FILE}: writing {max_us}: {e}"))?;
+    Ok(file)
+}
+
+/// The process's own exit-latency request, held until it exits.
+static CPU_LATENCY: std::sync::OnceLock<std::fs::File> = std::sync::OnceLock::new();
+
 /// Applies `--core` and `--rt-priority`; where the OS refuses, says so once and goes on.
 /// Always asks for a 1 ns timer slack: the default 50 us would be added to
 /// every absolute sleep of a 1 kHz loop.
@@ -116,6 +139,15 @@ pub fn apply_process_settings(who: &str, core: Option<usize>, rt_priority: Optio
     if let Some(p) = rt_priority {
         if let Err(e) = set_realtime(p) {
             eprintln!("{who}: warning: no real-time scheduling: {e}; continuing");
+        }
+        // A real-time run keeps idle CPUs polling (see `limit_cpu_exit_latency`).
+        match limit_cpu_exit_latency(0) {
+            Ok(file) => {
+                let _ = CPU_LATENCY.set(file);
+            }
+            Err(e) => eprintln!(
+                "{who}: warning: idle CPUs may halt (no exit-latency request): {e}; continuing"
+            ),
         }
     }
 }

@@ -48,7 +48,7 @@ enum Command {
         /// Pin the plant and the controller: `--cores 0,1`.
         #[arg(long, value_delimiter = ',')]
         cores: Option<Vec<usize>>,
-        /// SCHED_FIFO priority for both processes (with mlockall).
+        /// SCHED_FIFO priority for both processes (with mlockall; idle CPUs kept polling: /dev/cpu_dma_latency held at 0).
         #[arg(long)]
         rt_priority: Option<i32>,
         /// Write the trajectory as CSV.
@@ -189,7 +189,7 @@ enum Command {
         /// Wake-up interval of the measurement (us).
         #[arg(long, default_value_t = 1000)]
         interval_us: u64,
-        /// Measure under SCHED_FIFO at this priority (as the loop with `--rt-priority`).
+        /// Measure under SCHED_FIFO at this priority, idle CPUs kept polling (as the loop with `--rt-priority`).
         #[arg(long)]
         rt_priority: Option<i32>,
     },

@@ -175,6 +175,7 @@ pub fn inspect(machine: &Machine, cores: &[usize]) -> Vec<Finding> {
         rtprio(machine),
         timer_slack(machine),
         clocksource(machine),
+        cpu_idle(machine, cores),
     ]
 }
 
@@ -409,6 +410,81 @@ fn rtprio(m: &Machine) -> Finding {
     }
 }
 
+/// Whether this process may open `path` for writing.
+fn writable(path: &std::path::Path) -> bool {
+    use std::os::unix::ffi::OsStrExt as _;
+    std::ffi::CString::new(path.as_os_str().as_bytes())
+        // SAFETY: access() reads the NUL-terminated path we own.
+        .is_ok_and(|p| unsafe { libc::access(p.as_ptr(), libc::W_OK) } == 0)
+}
+
+fn cpu_idle(m: &Machine, cores: &[usize]) -> Finding {
+    const TOPIC: &str = "CPU idle states";
+    let mut found = Vec::new();
+    let mut halting = false;
+    for &c in cores {
+        let mut states = Vec::new();
+        for i in 0.. {
+            let dir = format!("/sys/devices/system/cpu/cpu{c}/cpuidle/state{i}");
+            let Some(name) = m.read(&format!("{dir}/name")) else {
+                break;
+            };
+            match m
+                .read(&format!("{dir}/latency"))
+                .and_then(|v| v.parse::<u64>().ok())
+            {
+                Some(0) => states.push(format!("{name} 0 us")),
+                Some(us) => {
+                    halting = true;
+                    states.push(format!("{name} {us} us"));
+                }
+                None => {
+                    halting = true;
+                    states.push(format!("{name} (exit latency unknown)"));
+                }
+            }
+        }
+        if states.is_empty() {
+            found.push(format!("cpu{c}: none"));
+        } else {
+            found.push(format!("cpu{c}: {}", states.join(", ")));
+        }
+    }
+    let driver = m
+        .read("/sys/devices/system/cpu/cpuidle/current_driver")
+        .map_or("no cpuidle driver".to_string(), |d| format!("driver {d}"));
+    let found = format!("{} (exit latencies; {driver})", found.join("; "));
+    if found.contains(": none") {
+        return Finding::new(
+            TOPIC,
+            Level::Note,
+            format!("{found}: an idle CPU runs the kernel's default idle, which halts; no exit-latency request changes that"),
+            "to keep idle CPUs polling without a cpuidle driver, boot with `idle=poll` (it costs a core's power while idle)",
+        );
+    }
+    if !halting {
+        return Finding::new(TOPIC, Level::Ok, found, "");
+    }
+    let request = m
+        .root
+        .join(ctc_shared::rt::CPU_LATENCY_FILE.trim_start_matches('/'));
+    if writable(&request) {
+        Finding::new(
+            TOPIC,
+            Level::Ok,
+            format!("{found}: an idle CPU may halt and wake late (a halted vCPU waits for its host); runs with `--rt-priority` and the doctor's SCHED_FIFO measurements hold {} at 0, so idle CPUs poll instead", ctc_shared::rt::CPU_LATENCY_FILE),
+            "",
+        )
+    } else {
+        Finding::new(
+            TOPIC,
+            Level::Warn,
+            format!("{found}: an idle CPU may halt and wake late, and this user cannot write {}, so `--rt-priority` cannot keep idle CPUs polling", ctc_shared::rt::CPU_LATENCY_FILE),
+            format!("run as root, or let the loop's user write {} (a udev rule: `KERNEL==\"cpu_dma_latency\", GROUP=\"realtime\", MODE=\"0660\"`)", ctc_shared::rt::CPU_LATENCY_FILE),
+        )
+    }
+}
+
 fn timer_slack(m: &Machine) -> Finding {
     match m.timer_slack_ns {
         Some(ns) if ns <= 1_000 => {
@@ -485,6 +561,7 @@ pub fn measure_floor(cores: &[usize], options: FloorOptions) -> Result<Vec<Floor
     if cores.is_empty() {
         return Err("no core to measure on".into());
     }
+    let _polling = stalls::hold_polling_idle(&options);
     let interval_ns = options.interval.as_nanos() as u64;
     if interval_ns == 0 {
         return Err("the interval must be positive".into());
@@ -727,6 +804,18 @@ mod tests {
             "/sys/devices/system/clocksource/clocksource0/available_clocksource",
             "tsc hpet acpi_pm\n",
         );
+        write(
+            &dir,
+            "/sys/devices/system/cpuidle/current_driver",
+            "haltpoll\n",
+        );
+        for c in 0..2 {
+            for (i, (name, latency)) in [("POLL", "0"), ("haltpoll idle", "1")].iter().enumerate() {
+                let state = format!("/sys/devices/system/cpu/cpu{c}/cpuidle/state{i}");
+                write(&dir, &format!("{state}/name"), &format!("{name}\n"));
+                write(&dir, &format!("{state}/latency"), &format!("{latency}\n"));
+            }
+        }
         let m = fake_machine(&dir, "#1 SMP PREEMPT_DYNAMIC");
         let findings = inspect(&m, &[0, 1]);
         let by = |topic: &str| {
@@ -744,6 +833,7 @@ mod tests {
             "memlock limit",
             "rtprio limit",
             "clocksource",
+            "CPU idle states",
         ] {
             let f = by(topic);
             assert_eq!(f.level, Level::Warn, "{f}");
@@ -752,6 +842,8 @@ mod tests {
         assert!(by("isolated cores").advice.contains("isolcpus=0,1"));
         assert!(by("SMT siblings").advice.contains("siblings of each other"));
         assert!(by("clocksource").advice.contains("echo tsc"));
+        assert!(by("CPU idle states").found.contains("haltpoll idle 1 us"));
+        assert!(by("CPU idle states").advice.contains("cpu_dma_latency"));
         assert!(by("RT throttling").found.contains("95 %"));
 
         // The same machine prepared.
@@ -780,6 +872,8 @@ mod tests {
             "/sys/devices/system/clocksource/clocksource0/current_clocksource",
             "tsc\n",
         );
+        // The exit-latency request can be made (idle CPUs kept polling).
+        write(&dir, ctc_shared::rt::CPU_LATENCY_FILE, "");
         let mut m = fake_machine(&dir, "#1 SMP PREEMPT_RT");
         m.memlock = (None, None);
         m.rtprio = (Some(99), Some(99));

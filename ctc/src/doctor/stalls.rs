@@ -68,10 +68,20 @@ pub(super) fn prepare(
 }
 
 /// One spinning thread per core, all at once, for `options.duration`.
+/// Under SCHED_FIFO a measurement keeps idle CPUs polling while it lasts,
+/// as the loop's `--rt-priority` does (None: not asked for, or refused; the
+/// doctor's "CPU idle states" finding says which).
+pub(crate) fn hold_polling_idle(options: &FloorOptions) -> Option<std::fs::File> {
+    options
+        .rt_priority
+        .and_then(|_| ctc_shared::rt::limit_cpu_exit_latency(0).ok())
+}
+
 pub fn measure_stalls(cores: &[usize], options: FloorOptions) -> Result<Vec<Stalls>, String> {
     if cores.is_empty() {
         return Err("no core to measure on".into());
     }
+    let _polling = hold_polling_idle(&options);
     let duration_ns = options.duration.as_nanos() as u64;
     let threads: Vec<_> = cores
         .iter()
@@ -156,6 +166,7 @@ pub fn measure_wake_ups(cores: &[usize], options: FloorOptions) -> Result<WakeUp
         [a, b, ..] => (a, b),
         _ => return Err("needs two cores (one wakes the other)".into()),
     };
+    let _polling = hold_polling_idle(&options);
     // SAFETY: plain syscall; the descriptor is closed below.
     let fd = unsafe { libc::eventfd(0, libc::EFD_NONBLOCK) };
     if fd < 0 {

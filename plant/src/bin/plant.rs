@@ -31,7 +31,7 @@ struct Args {
     /// Pin to this core.
     #[arg(long)]
     core: Option<usize>,
-    /// SCHED_FIFO priority (with mlockall).
+    /// SCHED_FIFO priority (with mlockall; idle CPUs kept polling: /dev/cpu_dma_latency held at 0).
     #[arg(long)]
     rt_priority: Option<i32>,
     /// How long to wait for the controller to connect (s).
