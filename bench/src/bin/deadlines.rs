@@ -396,13 +396,22 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
                     continue;
                 };
                 let peer = d.peer_stalls(&c.waiting);
+                // A run that did not reach its horizon says so in its first cell.
+                let ended = if p.ending == "completed" {
+                    String::new()
+                } else {
+                    format!(
+                        " (ended after {} steps: {}, letter {})",
+                        p.steps, p.ending, p.letter
+                    )
+                };
                 let tick_p99 = p.tick_jitter.as_ref().map_or(f64::NAN, |t| t.p99_us);
                 let wake_up_p99 = p.tick_wake_up.as_ref().map_or(f64::NAN, |t| t.p99_us);
                 let floor = floor_p99(floors, r, args.cores[0])
                     .map_or("-".to_string(), |v| format!("{v:.1}"));
                 let _ = writeln!(
                     out,
-                    "| {} | {} Hz | {} | {rt} | {} | {} / {} | {:.4} | {:.4} | {:.2} | {} | {} | {:.0} | {:.1} / {:.1} | {floor} | {:.2} / {:.1} | {:.1} / {:.1} | {} | {} -> {} |",
+                    "| {}{ended} | {} Hz | {} | {rt} | {} | {} / {} | {:.4} | {:.4} | {:.2} | {} | {} | {:.0} | {:.1} / {:.1} | {floor} | {:.2} / {:.1} | {:.1} / {:.1} | {} | {} -> {} |",
                     r.load,
                     r.rate,
                     r.wait,
