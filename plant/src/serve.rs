@@ -264,11 +264,12 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
             let mut woke_ns = 0;
             let mut woke_cpu_ns = 0;
             if realtime {
+                let now = monotonic_ns();
                 if let Some((from, cpu)) = waited.take() {
                     let cpu_ns = thread_cpu_ns().saturating_sub(cpu);
-                    self.waiter.worked(from, monotonic_ns(), cpu_ns);
+                    self.waiter.worked(from, now, cpu_ns);
                 }
-                let waited_for_tick = monotonic_ns() < tick_ns;
+                let waited_for_tick = now < tick_ns;
                 woke_ns = self.waiter.tick(tick_ns);
                 woke_cpu_ns = thread_cpu_ns();
                 let lateness = woke_ns.saturating_sub(tick_ns);

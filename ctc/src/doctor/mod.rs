@@ -1,6 +1,7 @@
 //! `ctc doctor`: is this machine ready for a real-time run? The kernel, RT
 //! throttling, the CPU frequency governor, isolated cores, SMT siblings,
-//! memlock and rtprio limits, timer slack and the clocksource, each with
+//! memlock and rtprio limits, timer slack, the clocksource and the CPU
+//! idle states, each with
 //! what to change and how; then a cyclictest-style measurement of timer
 //! wake-up lateness on the chosen cores (the floor the plant's tick can
 //! reach), the stalls of a thread spinning on each and the cost of an
@@ -422,6 +423,7 @@ fn cpu_idle(m: &Machine, cores: &[usize]) -> Finding {
     const TOPIC: &str = "CPU idle states";
     let mut found = Vec::new();
     let mut halting = false;
+    let mut without_states = false;
     for &c in cores {
         let mut states = Vec::new();
         for i in 0.. {
@@ -445,6 +447,7 @@ fn cpu_idle(m: &Machine, cores: &[usize]) -> Finding {
             }
         }
         if states.is_empty() {
+            without_states = true;
             found.push(format!("cpu{c}: none"));
         } else {
             found.push(format!("cpu{c}: {}", states.join(", ")));
@@ -454,7 +457,7 @@ fn cpu_idle(m: &Machine, cores: &[usize]) -> Finding {
         .read("/sys/devices/system/cpu/cpuidle/current_driver")
         .map_or("no cpuidle driver".to_string(), |d| format!("driver {d}"));
     let found = format!("{} (exit latencies; {driver})", found.join("; "));
-    if found.contains(": none") {
+    if without_states {
         return Finding::new(
             TOPIC,
             Level::Note,
