@@ -47,6 +47,20 @@ pub fn ctc_binary() -> PathBuf {
     path
 }
 
+/// The Python the tests run: `$CTC_PYTHON` (./test.sh sets it to the virtual
+/// environment it made under target/venv), else that environment when it is
+/// there, else `python3` from the PATH.
+pub fn python() -> PathBuf {
+    if let Some(path) = std::env::var_os("CTC_PYTHON").filter(|p| !p.is_empty()) {
+        return PathBuf::from(path);
+    }
+    let venv = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/venv/bin/python3");
+    if venv.is_file() {
+        return venv;
+    }
+    PathBuf::from("python3")
+}
+
 /// A name (loop name, file stem) no other test of any run uses at the same time.
 pub fn unique(tag: &str) -> String {
     static NEXT: AtomicU64 = AtomicU64::new(0);

@@ -5,8 +5,9 @@
 //! are refused at connection or answered with `rejected-input`, never a crash
 //! of the Rust side.
 //!
-//! Needs `python3` with `iceoryx2==0.10.0` and `numpy` (`.ci/run` installs
-//! them); without them these tests fail and say so.
+//! Needs Python with `iceoryx2==0.10.0` and `numpy`: `./test.sh` makes a
+//! virtual environment with them (`ctc_tests::python()` finds it); without
+//! them these tests fail and say so.
 
 use std::mem::{align_of, offset_of, size_of};
 use std::path::PathBuf;
@@ -17,7 +18,7 @@ use ctc_shared::classify::{classify, Ending, TAIL_FRACTION};
 use ctc_shared::sample::{CommandSample, StateSample};
 use ctc_shared::scenario::Letter;
 use ctc_shared::transport::{sample_type_detail, LoopIdentity};
-use ctc_tests::{binaries, document, unique, TempFile};
+use ctc_tests::{binaries, document, python, unique, TempFile};
 use iceoryx2::prelude::*;
 
 /// One loop at a time: the lockstep runs want the machine's two cores.
@@ -32,19 +33,20 @@ fn driver() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../examples/python/plant_driver.py")
 }
 
-/// `python3 plant_driver.py ...`, after checking that the packages are there.
+/// `python plant_driver.py ...`, after checking that the packages are there.
 fn python_driver() -> Command {
-    let check = Command::new("python3")
+    let python = python();
+    let check = Command::new(&python)
         .args(["-c", "import iceoryx2, numpy"])
         .output()
-        .expect("python3 runs (install Python 3.11 or newer)");
+        .unwrap_or_else(|e| panic!("{} does not run ({e}): run ./test.sh", python.display()));
     assert!(
         check.status.success(),
-        "python3 lacks iceoryx2 or numpy: run `python3 -m pip install iceoryx2==0.10.0 numpy` \
-         (.ci/run does)\n{}",
+        "{} lacks iceoryx2 or numpy: run ./test.sh, which installs them into target/venv\n{}",
+        python.display(),
         String::from_utf8_lossy(&check.stderr)
     );
-    let mut command = Command::new("python3");
+    let mut command = Command::new(&python);
     command.arg(driver());
     command
 }

@@ -8,6 +8,13 @@
 //! `cargo test --release -p ctc-tests --test soak -- --ignored --nocapture`
 //! (`SOAK_CYCLES=<n>` for a longer one, `SOAK_WAIT=hybrid|spin|event`, default event).
 //!
+//! The realtime soak, ten minutes at 1 kHz with hybrid waits (issue 25),
+//! is ignored too: `cargo test --release -p ctc-tests --test soak --
+//! --ignored --nocapture realtime` (`SOAK_SECONDS=<s>`, default 600). It
+//! checks that every period is in the trajectory CSV and the deadline
+//! timeline once, in order, that the plant's counts are what the two files
+//! say, and that memory stays flat.
+//!
 //! `LaunchBuilder::run` blocks, so a second thread finds the two children
 //! by their loop name in `/proc/*/cmdline` and samples their resident set
 //! every second: `VmRSS` from `/proc/<pid>/status` and, to say where any
@@ -232,6 +239,127 @@ fn a_million_lockstep_cycles_lose_nothing_and_keep_memory_flat() {
     soak(cycles, wait);
 }
 
+#[test]
+#[ignore = "soak: ten minutes of the realtime loop at 1 kHz; run with --ignored"]
+fn ten_minutes_of_the_realtime_loop_keep_every_period_and_memory_flat() {
+    let seconds: u64 = match std::env::var("SOAK_SECONDS") {
+        Ok(v) => v
+            .parse()
+            .expect("SOAK_SECONDS is a whole number of seconds"),
+        Err(_) => 600,
+    };
+    let cycles = seconds * 1000;
+    let horizon = format!("timing.horizon={seconds}");
+    let doc = document("canonical.toml", &[&horizon, "loop.mode=realtime"]);
+    assert_eq!(doc.scenario().h, 0.001);
+    assert_eq!(doc.scenario().steps() as u64, cycles);
+    let loop_name = unique("soak-rt");
+    let csv = ctc_tests::TempFile::new("soak-rt", "csv");
+    let timeline = ctc_tests::TempFile::new("soak-rt-timeline", "csv");
+    // The plant keeps the CSV's columns for the whole run (and the timeline's).
+    let trace_bytes = (cycles + 1) * std::mem::size_of::<u32>() as u64;
+
+    let done = Arc::new(AtomicBool::new(false));
+    let sampler = {
+        let (loop_name, done) = (loop_name.clone(), done.clone());
+        thread::spawn(move || sample_memory(loop_name, trace_bytes, done))
+    };
+    let result = LaunchBuilder::new(binaries(), doc)
+        .loop_name(&loop_name)
+        .mode(LoopMode::Realtime)
+        .plant_wait(Wait::Hybrid)
+        .controller_wait(Wait::Hybrid)
+        .csv(&csv.0)
+        .timeline(&timeline.0)
+        .timeout(Duration::from_secs(seconds + 120))
+        .run();
+    done.store(true, Ordering::Relaxed);
+    let memory = sampler.join().expect("the memory sampler does not panic");
+    let run = result.unwrap_or_else(|e| panic!("{e}"));
+    let (p, c) = (&run.plant, &run.controller);
+    let d = p
+        .deadlines
+        .as_ref()
+        .expect("a realtime run has a deadline record");
+    println!(
+        "realtime soak: loop `{}`, {} periods at 1 kHz, hybrid waits, wall {:.1} s",
+        run.loop_name,
+        p.steps,
+        run.wall_time.as_secs_f64()
+    );
+    println!(
+        "  plant: letter {}, {}; deadline misses {} ({:.4} %), machine stalls {}, longest run {}, \
+         late {}, stale {}, out of sequence {}, rejected {}, safe applied {}, outages {}; \
+         controller: {} cycles",
+        p.letter,
+        p.ending,
+        d.misses,
+        d.miss_percent,
+        d.machine_stalls,
+        d.longest_miss_run,
+        p.late_commands,
+        p.stale_commands,
+        p.out_of_sequence_commands,
+        p.rejected_commands,
+        p.safe_applied,
+        p.outages.len(),
+        c.cycles
+    );
+    assert_eq!(p.ending, "completed", "{p:?}");
+    assert_eq!(p.letter, "A", "{p:?}");
+    assert_eq!(p.steps, cycles, "{p:?}");
+    assert_eq!(d.periods, cycles, "{d:?}");
+    assert_eq!(d.misses, p.deadline_misses, "{p:?}");
+    assert_eq!(p.rejected_commands + p.failed_commands, 0, "{p:?}");
+    // The controller answers each state it reads once; a state it never
+    // read (overwritten while it was off its CPU) is one it cannot answer.
+    assert!(c.cycles <= cycles, "{c:?}");
+    assert!(cycles - c.cycles <= d.misses, "{c:?} {d:?}");
+
+    // The trajectory: one row per period's state and the final state, times
+    // in order; a period's row carries the controller's residual exactly
+    // when its command was applied (NaN otherwise, as the final state's).
+    let text = std::fs::read_to_string(&csv.0).expect("the plant wrote its CSV");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("a header").split(',').collect();
+    let residual = header
+        .iter()
+        .position(|c| *c == "residual")
+        .expect("a residual column");
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len() as u64, cycles + 1, "rows of {}", csv.0.display());
+    let mut previous = f64::NEG_INFINITY;
+    let mut without_command = 0u64;
+    for (i, row) in rows.iter().enumerate() {
+        assert_eq!(row.len(), header.len(), "CSV row {i}");
+        let t: f64 = row[0].parse().expect("a time");
+        assert!(t > previous, "CSV row {i}: t {t} after {previous}");
+        previous = t;
+        let r: f64 = row[residual].parse().expect("a residual");
+        without_command += (i + 1 < rows.len() && r.is_nan()) as u64;
+    }
+    assert_eq!(
+        without_command, p.deadline_misses,
+        "periods without the controller's command in the CSV, against the report {p:?}"
+    );
+
+    // The deadline timeline: every period once, in order, its misses and
+    // machine stalls the record's.
+    let points = ctc_shared::deadline::parse_timeline_csv(
+        &std::fs::read_to_string(&timeline.0).expect("the plant wrote its timeline"),
+    )
+    .expect("the timeline parses");
+    assert_eq!(points.len() as u64, cycles);
+    for (i, point) in points.iter().enumerate() {
+        assert_eq!(point.seq, i as u64, "timeline row {i}");
+    }
+    let missed = points.iter().filter(|p| p.missed).count() as u64;
+    let stalls = points.iter().filter(|p| p.machine_stall).count() as u64;
+    assert_eq!(missed, d.misses, "{d:?}");
+    assert_eq!(stalls, d.machine_stalls, "{d:?}");
+    assert_flat(&memory, &loop_name, trace_bytes, true);
+}
+
 fn soak(cycles: u64, wait: Wait) {
     let horizon = format!("timing.horizon={:.3}", cycles as f64 * 0.001);
     let doc = document("canonical.toml", &[&horizon, "loop.mode=lockstep"]);
@@ -315,13 +443,25 @@ fn soak(cycles: u64, wait: Wait) {
     assert_eq!(c.rejected_inputs, 0, "{c:?}");
     assert_eq!(c.failed_steps, 0, "{c:?}");
 
-    // Flat memory.
+    assert_flat(&memory, &loop_name, trace_bytes, false);
+}
+
+/// The resident set of each process grew less than [`FLAT`] between the
+/// warm-up and the end; with `recording` (the plant writes a CSV), outside
+/// the trace-sized mappings, which the plant reserved at the start and whose
+/// pages are touched as the run fills them.
+fn assert_flat(
+    memory: &[(&'static str, Vec<Reading>)],
+    loop_name: &str,
+    trace_bytes: u64,
+    recording: bool,
+) {
     let roles: Vec<&str> = memory.iter().map(|(role, _)| *role).collect();
     assert!(
         roles.contains(&"plant") && roles.contains(&"controller"),
         "the sampler found {roles:?} for loop `{loop_name}`"
     );
-    for (role, readings) in &memory {
+    for (role, readings) in memory {
         let start = readings
             .iter()
             .find(|r| r.at >= WARM_UP)
@@ -358,12 +498,26 @@ fn soak(cycles: u64, wait: Wait) {
             mib(end.trace_rss),
             readings.len()
         );
-        let grown = end.vm_rss.saturating_sub(start.vm_rss);
+        let grown = if recording {
+            end.outside_trace().saturating_sub(start.outside_trace())
+        } else {
+            end.vm_rss.saturating_sub(start.vm_rss)
+        };
+        let shown: Vec<&Reading> = readings
+            .iter()
+            .take(3)
+            .chain(readings.iter().rev().take(3))
+            .collect();
         assert!(
             grown < FLAT,
-            "{role}: VmRSS grew by {grown} bytes (limit {FLAT}): {:+.3} MiB outside and \
-             {:+.3} MiB inside mappings of at least {trace_bytes} bytes (a trace column): \
-             {readings:?}",
+            "{role}: {} grew by {grown} bytes (limit {FLAT}): {:+.3} MiB outside and \
+             {:+.3} MiB inside mappings of at least {trace_bytes} bytes (a trace column); \
+             first and last readings {shown:?}",
+            if recording {
+                "memory outside the trace"
+            } else {
+                "VmRSS"
+            },
             growth(start.outside_trace(), end.outside_trace()),
             growth(start.trace_rss, end.trace_rss),
         );
