@@ -447,9 +447,14 @@ fn soak(cycles: u64, wait: Wait) {
 }
 
 /// The resident set of each process grew less than [`FLAT`] between the
-/// warm-up and the end; with `recording` (the plant writes a CSV), outside
-/// the trace-sized mappings, which the plant reserved at the start and whose
-/// pages are touched as the run fills them.
+/// warm-up and the end. With `recording` (a realtime run whose plant writes
+/// a CSV): outside the trace-sized mappings, which the plant reserved at the
+/// start and whose pages are touched as the run fills them, and from the
+/// middle of the run: what a realtime loop still touches after its warm-up
+/// is bounded (latency histogram buckets, itemised records reserved at
+/// start; 1.2 MiB in the controller in a 10-minute run on a loaded machine)
+/// and fills early, while a leak of one allocation per period would add
+/// 32 B x 270 000 periods = 8 MiB over the second half.
 fn assert_flat(
     memory: &[(&'static str, Vec<Reading>)],
     loop_name: &str,
@@ -462,15 +467,20 @@ fn assert_flat(
         "the sampler found {roles:?} for loop `{loop_name}`"
     );
     for (role, readings) in memory {
+        let last_at = readings.last().map_or(Duration::ZERO, |r| r.at);
+        let from = if recording {
+            WARM_UP.max(last_at / 2)
+        } else {
+            WARM_UP
+        };
         let start = readings
             .iter()
-            .find(|r| r.at >= WARM_UP)
-            .unwrap_or_else(|| panic!("{role}: no reading after the warm-up: {readings:?}"));
+            .find(|r| r.at >= from)
+            .unwrap_or_else(|| panic!("{role}: no reading after {from:?}: {readings:?}"));
         // Not the last reading: it may catch the process building and
         // writing its report on the way out (a megabyte or two of TOML),
         // which is not the loop's memory. The last one at 95 % of the
         // sampled time is as late in the loop as any growth could hide.
-        let last_at = readings.last().map_or(Duration::ZERO, |r| r.at);
         let end = readings
             .iter()
             .rev()

@@ -306,9 +306,16 @@ mod tests {
     use super::*;
     use nalgebra::DMatrix;
 
+    /// 1-norm of a matrix: the largest absolute column sum.
+    fn norm1(a: &DMatrix<f64>) -> f64 {
+        a.column_iter()
+            .map(|c| c.iter().map(|x| x.abs()).sum::<f64>())
+            .fold(0.0, f64::max)
+    }
+
     fn exact_condition(a: &DMatrix<f64>) -> f64 {
         let inverse = a.clone().try_inverse().expect("regular");
-        super::super::norm1(a) * super::super::norm1(&inverse)
+        norm1(a) * norm1(&inverse)
     }
 
     #[test]

@@ -35,14 +35,7 @@ macro_rules! by_size {
 pub use lu::Lu;
 pub use svd::{LeastSquares, Svd};
 
-use nalgebra::{DMatrix, DVector};
-
-/// 1-norm of a matrix: the largest absolute column sum.
-pub fn norm1(a: &DMatrix<f64>) -> f64 {
-    a.column_iter()
-        .map(|c| c.iter().map(|x| x.abs()).sum::<f64>())
-        .fold(0.0, f64::max)
-}
+use nalgebra::DMatrix;
 
 /// out = a x (no allocation; sizes must agree).
 pub fn mul_to(a: &DMatrix<f64>, x: &[f64], out: &mut [f64]) {
@@ -60,17 +53,6 @@ pub fn mul_to(a: &DMatrix<f64>, x: &[f64], out: &mut [f64]) {
     }
 }
 
-/// out = a^T x (no allocation).
-pub fn tr_mul_to(a: &DMatrix<f64>, x: &[f64], out: &mut [f64]) {
-    let (r, c) = a.shape();
-    debug_assert!(x.len() == r && out.len() == c);
-    let data = a.as_slice();
-    for (j, o) in out.iter_mut().enumerate() {
-        let column = &data[j * r..(j + 1) * r];
-        *o = column.iter().zip(x).map(|(a, b)| a * b).sum();
-    }
-}
-
 /// Largest absolute entry (0 for an empty slice, NaN if any entry is NaN).
 pub fn amax(x: &[f64]) -> f64 {
     x.iter().fold(0.0_f64, |m, v| {
@@ -82,54 +64,10 @@ pub fn amax(x: &[f64]) -> f64 {
     })
 }
 
-/// A zero vector of length `len` (for workspaces, at construction).
-pub fn zeros(len: usize) -> DVector<f64> {
-    DVector::zeros(len)
-}
-
-/// Orthonormal rows spanning null(H^T): V of paper (10), (n - l) x n, by
-/// Gram-Schmidt on the columns of the projector I - H (H^T H)^-1 H^T.
-/// None when H has not full column rank. Allocates: called at construction,
-/// or by a step only for an input matrix that depends on q (into `out`).
-pub fn null_space_rows(h: &DMatrix<f64>) -> Option<DMatrix<f64>> {
-    let (n, l) = h.shape();
-    let hth_inv = (h.transpose() * h).try_inverse()?;
-    let projector = DMatrix::<f64>::identity(n, n) - h * hth_inv * h.transpose();
-    let p = n - l;
-    let mut v = DMatrix::<f64>::zeros(p, n);
-    let mut found = 0;
-    for j in 0..n {
-        if found == p {
-            break;
-        }
-        let mut c: DVector<f64> = projector.column(j).into();
-        for i in 0..found {
-            let row: DVector<f64> = v.row(i).transpose();
-            let d = row.dot(&c);
-            c -= row * d;
-        }
-        let norm = c.norm();
-        if norm > 1e-8 {
-            v.row_mut(found).copy_from(&(c / norm).transpose());
-            found += 1;
-        }
-    }
-    (found == p).then_some(v)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn null_space_is_orthonormal_and_annihilates_h() {
-        let h = DMatrix::from_column_slice(3, 1, &[1.0, 2.0, -0.5]);
-        let v = null_space_rows(&h).expect("full rank");
-        assert_eq!(v.shape(), (2, 3));
-        assert!((&v * &h).norm() < 1e-14);
-        assert!((&v * v.transpose() - DMatrix::<f64>::identity(2, 2)).norm() < 1e-14);
-        assert!(null_space_rows(&DMatrix::zeros(3, 1)).is_none());
-    }
+    use nalgebra::DVector;
 
     #[test]
     fn products_agree_with_nalgebra() {
@@ -138,11 +76,6 @@ mod tests {
         let mut out = [0.0; 3];
         mul_to(&a, &x, &mut out);
         let expected = &a * DVector::from_column_slice(&x);
-        assert!((DVector::from_column_slice(&out) - expected).norm() < 1e-14);
-        let y = [1.0, -2.0, 0.5];
-        let mut out = [0.0; 4];
-        tr_mul_to(&a, &y, &mut out);
-        let expected = a.transpose() * DVector::from_column_slice(&y);
         assert!((DVector::from_column_slice(&out) - expected).norm() < 1e-14);
         assert_eq!(amax(&[1.0, -3.0, 2.0]), 3.0);
         assert!(amax(&[1.0, f64::NAN]).is_nan());
