@@ -140,6 +140,8 @@ impl CommandSample {
     };
 }
 
-/// `include/ctc_samples.h` as this build generated it from the types above
-/// (shared/build.rs): the samples for C and C++ drivers.
+/// `ctc_samples.h` as this build generated it from the types above
+/// (shared/build.rs, into `OUT_DIR`): the samples for C and C++ drivers.
+/// `ctc header` prints it; the repository's `include/ctc_samples.h` is that
+/// output, and `tests/tests/c_header.rs` fails when it is stale.
 pub const C_HEADER: &str = include_str!(concat!(env!("OUT_DIR"), "/ctc_samples.h"));

@@ -11,7 +11,7 @@ use ctc_shared::sample::{
     CommandSample, CommandStatus, PlantStatus, StateSample, C_HEADER, MAX_L, MAX_M, MAX_N,
 };
 use ctc_shared::transport::sample_type_detail;
-use ctc_tests::TempFile;
+use ctc_tests::{ctc_binary, TempFile};
 
 fn include_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../include")
@@ -214,14 +214,44 @@ fn compile_and_run(compiler: &str, flags: &[&str], source_ext: &str) -> Vec<Stri
     printed
 }
 
+/// How to bring the repository's header up to date (shared/build.rs writes
+/// only into OUT_DIR).
+const REFRESH: &str = "cargo run -p ctc --profile quick -- header > include/ctc_samples.h";
+
 #[test]
 fn c_header_is_what_this_build_generated() {
     let path = include_dir().join("ctc_samples.h");
     let file = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    if file != C_HEADER {
+        let line = file
+            .lines()
+            .zip(C_HEADER.lines())
+            .position(|(a, b)| a != b)
+            .unwrap_or(file.lines().count().min(C_HEADER.lines().count()))
+            + 1;
+        panic!(
+            "include/ctc_samples.h is stale: it is not what shared/build.rs generates from \
+             shared/src/sample.rs and shared/src/capacity.rs (first difference on line {line}); \
+             refresh it with `{REFRESH}` and commit it"
+        );
+    }
+}
+
+#[test]
+fn ctc_header_prints_what_this_build_generated() {
+    // The refresh the stale-header failure names: its output is the header.
+    let out = Command::new(ctc_binary())
+        .arg("header")
+        .output()
+        .expect("ctc header runs");
     assert!(
-        file == C_HEADER,
-        "include/ctc_samples.h is not what shared/build.rs generates from shared/src/sample.rs; \
-         build from the repository to regenerate it"
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        out.stdout == C_HEADER.as_bytes(),
+        "`ctc header` does not print ctc_shared::sample::C_HEADER"
     );
 }
 
@@ -238,9 +268,17 @@ fn c_header_compiled_with_cc_has_the_rust_layout() {
 #[test]
 fn c_header_compiled_as_cpp_has_the_rust_layout_and_iox2_type_names() {
     // A C++ driver on iceoryx2-cxx reads the type name from IOX2_TYPE_NAME.
+    // Under CI (CI=true, as CI services set it) the C++ side is required:
+    // a runner without c++ fails instead of passing with half the test skipped.
     let probe = Command::new("c++").arg("--version").output();
     if probe.map(|o| !o.status.success()).unwrap_or(true) {
-        eprintln!("no c++ compiler here: the C++ side of the header is not checked");
+        let ci = std::env::var("CI").is_ok_and(|v| v == "true" || v == "1");
+        assert!(
+            !ci,
+            "CI={}: no c++ compiler on PATH, and CI must check the C++ side of the header",
+            std::env::var("CI").unwrap_or_default()
+        );
+        eprintln!("no c++ compiler here: the C++ side of the header is not checked (CI=true makes this a failure)");
         return;
     }
     compile_and_run("c++", &["-std=c++17", "-Wall", "-Wextra", "-Werror"], "cpp");

@@ -168,6 +168,9 @@ enum Command {
         #[arg(long, default_value_t = 5)]
         masses: usize,
     },
+    /// Writes `ctc_samples.h`, the samples for C and C++ drivers as this build
+    /// lays them out, to stdout (`ctc header > include/ctc_samples.h`).
+    Header,
     /// Pictures (PNG and SVG) of a run in the paper's Fig. 2 layout, of Fig. 2
     /// itself (`--fig2`), or of latency distributions (`--hgrm`).
     Plot(PlotArgs),
@@ -478,6 +481,10 @@ fn main() -> ExitCode {
                 }
                 Err(e) => fail(e, 2),
             }
+        }
+        Command::Header => {
+            print!("{}", ctc_shared::sample::C_HEADER);
+            ExitCode::SUCCESS
         }
         Command::Table {
             tables,
