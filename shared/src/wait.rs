@@ -788,12 +788,22 @@ mod tests {
     fn margin_follows_the_high_percentile_and_is_clamped() {
         let mut m = Margin::new(200_000);
         assert_eq!(m.get(), INITIAL_MARGIN_NS);
-        // 99 % at 10 us, 1 % at 40 us: the margin covers the 99th percentile.
+        // A window of 4096 overshoots, interleaved: 32 at 80 us (0.8 %, fewer
+        // than the 40 the 99th percentile leaves above it: the maximum), 224
+        // at 20 us (5.5 %: the 99th percentile falls among them), the rest at
+        // 5 us (the median). The margin covers the 99th percentile: the upper
+        // edge of its 1 us bucket, 21 us, x 1.25 + 3 us = 29.25 us (following
+        // the median it would be 10.5 us, the maximum 104.25 us).
         for i in 0..WINDOW {
-            m.observe(if i % 100 == 0 { 40_000 } else { 10_000 });
+            m.observe(match i % 128 {
+                0 => 80_000,
+                k if k % 20 == 1 => 20_000,
+                _ => 5_000,
+            });
         }
-        let covered = m.get();
-        assert!((10_000..=60_000).contains(&covered), "{covered}");
+        let count = |ns: u32| m.ring.iter().filter(|&&v| v == ns).count();
+        assert_eq!((count(80_000), count(20_000)), (32, 224));
+        assert_eq!(m.get(), 29_250);
         // A slow machine: everything 1 ms late; the margin stops at its cap.
         for _ in 0..WINDOW {
             m.observe(1_000_000);
