@@ -110,13 +110,20 @@ fn crane_predictions_follow_the_cable_geometry() {
 }
 
 /// The sweep's default grid (`ctc sweep --set controller.method=two-step-mlm`,
-/// 17 x 15 cells): the prediction agrees with the run on every cell except
-/// where the run ends right at the classification threshold (tail max
-/// |sigma| within a factor 3 of 1e-3 m), where the linear prediction of
-/// the tail and the run's can fall on different sides.
+/// 17 x 15 cells). For a linear model `check` propagates the initial error
+/// through the closed loop's one-period map from the rest state at z_d(0):
+/// it leaves out the error the move itself (the quintic from 0 to 0.2 m)
+/// leaves, and so predicts the run with z_d held at its start (its tail to
+/// the two digits the reason prints, measured on the K_D = 1.414 row).
+/// This test asserts the letters agree with that run on every cell, and that the prediction
+/// agrees with the actual run on every cell but the five measured where
+/// the move's share (1e-3 m to 1.7e-3 m by itself at K_D = 1.414) carries
+/// a tail that check puts at 3.4e-4 to 5.9e-4 m just past the 1e-3 m of
+/// an A (1.04e-3 to 1.17e-3 m).
 #[test]
 fn predictions_agree_with_the_runs_on_the_default_sweep_grid() {
     use ctc::sweep::{sweep, Axis};
+    use ctc_shared::trajectory::Trajectory;
     use rayon::prelude::*;
     let mut base = ScenarioDocument::load(format!("{SCENARIOS}/canonical.toml")).expect("loads");
     base.set("controller.method", "\"two-step-mlm\"")
@@ -125,34 +132,66 @@ fn predictions_agree_with_the_runs_on_the_default_sweep_grid() {
     let y: Axis = "controller.kd=0.5:64:15:log".parse().expect("axis");
     let grid = sweep(&base, &x, &y, &|_, _| {}).expect("sweep runs");
     let scenarios = ctc::sweep::cell_scenarios(&base, &x, &y).expect("cells");
-    let predictions: Vec<Letter> = scenarios
+    // Each cell's prediction, and the letter of its run with z_d held at z_d(0).
+    let checked: Vec<(Letter, Letter)> = scenarios
         .par_iter()
-        .map(|(_, _, s)| predicted(&check(s), Method::TwoStepMlm))
+        .map(|(_, _, s)| {
+            let mut still = s.clone();
+            still.trajectory = Trajectory::Constant {
+                value: s.trajectory.position(0.0),
+            };
+            (
+                predicted(&check(s), Method::TwoStepMlm),
+                ctc::run(&still).letter,
+            )
+        })
         .collect();
-    let mut borderline = Vec::new();
-    let mut wrong = Vec::new();
-    for (cell, letter) in grid.cells.iter().zip(&predictions) {
-        if cell.letter == *letter {
-            continue;
+    let mut without_the_move = Vec::new();
+    let mut disagreements = Vec::new();
+    for (cell, (letter, still)) in grid.cells.iter().zip(&checked) {
+        if letter != still {
+            without_the_move.push(format!(
+                "kp {:.3} kd {:.3}: predicted {letter}, run without the move {still}",
+                cell.x, cell.y
+            ));
         }
-        let line = format!(
-            "kp {:.3} kd {:.3}: predicted {letter}, run {} (tail max |sigma| {:.2e})",
-            cell.x, cell.y, cell.letter, cell.tail_max_sigma
-        );
-        let ratio = cell.tail_max_sigma / 1e-3;
-        if (1.0 / 3.0..3.0).contains(&ratio) {
-            borderline.push(line);
-        } else {
-            wrong.push(line);
+        if cell.letter != *letter {
+            disagreements.push((
+                format!("kp {:.3} kd {:.3}", cell.x, cell.y),
+                format!("predicted {letter}, run {}", cell.letter),
+                cell.tail_max_sigma,
+            ));
         }
     }
     println!(
-        "{} cells, {} borderline disagreements: {borderline:#?}",
+        "{} cells, {} disagreements: {disagreements:#?}",
         grid.cells.len(),
-        borderline.len()
+        disagreements.len()
     );
-    assert!(wrong.is_empty(), "{wrong:#?}");
-    assert!(borderline.len() <= grid.cells.len() / 10, "{borderline:#?}");
+    assert_eq!(grid.cells.len(), 255);
+    assert!(without_the_move.is_empty(), "{without_the_move:#?}");
+    // Both outcomes are on the grid, so the agreement means something.
+    let still: Vec<Letter> = checked.iter().map(|(_, still)| *still).collect();
+    assert!(
+        still.contains(&Letter::A) && still.contains(&Letter::B),
+        "{still:?}"
+    );
+    let cells: Vec<&str> = disagreements.iter().map(|(c, _, _)| c.as_str()).collect();
+    assert_eq!(
+        cells,
+        [
+            "kp 1.414 kd 1.414",
+            "kp 2.828 kd 1.414",
+            "kp 4.000 kd 1.414",
+            "kp 5.657 kd 1.414",
+            "kp 8.000 kd 1.414"
+        ],
+        "{disagreements:#?}"
+    );
+    for (cell, letters, tail) in &disagreements {
+        assert_eq!(letters, "predicted A, run B", "{cell}");
+        assert!((1.0e-3..1.2e-3).contains(tail), "{cell}: tail {tail:e}");
+    }
 }
 
 fn peak_run_input(s: &ctc_shared::scenario::Scenario) -> (Letter, f64) {
