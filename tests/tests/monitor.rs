@@ -7,8 +7,11 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::Duration;
 
 use ctc::monitor::{render, View};
-use ctc::{LaunchBuilder, LoopRun};
-use ctc_shared::monitor::{LoopInfo, MonitorError, MonitorLink, MonitorSample, MAX_MONITORS};
+use ctc::LaunchBuilder;
+use ctc_shared::deadline::{parse_timeline_csv, TimelinePoint};
+use ctc_shared::monitor::{
+    LoopInfo, MonitorError, MonitorLink, MonitorSample, MAX_MONITORS, MIRROR_INTERVAL_S,
+};
 use ctc_tests::{binaries, ctc_binary, document, unique, TempFile};
 use ratatui::backend::TestBackend;
 use ratatui::Terminal;
@@ -84,64 +87,116 @@ fn assert_watched(out: &Output, what: &str) -> Vec<(u64, f64)> {
 const HORIZON: &str = "timing.horizon=6.0";
 const PERIODS: u64 = 6000;
 
-fn realtime_run(loop_name: String) -> LoopRun {
-    let doc = document("canonical.toml", &[HORIZON, "loop.mode=realtime"]);
-    LaunchBuilder::new(binaries(), doc)
-        .loop_name(loop_name)
-        .run()
-        .unwrap_or_else(|e| panic!("{e}"))
+/// The sequence numbers of the periods at whose end the plant published a
+/// mirror sample to `monitor`: every `MIRROR_INTERVAL_S` of plant time from
+/// the first period the monitor printed to the last (it was attached all
+/// that time, so the plant published at each).
+fn mirrored_periods(values: &[(u64, f64)], every: u64) -> Vec<u64> {
+    let (first, last) = (values[0].0, values[values.len() - 1].0);
+    (first.div_ceil(every)..=last / every)
+        .map(|k| k * every)
+        .collect()
 }
 
 #[test]
 fn a_monitor_attaching_and_leaving_does_not_disturb_a_realtime_run() {
     let _serial = serial();
-    // Without a monitor, with one attaching and leaving twice, and without
-    // again: the two runs without give the run-to-run noise of this machine.
-    let before = realtime_run(unique("monitor-quiet"));
+    // A realtime run with its per-period timeline, watched twice by a
+    // monitor that attaches and leaves.
     let name = unique("monitor-watched");
-    let loop_name = name.clone();
-    let watched = std::thread::spawn(move || realtime_run(loop_name));
+    let timeline = TempFile::new("monitor-watched", "csv");
+    let doc = document("canonical.toml", &[HORIZON, "loop.mode=realtime"]);
+    let h = doc.scenario().h;
+    let (loop_name, path) = (name.clone(), timeline.0.clone());
+    let watched = std::thread::spawn(move || {
+        LaunchBuilder::new(binaries(), doc)
+            .loop_name(loop_name)
+            .timeline(path)
+            .run()
+            .unwrap_or_else(|e| panic!("{e}"))
+    });
     std::thread::sleep(Duration::from_millis(700));
-    let first = spawn_monitor(&name, 1.0)
+    let first = spawn_monitor(&name, 1.5)
         .wait_with_output()
         .expect("monitor ends");
     std::thread::sleep(Duration::from_millis(300));
-    let second = spawn_monitor(&name, 1.0)
+    let second = spawn_monitor(&name, 1.5)
         .wait_with_output()
         .expect("monitor ends");
     let watched = watched.join().expect("watched run");
-    let after = realtime_run(unique("monitor-quiet"));
 
-    let misses = |run: &LoopRun| run.plant.deadline_misses;
-    println!(
-        "deadline misses: quiet {}, watched {}, quiet {}",
-        misses(&before),
-        misses(&watched),
-        misses(&after)
-    );
     let first = assert_watched(&first, "first monitor");
     let second = assert_watched(&second, "second monitor");
     assert!(
         first[first.len() - 1].0 < second[0].0,
         "the second monitor saw later periods: {first:?} {second:?}"
     );
-    for run in [&before, &watched, &after] {
-        assert_eq!(run.plant.letter, "A", "{}: {:?}", run.loop_name, run.plant);
-        assert_eq!(run.plant.steps, PERIODS, "{:?}", run.plant);
+    assert_eq!(watched.plant.letter, "A", "{:?}", watched.plant);
+    assert_eq!(watched.plant.steps, PERIODS, "{:?}", watched.plant);
+
+    // The plant publishes a mirror sample at the end of a period, between
+    // applying the command and waiting for the next tick. A monitor that
+    // held it up there (a blocking publish, a lock shared with the
+    // monitor) for a period or more pushes the period's own work into the
+    // next one: the next tick's lateness is then at least this period's
+    // lateness plus its round trip (the deadline when it missed), which an
+    // undisturbed plant, back at its wait long before the tick, reaches
+    // only when held off the CPU. So the periods after mirror samples must
+    // be pushed like that as rarely as the run's other periods: of them,
+    // fewer than half, where the others' rate is under 20 % (a binomial
+    // count of n = 50 or so at 0.2 exceeds n/2 with probability below
+    // 1e-4; held up, nearly all are pushed).
+    let text = std::fs::read_to_string(&timeline.0).expect("the plant wrote its timeline");
+    let points = parse_timeline_csv(&text).unwrap_or_else(|e| panic!("{e}"));
+    let every = (MIRROR_INTERVAL_S / h).round() as u64;
+    let mirrored: Vec<u64> = [&first, &second]
+        .iter()
+        .flat_map(|values| mirrored_periods(values, every))
+        .collect();
+    let deadline_us = h * 1e6 * ctc_plant::serve::DEADLINE_FRACTION;
+    let pushed = |w: &[TimelinePoint]| {
+        let used = w[0].tick_lateness_us
+            + if w[0].missed {
+                deadline_us
+            } else {
+                w[0].round_trip_us
+            };
+        w[1].tick_lateness_us >= used
+    };
+    let (mut after, mut others) = ((0, 0), (0, 0));
+    for w in points.windows(2) {
+        let count = if mirrored.contains(&w[0].seq) {
+            &mut after
+        } else {
+            &mut others
+        };
+        count.0 += pushed(w) as usize;
+        count.1 += 1;
     }
-    let quiet = misses(&before).max(misses(&after));
-    // Generous: twice the worse of the two quiet runs plus 100 (1.7 % of
-    // the periods), for a shared two-core machine where one quiet run already
-    // misses from 0 to a few hundred. A monitor that held the plant up
-    // (a blocking publish, a lock with the monitor) would cost a deadline
-    // for every mirror sample, 20 a second, on top of the noise.
-    let bound = 2 * quiet + 100;
+    let rate = others.0 as f64 / others.1 as f64;
+    println!(
+        "deadline misses {}; next tick pushed past the period's work after {} of {} mirror \
+         samples, after {} of {} other periods ({:.1} %)",
+        watched.plant.deadline_misses,
+        after.0,
+        after.1,
+        others.0,
+        others.1,
+        100.0 * rate
+    );
+    assert!(after.1 >= 30, "{} mirror samples", after.1);
     assert!(
-        misses(&watched) <= bound,
-        "watched run missed {} deadlines, the quiet ones {} and {} (bound {bound})",
-        misses(&watched),
-        misses(&before),
-        misses(&after)
+        rate < 0.2,
+        "the machine held the plant off in {:.1} % of the periods: too busy to tell",
+        100.0 * rate
+    );
+    assert!(
+        2 * after.0 < after.1,
+        "{} of the {} periods after a mirror sample pushed the next tick past the \
+         period's work ({:.1} % of the others): the monitor holds the plant up",
+        after.0,
+        after.1,
+        100.0 * rate
     );
 }
 
