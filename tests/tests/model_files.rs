@@ -80,21 +80,26 @@ fn file_chains_give_the_built_in_sigma_and_the_papers_tables() {
             "{}",
             built_in.name
         );
-        let (letter, worst) = sigma_difference(&built_in, &file);
-        println!(
-            "{}: {letter}, max |sigma difference| {worst:.1e}",
-            built_in.name
-        );
+        // Everything else the run reads is the built-in cell's too, so the
+        // two runs are the same computation: the file cell is run once, for
+        // the paper's letter (comparing it with the built-in run would only
+        // test determinism).
         assert!(
-            worst <= SIGMA_TOLERANCE,
-            "{}: sigma differs by {worst:e}",
+            file.plant_equations() == built_in.plant_equations(),
+            "{}: the plant's model",
             built_in.name
         );
+        assert_eq!(file.servo(), built_in.servo(), "{}", built_in.name);
+        assert_eq!(file.controller, built_in.controller, "{}", built_in.name);
         assert_eq!(
-            worst, 0.0,
-            "{}: the same matrices, the same state",
+            (file.h, file.horizon, file.plant_substeps),
+            (built_in.h, built_in.horizon, built_in.plant_substeps),
+            "{}",
             built_in.name
         );
+        assert_eq!(file.trajectory, built_in.trajectory, "{}", built_in.name);
+        let letter = ctc::run(&file).letter;
+        println!("{}: {letter} from the model file", built_in.name);
         matches += (letter == cell.expected) as usize;
     }
     assert_eq!(matches, 24, "the paper's 24/24 from the model files");
