@@ -32,7 +32,7 @@ use ctc_shared::periods::Arrival;
 use ctc_shared::sample::{CommandSample, CommandStatus, StateSample};
 use ctc_shared::scenario::{Method, Scenario};
 use ctc_shared::trace::{Row, Trace};
-use ctc_shared::{Coordinates, Inputs, Sizes};
+use ctc_shared::{Inputs, Sizes};
 
 use crate::document::{DocumentError, ScenarioDocument};
 use crate::plot::RunColumn;
@@ -170,6 +170,11 @@ impl Replay {
             .count()
     }
 
+    /// Where the recording was cut short, when it was (`replay_intact`).
+    pub fn truncated(&self) -> Option<&ctc_record::Truncation> {
+        self.recording.truncated.as_ref()
+    }
+
     /// Every recorded answer is reproduced, bit for bit.
     pub fn reproduces(&self) -> bool {
         !self.compared.is_empty() && self.mismatches().next().is_none()
@@ -282,8 +287,8 @@ impl Replay {
                 .unwrap_or(Inputs::repeat(l, f64::NAN));
             trace.push(&Row {
                 t: s.t,
-                q: Coordinates::from_slice(&s.q).unwrap_or(Coordinates::zeros(0)),
-                qd: Coordinates::from_slice(&s.qd).unwrap_or(Coordinates::zeros(0)),
+                q: s.q,
+                qd: s.qd,
                 sigma: s.sigma,
                 u,
                 iterations: 0,
@@ -300,8 +305,22 @@ fn status_key(code: u32) -> String {
 }
 
 /// Replays `file`; `settings` are `--set` assignments (empty: the check).
+/// A file cut short is refused (`replay_intact` replays what is before the cut).
 pub fn replay(file: &Path, settings: &[String]) -> Result<Replay, ReplayError> {
-    let recording = ctc_record::read(file)?;
+    replay_recording(ctc_record::read(file)?, file, settings)
+}
+
+/// `replay`, but a file cut short is replayed up to the cut; the replay
+/// says so (`truncated`, and the first lines of its report).
+pub fn replay_intact(file: &Path, settings: &[String]) -> Result<Replay, ReplayError> {
+    replay_recording(ctc_record::read_intact(file)?, file, settings)
+}
+
+fn replay_recording(
+    recording: Recording,
+    file: &Path,
+    settings: &[String],
+) -> Result<Replay, ReplayError> {
     let scenario_error = |source| ReplayError::Scenario {
         file: file.to_path_buf(),
         source,
@@ -457,6 +476,12 @@ impl std::fmt::Display for Replay {
             self.states,
             r.commands.len()
         )?;
+        if let Some(cut) = &r.truncated {
+            writeln!(
+                f,
+                "  WARNING: the file is cut short; only what is before the cut was replayed: {cut}"
+            )?;
+        }
         if self.settings.is_empty() {
             writeln!(
                 f,

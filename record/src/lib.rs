@@ -19,7 +19,18 @@
 //!
 //! The writer works from the trace and the period log after the loop has
 //! ended (both reserved before it), so recording adds nothing to a period
-//! but a few stores into reserved memory.
+//! but a few stores into reserved memory. It writes CRCs on every chunk (of
+//! at most `CHUNK_BYTES`), on the data section, the summary and the
+//! attachment; the reader (`read`) checks them all, so a changed byte is an
+//! error, and a file cut short is read up to its last whole chunk.
+
+mod framing;
+mod read;
+
+pub use read::{
+    parse, parse_intact, read, read_intact, AppliedMessage, DeadlineEvent, MessageAt, Recording,
+    StateMessage, Truncation,
+};
 
 use std::collections::BTreeMap;
 use std::io::BufWriter;
@@ -27,11 +38,11 @@ use std::path::{Path, PathBuf};
 
 use serde_json::{json, Value};
 
-use ctc_shared::periods::{Applied, Arrival, Period, PeriodLog, Received};
-use ctc_shared::sample::{CommandSample, CommandStatus, MAX_L};
+use ctc_shared::periods::PeriodLog;
+use ctc_shared::sample::{CommandStatus, MAX_L};
 use ctc_shared::scenario::Scenario;
-use ctc_shared::trace::{Row, Trace};
-use ctc_shared::{Coordinates, Inputs};
+use ctc_shared::trace::Trace;
+use ctc_shared::Inputs;
 
 /// The metadata record every ctc recording carries.
 pub const METADATA: &str = "ctc.run";
@@ -45,6 +56,10 @@ pub const COMMAND: &str = "/ctc/command";
 pub const APPLIED: &str = "/ctc/applied";
 pub const LATENCY: &str = "/ctc/latency";
 pub const DEADLINE: &str = "/ctc/deadline";
+
+/// Chunk size the writer aims at: what a file cut short loses at most of its
+/// messages (each chunk is read only whole, its CRC checked).
+pub const CHUNK_BYTES: u64 = 64 * 1024;
 
 const NUMBER: &str = r#"{"type": ["number", "null", "string"], "description": "a number; null for NaN, \"Infinity\" or \"-Infinity\""}"#;
 
@@ -88,7 +103,7 @@ fn boolean(description: &str) -> String {
 }
 
 /// (topic, schema name, JSON schema) of the five channels.
-fn channels() -> [(&'static str, &'static str, String); 5] {
+pub(crate) fn channels() -> [(&'static str, &'static str, String); 5] {
     [
         (
             STATE,
@@ -201,14 +216,32 @@ pub enum RecordError {
     },
     #[error("{}: not a readable MCAP file: {reason}", file.display())]
     Mcap { file: PathBuf, reason: String },
+    /// A CRC fails, or a record does not decode: the file was changed
+    /// (`offset`: where the region found damaged starts).
+    #[error("{}: damaged from byte {offset}: {reason}", file.display())]
+    Corrupt {
+        file: PathBuf,
+        offset: u64,
+        reason: String,
+    },
+    /// Cut short (`read_intact` reads what is before the cut).
+    #[error("{0}")]
+    Truncated(Box<Truncation>),
     #[error("{}: not a ctc recording: {reason}", file.display())]
     Foreign { file: PathBuf, reason: String },
-    #[error("{}: {topic} message {index}: field `{field}`: {reason}", file.display())]
+    /// A ctc channel with another encoding or schema, or declared twice.
+    #[error("{}: channel {topic} (byte {offset}): {reason}", file.display())]
+    Channel {
+        file: PathBuf,
+        topic: &'static str,
+        offset: u64,
+        reason: String,
+    },
+    #[error("{}: {at}: field `{field}`: {reason}", file.display())]
     Field {
         file: PathBuf,
-        topic: String,
-        index: usize,
-        field: String,
+        at: MessageAt,
+        field: &'static str,
         reason: String,
     },
     #[error("{}: {reason}", file.display())]
@@ -266,7 +299,7 @@ fn us(ns: Option<u64>) -> Value {
     ns.map_or(Value::Null, |ns| num(ns as f64 / 1000.0))
 }
 
-fn time_ns(t: f64) -> u64 {
+pub(crate) fn time_ns(t: f64) -> u64 {
     if t.is_finite() && t > 0.0 {
         (t * 1e9).round() as u64
     } else {
@@ -296,6 +329,7 @@ pub fn write(
     };
     let mut w = mcap::WriteOptions::new()
         .compression(None)
+        .chunk_size(Some(CHUNK_BYTES))
         .profile("")
         .library(format!("ctc {}", env!("CARGO_PKG_VERSION")))
         .create(BufWriter::new(file))
@@ -459,423 +493,6 @@ pub fn write(
         source,
     })?;
     Ok(written)
-}
-
-/// One `/ctc/state` message.
-#[derive(Clone, Debug, PartialEq)]
-pub struct StateMessage {
-    pub seq: u64,
-    pub t: f64,
-    pub q: Vec<f64>,
-    pub qd: Vec<f64>,
-    pub sigma: f64,
-}
-
-/// One `/ctc/applied` message.
-#[derive(Clone, Debug, PartialEq)]
-pub struct AppliedMessage {
-    pub seq: u64,
-    pub t: f64,
-    pub u: Vec<f64>,
-    pub source: Applied,
-}
-
-/// One `/ctc/deadline` message.
-#[derive(Clone, Debug, PartialEq)]
-pub struct DeadlineEvent {
-    pub seq: u64,
-    pub t: f64,
-    pub machine_stall: bool,
-    pub tick_lateness_us: f64,
-    pub applied: Applied,
-}
-
-/// A recording read back.
-#[derive(Clone, Debug)]
-pub struct Recording {
-    pub file: PathBuf,
-    /// The `ctc.run` metadata.
-    pub metadata: BTreeMap<String, String>,
-    /// The scenario's TOML text (its hash checked against the metadata).
-    pub scenario_text: String,
-    pub n: usize,
-    pub l: usize,
-    pub states: Vec<StateMessage>,
-    pub commands: Vec<Received>,
-    pub applied: Vec<AppliedMessage>,
-    /// One per timed period (the `/ctc/latency` messages).
-    pub latencies: Vec<Period>,
-    pub deadline_events: Vec<DeadlineEvent>,
-}
-
-impl Recording {
-    /// The trace, row for row as the run's CSV has it.
-    pub fn trace(&self) -> Trace {
-        let (n, l) = (self.n, self.l);
-        let mut trace = Trace::with_capacity(self.states.len(), n, l);
-        let applied: BTreeMap<u64, &AppliedMessage> =
-            self.applied.iter().map(|a| (a.seq, a)).collect();
-        let in_time: BTreeMap<u64, &CommandSample> = self
-            .commands
-            .iter()
-            .filter(|r| r.arrival == Arrival::InTime)
-            .map(|r| (r.period, &r.command))
-            .collect();
-        for s in &self.states {
-            let mut row = Row {
-                t: s.t,
-                q: Coordinates::from_slice(&s.q).unwrap_or(Coordinates::zeros(0)),
-                qd: Coordinates::from_slice(&s.qd).unwrap_or(Coordinates::zeros(0)),
-                sigma: s.sigma,
-                u: Inputs::repeat(l, f64::NAN),
-                iterations: 0,
-                residual: f64::NAN,
-                condition: f64::NAN,
-            };
-            if let Some(a) = applied.get(&s.seq) {
-                row.u = Inputs::from_slice(&a.u).unwrap_or(row.u);
-                if a.source == Applied::Command {
-                    if let Some(c) = in_time.get(&s.seq) {
-                        row.iterations = c.iterations;
-                        row.residual = c.residual;
-                        row.condition = c.condition;
-                    }
-                }
-            }
-            trace.push(&row);
-        }
-        trace
-    }
-
-    pub fn meta(&self, key: &str) -> Option<&str> {
-        self.metadata.get(key).map(String::as_str)
-    }
-}
-
-/// Reads a recording written by `write`; a broken, foreign or altered file
-/// is an error naming the file and what is wrong, never a panic.
-pub fn read(path: &Path) -> Result<Recording, RecordError> {
-    let bytes = std::fs::read(path).map_err(|source| RecordError::Io {
-        file: path.to_path_buf(),
-        source,
-    })?;
-    parse(path, &bytes)
-}
-
-/// `read` on bytes already in memory; `path` names them in messages.
-pub fn parse(path: &Path, bytes: &[u8]) -> Result<Recording, RecordError> {
-    let file = path.to_path_buf();
-    let mcap_error = |e: mcap::McapError| RecordError::Mcap {
-        file: file.clone(),
-        reason: e.to_string(),
-    };
-    let foreign = |reason: String| RecordError::Foreign {
-        file: file.clone(),
-        reason,
-    };
-    let reader = mcap::read::ChunkFlattener::new(bytes).map_err(mcap_error)?;
-    let mut topics: BTreeMap<u16, String> = BTreeMap::new();
-    let mut messages: BTreeMap<String, Vec<Value>> = BTreeMap::new();
-    let mut metadata = None;
-    let mut scenario_text = None;
-    let mut footer = false;
-    for record in reader {
-        match record.map_err(mcap_error)? {
-            mcap::records::Record::Footer(_) => footer = true,
-            mcap::records::Record::Channel(c) => {
-                if c.message_encoding != "json" {
-                    continue;
-                }
-                topics.insert(c.id, c.topic);
-            }
-            mcap::records::Record::Message { header, data } => {
-                let Some(topic) = topics.get(&header.channel_id) else {
-                    continue;
-                };
-                let list = messages.entry(topic.clone()).or_default();
-                let value: Value =
-                    serde_json::from_slice(&data).map_err(|e| RecordError::Field {
-                        file: file.clone(),
-                        topic: topic.clone(),
-                        index: list.len(),
-                        field: "(message)".into(),
-                        reason: format!("not JSON: {e}"),
-                    })?;
-                list.push(value);
-            }
-            mcap::records::Record::Metadata(m) if m.name == METADATA => {
-                metadata = Some(m.metadata);
-            }
-            mcap::records::Record::Attachment { header, data, .. }
-                if header.name == SCENARIO_ATTACHMENT =>
-            {
-                scenario_text = Some(String::from_utf8(data.into_owned()).map_err(|_| {
-                    RecordError::Content {
-                        file: file.clone(),
-                        reason: format!("the `{SCENARIO_ATTACHMENT}` attachment is not UTF-8"),
-                    }
-                })?);
-            }
-            _ => {}
-        }
-    }
-    if !footer || !bytes.ends_with(mcap::MAGIC) {
-        return Err(RecordError::Mcap {
-            file: file.clone(),
-            reason: "it ends before its footer (cut short, or its writer did not finish)".into(),
-        });
-    }
-    let metadata = metadata.ok_or_else(|| {
-        foreign(format!(
-            "no `{METADATA}` metadata record (its JSON channels: {})",
-            if topics.is_empty() {
-                "none".to_string()
-            } else {
-                topics.values().cloned().collect::<Vec<_>>().join(", ")
-            }
-        ))
-    })?;
-    match metadata.get("format").map(String::as_str) {
-        Some(FORMAT) => {}
-        other => {
-            return Err(foreign(format!(
-                "metadata `format` is {other:?}, expected `{FORMAT}`"
-            )))
-        }
-    }
-    let scenario_text =
-        scenario_text.ok_or_else(|| foreign(format!("no `{SCENARIO_ATTACHMENT}` attachment")))?;
-    let hash = text_hash(&scenario_text);
-    if metadata.get("scenario_hash") != Some(&hash) {
-        return Err(RecordError::Content {
-            file: file.clone(),
-            reason: format!(
-                "the `{SCENARIO_ATTACHMENT}` attachment hashes to {hash}, the metadata says {:?}: \
-                 the file was altered",
-                metadata.get("scenario_hash")
-            ),
-        });
-    }
-    let size = |key: &str, cap: usize| -> Result<usize, RecordError> {
-        let value = metadata.get(key);
-        value
-            .and_then(|v| v.parse::<usize>().ok())
-            .filter(|v| *v <= cap)
-            .ok_or_else(|| RecordError::Content {
-                file: file.clone(),
-                reason: format!("metadata `{key}` = {value:?}: expected a size up to {cap}"),
-            })
-    };
-    let n = size("n", ctc_shared::sample::MAX_N)?;
-    let l = size("l", MAX_L)?;
-
-    let take = |topic: &str| messages.get(topic).map(Vec::as_slice).unwrap_or(&[]);
-    let mut recording = Recording {
-        file: file.clone(),
-        metadata: metadata.clone(),
-        scenario_text,
-        n,
-        l,
-        states: Vec::new(),
-        commands: Vec::new(),
-        applied: Vec::new(),
-        latencies: Vec::new(),
-        deadline_events: Vec::new(),
-    };
-    for (index, v) in take(STATE).iter().enumerate() {
-        let f = Fields::new(&file, STATE, index, v)?;
-        recording.states.push(StateMessage {
-            seq: f.u64("seq")?,
-            t: f.f64("t")?,
-            q: f.array("q", Some(n))?,
-            qd: f.array("qd", Some(n))?,
-            sigma: f.f64("sigma")?,
-        });
-    }
-    for (index, v) in take(COMMAND).iter().enumerate() {
-        let f = Fields::new(&file, COMMAND, index, v)?;
-        let status = f.string("status")?;
-        let status = (0..8)
-            .filter_map(CommandStatus::from_code)
-            .find(|s| s.key() == status)
-            .ok_or_else(|| f.error("status", format!("`{status}` is not a command status")))?;
-        let u = f.array("u", None)?;
-        if u.len() > MAX_L {
-            return Err(f.error("u", format!("{} entries, at most {MAX_L}", u.len())));
-        }
-        let mut command = CommandSample::EMPTY;
-        command.seq = f.u64("seq")?;
-        command.l = u.len() as u32;
-        command.u[..u.len()].copy_from_slice(&u);
-        command.status = status as u32;
-        command.iterations = f.u32("iterations")?;
-        command.rank = f.u32("rank")?;
-        command.residual = f.f64("residual")?;
-        command.condition = f.f64("condition")?;
-        let compute_us = f.f64("compute_us")?;
-        command.compute_ns = if compute_us.is_finite() && compute_us >= 0.0 {
-            (compute_us * 1000.0).round() as u64
-        } else {
-            0
-        };
-        let arrival = f.string("arrival")?;
-        recording.commands.push(Received {
-            period: f.u64("period")?,
-            t: f.f64("t")?,
-            arrival: Arrival::from_key(arrival)
-                .ok_or_else(|| f.error("arrival", format!("`{arrival}` is not an arrival")))?,
-            command,
-        });
-    }
-    for (index, v) in take(APPLIED).iter().enumerate() {
-        let f = Fields::new(&file, APPLIED, index, v)?;
-        let source = f.string("source")?;
-        recording.applied.push(AppliedMessage {
-            seq: f.u64("seq")?,
-            t: f.f64("t")?,
-            u: f.array("u", Some(l))?,
-            source: Applied::from_key(source)
-                .ok_or_else(|| f.error("source", format!("`{source}` is not a source")))?,
-        });
-    }
-    for (index, v) in take(LATENCY).iter().enumerate() {
-        let f = Fields::new(&file, LATENCY, index, v)?;
-        let ns = |key: &str| -> Result<Option<u64>, RecordError> {
-            let x = f.f64(key)?;
-            Ok((x.is_finite() && x >= 0.0).then(|| (x * 1000.0).round() as u64))
-        };
-        recording.latencies.push(Period {
-            seq: f.u64("seq")?,
-            t: f.f64("t")?,
-            tick_lateness_ns: ns("tick_lateness_us")?,
-            round_trip_ns: ns("round_trip_us")?,
-            compute_ns: ns("compute_us")?,
-            deadline_missed: false,
-            machine_stall: false,
-            applied: Applied::Nothing,
-        });
-    }
-    for (index, v) in take(DEADLINE).iter().enumerate() {
-        let f = Fields::new(&file, DEADLINE, index, v)?;
-        let applied = f.string("applied")?;
-        recording.deadline_events.push(DeadlineEvent {
-            seq: f.u64("seq")?,
-            t: f.f64("t")?,
-            machine_stall: f.bool("machine_stall")?,
-            tick_lateness_us: f.f64("tick_lateness_us")?,
-            applied: Applied::from_key(applied)
-                .ok_or_else(|| f.error("applied", format!("`{applied}` is not a source")))?,
-        });
-    }
-    if recording.states.is_empty() {
-        return Err(RecordError::Content {
-            file,
-            reason: format!("no {STATE} message"),
-        });
-    }
-    Ok(recording)
-}
-
-/// The fields of one JSON message, each read with an error naming it.
-struct Fields<'a> {
-    file: &'a Path,
-    topic: &'a str,
-    index: usize,
-    object: &'a serde_json::Map<String, Value>,
-}
-
-impl<'a> Fields<'a> {
-    fn new(
-        file: &'a Path,
-        topic: &'a str,
-        index: usize,
-        value: &'a Value,
-    ) -> Result<Self, RecordError> {
-        match value.as_object() {
-            Some(object) => Ok(Fields {
-                file,
-                topic,
-                index,
-                object,
-            }),
-            None => Err(RecordError::Field {
-                file: file.to_path_buf(),
-                topic: topic.into(),
-                index,
-                field: "(message)".into(),
-                reason: "not a JSON object".into(),
-            }),
-        }
-    }
-
-    fn error(&self, field: &str, reason: String) -> RecordError {
-        RecordError::Field {
-            file: self.file.to_path_buf(),
-            topic: self.topic.into(),
-            index: self.index,
-            field: field.into(),
-            reason,
-        }
-    }
-
-    fn get(&self, field: &str) -> Result<&'a Value, RecordError> {
-        self.object
-            .get(field)
-            .ok_or_else(|| self.error(field, "missing".into()))
-    }
-
-    fn number(&self, field: &str, v: &Value) -> Result<f64, RecordError> {
-        match v {
-            Value::Number(x) => x
-                .as_f64()
-                .ok_or_else(|| self.error(field, format!("{x} is not a number"))),
-            Value::Null => Ok(f64::NAN),
-            Value::String(s) if s == "Infinity" => Ok(f64::INFINITY),
-            Value::String(s) if s == "-Infinity" => Ok(f64::NEG_INFINITY),
-            other => Err(self.error(field, format!("{other} is not a number"))),
-        }
-    }
-
-    fn f64(&self, field: &str) -> Result<f64, RecordError> {
-        self.number(field, self.get(field)?)
-    }
-
-    fn u64(&self, field: &str) -> Result<u64, RecordError> {
-        let v = self.get(field)?;
-        v.as_u64()
-            .ok_or_else(|| self.error(field, format!("{v} is not a non-negative integer")))
-    }
-
-    fn u32(&self, field: &str) -> Result<u32, RecordError> {
-        let v = self.u64(field)?;
-        u32::try_from(v).map_err(|_| self.error(field, format!("{v} is beyond 32 bits")))
-    }
-
-    fn bool(&self, field: &str) -> Result<bool, RecordError> {
-        let v = self.get(field)?;
-        v.as_bool()
-            .ok_or_else(|| self.error(field, format!("{v} is not true or false")))
-    }
-
-    fn string(&self, field: &str) -> Result<&'a str, RecordError> {
-        let v = self.get(field)?;
-        v.as_str()
-            .ok_or_else(|| self.error(field, format!("{v} is not a string")))
-    }
-
-    fn array(&self, field: &str, len: Option<usize>) -> Result<Vec<f64>, RecordError> {
-        let v = self.get(field)?;
-        let items = v
-            .as_array()
-            .ok_or_else(|| self.error(field, format!("{v} is not an array")))?;
-        if let Some(len) = len.filter(|len| *len != items.len()) {
-            return Err(self.error(
-                field,
-                format!("{} entries, the recording's size is {len}", items.len()),
-            ));
-        }
-        items.iter().map(|x| self.number(field, x)).collect()
-    }
 }
 
 #[cfg(test)]

@@ -1,6 +1,10 @@
 use super::*;
 
+use ctc_shared::periods::{Applied, Arrival, Period, Received};
+use ctc_shared::sample::CommandSample;
 use ctc_shared::scenario::SafeCommand;
+use ctc_shared::trace::Row;
+use ctc_shared::Coordinates;
 
 const CANONICAL: &str = include_str!("../../scenarios/canonical.toml");
 
@@ -10,8 +14,8 @@ fn temp(tag: &str) -> PathBuf {
     std::env::temp_dir().join(format!("ctc-record-{tag}-{}-{k}.mcap", std::process::id()))
 }
 
-/// A small run by hand: three rows, two periods, an in-time and a late
-/// command, a missed deadline, non-finite numbers.
+/// A small run by hand: three rows, two periods, an in-time, a late and a
+/// stale command (of an unknown status), a missed deadline, non-finite numbers.
 fn sample_run() -> (Scenario, Trace, PeriodLog) {
     let scenario = Scenario::from_toml(CANONICAL, "canonical.toml").expect("canonical loads");
     let (n, l) = (scenario.sizes().n, scenario.sizes().l);
@@ -78,6 +82,16 @@ fn sample_run() -> (Scenario, Trace, PeriodLog) {
         arrival: Arrival::Late,
         command: late,
     });
+    // A status no controller sends (a peer's garbage): recorded as received.
+    let mut garbage = CommandSample::EMPTY;
+    garbage.status = 1000;
+    garbage.seq = u64::MAX;
+    log.command(Received {
+        period: 1,
+        t: 1e-3,
+        arrival: Arrival::Stale,
+        command: garbage,
+    });
     (scenario, trace, log)
 }
 
@@ -99,7 +113,7 @@ fn a_recording_reads_back_as_written() {
         written,
         Written {
             states: 3,
-            commands: 2,
+            commands: 3,
             applied: 2,
             latencies: 2,
             deadline_events: 1
@@ -127,7 +141,14 @@ fn a_recording_reads_back_as_written() {
     }
     // -0.0 keeps its sign.
     assert_eq!(rows[1].u[0].to_bits(), (-0.0f64).to_bits());
-    assert_eq!(back.commands.len(), 2);
+    assert_eq!(back.commands.len(), 3);
+    assert_eq!(
+        (
+            back.commands[2].command.status,
+            back.commands[2].command.seq
+        ),
+        (1000, u64::MAX)
+    );
     assert_eq!(back.commands[1].arrival, Arrival::Late);
     assert_eq!(back.commands[1].command.condition, f64::INFINITY);
     assert_eq!(back.commands[0].command.rank, 4);
@@ -181,7 +202,7 @@ fn broken_and_foreign_files_are_refused_by_name() {
         let e = error_of(&good[..cut]);
         assert!(e.contains("broken.mcap"), "cut at {cut}: {e}");
     }
-    // A flipped byte inside a message is caught (JSON, CRC or a field).
+    // A flipped byte inside a message is caught by its chunk's CRC.
     let mut flipped = good.clone();
     // (A message, not the schema: messages are compact JSON.)
     let at = good
@@ -191,7 +212,7 @@ fn broken_and_foreign_files_are_refused_by_name() {
     flipped[at + 1] = b'X';
     let e = error_of(&flipped);
     assert!(
-        e.contains("broken.mcap") && e.contains("/ctc/state message 0: field `sigma`: missing"),
+        e.contains("broken.mcap: damaged from byte") && e.contains("fails its CRC"),
         "{e}"
     );
 

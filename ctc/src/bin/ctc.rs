@@ -129,6 +129,9 @@ enum Command {
         /// With `--set`: writes STEM.csv, STEM.png and STEM.svg (default: the recording's name + `-replay`).
         #[arg(long, value_name = "STEM")]
         out: Option<PathBuf>,
+        /// Replay a recording cut short up to the cut, with a warning (without it such a file is refused).
+        #[arg(long)]
+        intact: bool,
     },
     /// Predict each method's letter from the structure of its equations, before any run.
     Check {
@@ -408,7 +411,8 @@ fn main() -> ExitCode {
             set,
             csv,
             out,
-        } => replay_command(&file, &set, csv, out),
+            intact,
+        } => replay_command(&file, &set, csv, out, intact),
         Command::Check {
             scenario,
             set,
@@ -933,11 +937,24 @@ fn replay_command(
     set: &[String],
     csv: Option<PathBuf>,
     out: Option<PathBuf>,
+    intact: bool,
 ) -> ExitCode {
-    let replay = match ctc::replay::replay(file, set) {
+    let replayed = if intact {
+        ctc::replay::replay_intact(file, set)
+    } else {
+        ctc::replay::replay(file, set)
+    };
+    let replay = match replayed {
         Ok(r) => r,
+        Err(e @ ctc::replay::ReplayError::Record(ctc_record::RecordError::Truncated(_))) => {
+            eprintln!("error: {e}\n  (`ctc replay --intact` replays what is before the cut)");
+            return ExitCode::from(2);
+        }
         Err(e) => return fail(e, 2),
     };
+    if let Some(cut) = replay.truncated() {
+        eprintln!("ctc: warning: {cut}; replaying what is before the cut");
+    }
     print!("{replay}");
     let stem = out.unwrap_or_else(|| {
         let name = file
