@@ -546,7 +546,8 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
             if command.status == CommandStatus::Shutdown as u32 {
                 return Some((command, received_ns));
             }
-            let arrival = if command.seq + 1 == seq {
+            // (A peer's seq may be anything, u64::MAX too: no arithmetic on it.)
+            let arrival = if seq.checked_sub(1) == Some(command.seq) {
                 self.counters.late += 1;
                 Arrival::Late
             } else {

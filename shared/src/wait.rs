@@ -296,7 +296,8 @@ impl Arrivals {
             .checked_mul(self.period_ns)
             .and_then(|offset| sent_ns.checked_sub(offset));
         let in_order = self.last.is_none_or(|(last_seq, _)| seq > last_seq);
-        let early = matches!((self.phase, candidate), (Some(p), Some(c)) if c + self.period_ns / 2 < p)
+        // (seq and sent_ns come from the peer: saturating, never overflowing.)
+        let early = matches!((self.phase, candidate), (Some(p), Some(c)) if c.saturating_add(self.period_ns / 2) < p)
             || (self.phase.is_some() && candidate.is_none());
         if !in_order || early {
             self.streak = 0;
@@ -331,7 +332,10 @@ impl Arrivals {
         if self.streak < TRUSTED_STREAK {
             return None;
         }
-        Some(self.phase? + (seq + 1) * self.period_ns)
+        Some(
+            self.phase?
+                .saturating_add(seq.saturating_add(1).saturating_mul(self.period_ns)),
+        )
     }
 }
 
