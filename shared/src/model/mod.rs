@@ -22,6 +22,7 @@ pub mod jet;
 pub mod linear;
 pub mod natural;
 pub mod nchain;
+pub mod urdf;
 
 pub use any::AnyModel;
 pub use data::ModelData;

@@ -1,0 +1,133 @@
+//! A URDF robot as `Equations`: M(q) by the composite rigid body algorithm,
+//! C(q, q') = C(q, q') q' (Newton-Euler without gravity) + the joint
+//! dampers D q', Q(q) = -g(q), H the selection of the actuated joints, no
+//! constraints. Each evaluation works in a workspace on the stack, sized
+//! for the robot (8, 16 or `MAX_N` bodies): nothing allocates.
+
+use std::sync::Arc;
+
+use super::crba::crba;
+use super::error::UrdfError;
+use super::rnea::{gravity, velocity_terms};
+use super::robot::Robot;
+use super::workspace::Workspace;
+use crate::capacity::{MAX_L, MAX_N};
+use crate::model::{Equations, Real, Sizes, Structure};
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct UrdfModel {
+    pub robot: Arc<Robot>,
+    /// The actuated joints' bodies, in input order.
+    pub actuated: Vec<usize>,
+}
+
+/// Runs `$body` with `$ws` a workspace of the smallest capacity that holds
+/// `$n` bodies.
+macro_rules! with_workspace {
+    ($n:expr, $t:ty, |$ws:ident| $body:expr) => {{
+        let n = $n;
+        if n <= 8 {
+            let mut $ws = Workspace::<$t, 8>::new();
+            $body
+        } else if n <= 16 {
+            let mut $ws = Workspace::<$t, 16>::new();
+            $body
+        } else {
+            let mut $ws = Workspace::<$t, MAX_N>::new();
+            $body
+        }
+    }};
+}
+
+impl UrdfModel {
+    /// The robot with the named joints actuated, in that order.
+    pub fn new(robot: Robot, actuated: &[&str]) -> Result<Self, UrdfError> {
+        let mut bodies = Vec::with_capacity(actuated.len());
+        for name in actuated {
+            match robot.joint(name) {
+                Some(b) if !bodies.contains(&b) => bodies.push(b),
+                _ => {
+                    return Err(UrdfError::UnknownActuated {
+                        file: robot.file.clone(),
+                        joint: name.to_string(),
+                    })
+                }
+            }
+        }
+        Self::with_bodies(robot, bodies)
+    }
+
+    /// The robot with the joints `<ros2_control>` commands by effort
+    /// actuated, or, without `<ros2_control>`, every joint.
+    pub fn with_default_inputs(robot: Robot) -> Result<Self, UrdfError> {
+        let bodies = match &robot.effort_joints {
+            Some(list) => list.clone(),
+            None => (0..robot.dofs()).collect(),
+        };
+        Self::with_bodies(robot, bodies)
+    }
+
+    fn with_bodies(robot: Robot, actuated: Vec<usize>) -> Result<Self, UrdfError> {
+        if actuated.len() > MAX_L {
+            return Err(UrdfError::TooManyInputs {
+                file: robot.file.clone(),
+                count: actuated.len(),
+                max: MAX_L,
+            });
+        }
+        Ok(UrdfModel {
+            robot: Arc::new(robot),
+            actuated,
+        })
+    }
+}
+
+impl Equations for UrdfModel {
+    fn sizes(&self) -> Sizes {
+        Sizes {
+            n: self.robot.dofs(),
+            m: 0,
+            l: self.actuated.len(),
+        }
+    }
+    fn structure(&self) -> Structure {
+        Structure {
+            constant_mass: false,
+            constant_input: true,
+            // No constraints: trivially affine.
+            affine_constraints: true,
+            quadratic_constraints: false,
+            linear_forces: false,
+        }
+    }
+    fn mass<T: Real>(&self, q: &[T], out: &mut [T]) {
+        with_workspace!(self.robot.dofs(), T, |ws| crba(&self.robot, &mut ws, q, out))
+    }
+    fn coupling<T: Real>(&self, q: &[T], qd: &[T], out: &mut [T]) {
+        with_workspace!(self.robot.dofs(), T, |ws| velocity_terms(
+            &self.robot,
+            &mut ws,
+            q,
+            qd,
+            out
+        ));
+        for ((o, body), v) in out.iter_mut().zip(&self.robot.bodies).zip(qd) {
+            if body.damping != 0.0 {
+                *o += *v * body.damping;
+            }
+        }
+    }
+    fn applied<T: Real>(&self, q: &[T], out: &mut [T]) {
+        with_workspace!(self.robot.dofs(), T, |ws| gravity(&self.robot, &mut ws, q, out));
+        for o in out.iter_mut() {
+            *o = -*o;
+        }
+    }
+    fn input<T: Real>(&self, _q: &[T], out: &mut [T]) {
+        let n = self.robot.dofs();
+        for (k, b) in self.actuated.iter().enumerate() {
+            out[k * n + b] = T::from(1.0);
+        }
+    }
+    fn constraint<T: Real>(&self, _q: &[T], _out: &mut [T]) {}
+}
