@@ -66,6 +66,8 @@ fn shipped() -> Vec<(PathBuf, String)> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(&folder)
         .expect("models/")
         .map(|e| e.expect("entry").path())
+        // The model files (models/urdf/ holds URDFs, tested elsewhere).
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
         .collect();
     files.sort();
     files

@@ -4,6 +4,7 @@
 //! the N-mass chain at N = 3 against the paper's chain; and a plant that
 //! differs from the controller's model (it must show).
 
+use ctc_shared::model::urdf::{Robot, UrdfModel};
 use ctc_shared::model::{Equations, ModelData, Real, Sizes, Structure};
 use ctc_shared::scenario::{Letter, Method, ModelSpec, Scenario};
 use ctc_shared::AnyModel;
@@ -484,6 +485,49 @@ fn every_derivative_of_every_shipped_model_matches_finite_differences() {
     for (seed, (name, model)) in shipped_models().into_iter().enumerate() {
         let Sizes { n, m, l } = model.sizes();
         let (found, worst) = check_model_with_margin(&model, 1000 + seed as u64, STATES);
+        println!(
+            "{name}: worst derivative error {worst:.2e} of the scale (tolerance {TOLERANCE:e})"
+        );
+        for f in found {
+            failures.push(format!("{name} (n={n}, m={m}, l={l}): {f}"));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// The URDF robots of models/urdf/ as `Equations` (M by CRBA, C and Q by
+/// Newton-Euler, the URDF dampers): with the inputs their `<ros2_control>`
+/// gives, else every joint, and the Panda's seven arm joints (its two
+/// fingers passive).
+fn urdf_models() -> Vec<(&'static str, UrdfModel)> {
+    let load = |file: &str| {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../models/urdf")
+            .join(file);
+        let text = std::fs::read_to_string(&path).expect("the URDF reads");
+        Robot::from_urdf(file, &text).unwrap_or_else(|e| panic!("{e}"))
+    };
+    let default =
+        |file| UrdfModel::with_default_inputs(load(file)).unwrap_or_else(|e| panic!("{e}"));
+    let arm: Vec<String> = (1..=7).map(|i| format!("panda_joint{i}")).collect();
+    let arm: Vec<&str> = arm.iter().map(String::as_str).collect();
+    vec![
+        ("double_pendulum.urdf", default("double_pendulum.urdf")),
+        ("ur5.urdf", default("ur5.urdf")),
+        ("cart_pendulum.urdf", default("cart_pendulum.urdf")),
+        (
+            "panda.urdf",
+            UrdfModel::new(load("panda.urdf"), &arm).unwrap_or_else(|e| panic!("{e}")),
+        ),
+    ]
+}
+
+#[test]
+fn every_derivative_of_every_urdf_model_matches_finite_differences() {
+    let mut failures = Vec::new();
+    for (seed, (name, model)) in urdf_models().into_iter().enumerate() {
+        let Sizes { n, m, l } = model.sizes();
+        let (found, worst) = check_model_with_margin(&model, 3000 + seed as u64, STATES);
         println!(
             "{name}: worst derivative error {worst:.2e} of the scale (tolerance {TOLERANCE:e})"
         );

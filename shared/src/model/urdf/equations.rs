@@ -101,7 +101,12 @@ impl Equations for UrdfModel {
         }
     }
     fn mass<T: Real>(&self, q: &[T], out: &mut [T]) {
-        with_workspace!(self.robot.dofs(), T, |ws| crba(&self.robot, &mut ws, q, out))
+        with_workspace!(self.robot.dofs(), T, |ws| crba(
+            &self.robot,
+            &mut ws,
+            q,
+            out
+        ))
     }
     fn coupling<T: Real>(&self, q: &[T], qd: &[T], out: &mut [T]) {
         with_workspace!(self.robot.dofs(), T, |ws| velocity_terms(
@@ -118,7 +123,12 @@ impl Equations for UrdfModel {
         }
     }
     fn applied<T: Real>(&self, q: &[T], out: &mut [T]) {
-        with_workspace!(self.robot.dofs(), T, |ws| gravity(&self.robot, &mut ws, q, out));
+        with_workspace!(self.robot.dofs(), T, |ws| gravity(
+            &self.robot,
+            &mut ws,
+            q,
+            out
+        ));
         for o in out.iter_mut() {
             *o = -*o;
         }

@@ -81,7 +81,9 @@ pub enum UrdfError {
     },
     #[error("{file}: the links {links} have no parent joint: a URDF is one tree with one root")]
     TwoRoots { file: String, links: String },
-    #[error("{file}: every link has a parent joint: the joints form a cycle through joint `{joint}`")]
+    #[error(
+        "{file}: every link has a parent joint: the joints form a cycle through joint `{joint}`"
+    )]
     Cycle { file: String, joint: String },
     #[error("{file}: no <link> element")]
     NoLinks { file: String },

@@ -72,7 +72,10 @@ pub fn forward_kinematics<T: Real, const B: usize>(
 }
 
 /// world M frame, after `forward_kinematics`.
-pub fn frame_placement<T: Real, const B: usize>(ws: &Workspace<T, B>, frame: &Frame) -> Transform<T> {
+pub fn frame_placement<T: Real, const B: usize>(
+    ws: &Workspace<T, B>,
+    frame: &Frame,
+) -> Transform<T> {
     let placement = Transform::<T>::cast(&frame.placement);
     match frame.body {
         Some(b) => ws.world[b].compose(&placement),

@@ -153,7 +153,13 @@ impl Parser<'_> {
     }
 
     /// A required numeric attribute.
-    fn attribute(&self, node: Node, element: &str, field: &str, attr: &str) -> Result<f64, UrdfError> {
+    fn attribute(
+        &self,
+        node: Node,
+        element: &str,
+        field: &str,
+        attr: &str,
+    ) -> Result<f64, UrdfError> {
         let value = node
             .attribute(attr)
             .ok_or_else(|| self.missing(element, &format!("{field} {attr}")))?;
@@ -161,7 +167,13 @@ impl Parser<'_> {
     }
 
     /// An optional numeric attribute with its default.
-    fn optional(&self, node: Node, element: &str, field: &str, attr: &str) -> Result<f64, UrdfError> {
+    fn optional(
+        &self,
+        node: Node,
+        element: &str,
+        field: &str,
+        attr: &str,
+    ) -> Result<f64, UrdfError> {
         match node.attribute(attr) {
             Some(v) => self.number(element, &format!("{field} {attr}"), v),
             None => Ok(0.0),
@@ -268,7 +280,13 @@ impl Parser<'_> {
         let origin = child(node, "origin");
         let xyz = self.triple(origin, &element, "origin", "xyz", [0.0; 3])?;
         let rpy = self.triple(origin, &element, "origin", "rpy", [0.0; 3])?;
-        let axis = self.triple(child(node, "axis"), &element, "axis", "xyz", [1.0, 0.0, 0.0])?;
+        let axis = self.triple(
+            child(node, "axis"),
+            &element,
+            "axis",
+            "xyz",
+            [1.0, 0.0, 0.0],
+        )?;
         let (damping, friction) = match child(node, "dynamics") {
             Some(d) => (
                 self.optional(d, &element, "dynamics", "damping")?,
@@ -313,13 +331,23 @@ mod tests {
         );
         let d = parse("r.urdf", &text).expect("parses");
         assert_eq!(d.links.len(), 2);
-        assert_eq!(d.joints.len(), 1, "the transmission's <joint> is not a joint");
+        assert_eq!(
+            d.joints.len(),
+            1,
+            "the transmission's <joint> is not a joint"
+        );
         let j = &d.joints[0];
         assert_eq!(j.kind, JointType::Continuous);
-        assert_eq!((j.xyz, j.rpy, j.axis), ([1.0, 2.0, 3.0], [0.0; 3], [0.0, 1.0, 0.0]));
+        assert_eq!(
+            (j.xyz, j.rpy, j.axis),
+            ([1.0, 2.0, 3.0], [0.0; 3], [0.0, 1.0, 0.0])
+        );
         assert_eq!((j.damping, j.friction), (0.5, 0.1));
         let i = d.links[1].inertial.as_ref().expect("inertial");
-        assert_eq!((i.mass, i.xyz, i.rpy), (2.0, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0]));
+        assert_eq!(
+            (i.mass, i.xyz, i.rpy),
+            (2.0, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0])
+        );
         assert_eq!(i.tensor.0[1], [0.1, 3.0, 0.3]);
         assert_eq!(d.effort_joints, Some(vec!["j".to_string()]));
     }
@@ -346,10 +374,16 @@ mod tests {
                <inertia ixx="1" ixy="0" ixz="0" iyy="nan" iyz="0" izz="1"/></inertial></link>"#,
         );
         let e = parse("arm.urdf", &text).unwrap_err().to_string();
-        assert_eq!(e, "arm.urdf: link `b`: inertia iyy = \"nan\" is not a finite number");
+        assert_eq!(
+            e,
+            "arm.urdf: link `b`: inertia iyy = \"nan\" is not a finite number"
+        );
         let text = robot(r#"<link name="b"><inertial><origin xyz="1 2"/></inertial></link>"#);
         let e = parse("arm.urdf", &text).unwrap_err().to_string();
-        assert!(e.contains("inertial origin xyz = \"1 2\" is not three numbers"), "{e}");
+        assert!(
+            e.contains("inertial origin xyz = \"1 2\" is not three numbers"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -376,18 +410,30 @@ mod tests {
         let e = parse("x.urdf", "<robot><link").unwrap_err();
         assert!(matches!(e, UrdfError::Xml { .. }), "{e:?}");
         let e = parse("x.urdf", "<sdf/>").unwrap_err().to_string();
-        assert_eq!(e, "x.urdf: the document's root element is <sdf>, not <robot>");
-        let e = parse("x.urdf", &robot(r#"<link name="b"><inertial><inertia/></inertial></link>"#))
-            .unwrap_err()
-            .to_string();
+        assert_eq!(
+            e,
+            "x.urdf: the document's root element is <sdf>, not <robot>"
+        );
+        let e = parse(
+            "x.urdf",
+            &robot(r#"<link name="b"><inertial><inertia/></inertial></link>"#),
+        )
+        .unwrap_err()
+        .to_string();
         assert_eq!(e, "x.urdf: link `b`: inertial mass is missing");
-        let e = parse("x.urdf", &robot(r#"<joint name="j" type="fixed"><child link="b"/></joint>"#))
-            .unwrap_err()
-            .to_string();
+        let e = parse(
+            "x.urdf",
+            &robot(r#"<joint name="j" type="fixed"><child link="b"/></joint>"#),
+        )
+        .unwrap_err()
+        .to_string();
         assert_eq!(e, "x.urdf: joint `j`: parent link is missing");
         let e = parse("x.urdf", &robot(r#"<joint name="j" type="ball"/>"#))
             .unwrap_err()
             .to_string();
-        assert!(e.starts_with("x.urdf: joint `j`: type \"ball\" is not a URDF joint type"), "{e}");
+        assert!(
+            e.starts_with("x.urdf: joint `j`: type \"ball\" is not a URDF joint type"),
+            "{e}"
+        );
     }
 }

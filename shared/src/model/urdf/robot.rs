@@ -307,10 +307,12 @@ impl Robot {
         if let Some(names) = &d.effort_joints {
             let mut list = Vec::with_capacity(names.len());
             for name in names {
-                let b = robot.joint(name).ok_or_else(|| UrdfError::UnknownActuated {
-                    file: f(),
-                    joint: name.clone(),
-                })?;
+                let b = robot
+                    .joint(name)
+                    .ok_or_else(|| UrdfError::UnknownActuated {
+                        file: f(),
+                        joint: name.clone(),
+                    })?;
                 list.push(b);
             }
             robot.effort_joints = Some(list);
@@ -420,7 +422,10 @@ mod tests {
             joint("cb", "revolute", "c", "b")
         ));
         let e = Robot::from_urdf("m.urdf", &text).unwrap_err();
-        assert!(matches!(&e, UrdfError::Cycle { joint, .. } if joint == "cb" || joint == "bc"), "{e:?}");
+        assert!(
+            matches!(&e, UrdfError::Cycle { joint, .. } if joint == "cb" || joint == "bc"),
+            "{e:?}"
+        );
         // Every link with a parent: no root at all.
         let text = robot(&format!(
             r#"<link name="a">{MASS}</link><link name="b">{MASS}</link>{}{}"#,
@@ -435,7 +440,10 @@ mod tests {
             joint("k", "revolute", "world", "a")
         ));
         let e = Robot::from_urdf("m.urdf", &text).unwrap_err().to_string();
-        assert_eq!(e, "m.urdf: link `a` is the child of two joints, `j` and `k`");
+        assert_eq!(
+            e,
+            "m.urdf: link `a` is the child of two joints, `j` and `k`"
+        );
     }
 
     #[test]
@@ -454,6 +462,9 @@ mod tests {
             joint("j", "revolute", "world", "a")
         ));
         let e = Robot::from_urdf("m.urdf", &text).unwrap_err().to_string();
-        assert_eq!(e, "m.urdf: actuated joint `wrist` is not a moving joint of the file");
+        assert_eq!(
+            e,
+            "m.urdf: actuated joint `wrist` is not a moving joint of the file"
+        );
     }
 }

@@ -379,7 +379,11 @@ mod tests {
         let x = r.apply([1.0, 0.0, 0.0]);
         assert!((x[1] - 1.0).abs() < 1e-15 && x[0].abs() < 1e-15);
         // Roll then yaw: y -> z (roll), z stays z under yaw.
-        let r = Mat3::from_rpy([std::f64::consts::FRAC_PI_2, 0.0, std::f64::consts::FRAC_PI_2]);
+        let r = Mat3::from_rpy([
+            std::f64::consts::FRAC_PI_2,
+            0.0,
+            std::f64::consts::FRAC_PI_2,
+        ]);
         let y = r.apply([0.0, 1.0, 0.0]);
         assert!((y[2] - 1.0).abs() < 1e-15, "{y:?}");
         assert!(close(&r.mul(&r.transpose()), &Mat3::identity()));

@@ -1,0 +1,394 @@
+//! The URDF dynamics against Pinocchio 4.1 (the `pin` wheel,
+//! tests/python/pinocchio_reference.py) on the URDFs of models/urdf/, at
+//! 100 random states each: M(q), the nonlinear effects C(q, q') q' + g(q),
+//! g(q) alone, the `Equations` (C - Q = the nonlinear effects + the URDF
+//! dampers, read by both sides), and every frame's placement and 6 x n
+//! LOCAL_WORLD_ALIGNED Jacobian, to 1e-10 relative to the largest entry of
+//! each quantity. The joints are matched by name (Pinocchio numbers them in
+//! its own order), the frames by name and type.
+//!
+//! Needs `pin==4.1.0` in the Python of `ctc_tests::python()`: `./test.sh`
+//! installs it into target/venv; without it the test fails and says so.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+
+use ctc_shared::model::urdf::{
+    bias, crba, forward_kinematics, frame_jacobian, frame_placement, gravity, FrameKind, JointKind,
+    Robot, UrdfModel, Workspace,
+};
+use ctc_shared::model::Equations;
+use ctc_tests::python;
+use serde_json::{json, Value};
+
+const STATES: usize = 100;
+const TOLERANCE: f64 = 1e-10;
+
+/// A 64-bit linear congruential generator (Knuth's MMIX constants).
+struct Lcg(u64);
+
+impl Lcg {
+    /// Uniform in [-1, 1).
+    fn next(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    }
+}
+
+fn urdf_path(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../models/urdf")
+        .join(name)
+}
+
+/// Pinocchio's answer to `request`.
+fn pinocchio(request: &Value) -> Value {
+    let python = python();
+    let check = Command::new(&python)
+        .args(["-c", "import pinocchio"])
+        .output()
+        .unwrap_or_else(|e| panic!("{} does not run ({e}): run ./test.sh", python.display()));
+    assert!(
+        check.status.success(),
+        "{} lacks pinocchio (pin==4.1.0): run ./test.sh, which installs it into target/venv\n{}",
+        python.display(),
+        String::from_utf8_lossy(&check.stderr)
+    );
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("python/pinocchio_reference.py");
+    let mut child = Command::new(&python)
+        .arg(script)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("python starts");
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(request.to_string().as_bytes())
+        .expect("request written");
+    let output = child.wait_with_output().expect("python ends");
+    assert!(
+        output.status.success(),
+        "pinocchio_reference.py failed:\n{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    serde_json::from_slice(&output.stdout).expect("pinocchio_reference.py writes JSON")
+}
+
+fn numbers(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .expect("an array")
+        .iter()
+        .map(|x| x.as_f64().expect("a number"))
+        .collect()
+}
+
+fn matrix(v: &Value) -> Vec<Vec<f64>> {
+    v.as_array().expect("rows").iter().map(numbers).collect()
+}
+
+/// Collects the worst relative error of each quantity and the failures.
+#[derive(Default)]
+struct Comparison {
+    worst: std::collections::BTreeMap<String, f64>,
+    failures: Vec<String>,
+}
+
+impl Comparison {
+    /// `ours` against `theirs`, relative to the largest |entry| of theirs.
+    fn check(&mut self, what: &str, state: usize, ours: &[f64], theirs: &[f64]) {
+        assert_eq!(ours.len(), theirs.len(), "{what}: shapes");
+        let scale = theirs.iter().fold(f64::MIN_POSITIVE, |a, x| a.max(x.abs()));
+        let error = ours
+            .iter()
+            .zip(theirs)
+            .fold(0.0_f64, |a, (x, y)| a.max((x - y).abs()));
+        let relative = error / scale;
+        let worst = self.worst.entry(what.to_string()).or_insert(0.0);
+        *worst = worst.max(relative);
+        if relative.is_nan() || relative > TOLERANCE {
+            self.failures.push(format!(
+                "{what} at state {state}: max error {error:.3e}, {relative:.3e} of {scale:.3e}"
+            ));
+        }
+    }
+}
+
+fn compare_with_pinocchio(file: &str, seed: u64) -> Comparison {
+    let path = urdf_path(file);
+    let text = std::fs::read_to_string(&path).expect("the URDF reads");
+    let robot = Robot::from_urdf(file, &text).unwrap_or_else(|e| panic!("{e}"));
+    let n = robot.dofs();
+    let mut rng = Lcg(seed);
+    let states: Vec<(Vec<f64>, Vec<f64>)> = (0..STATES)
+        .map(|_| {
+            let q = robot
+                .bodies
+                .iter()
+                .map(|b| match b.kind {
+                    JointKind::Revolute => std::f64::consts::PI * rng.next(),
+                    JointKind::Prismatic => rng.next(),
+                })
+                .collect();
+            let v = (0..n).map(|_| 2.0 * rng.next()).collect();
+            (q, v)
+        })
+        .collect();
+    let by_name = |x: &[f64]| -> Value {
+        robot
+            .bodies
+            .iter()
+            .zip(x)
+            .map(|(b, x)| (b.joint.clone(), json!(x)))
+            .collect::<serde_json::Map<_, _>>()
+            .into()
+    };
+    let request = json!({
+        "urdf": path,
+        "states": states.iter().map(|(q, v)| json!({"q": by_name(q), "v": by_name(v)})).collect::<Vec<_>>(),
+    });
+    let reference = pinocchio(&request);
+
+    // Pinocchio's velocity index a is our body perm[a].
+    let perm: Vec<usize> = reference["joints"]
+        .as_array()
+        .expect("joints")
+        .iter()
+        .map(|name| {
+            let name = name.as_str().expect("a joint name");
+            robot
+                .joint(name)
+                .unwrap_or_else(|| panic!("{file}: Pinocchio's joint `{name}` is not ours"))
+        })
+        .collect();
+    assert_eq!(perm.len(), n, "{file}: the number of joints");
+    let mut cmp = Comparison::default();
+    let damping: Vec<f64> = (0..n)
+        .map(|i| {
+            reference["damping"][&robot.bodies[i].joint]
+                .as_f64()
+                .expect("damping")
+        })
+        .collect();
+    cmp.check(
+        "damping",
+        0,
+        &robot.bodies.iter().map(|b| b.damping).collect::<Vec<_>>(),
+        &damping,
+    );
+
+    // The frames: the same names and types on both sides.
+    let mut theirs: Vec<(String, FrameKind)> = reference["frames"]
+        .as_array()
+        .expect("frames")
+        .iter()
+        .map(|f| {
+            let kind = match f["type"].as_str().expect("a type") {
+                "BODY" => FrameKind::Link,
+                "JOINT" | "FIXED_JOINT" => FrameKind::Joint,
+                other => panic!("{file}: a Pinocchio frame of type {other}"),
+            };
+            (f["name"].as_str().expect("a name").to_string(), kind)
+        })
+        .collect();
+    let mut ours: Vec<(String, FrameKind)> = robot
+        .frames
+        .iter()
+        .map(|f| (f.name.clone(), f.kind))
+        .collect();
+    theirs.sort_by(|a, b| a.0.cmp(&b.0));
+    ours.sort_by(|a, b| a.0.cmp(&b.0));
+    assert_eq!(ours, theirs, "{file}: the frames");
+
+    let model = UrdfModel::new(robot.clone(), &[]).expect("a model without inputs");
+    let mut ws = Workspace::<f64, 16>::new();
+    let mut mass = vec![0.0; n * n];
+    let (mut nle, mut g) = (vec![0.0; n], vec![0.0; n]);
+    for (s, ((q, v), theirs)) in states
+        .iter()
+        .zip(reference["states"].as_array().expect("states"))
+        .enumerate()
+    {
+        // Ours permuted into Pinocchio's order.
+        let vector = |x: &[f64]| perm.iter().map(|&i| x[i]).collect::<Vec<_>>();
+        crba(&robot, &mut ws, q, &mut mass);
+        let their_mass = matrix(&theirs["mass"]);
+        let ours_mass: Vec<f64> = (0..n)
+            .flat_map(|a| (0..n).map(move |b| (a, b)))
+            .map(|(a, b)| mass[perm[b] * n + perm[a]])
+            .collect();
+        cmp.check("M", s, &ours_mass, &their_mass.concat());
+        bias(&robot, &mut ws, q, v, &mut nle);
+        let their_nle = numbers(&theirs["nle"]);
+        cmp.check("C q' + g", s, &vector(&nle), &their_nle);
+        gravity(&robot, &mut ws, q, &mut g);
+        cmp.check("g", s, &vector(&g), &numbers(&theirs["gravity"]));
+
+        // The Equations: C(q, q') - Q(q) = nle + D q'.
+        let (mut c, mut applied) = (vec![0.0; n], vec![0.0; n]);
+        model.coupling(q, v, &mut c);
+        model.applied(q, &mut applied);
+        let lhs: Vec<f64> = c.iter().zip(&applied).map(|(c, a)| c - a).collect();
+        let expected: Vec<f64> = (0..n)
+            .map(|a| their_nle[a] + damping[perm[a]] * v[perm[a]])
+            .collect();
+        cmp.check("C - Q", s, &vector(&lhs), &expected);
+        let mut m_eq = vec![0.0; n * n];
+        model.mass(q, &mut m_eq);
+        cmp.check("Equations M", s, &m_eq, &mass);
+
+        forward_kinematics(&robot, &mut ws, q);
+        for frame in &robot.frames {
+            let kind = match frame.kind {
+                FrameKind::Link => "BODY",
+                FrameKind::Joint if frame_is_fixed(&robot, &frame.name) => "FIXED_JOINT",
+                FrameKind::Joint => "JOINT",
+            };
+            let key = format!("{}/{kind}", frame.name);
+            let their = &theirs["frames"][&key];
+            assert!(!their.is_null(), "{file}: Pinocchio has no frame {key}");
+            let placement = frame_placement(&ws, frame);
+            let rotation: Vec<f64> = placement.rot.0.concat();
+            cmp.check(
+                "frame rotation",
+                s,
+                &rotation,
+                &matrix(&their["rotation"]).concat(),
+            );
+            cmp.check(
+                "frame translation",
+                s,
+                &placement.pos,
+                &numbers(&their["translation"]),
+            );
+            let mut jacobian = vec![0.0; 6 * n];
+            frame_jacobian(&robot, &ws, frame, &mut jacobian);
+            let ours: Vec<f64> = (0..6)
+                .flat_map(|r| perm.iter().map(move |&b| (r, b)))
+                .map(|(r, b)| jacobian[6 * b + r])
+                .collect();
+            cmp.check(
+                "frame Jacobian",
+                s,
+                &ours,
+                &matrix(&their["jacobian"]).concat(),
+            );
+        }
+    }
+    cmp
+}
+
+/// A joint frame not of a moving joint.
+fn frame_is_fixed(robot: &Robot, name: &str) -> bool {
+    robot.joint(name).is_none()
+}
+
+#[test]
+fn urdf_dynamics_and_kinematics_match_pinocchio() {
+    let mut failures = Vec::new();
+    for (seed, file) in [
+        "double_pendulum.urdf",
+        "ur5.urdf",
+        "panda.urdf",
+        "cart_pendulum.urdf",
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let cmp = compare_with_pinocchio(file, 100 + seed as u64);
+        let worst: Vec<String> = cmp
+            .worst
+            .iter()
+            .map(|(what, e)| format!("{what} {e:.1e}"))
+            .collect();
+        println!("{file}: worst relative errors: {}", worst.join(", "));
+        failures.extend(cmp.failures.into_iter().map(|f| format!("{file}: {f}")));
+    }
+    let shown: Vec<&String> = failures.iter().take(20).collect();
+    assert!(
+        failures.is_empty(),
+        "{} comparisons beyond {TOLERANCE:e}:\n{shown:#?}",
+        failures.len()
+    );
+}
+
+/// Not a test of speed: prints the median time of M(q) (CRBA) and of the
+/// bias C q' + g (RNEA) for the 7-DoF arm (the Panda with its fingers, n = 9,
+/// and without them, n = 7 with the fingers welded) and the UR5, f64, a
+/// workspace kept by the caller. Run with
+/// `cargo test --workspace --profile quick --features zenoh --test pinocchio -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn print_the_median_times_of_mass_and_bias() {
+    use std::hint::black_box;
+    use std::time::Instant;
+    let welded = std::fs::read_to_string(urdf_path("panda.urdf"))
+        .expect("reads")
+        .replace("type=\"prismatic\"", "type=\"fixed\"");
+    for (name, text) in [
+        (
+            "panda (n = 9)",
+            std::fs::read_to_string(urdf_path("panda.urdf")).expect("reads"),
+        ),
+        ("panda, fingers welded (n = 7)", welded),
+        (
+            "ur5 (n = 6)",
+            std::fs::read_to_string(urdf_path("ur5.urdf")).expect("reads"),
+        ),
+    ] {
+        let robot = Robot::from_urdf(name, &text).unwrap_or_else(|e| panic!("{e}"));
+        let n = robot.dofs();
+        let mut rng = Lcg(5);
+        let q: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+        let v: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+        let mut ws = Workspace::<f64, 16>::new();
+        let mut mass = vec![0.0; n * n];
+        let mut tau = vec![0.0; n];
+        let model = UrdfModel::new(robot.clone(), &[]).expect("model");
+        let median = |f: &mut dyn FnMut()| {
+            const BATCH: u32 = 2000;
+            let mut times: Vec<f64> = (0..101)
+                .map(|_| {
+                    let start = Instant::now();
+                    for _ in 0..BATCH {
+                        f();
+                    }
+                    start.elapsed().as_nanos() as f64 / f64::from(BATCH)
+                })
+                .collect();
+            times.sort_by(f64::total_cmp);
+            times[50]
+        };
+        let crba_ns = median(&mut || crba(&robot, &mut ws, black_box(&q), black_box(&mut mass)));
+        let bias_ns = median(&mut || {
+            bias(
+                &robot,
+                &mut ws,
+                black_box(&q),
+                black_box(&v),
+                black_box(&mut tau),
+            )
+        });
+        let eq_mass_ns = median(&mut || {
+            mass.iter_mut().for_each(|x| *x = 0.0);
+            model.mass(black_box(&q), black_box(&mut mass))
+        });
+        let mut applied = vec![0.0; n];
+        let eq_forces_ns = median(&mut || {
+            tau.iter_mut().for_each(|x| *x = 0.0);
+            applied.iter_mut().for_each(|x| *x = 0.0);
+            model.coupling(black_box(&q), black_box(&v), black_box(&mut tau));
+            model.applied(black_box(&q), black_box(&mut applied));
+        });
+        println!(
+            "{name}: crba {crba_ns:.0} ns, bias (rnea) {bias_ns:.0} ns; as Equations (a stack \
+             workspace each call): mass {eq_mass_ns:.0} ns, coupling + applied {eq_forces_ns:.0} ns"
+        );
+    }
+}
