@@ -10,6 +10,7 @@ pub mod any;
 pub mod backward_euler;
 pub mod command;
 pub mod one_step;
+pub mod process;
 pub mod serve;
 pub mod slow;
 pub mod solve;

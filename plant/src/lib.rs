@@ -10,6 +10,7 @@
 pub mod driver;
 pub mod integrator;
 mod period_map;
+pub mod process;
 mod schur;
 pub mod serve;
 pub mod simulator;

@@ -75,3 +75,19 @@ impl Drop for TempFile {
         }
     }
 }
+
+/// The environment variable that switches the test fault layer on in the
+/// tests' wrappers of the plant and controller (`delay_ms=2,loss=0.01,seed=7`).
+#[cfg(feature = "zenoh")]
+pub const FAULTS_VAR: &str = "CTC_TEST_NET_FAULTS";
+
+/// The faults [`FAULTS_VAR`] asks for, if any.
+#[cfg(feature = "zenoh")]
+pub fn faults_from_env() -> Result<Option<ctc_shared::transport::net::Faults>, String> {
+    match std::env::var(FAULTS_VAR) {
+        Ok(text) if !text.trim().is_empty() => ctc_shared::transport::net::Faults::parse(&text)
+            .map(Some)
+            .map_err(|e| format!("{FAULTS_VAR}: {e}")),
+        _ => Ok(None),
+    }
+}

@@ -10,16 +10,16 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use ctc::launch::LaunchTransport;
-use ctc::{LaunchBuilder, ScenarioDocument};
+use ctc::{Binaries, LaunchBuilder, ScenarioDocument};
 use ctc_bench::netns::{Hosts, ADDRESS_A};
 use ctc_controller::serve::ControllerReport;
 use ctc_plant::serve::PlantReport;
 use ctc_shared::sample::CommandSample;
 use ctc_shared::scenario::LoopMode;
 use ctc_shared::transport::net::wire::{sample_bytes, Attachment};
-use ctc_shared::transport::net::{NetLinkBuilder, NetOptions, FAULTS_VAR};
+use ctc_shared::transport::net::{NetLinkBuilder, NetOptions};
 use ctc_shared::transport::{ConnectError, LoopIdentity};
-use ctc_tests::{binaries, document, unique, TempFile};
+use ctc_tests::{binaries, document, unique, TempFile, FAULTS_VAR};
 use zenoh::Wait as _;
 
 /// One test at a time: realtime loops on two cores disturb each other.
@@ -280,14 +280,29 @@ fn a_partition_is_an_outage_with_the_safe_command_and_the_loop_recovers() {
     );
 }
 
-/// A loop over zenoh on loopback, both processes with the environment `env`.
+/// The plant and controller with the test fault layer from [`FAULTS_VAR`]
+/// (tests/src/bin/); `binaries()` are the ones a user runs, which ignore it.
+fn fault_binaries() -> Binaries {
+    Binaries {
+        plant: env!("CARGO_BIN_EXE_ctc-test-faults-plant").into(),
+        controller: env!("CARGO_BIN_EXE_ctc-test-faults-controller").into(),
+    }
+}
+
+/// A loop over zenoh on loopback, both processes (`b`) with the environment `env`.
 struct LoopbackRun {
     plant: PlantReport,
     plant_stderr: String,
+    controller_stderr: String,
     csv: Vec<u8>,
 }
 
-fn loopback_run(doc: &ScenarioDocument, mode: LoopMode, env: &[(&str, &str)]) -> LoopbackRun {
+fn loopback_run(
+    b: &Binaries,
+    doc: &ScenarioDocument,
+    mode: LoopMode,
+    env: &[(&str, &str)],
+) -> LoopbackRun {
     let scenario = TempFile::new("zenoh-loopback", "toml");
     doc.write(&scenario.0).expect("temp dir is writable");
     let csv = TempFile::new("zenoh-loopback", "csv");
@@ -297,7 +312,6 @@ fn loopback_run(doc: &ScenarioDocument, mode: LoopMode, env: &[(&str, &str)]) ->
         .map(|a| a.port())
         .expect("a free port");
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let b = binaries();
     let plant = start(
         None,
         &b.plant,
@@ -339,6 +353,7 @@ fn loopback_run(doc: &ScenarioDocument, mode: LoopMode, env: &[(&str, &str)]) ->
     LoopbackRun {
         plant: plant_report(&p_out, &p_text),
         plant_stderr: String::from_utf8_lossy(&p_out.stderr).into_owned(),
+        controller_stderr: String::from_utf8_lossy(&c_out.stderr).into_owned(),
         csv: std::fs::read(&csv.0).unwrap_or_default(),
     }
 }
@@ -348,6 +363,7 @@ fn loss_from_the_fault_layer_costs_single_periods_and_the_records_keep_them() {
     let _serial = serial();
     let doc = document("canonical.toml", &["timing.horizon=5.0"]);
     let run = loopback_run(
+        &fault_binaries(),
         &doc,
         LoopMode::Realtime,
         &[(FAULTS_VAR, "loss=0.01,seed=3")],
@@ -376,7 +392,7 @@ fn a_two_millisecond_delay_changes_no_lockstep_result_and_is_an_outage_at_one_ki
     // Lockstep: the same trajectory, each round trip at least the 4 ms of
     // the two delayed samples.
     let doc = document("canonical.toml", &["timing.horizon=1.0"]);
-    let run = loopback_run(&doc, LoopMode::Lockstep, &delay);
+    let run = loopback_run(&fault_binaries(), &doc, LoopMode::Lockstep, &delay);
     assert!(
         run.csv == csv_of_in_process(&doc),
         "the delayed trajectory differs"
@@ -390,7 +406,7 @@ fn a_two_millisecond_delay_changes_no_lockstep_result_and_is_an_outage_at_one_ki
     // takes the controller as gone after OUTAGE_AFTER_MISSES periods and
     // applies the safe command; every period is still recorded.
     let doc = document("canonical.toml", &["timing.horizon=2.0"]);
-    let run = loopback_run(&doc, LoopMode::Realtime, &delay);
+    let run = loopback_run(&fault_binaries(), &doc, LoopMode::Realtime, &delay);
     let p = &run.plant;
     eprintln!("2 ms delay, realtime: outages {:?}", p.outages);
     assert_eq!(rows(&run.csv), 2001);
@@ -399,8 +415,9 @@ fn a_two_millisecond_delay_changes_no_lockstep_result_and_is_an_outage_at_one_ki
     assert!(p.safe_applied >= 1900, "{p:?}");
 }
 
-/// Writes a CA and certificates (CN = ctc-plant, ctc-controller, intruder;
-/// the names `localhost` and 127.0.0.1) into `dir` with openssl.
+/// Writes a CA and certificates (CN = ctc-plant, ctc-controller, intruder,
+/// and a second ctc-plant and ctc-controller of their own keys, plant2 and
+/// controller2; the names `localhost` and 127.0.0.1) into `dir` with openssl.
 fn certificates(dir: &Path) {
     let run = |args: &[&str]| {
         let out = Command::new("openssl")
@@ -440,6 +457,8 @@ fn certificates(dir: &Path) {
         ("plant", "ctc-plant"),
         ("controller", "ctc-controller"),
         ("intruder", "intruder"),
+        ("plant2", "ctc-plant"),
+        ("controller2", "ctc-controller"),
     ] {
         run(&[
             "req",
@@ -634,6 +653,7 @@ fn a_second_controller_is_refused_and_foreign_samples_are_counted() {
     let own = Attachment::new::<CommandSample>(
         ctc_shared::transport::net::wire::fnv1a(loop_name.as_bytes()),
         session.zid().to_le_bytes(),
+        [0; 16],
     );
     let sent = 300;
     for i in 0..sent {
@@ -752,5 +772,373 @@ fn a_controller_started_again_takes_over_when_the_first_was_killed() {
         c.cycles > 1500,
         "the second controller served {} states",
         c.cycles
+    );
+}
+
+#[test]
+fn the_plant_and_controller_binaries_ignore_the_fault_variable() {
+    let _serial = serial();
+    let all_lost = [(FAULTS_VAR, "loss=1.0")];
+    let doc = document("canonical.toml", &["timing.horizon=1.0"]);
+    // The binaries a user runs, with the variable that would drop every
+    // sample: the loop is the in-process one, and neither says a word of it.
+    let run = loopback_run(&binaries(), &doc, LoopMode::Lockstep, &all_lost);
+    for stderr in [&run.plant_stderr, &run.controller_stderr] {
+        assert!(!stderr.contains("fault layer"), "{stderr}");
+    }
+    assert_eq!(run.plant.steps, 1000, "{:?}", run.plant);
+    assert!(
+        run.csv == csv_of_in_process(&doc),
+        "the trajectory differs: the binaries honoured {FAULTS_VAR}"
+    );
+    // The same variable in the tests' wrappers: the layer is on and no
+    // command reaches the plant (it stops after its 5 s command timeout).
+    let run = loopback_run(&fault_binaries(), &doc, LoopMode::Lockstep, &all_lost);
+    assert!(
+        run.plant_stderr.contains("test fault layer on") && run.plant_stderr.contains("100 %"),
+        "{}",
+        run.plant_stderr
+    );
+    assert!(run.plant.steps < 1000, "{:?}", run.plant);
+}
+
+/// `--tls-ca`, `--tls-cert`, `--tls-key` of `who`'s certificate in `dir`.
+fn tls_flags(dir: &Path, who: &str) -> Vec<String> {
+    let pem = |name: &str| dir.join(name).display().to_string();
+    args(&[
+        "--tls-ca",
+        &pem("ca.pem"),
+        "--tls-cert",
+        &pem(&format!("{who}.pem")),
+        "--tls-key",
+        &pem(&format!("{who}-key.pem")),
+    ])
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
+}
+
+#[test]
+fn with_tls_a_plain_endpoint_in_a_zenoh_config_file_stops_the_process_naming_it() {
+    let _serial = serial();
+    let dir = TempFile::new("zenoh-config-tls", "d");
+    certificates(&dir.0);
+    let scenario = TempFile::new("zenoh-config-tls", "toml");
+    document("canonical.toml", &[])
+        .write(&scenario.0)
+        .expect("temp dir is writable");
+    let port = free_port();
+    let b = binaries();
+    for (binary, who, file_text, endpoint) in [
+        (
+            &b.plant,
+            "plant",
+            format!(r#"{{ listen: {{ endpoints: ["tcp/127.0.0.1:{port}"] }} }}"#),
+            format!("listen endpoint `tcp/127.0.0.1:{port}`"),
+        ),
+        (
+            &b.controller,
+            "controller",
+            format!(r#"{{ connect: {{ endpoints: ["tcp/127.0.0.1:{port}"] }} }}"#),
+            format!("connect endpoint `tcp/127.0.0.1:{port}`"),
+        ),
+    ] {
+        let file = TempFile::new("zenoh-config-tls", "json5");
+        std::fs::write(&file.0, file_text).expect("temp dir is writable");
+        let mut flags = args(&[
+            "--loop-name",
+            &unique("zenoh-config-tls"),
+            "--transport",
+            "zenoh",
+            "--zenoh-config",
+            &file.0.display().to_string(),
+        ]);
+        flags.extend(tls_flags(&dir.0, who));
+        let (out, _) =
+            start(None, binary, &scenario.0, &flags, &[]).finish(Duration::from_secs(20));
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(3), "{who}: {stderr}");
+        let expected = format!(
+            "{endpoint} (from {}) is not a tls/ endpoint",
+            file.0.display()
+        );
+        assert!(stderr.contains(&expected), "{who}: {stderr}");
+    }
+}
+
+/// The TCP ports process `pid` listens on (its sockets in LISTEN state).
+fn listening_ports(pid: u32) -> Vec<u16> {
+    let inodes: Vec<String> = std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .map(|dir| {
+            dir.filter_map(|e| std::fs::read_link(e.ok()?.path()).ok())
+                .filter_map(|link| {
+                    let link = link.to_string_lossy().into_owned();
+                    Some(
+                        link.strip_prefix("socket:[")?
+                            .strip_suffix(']')?
+                            .to_string(),
+                    )
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    let mut ports = Vec::new();
+    for table in ["tcp", "tcp6"] {
+        let text = std::fs::read_to_string(format!("/proc/{pid}/net/{table}")).unwrap_or_default();
+        for line in text.lines().skip(1) {
+            let fields: Vec<&str> = line.split_whitespace().collect();
+            // sl local_address rem_address st ... uid timeout inode
+            let (Some(local), Some(state), Some(inode)) =
+                (fields.get(1), fields.get(3), fields.get(9))
+            else {
+                continue;
+            };
+            if *state == "0A" && inodes.iter().any(|i| i == inode) {
+                let port = local
+                    .rsplit(':')
+                    .next()
+                    .and_then(|p| u16::from_str_radix(p, 16).ok());
+                ports.extend(port);
+            }
+        }
+    }
+    ports
+}
+
+#[test]
+fn a_zenoh_config_file_without_listen_endpoints_opens_no_listener() {
+    let _serial = serial();
+    // The controller listens here and the plant connects, its endpoint and
+    // everything else from a file without listen endpoints: zenoh's own
+    // default would be a TCP listener on every interface.
+    let doc = document("canonical.toml", &["timing.horizon=3.0"]);
+    let scenario = TempFile::new("zenoh-no-listen", "toml");
+    doc.write(&scenario.0).expect("temp dir is writable");
+    let loop_name = unique("zenoh-no-listen");
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let file = TempFile::new("zenoh-no-listen", "json5");
+    std::fs::write(
+        &file.0,
+        format!(r#"{{ connect: {{ endpoints: ["{endpoint}"] }} }}"#),
+    )
+    .expect("temp dir is writable");
+    let b = binaries();
+    let controller = start(
+        None,
+        &b.controller,
+        &scenario.0,
+        &args(&[
+            "--loop-name",
+            &loop_name,
+            "--transport",
+            "zenoh",
+            "--insecure",
+            "--listen",
+            &endpoint,
+        ]),
+        &[],
+    );
+    let plant = start(
+        None,
+        &b.plant,
+        &scenario.0,
+        &args(&[
+            "--loop-name",
+            &loop_name,
+            "--mode",
+            "realtime",
+            "--transport",
+            "zenoh",
+            "--insecure",
+            "--zenoh-config",
+            &file.0.display().to_string(),
+        ]),
+        &[],
+    );
+    std::thread::sleep(Duration::from_millis(2000));
+    let plant_ports = listening_ports(plant.child.id());
+    let controller_ports = listening_ports(controller.child.id());
+    let (p_out, p_text) = plant.finish(Duration::from_secs(60));
+    let (c_out, c_text) = controller.finish(Duration::from_secs(10));
+    let p = plant_report(&p_out, &p_text);
+    controller_report(&c_out, &c_text);
+    // The loop ran over the file's connect endpoint.
+    assert_eq!(p.steps, 3000, "{p:?}");
+    // The count sees the controller's one listener, and the plant has none.
+    assert_eq!(controller_ports, [port]);
+    assert!(
+        plant_ports.is_empty(),
+        "the plant listens on {plant_ports:?}"
+    );
+}
+
+/// A bare zenoh session with `who`'s certificate, connected to `endpoint`:
+/// it is not held to anything ctc's own sessions keep to.
+fn tls_session(dir: &Path, who: &str, endpoint: &str) -> zenoh::Session {
+    let pem = |name: &str| format!("{:?}", dir.join(name).display().to_string());
+    let mut config = zenoh::Config::default();
+    for (key, value) in [
+        ("mode", "\"peer\"".to_string()),
+        ("connect/endpoints", format!("[\"{endpoint}\"]")),
+        ("listen/endpoints", "[]".to_string()),
+        ("scouting/multicast/enabled", "false".to_string()),
+        ("transport/link/tls/root_ca_certificate", pem("ca.pem")),
+        (
+            "transport/link/tls/connect_certificate",
+            pem(&format!("{who}.pem")),
+        ),
+        (
+            "transport/link/tls/connect_private_key",
+            pem(&format!("{who}-key.pem")),
+        ),
+        ("transport/link/tls/enable_mtls", "true".to_string()),
+    ] {
+        config
+            .insert_json5(key, &value)
+            .unwrap_or_else(|e| panic!("{key} = {value}: {e}"));
+    }
+    zenoh::open(config)
+        .wait()
+        .unwrap_or_else(|e| panic!("{who}'s session: {e}"))
+}
+
+#[test]
+fn with_mutual_tls_only_the_controller_the_plant_took_can_command_it() {
+    let _serial = serial();
+    let dir = TempFile::new("zenoh-roles", "d");
+    certificates(&dir.0);
+    let doc = document("canonical.toml", &[]);
+    let scenario = TempFile::new("zenoh-roles", "toml");
+    doc.write(&scenario.0).expect("temp dir is writable");
+    let csv = TempFile::new("zenoh-roles", "csv");
+    let loop_name = unique("zenoh-roles");
+    let endpoint = format!("tls/localhost:{}", free_port());
+    let b = binaries();
+    let mut plant_args = args(&[
+        "--loop-name",
+        &loop_name,
+        "--mode",
+        "lockstep",
+        "--transport",
+        "zenoh",
+        "--listen",
+        &endpoint,
+        "--connect-timeout",
+        "30",
+        "--csv",
+        &csv.0.display().to_string(),
+    ]);
+    plant_args.extend(tls_flags(&dir.0, "plant"));
+    let plant = start(None, &b.plant, &scenario.0, &plant_args, &[]);
+    std::thread::sleep(Duration::from_millis(1000));
+
+    // The plant's own certificate acting as a controller is not answered.
+    let mut fake_args = args(&[
+        "--loop-name",
+        &loop_name,
+        "--transport",
+        "zenoh",
+        "--connect",
+        &endpoint,
+        "--connect-timeout",
+        "3",
+    ]);
+    fake_args.extend(tls_flags(&dir.0, "plant"));
+    let (out, _) =
+        start(None, &b.controller, &scenario.0, &fake_args, &[]).finish(Duration::from_secs(20));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{stderr}");
+    assert!(stderr.contains("no plant answered"), "{stderr}");
+
+    // The controller, its session id set in a zenoh configuration file
+    // (with its tls/ connect endpoint) so that the others can claim it.
+    let zid = "c7c7c7c7c7c7c7c7c7c7c7c7c7c7c7c7";
+    let config = TempFile::new("zenoh-roles", "json5");
+    std::fs::write(
+        &config.0,
+        format!(r#"{{ id: "{zid}", connect: {{ endpoints: ["{endpoint}"] }} }}"#),
+    )
+    .expect("temp dir is writable");
+    let mut controller_args = args(&[
+        "--loop-name",
+        &loop_name,
+        "--transport",
+        "zenoh",
+        "--zenoh-config",
+        &config.0.display().to_string(),
+    ]);
+    controller_args.extend(tls_flags(&dir.0, "controller"));
+    // Certificates the CA signed publish well-formed commands on the loop's
+    // command key in the controller's name: a second controller's (its
+    // role's, so they reach the plant), a second plant's and the plant's
+    // own (not its role's), and one of another name.
+    let sessions: Vec<(&str, zenoh::Session)> = ["controller2", "plant2", "plant", "intruder"]
+        .into_iter()
+        .map(|who| (who, tls_session(&dir.0, who, &endpoint)))
+        .collect();
+    let controller = start(None, &b.controller, &scenario.0, &controller_args, &[]);
+    let sender: zenoh::config::ZenohId = zid.parse().expect("a zenoh id");
+    let forged = Attachment::new::<CommandSample>(
+        ctc_shared::transport::net::wire::fnv1a(loop_name.as_bytes()),
+        sender.to_le_bytes(),
+        [0; 16],
+    )
+    .to_bytes()
+    .to_vec();
+    let key = format!("ctc/{loop_name}/command");
+    let l = doc.scenario().sizes().l;
+    let mut plant = plant;
+    let mut sent = [0u64; 4];
+    let end = Instant::now() + Duration::from_secs(60);
+    let mut seq = 0u64;
+    while plant.child.try_wait().ok().flatten().is_none() && Instant::now() < end {
+        for (i, (who, session)) in sessions.iter().enumerate() {
+            let mut command = CommandSample::EMPTY;
+            command.seq = seq;
+            command.l = l as u32;
+            session
+                .put(&key, sample_bytes(&command).to_vec())
+                .attachment(forged.clone())
+                .wait()
+                .unwrap_or_else(|e| panic!("{who} publishes: {e}"));
+            sent[i] += 1;
+        }
+        seq = (seq + 1) % 15_000;
+        std::thread::sleep(Duration::from_micros(500));
+    }
+    drop(sessions);
+    let (p_out, p_text) = plant.finish(Duration::from_secs(10));
+    let (c_out, c_text) = controller.finish(Duration::from_secs(10));
+    let p = plant_report(&p_out, &p_text);
+    controller_report(&c_out, &c_text);
+    eprintln!(
+        "forged commands sent {sent:?} (controller2, plant2, plant, intruder); refused {}",
+        p.refused_samples
+    );
+    // None was applied: the trajectory is the in-process one.
+    assert_eq!(p.steps, 15000, "{p:?}");
+    assert_eq!(p.out_of_sequence_commands, 0, "{p:?}");
+    assert_eq!(p.rejected_commands + p.failed_commands, 0, "{p:?}");
+    assert!(
+        std::fs::read(&csv.0).unwrap_or_default() == csv_of_in_process(&doc),
+        "forged commands changed the trajectory"
+    );
+    // Only the second controller's reached the plant (and were refused:
+    // without the secret of the controller the plant took); the others'
+    // certificates may not put commands at all.
+    assert!(
+        p.refused_samples <= sent[0],
+        "{} refused, more than the {} the second controller sent",
+        p.refused_samples,
+        sent[0]
+    );
+    assert!(
+        p.refused_samples > 0,
+        "the second controller's commands never reached the plant"
     );
 }

@@ -63,6 +63,11 @@ pub struct TransportArgs {
     /// commands to the plant.
     #[arg(long)]
     pub insecure: bool,
+    /// The test fault layer (`net-faults` builds only): never a flag; the
+    /// tests' wrappers of the plant and controller set it.
+    #[cfg(feature = "net-faults")]
+    #[arg(skip)]
+    pub faults: Option<super::net::Faults>,
 }
 
 /// What the plant process does with its end of the loop.
@@ -91,8 +96,8 @@ impl TransportArgs {
                     .to_string(),
             );
         }
-        #[cfg(feature = "zenoh")]
-        if let Ok(Some(faults)) = super::net::Faults::from_env() {
+        #[cfg(feature = "net-faults")]
+        if let Some(faults) = &self.faults {
             out.push(faults.describe());
         }
         out
@@ -113,13 +118,15 @@ impl TransportArgs {
             }
             #[cfg(feature = "zenoh")]
             TransportKind::Zenoh => {
-                let link = super::net::NetLinkBuilder::new(
+                let builder = super::net::NetLinkBuilder::new(
                     loop_name,
                     identity,
                     self.net_options("ctc-controller")?,
                 )
-                .wait(wait)
-                .plant()?;
+                .wait(wait);
+                #[cfg(feature = "net-faults")]
+                let builder = builder.faults(self.faults);
+                let link = builder.plant()?;
                 Ok(then.with(&link))
             }
             #[cfg(not(feature = "zenoh"))]
@@ -149,14 +156,16 @@ impl TransportArgs {
             }
             #[cfg(feature = "zenoh")]
             TransportKind::Zenoh => {
-                let link = super::net::NetLinkBuilder::new(
+                let builder = super::net::NetLinkBuilder::new(
                     loop_name,
                     identity,
                     self.net_options("ctc-plant")?,
                 )
                 .wait(wait)
-                .timeout(timeout)
-                .controller()?;
+                .timeout(timeout);
+                #[cfg(feature = "net-faults")]
+                let builder = builder.faults(self.faults);
+                let link = builder.controller()?;
                 Ok(then.with(&link))
             }
             #[cfg(not(feature = "zenoh"))]

@@ -1,11 +1,13 @@
 //! A test-only fault layer on the receiving side of a zenoh link: a fixed
 //! delay and random loss, for kernels without netem (`tc qdisc ... netem`).
-//! It is switched on by the environment variable [`FAULTS_VAR`]
-//! (`delay_ms=2,loss=0.01,seed=7`), and a process that has it says so at
-//! start; a partition is real (the veth link taken down), not simulated.
+//! It is built with the `net-faults` feature only and is an explicit input
+//! of the link (`NetLinkBuilder::faults`, `TransportArgs::faults`): nothing
+//! here reads the environment, and the plant and controller binaries never
+//! set it. The tests' own wrappers of them do (tests/src/bin/), from their
+//! environment; a process that has it says so at start. A partition is real
+//! (the veth link taken down), not simulated.
 
-/// The environment variable that switches the fault layer on.
-pub const FAULTS_VAR: &str = "CTC_TEST_NET_FAULTS";
+use std::sync::Mutex;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Faults {
@@ -18,21 +20,14 @@ pub struct Faults {
 }
 
 #[derive(Debug, thiserror::Error)]
-#[error("{FAULTS_VAR}: `{entry}`: {reason} (expected delay_ms=<ms>,loss=<0..1>,seed=<integer>)")]
+#[error("`{entry}`: {reason} (expected delay_ms=<ms>,loss=<0..1>,seed=<integer>)")]
 pub struct FaultsError {
     entry: String,
     reason: &'static str,
 }
 
 impl Faults {
-    /// The faults the environment asks for, if any.
-    pub fn from_env() -> Result<Option<Self>, FaultsError> {
-        match std::env::var(FAULTS_VAR) {
-            Ok(text) if !text.trim().is_empty() => Self::parse(&text).map(Some),
-            _ => Ok(None),
-        }
-    }
-
+    /// `delay_ms=2,loss=0.01,seed=7` (each part optional).
     pub fn parse(text: &str) -> Result<Self, FaultsError> {
         let mut faults = Faults {
             delay_ns: 0,
@@ -69,7 +64,7 @@ impl Faults {
 
     pub fn describe(&self) -> String {
         format!(
-            "test fault layer on ({FAULTS_VAR}): every received sample delayed {} ms, {} % dropped",
+            "test fault layer on: every received sample delayed {} ms, {} % dropped",
             self.delay_ns as f64 / 1e6,
             self.loss * 100.0
         )
@@ -101,6 +96,27 @@ impl Dropper {
         self.state ^= self.state >> 27;
         let x = self.state.wrapping_mul(0x2545_f491_4f6c_dd1d);
         ((x >> 11) as f64 / (1u64 << 53) as f64) < self.loss
+    }
+}
+
+/// What the receiving callback asks: when a sample is released, if at all.
+pub(super) struct FaultLayer {
+    delay_ns: u64,
+    dropper: Mutex<Dropper>,
+}
+
+impl FaultLayer {
+    pub(super) fn new(faults: &Faults) -> Self {
+        FaultLayer {
+            delay_ns: faults.delay_ns,
+            dropper: Mutex::new(Dropper::new(faults)),
+        }
+    }
+
+    /// The release time of a sample that arrived at `now_ns`; None: lost.
+    pub(super) fn admit(&self, now_ns: u64) -> Option<u64> {
+        let lost = self.dropper.lock().is_ok_and(|mut d| d.drops());
+        (!lost).then_some(now_ns + self.delay_ns)
     }
 }
 

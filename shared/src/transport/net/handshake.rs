@@ -4,12 +4,20 @@
 //! match, other model parameters only with the controller's
 //! `--allow-model-mismatch`, and one controller at a time.
 //!
+//! A session id is only what a peer says it is, so the controller also
+//! sends a secret it drew at random: the query reaches the plant's
+//! queryable only (with TLS, only the plant's role may declare one) and no
+//! one but the plant receives its commands, so the secret in each
+//! command's attachment shows that the command is from the controller the
+//! plant took. Asking again with the same session id but another secret is
+//! another controller ("taken").
+//!
 //! The messages are lines of text (`key value`), so that a Python or C peer
 //! can speak them.
 
 use crate::transport::LoopIdentity;
 
-const HELLO: &str = "ctc-hello 1";
+const HELLO: &str = "ctc-hello 2";
 const WELCOME: &str = "ctc-welcome 1";
 
 /// A session id as 32 hex digits.
@@ -28,10 +36,27 @@ pub fn unhex(text: &str) -> Option<[u8; 16]> {
     Some(out)
 }
 
+/// A random 128-bit secret (the controller's, for its handshake).
+pub fn random_secret() -> std::io::Result<[u8; 16]> {
+    use std::io::Read as _;
+    let mut secret = [0u8; 16];
+    std::fs::File::open("/dev/urandom")?.read_exact(&mut secret)?;
+    Ok(secret)
+}
+
+/// The controller the plant took: its session id and its secret.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Peer {
+    pub zid: [u8; 16],
+    pub key: [u8; 16],
+}
+
 /// The controller's query: who it is and what it believes.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Hello {
     pub sender: [u8; 16],
+    /// The secret its commands will carry.
+    pub secret: [u8; 16],
     pub entries: Vec<(String, String)>,
     pub parameters: String,
     pub hash: String,
@@ -81,9 +106,10 @@ impl Refusal {
 }
 
 impl Hello {
-    pub fn of(identity: &LoopIdentity, sender: [u8; 16]) -> Self {
+    pub fn of(identity: &LoopIdentity, sender: [u8; 16], secret: [u8; 16]) -> Self {
         Hello {
             sender,
+            secret,
             entries: identity
                 .entries
                 .iter()
@@ -96,7 +122,11 @@ impl Hello {
     }
 
     pub fn to_text(&self) -> String {
-        let mut out = format!("{HELLO}\nzid {}\n", hex(&self.sender));
+        let mut out = format!(
+            "{HELLO}\nzid {}\nsecret {}\n",
+            hex(&self.sender),
+            hex(&self.secret)
+        );
         for (k, v) in &self.entries {
             out.push_str(&format!("entry {k}={v}\n"));
         }
@@ -111,22 +141,27 @@ impl Hello {
         let malformed = |what: &str| Refusal::Malformed(what.to_string());
         let mut lines = text.lines();
         if lines.next() != Some(HELLO) {
-            return Err(malformed("not a ctc-hello 1"));
+            return Err(malformed("not a ctc-hello 2"));
         }
         let mut hello = Hello {
             sender: [0; 16],
+            secret: [0; 16],
             entries: Vec::new(),
             parameters: String::new(),
             hash: String::new(),
             allow_model_mismatch: false,
         };
-        let mut has_sender = false;
+        let (mut has_sender, mut has_secret) = (false, false);
         for line in lines {
             let (key, value) = line.split_once(' ').unwrap_or((line, ""));
             match key {
                 "zid" => {
                     hello.sender = unhex(value).ok_or_else(|| malformed("zid"))?;
                     has_sender = true;
+                }
+                "secret" => {
+                    hello.secret = unhex(value).ok_or_else(|| malformed("secret"))?;
+                    has_secret = true;
                 }
                 "entry" => {
                     let (k, v) = value.split_once('=').ok_or_else(|| malformed("entry"))?;
@@ -140,6 +175,9 @@ impl Hello {
         }
         if !has_sender {
             return Err(malformed("no zid"));
+        }
+        if !has_secret {
+            return Err(malformed("no secret"));
         }
         Ok(hello)
     }
@@ -195,9 +233,9 @@ impl Welcome {
 pub fn judge(
     ours: &LoopIdentity,
     hello: &Hello,
-    serving: Option<[u8; 16]>,
+    serving: Option<Peer>,
 ) -> Result<Vec<String>, Refusal> {
-    if serving.is_some_and(|s| s != hello.sender) {
+    if serving.is_some_and(|s| s.zid != hello.sender || s.key != hello.secret) {
         return Err(Refusal::Taken);
     }
     let structure = ours.structure_differences(|key| {
@@ -233,20 +271,32 @@ mod tests {
     #[test]
     fn the_plant_takes_one_matching_controller_and_names_what_differs() {
         let plant = identity("0.001", "1");
-        let hello = Hello::of(&identity("0.001", "1"), [1; 16]);
+        let hello = Hello::of(&identity("0.001", "1"), [1; 16], [7; 16]);
         let parsed = Hello::parse(&hello.to_text()).expect("parses");
         assert_eq!(parsed, hello);
         assert_eq!(judge(&plant, &parsed, None), Ok(Vec::new()));
-        // The same controller asking again is still welcome; another is not.
-        assert_eq!(judge(&plant, &parsed, Some([1; 16])), Ok(Vec::new()));
-        assert_eq!(judge(&plant, &parsed, Some([2; 16])), Err(Refusal::Taken));
+        // The same controller asking again is still welcome; another is
+        // not, nor one that says it is the same but has another secret.
+        let serving = |zid, key| Some(Peer { zid, key });
+        assert_eq!(
+            judge(&plant, &parsed, serving([1; 16], [7; 16])),
+            Ok(Vec::new())
+        );
+        assert_eq!(
+            judge(&plant, &parsed, serving([2; 16], [7; 16])),
+            Err(Refusal::Taken)
+        );
+        assert_eq!(
+            judge(&plant, &parsed, serving([1; 16], [8; 16])),
+            Err(Refusal::Taken)
+        );
 
-        let other_h = Hello::of(&identity("0.002", "1"), [1; 16]);
+        let other_h = Hello::of(&identity("0.002", "1"), [1; 16], [7; 16]);
         match judge(&plant, &other_h, None) {
             Err(Refusal::Identity(d)) => assert!(d.contains("h is 0.002 there, 0.001 here"), "{d}"),
             other => panic!("{other:?}"),
         }
-        let heavier = Hello::of(&identity("0.001", "3"), [1; 16]);
+        let heavier = Hello::of(&identity("0.001", "3"), [1; 16], [7; 16]);
         match judge(&plant, &heavier, None) {
             Err(Refusal::Model(d)) => assert!(d.contains("model.m1 is 3 there, 1 here"), "{d}"),
             other => panic!("{other:?}"),
@@ -254,6 +304,7 @@ mod tests {
         let allowed = Hello::of(
             &identity("0.001", "3").allowing_model_mismatch(true),
             [1; 16],
+            [7; 16],
         );
         assert_eq!(judge(&plant, &allowed, None).map(|d| d.len()), Ok(1));
 
@@ -263,6 +314,15 @@ mod tests {
         let welcome = Welcome::of(&plant, [9; 16]);
         assert_eq!(Welcome::parse(&welcome.to_text()), Some(welcome));
         assert!(Hello::parse("GET / HTTP/1.1").is_err());
-        assert!(Hello::parse("ctc-hello 1\nzid 12\n").is_err());
+        assert!(Hello::parse("ctc-hello 2\nzid 12\n").is_err());
+        // A hello without its secret is not taken.
+        let no_secret = hello
+            .to_text()
+            .replace(&format!("secret {}\n", hex(&[7; 16])), "");
+        assert_eq!(
+            Hello::parse(&no_secret),
+            Err(Refusal::Malformed("no secret".into()))
+        );
+        assert_ne!(random_secret().expect("/dev/urandom"), [0; 16]);
     }
 }

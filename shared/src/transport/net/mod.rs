@@ -2,9 +2,11 @@
 //! router), the plant listening and the controller connecting; the same
 //! samples as iceoryx2's, as bytes, on `ctc/<loop>/state` and
 //! `ctc/<loop>/command`, each with an attachment naming its type, loop and
-//! sender (`wire`). The plant answers the handshake (`handshake`) and
-//! thereby decides, as iceoryx2's service attributes do, who its one
-//! controller is; a sample from anyone else is dropped and counted.
+//! sender, a command's also its controller's secret (`wire`). The plant
+//! answers the handshake (`handshake`) and thereby decides, as iceoryx2's
+//! service attributes do, who its one controller is; a sample from anyone
+//! else (another sender, a command without that secret) is dropped and
+//! counted.
 //!
 //! Keys: `ctc/<loop>/state`, `ctc/<loop>/command`, `ctc/<loop>/handshake`
 //! (the plant's queryable) and `ctc/<loop>/peer/<role>/<zid>` (liveliness).
@@ -14,6 +16,7 @@
 //! signals.
 
 pub mod config;
+#[cfg(feature = "net-faults")]
 pub mod faults;
 pub mod handshake;
 pub mod wire;
@@ -32,10 +35,10 @@ use zenoh::sample::{Sample, SampleKind};
 use zenoh::{Session, Wait as _};
 
 pub use config::{NetOptions, TlsFiles};
-pub use faults::{Faults, FAULTS_VAR};
+#[cfg(feature = "net-faults")]
+pub use faults::Faults;
 
-use self::faults::Dropper;
-use self::handshake::{hex, judge, Hello, Refusal, Welcome};
+use self::handshake::{hex, judge, random_secret, Hello, Peer, Refusal, Welcome};
 use self::wire::{Attachment, WireSample};
 use super::{ConnectError, Endpoint, LoopIdentity, Role, SendError};
 use crate::rt::{monotonic_ns, stop_requested};
@@ -69,7 +72,8 @@ pub fn keys(loop_name: &str) -> [String; 4] {
 
 struct Arrival<Rx> {
     release_ns: u64,
-    sender: [u8; 16],
+    /// The sender and key its attachment names.
+    from: Peer,
     sample: Rx,
 }
 
@@ -77,11 +81,13 @@ struct Arrival<Rx> {
 struct Inbox<Rx> {
     queue: Mutex<VecDeque<Arrival<Rx>>>,
     arrived: Condvar,
-    /// Samples that were not the peer's (another sender, wrong size, type or loop).
+    /// Samples that were not the peer's (another sender or key, wrong
+    /// size, type or loop).
     refused: AtomicU64,
-    /// The peer's session id, once the handshake settled it. The plant's
-    /// changes when a controller whose predecessor is gone takes over.
-    peer: Mutex<Option<[u8; 16]>>,
+    /// The peer's session id and the key its samples carry (the plant's
+    /// states: zeros), once the handshake settled them. The plant's change
+    /// when a controller whose predecessor is gone takes over.
+    peer: Mutex<Option<Peer>>,
     /// Session ids of the other role whose liveliness tokens are alive.
     alive: Mutex<Vec<[u8; 16]>>,
 }
@@ -97,7 +103,7 @@ impl<Rx: WireSample> Inbox<Rx> {
         }
     }
 
-    fn peer(&self) -> Option<[u8; 16]> {
+    fn peer(&self) -> Option<Peer> {
         self.peer.lock().ok().and_then(|p| *p)
     }
 
@@ -117,7 +123,7 @@ impl<Rx: WireSample> Inbox<Rx> {
             let Some(arrival) = queue.pop_front() else {
                 break;
             };
-            if arrival.sender == peer {
+            if arrival.from == peer {
                 newest = Some(arrival.sample);
             } else {
                 self.refuse();
@@ -139,7 +145,6 @@ pub struct NetLink<Tx: WireSample, Rx: WireSample> {
     model_differences: Arc<OnceLock<Vec<String>>>,
     attachment: [u8; wire::ATTACHMENT_BYTES],
     wait: Wait,
-    faults: Option<Faults>,
     _tx: PhantomData<Tx>,
     // Dropped last: the declarations above belong to it.
     _session: Session,
@@ -155,6 +160,8 @@ pub struct NetLinkBuilder {
     wait: Wait,
     options: NetOptions,
     timeout: Duration,
+    #[cfg(feature = "net-faults")]
+    faults: Option<Faults>,
 }
 
 impl NetLinkBuilder {
@@ -165,7 +172,16 @@ impl NetLinkBuilder {
             wait: Wait::Event,
             options,
             timeout: Duration::from_secs(10),
+            #[cfg(feature = "net-faults")]
+            faults: None,
         }
+    }
+
+    /// The test fault layer on this end's received samples.
+    #[cfg(feature = "net-faults")]
+    pub fn faults(mut self, faults: Option<Faults>) -> Self {
+        self.faults = faults;
+        self
     }
 
     pub fn wait(mut self, wait: Wait) -> Self {
@@ -182,7 +198,10 @@ impl NetLinkBuilder {
     /// The plant's end: listens, answers the handshake, takes one controller.
     pub fn plant(self) -> Result<PlantNetLink, ConnectError> {
         let [state, command, handshake, _] = keys(&self.loop_name);
-        let parts = self.open::<StateSample, CommandSample>(Role::Plant, &state, &command)?;
+        // The plant's states carry no key: their receiver knows its plant
+        // by the endpoint it connected to.
+        let parts =
+            self.open::<StateSample, CommandSample>(Role::Plant, &state, &command, [0; 16])?;
         let ours = self.identity.clone();
         let inbox = parts.inbox.clone();
         let accepted = Arc::new(OnceLock::new());
@@ -204,9 +223,12 @@ impl NetLinkBuilder {
                     // A controller whose liveliness token is gone (killed,
                     // exited) no longer holds the loop: the next one takes
                     // over, as over iceoryx2.
-                    let serving = (*peer).filter(|p| inbox.is_alive(p));
+                    let serving = (*peer).filter(|p| inbox.is_alive(&p.zid));
                     let model = judge(&ours, &hello, serving)?;
-                    *peer = Some(hello.sender);
+                    *peer = Some(Peer {
+                        zid: hello.sender,
+                        key: hello.secret,
+                    });
                     let _ = differences.set(model);
                     Ok(())
                 });
@@ -226,8 +248,10 @@ impl NetLinkBuilder {
     /// The controller's end: connects and asks the plant to take it.
     pub fn controller(self) -> Result<ControllerNetLink, ConnectError> {
         let [state, command, handshake, _] = keys(&self.loop_name);
-        let parts = self.open::<CommandSample, StateSample>(Role::Controller, &command, &state)?;
-        let hello = Hello::of(&self.identity, parts.zid).to_text();
+        let secret = random_secret().map_err(|e| zenoh_error("secret (/dev/urandom)", e))?;
+        let parts =
+            self.open::<CommandSample, StateSample>(Role::Controller, &command, &state, secret)?;
+        let hello = Hello::of(&self.identity, parts.zid, secret).to_text();
         let end = monotonic_ns() + self.timeout.as_nanos() as u64;
         let mut differences = None;
         // "Taken" is asked again until the timeout: the controller before
@@ -259,7 +283,10 @@ impl NetLinkBuilder {
                             String::from_utf8_lossy(&sample.payload().to_bytes()).into_owned();
                         if let Some(welcome) = Welcome::parse(&text) {
                             if let Ok(mut peer) = parts.inbox.peer.lock() {
-                                *peer = Some(welcome.sender);
+                                *peer = Some(Peer {
+                                    zid: welcome.sender,
+                                    key: [0; 16],
+                                });
                             }
                             differences = Some(
                                 self.identity
@@ -316,9 +343,9 @@ impl NetLinkBuilder {
         role: Role,
         tx_key: &str,
         rx_key: &str,
+        key: [u8; 16],
     ) -> Result<Parts<Rx>, ConnectError> {
-        let faults = Faults::from_env().map_err(|e| zenoh_error("fault layer", e))?;
-        let config = self.options.session_config(&self.loop_name)?;
+        let config = self.options.session_config(&self.loop_name, role)?;
         let session = zenoh::open(config)
             .wait()
             .map_err(|e| zenoh_error("open session", e))?;
@@ -335,8 +362,8 @@ impl NetLinkBuilder {
         let inbox = Arc::new(Inbox::<Rx>::new());
         let receiver = inbox.clone();
         let expected_type = wire::fnv1a(Rx::TYPE_NAME.as_bytes());
-        let dropper = Mutex::new(faults.as_ref().map(Dropper::new));
-        let delay_ns = faults.map_or(0, |f| f.delay_ns);
+        #[cfg(feature = "net-faults")]
+        let fault_layer = self.faults.as_ref().map(faults::FaultLayer::new);
         let subscriber = session
             .declare_subscriber(rx_key.to_string())
             .callback(move |sample: Sample| {
@@ -349,18 +376,24 @@ impl NetLinkBuilder {
                     receiver.refuse();
                     return;
                 };
-                if let Ok(mut dropper) = dropper.lock() {
-                    if dropper.as_mut().is_some_and(Dropper::drops) {
-                        return;
-                    }
-                }
+                let now = monotonic_ns();
+                #[cfg(feature = "net-faults")]
+                let Some(release_ns) = fault_layer.as_ref().map_or(Some(now), |l| l.admit(now))
+                else {
+                    return;
+                };
+                #[cfg(not(feature = "net-faults"))]
+                let release_ns = now;
                 if let Ok(mut queue) = receiver.queue.lock() {
                     if queue.len() == INBOX_CAPACITY {
                         queue.pop_front();
                     }
                     queue.push_back(Arrival {
-                        release_ns: monotonic_ns() + delay_ns,
-                        sender: from.sender,
+                        release_ns,
+                        from: Peer {
+                            zid: from.sender,
+                            key: from.key,
+                        },
                         sample: value,
                     });
                     receiver.arrived.notify_one();
@@ -407,8 +440,7 @@ impl NetLinkBuilder {
             peer_watch,
             token,
             inbox,
-            attachment: Attachment::new::<Tx>(loop_tag, zid).to_bytes(),
-            faults,
+            attachment: Attachment::new::<Tx>(loop_tag, zid, key).to_bytes(),
         })
     }
 }
@@ -422,7 +454,6 @@ struct Parts<Rx> {
     token: LivelinessToken,
     inbox: Arc<Inbox<Rx>>,
     attachment: [u8; wire::ATTACHMENT_BYTES],
-    faults: Option<Faults>,
 }
 
 impl<Rx: WireSample> Parts<Rx> {
@@ -442,17 +473,9 @@ impl<Rx: WireSample> Parts<Rx> {
             model_differences,
             attachment: self.attachment,
             wait,
-            faults: self.faults,
             _tx: PhantomData,
             _session: self.session,
         }
-    }
-}
-
-impl<Tx: WireSample, Rx: WireSample> NetLink<Tx, Rx> {
-    /// The test fault layer's settings, when it is on (say so at start).
-    pub fn faults(&self) -> Option<Faults> {
-        self.faults
     }
 }
 
@@ -476,7 +499,7 @@ impl<Tx: WireSample, Rx: WireSample> Endpoint for NetLink<Tx, Rx> {
     fn peer_connected(&self) -> bool {
         self.inbox
             .peer()
-            .is_some_and(|peer| self.inbox.is_alive(&peer))
+            .is_some_and(|peer| self.inbox.is_alive(&peer.zid))
     }
 
     fn send(&self, empty: Tx, fill: impl FnOnce(&mut Tx)) -> Result<(), SendError> {

@@ -2,7 +2,9 @@
 //! `#[repr(C)]` layout of shared/src/sample.rs, the one iceoryx2 carries and
 //! include/ctc_samples.h describes), and a fixed attachment says what it is
 //! and who sent it, so that a receiver can drop anything that is not its
-//! peer's sample of its loop.
+//! peer's sample of its loop. The sender's id is only what the sender says;
+//! a command's attachment also carries the secret its controller gave the
+//! plant in the handshake (`handshake`), which no other peer has seen.
 
 use crate::sample::{CommandSample, StateSample};
 
@@ -27,9 +29,9 @@ unsafe impl WireSample for CommandSample {
     const TYPE_NAME: &'static str = "ctc::CommandSample.v2";
 }
 
-/// Bytes of an attachment: magic, type tag, loop tag, sender id.
-pub const ATTACHMENT_BYTES: usize = 4 + 8 + 8 + 16;
-const MAGIC: [u8; 4] = *b"ctc2";
+/// Bytes of an attachment: magic, type tag, loop tag, sender id, key.
+pub const ATTACHMENT_BYTES: usize = 4 + 8 + 8 + 16 + 16;
+const MAGIC: [u8; 4] = *b"ctc3";
 
 /// 64-bit FNV-1a.
 pub fn fnv1a(bytes: &[u8]) -> u64 {
@@ -48,16 +50,19 @@ pub struct Attachment {
     pub type_tag: u64,
     /// `fnv1a` of the loop's name and structure.
     pub loop_tag: u64,
-    /// The sender's zenoh session id.
+    /// The sender's zenoh session id (as the sender says).
     pub sender: [u8; 16],
+    /// A command's: its controller's handshake secret; a state's: zeros.
+    pub key: [u8; 16],
 }
 
 impl Attachment {
-    pub fn new<T: WireSample>(loop_tag: u64, sender: [u8; 16]) -> Self {
+    pub fn new<T: WireSample>(loop_tag: u64, sender: [u8; 16], key: [u8; 16]) -> Self {
         Attachment {
             type_tag: fnv1a(T::TYPE_NAME.as_bytes()),
             loop_tag,
             sender,
+            key,
         }
     }
 
@@ -66,7 +71,8 @@ impl Attachment {
         out[..4].copy_from_slice(&MAGIC);
         out[4..12].copy_from_slice(&self.type_tag.to_le_bytes());
         out[12..20].copy_from_slice(&self.loop_tag.to_le_bytes());
-        out[20..].copy_from_slice(&self.sender);
+        out[20..36].copy_from_slice(&self.sender);
+        out[36..].copy_from_slice(&self.key);
         out
     }
 
@@ -80,11 +86,14 @@ impl Attachment {
             u64::from_le_bytes(w)
         };
         let mut sender = [0u8; 16];
-        sender.copy_from_slice(&bytes[20..]);
+        sender.copy_from_slice(&bytes[20..36]);
+        let mut key = [0u8; 16];
+        key.copy_from_slice(&bytes[36..]);
         Some(Attachment {
             type_tag: word(4..12),
             loop_tag: word(12..20),
             sender,
+            key,
         })
     }
 }
@@ -124,11 +133,11 @@ mod tests {
         // A command's bytes are not a state.
         assert!(sample_from_bytes::<StateSample>(sample_bytes(&CommandSample::EMPTY)).is_none());
 
-        let a = Attachment::new::<StateSample>(7, [3; 16]);
+        let a = Attachment::new::<StateSample>(7, [3; 16], [5; 16]);
         assert_eq!(Attachment::parse(&a.to_bytes()), Some(a));
         assert_ne!(
             a.type_tag,
-            Attachment::new::<CommandSample>(7, [3; 16]).type_tag
+            Attachment::new::<CommandSample>(7, [3; 16], [5; 16]).type_tag
         );
         let mut bad = a.to_bytes();
         bad[0] = b'x';
