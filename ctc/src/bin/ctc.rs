@@ -72,7 +72,7 @@ enum Command {
         #[arg(long, value_enum, default_value = "iceoryx2")]
         transport: TransportKind,
         /// zenoh: mutual TLS with the certificates in this folder (ca.pem,
-        /// plant.pem, plant-key.pem, controller.pem, controller-key.pem; see README).
+        /// plant.pem, plant-key.pem, controller.pem, controller-key.pem; see docs/zenoh.md).
         #[arg(long, value_name = "DIR")]
         tls_dir: Option<PathBuf>,
         /// zenoh: run without TLS (anyone who reaches the port could command the plant).
