@@ -115,6 +115,10 @@ fn linear_model_files_evaluate_as_their_natural_equations() {
     let mut linear = 0;
     for entry in std::fs::read_dir(models()).expect("models/") {
         let path = entry.expect("entry").path();
+        // The model files (models/urdf/ holds URDFs, tested in pinocchio.rs).
+        if path.extension().is_none_or(|e| e != "toml") {
+            continue;
+        }
         let file = FileModel::load(&path).unwrap_or_else(|e| panic!("{e}"));
         let natural = AnyModel::Natural(file.equations.clone());
         let Some(lin) = file.linear.clone() else {
@@ -383,6 +387,9 @@ fn every_model_file_draws_a_sketch() {
     std::fs::create_dir_all(&dir).expect("temp dir");
     for entry in std::fs::read_dir(models()).expect("models/") {
         let path = entry.expect("entry").path();
+        if path.extension().is_none_or(|e| e != "toml") {
+            continue;
+        }
         let model = FileModel::load(&path).unwrap_or_else(|e| panic!("{e}"));
         let stem = dir.join(path.file_stem().expect("stem"));
         let written = ctc::sketch::write_sketch(&model, &stem).unwrap_or_else(|e| panic!("{e}"));
