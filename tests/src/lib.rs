@@ -2,7 +2,9 @@
 //! built binaries, unique names and temporary files.
 
 use std::path::PathBuf;
+use std::process::{Child, Output};
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
 
 use ctc::{Binaries, ScenarioDocument};
 
@@ -104,4 +106,23 @@ pub fn faults_from_env() -> Result<Option<ctc_shared::transport::net::Faults>, S
             .map_err(|e| format!("{FAULTS_VAR}: {e}")),
         _ => Ok(None),
     }
+}
+
+/// Waits for a child at most `limit`; kills it and fails, with its output,
+/// if it takes longer.
+pub fn finish_within(mut child: Child, limit: Duration, what: &str) -> Output {
+    let started = Instant::now();
+    while started.elapsed() < limit {
+        if let Ok(Some(_)) = child.try_wait() {
+            return child.wait_with_output().expect("output");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let _ = child.kill();
+    let out = child.wait_with_output().expect("output");
+    panic!(
+        "{what} did not end within {limit:?}\nstdout: {}\nstderr: {}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
 }

@@ -14,7 +14,7 @@ use ctc_shared::rt::monotonic_ns;
 use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample, MAX_L, MAX_N};
 use ctc_shared::transport::{ControllerLink, Endpoint, LinkBuilder, LoopIdentity, Wait};
 use ctc_shared::{Coordinates, Inputs};
-use ctc_tests::{binaries, document, unique, TempFile};
+use ctc_tests::{binaries, document, finish_within, unique, TempFile};
 
 /// One fault test at a time: several kill processes with SIGKILL, whose
 /// dead nodes the next iceoryx2 participants clean up, and the realtime
@@ -112,36 +112,6 @@ impl Loop {
         assert!(link.wait_for_peer(Duration::from_secs(10)), "no plant");
         link
     }
-}
-
-/// Waits for a child at most `limit`; kills it and fails if it takes longer.
-fn finish_within(mut child: Child, limit: Duration, what: &str) -> Output {
-    let started = Instant::now();
-    while started.elapsed() < limit {
-        if let Ok(Some(_)) = child.try_wait() {
-            return child.wait_with_output().expect("output");
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    // Where it is stuck, if gdb is there to tell.
-    let stacks = Command::new("gdb")
-        .args([
-            "-p",
-            &child.id().to_string(),
-            "-batch",
-            "-ex",
-            "thread apply all bt",
-        ])
-        .output()
-        .map(|o| String::from_utf8_lossy(&o.stdout).into_owned())
-        .unwrap_or_default();
-    let _ = child.kill();
-    let out = child.wait_with_output().expect("output");
-    panic!(
-        "{what} did not end within {limit:?}\nstdout: {}\nstderr: {}\nstacks:\n{stacks}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
 }
 
 fn signal(child: &Child, name: &str) {

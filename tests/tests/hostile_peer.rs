@@ -7,7 +7,7 @@
 //! applied, and neither process may crash or hang.
 
 use std::collections::BTreeMap;
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::notifier::Notifier;
@@ -25,7 +25,7 @@ use ctc_shared::transport::{
     control_loop_service, service_names, ConnectError, Ipc, LinkBuilder, LoopIdentity,
 };
 use ctc_shared::Coordinates;
-use ctc_tests::{binaries, document, unique, TempFile};
+use ctc_tests::{binaries, document, finish_within, unique, TempFile};
 
 /// One process pair at a time (realtime runs need the two cores).
 fn serial() -> std::sync::MutexGuard<'static, ()> {
@@ -150,23 +150,6 @@ fn as_controller(loop_name: &str) -> Result<Hostile<CommandSample, StateSample>,
 fn as_plant(loop_name: &str) -> Result<Hostile<StateSample, CommandSample>, Refused> {
     let [state, command, state_ev, _] = service_names(loop_name);
     Hostile::attach(&state, &command, &state_ev)
-}
-
-fn finish_within(mut child: Child, limit: Duration, what: &str) -> Output {
-    let started = Instant::now();
-    while started.elapsed() < limit {
-        if let Ok(Some(_)) = child.try_wait() {
-            return child.wait_with_output().expect("output");
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let _ = child.kill();
-    let out = child.wait_with_output().expect("output");
-    panic!(
-        "{what} hung: not done within {limit:?}\nstdout: {}\nstderr: {}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
 }
 
 #[test]

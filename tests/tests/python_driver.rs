@@ -18,7 +18,7 @@ use ctc_shared::classify::{classify, Ending, TAIL_FRACTION};
 use ctc_shared::sample::{CommandSample, StateSample};
 use ctc_shared::scenario::Letter;
 use ctc_shared::transport::{sample_type_detail, LoopIdentity};
-use ctc_tests::{binaries, document, python, unique, TempFile};
+use ctc_tests::{binaries, document, finish_within, python, unique, TempFile};
 use iceoryx2::prelude::*;
 
 /// One loop at a time: the lockstep runs want the machine's two cores.
@@ -49,24 +49,6 @@ fn python_driver() -> Command {
     let mut command = Command::new(&python);
     command.arg(driver());
     command
-}
-
-/// Waits for a child at most `limit`; kills it and fails if it takes longer.
-fn finish_within(mut child: Child, limit: Duration, what: &str) -> Output {
-    let started = Instant::now();
-    while started.elapsed() < limit {
-        if let Ok(Some(_)) = child.try_wait() {
-            return child.wait_with_output().expect("output");
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let _ = child.kill();
-    let out = child.wait_with_output().expect("output");
-    panic!(
-        "{what} did not end within {limit:?}\nstdout: {}\nstderr: {}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
 }
 
 fn text(bytes: &[u8]) -> String {
