@@ -5,8 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use ctc_shared::model::file::FileModel;
-use ctc_shared::scenario::{ModelSpec, Scenario, ScenarioError};
+use ctc_shared::scenario::{Scenario, ScenarioError};
 
 use crate::shipped;
 
@@ -155,25 +154,25 @@ impl ScenarioDocument {
     /// `built-in:models/x.toml`, which ctc finds and the processes do not:
     /// `write_in` is for them).
     pub fn text(&self) -> String {
-        self.text_naming(|model| model.path.display().to_string())
+        self.text_naming(|path| path.display().to_string())
     }
 
-    /// The document as TOML text, each model file named by `name`.
-    fn text_naming(&self, name: impl Fn(&FileModel) -> String) -> String {
+    /// The document as TOML text, each model (or URDF) file named by `name`.
+    fn text_naming(&self, name: impl Fn(&Path) -> String) -> String {
         let mut table = self.table.clone();
         for (spec, keys) in [
             (&self.scenario.model, &["model"][..]),
             (&self.scenario.plant_model, &["plant", "model"][..]),
         ] {
-            if let ModelSpec::File { model } = spec {
+            if let Some((key, path)) = spec.source() {
                 let mut node = Some(&mut table);
                 for key in keys {
                     node = node
                         .and_then(|t| t.get_mut(*key))
                         .and_then(|v| v.as_table_mut());
                 }
-                if let Some(t) = node.filter(|t| t.contains_key("file")) {
-                    t.insert("file".into(), toml::Value::String(name(model)));
+                if let Some(t) = node.filter(|t| t.contains_key(key)) {
+                    t.insert(key.into(), toml::Value::String(name(path)));
                 }
             }
         }
@@ -196,10 +195,10 @@ impl ScenarioDocument {
     /// relative path, so both processes integrate the model ctc checked.
     pub fn write_in(&self, dir: &Path) -> Result<PathBuf, DocumentError> {
         for spec in [&self.scenario.model, &self.scenario.plant_model] {
-            let ModelSpec::File { model } = spec else {
+            let Some((_, path)) = spec.source() else {
                 continue;
             };
-            let Some(shipped) = shipped::built_in(&model.path) else {
+            let Some(shipped) = shipped::built_in(path) else {
                 continue;
             };
             let copy = dir.join(shipped.path);
@@ -211,9 +210,9 @@ impl ScenarioDocument {
             }
             write_file(&copy, shipped.text)?;
         }
-        let text = self.text_naming(|model| match shipped::built_in(&model.path) {
+        let text = self.text_naming(|path| match shipped::built_in(path) {
             Some(shipped) => shipped.path.to_string(),
-            None => model.path.display().to_string(),
+            None => path.display().to_string(),
         });
         let path = dir.join(SCENARIO_FILE);
         write_file(&path, &text)?;

@@ -84,6 +84,7 @@ pub fn evaluate(scenario: &Scenario) -> Vec<MachineCell> {
 fn machine_name(s: &Scenario) -> String {
     match &s.model {
         ModelSpec::File { model } => model.name.clone(),
+        ModelSpec::Robot { model } => model.name().to_string(),
         _ => s.name.clone(),
     }
 }

@@ -62,11 +62,12 @@ pub fn describe(s: &Scenario) -> String {
         CoordinateSet::Absolute => "absolute coordinates",
         CoordinateSet::Relative => "relative coordinates",
         CoordinateSet::Natural => "crane",
-        CoordinateSet::File => "",
+        CoordinateSet::File | CoordinateSet::Joints => "",
     };
     let coordinates = match &s.model {
         ModelSpec::NChain { .. } => "N-mass chain".to_string(),
         ModelSpec::File { model } => model.name.clone(),
+        ModelSpec::Robot { model } => model.name().to_string(),
         _ => coordinates.to_string(),
     };
     format!(
@@ -89,6 +90,12 @@ pub fn coordinate_names(s: &Scenario) -> Vec<String> {
         CoordinateSet::File => {
             return match &s.model {
                 ModelSpec::File { model } => model.coordinate_names.clone(),
+                _ => (1..=n).map(|i| format!("q{i}")).collect(),
+            }
+        }
+        CoordinateSet::Joints => {
+            return match &s.model {
+                ModelSpec::Robot { model } => model.coordinate_names(),
                 _ => (1..=n).map(|i| format!("q{i}")).collect(),
             }
         }

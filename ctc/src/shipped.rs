@@ -48,6 +48,7 @@ pub const FILES: &[Shipped] = &[
     ship!("scenarios/machines/four-bar.toml"),
     ship!("scenarios/machines/hoisting-crane.toml"),
     ship!("scenarios/machines/nchain-5.toml"),
+    ship!("scenarios/machines/panda-joint-space.toml"),
     ship!("models/chain-absolute.toml"),
     ship!("models/chain-relative.toml"),
     ship!("models/crane.toml"),
@@ -56,6 +57,10 @@ pub const FILES: &[Shipped] = &[
     ship!("models/four-bar.toml"),
     ship!("models/hoisting-crane.toml"),
     ship!("models/nchain-5.toml"),
+    ship!("models/urdf/cart_pendulum.urdf"),
+    ship!("models/urdf/double_pendulum.urdf"),
+    ship!("models/urdf/panda.urdf"),
+    ship!("models/urdf/ur5.urdf"),
 ];
 
 /// Where shipped scenarios live in the repository.
@@ -332,7 +337,7 @@ mod tests {
     use super::*;
     use ctc_shared::scenario::ModelSpec;
 
-    const NAMES: [&str; 9] = [
+    const NAMES: [&str; 10] = [
         "canonical",
         "crane",
         "crane-file",
@@ -342,6 +347,7 @@ mod tests {
         "machines/four-bar",
         "machines/hoisting-crane",
         "machines/nchain-5",
+        "machines/panda-joint-space",
     ];
 
     #[test]
@@ -398,7 +404,8 @@ mod tests {
                 "flexible-joint-arm",
                 "four-bar",
                 "hoisting-crane",
-                "nchain-5"
+                "nchain-5",
+                "panda-joint-space"
             ]
         );
         // A model file by name, path or label; an unknown one names the list.
@@ -491,11 +498,11 @@ mod tests {
     #[test]
     fn every_file_of_models_and_scenarios_is_shipped() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-        for folder in ["models", "scenarios", "scenarios/machines"] {
+        for folder in ["models", "models/urdf", "scenarios", "scenarios/machines"] {
             let entries = std::fs::read_dir(root.join(folder)).expect("a repository folder");
             for entry in entries {
                 let path = entry.expect("an entry").path();
-                if path.extension().is_some_and(|e| e == "toml") {
+                if path.extension().is_some_and(|e| e == "toml" || e == "urdf") {
                     let name = path.file_name().expect("a name").to_string_lossy();
                     let shipped = format!("{folder}/{name}");
                     assert!(file(&shipped).is_some(), "{shipped} is not in FILES");

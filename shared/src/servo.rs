@@ -7,6 +7,16 @@ use nalgebra::DMatrix;
 
 use crate::trajectory::Trajectory;
 
+/// One servo output: sigma = row q - weight z_d(t), or row q - hold.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Output {
+    pub name: String,
+    /// In descriptor coordinates, n.
+    pub row: Vec<f64>,
+    pub weight: f64,
+    pub hold: Option<f64>,
+}
+
 /// l servo constraints on n coordinates.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LinearServo {
@@ -25,6 +35,35 @@ impl LinearServo {
             selection: DMatrix::from_row_slice(1, row.len(), row),
             weights: vec![weight],
             desired: vec![desired],
+        }
+    }
+
+    /// The outputs of a task: each follows `desired` with its weight, or
+    /// holds its value.
+    pub fn of_outputs(outputs: &[Output], n: usize, desired: Trajectory) -> Self {
+        let l = outputs.len();
+        let mut selection = DMatrix::zeros(l, n);
+        let mut weights = Vec::with_capacity(l);
+        let mut trajectories = Vec::with_capacity(l);
+        for (i, o) in outputs.iter().enumerate() {
+            for (j, v) in o.row.iter().enumerate() {
+                selection[(i, j)] = *v;
+            }
+            match o.hold {
+                Some(value) => {
+                    weights.push(1.0);
+                    trajectories.push(Trajectory::Constant { value });
+                }
+                None => {
+                    weights.push(o.weight);
+                    trajectories.push(desired);
+                }
+            }
+        }
+        LinearServo {
+            selection,
+            weights,
+            desired: trajectories,
         }
     }
 

@@ -71,6 +71,10 @@ const MODEL_KEYS: &[&str] = &[
     "g",
 ];
 
+const ROBOT_KEYS: &[&str] = &["locked", "actuated", "reference", "springs", "outputs"];
+const SPRING_KEYS: &[&str] = &["joint", "stiffness", "rest", "damping"];
+const OUTPUT_KEYS: &[&str] = &["name", "joint", "frame", "coordinate", "weight", "hold"];
+
 /// Every table and key the loader knows (raw.rs); "" is the top level.
 const SCHEMA: &[(&str, &[&str])] = &[
     ("", &["name"]),
@@ -114,10 +118,35 @@ const SCHEMA: &[(&str, &[&str])] = &[
     ),
 ];
 
+/// The tables and keys of a URDF robot's [model] (known, not fuzzed: the
+/// fuzzed documents are the shipped scenarios of the built-in kinds).
+const ROBOT_SCHEMA: &[(&str, &[&str])] = &[
+    ("model", &["urdf", "robot"]),
+    ("plant.model", &["urdf", "robot"]),
+    ("model.robot", ROBOT_KEYS),
+    ("model.robot.springs", SPRING_KEYS),
+    ("model.robot.outputs", OUTPUT_KEYS),
+    ("plant.model.robot", ROBOT_KEYS),
+    ("plant.model.robot.springs", SPRING_KEYS),
+    ("plant.model.robot.outputs", OUTPUT_KEYS),
+];
+
 /// Whether `field` (as `ScenarioError::field` gives it) is a table or a
 /// `table.key` of the schema.
 fn known_field(field: &str) -> bool {
-    SCHEMA.iter().any(|(table, keys)| {
+    // An entry of an array of tables, `springs[0].joint`, is its table's key.
+    let mut plain = String::with_capacity(field.len());
+    let mut in_index = false;
+    for c in field.chars() {
+        match c {
+            '[' => in_index = true,
+            ']' => in_index = false,
+            _ if !in_index => plain.push(c),
+            _ => {}
+        }
+    }
+    let field = plain.as_str();
+    SCHEMA.iter().chain(ROBOT_SCHEMA).any(|(table, keys)| {
         (!table.is_empty() && field == *table)
             || keys.iter().any(|key| {
                 if table.is_empty() {
@@ -653,6 +682,13 @@ fn check_rejection(error: &ScenarioError, file: &str) -> Vec<String> {
             }
         }
         ScenarioError::Read { .. } => problems.push("from_toml reported a read error".into()),
+        ScenarioError::Urdf { field, .. } => {
+            if !message.contains(field.as_str()) || !known_field(field) {
+                problems.push(format!(
+                    "the URDF error's field `{field}` is not named or known"
+                ));
+            }
+        }
     }
     problems
 }
@@ -710,6 +746,23 @@ fn check_accepted(s: &Scenario, file: &str) -> Vec<String> {
                     format!("{table}: a task without one output per input"),
                 );
             }
+            ModelSpec::Robot { ref model } => {
+                let springs_sane = model
+                    .equations
+                    .springs
+                    .iter()
+                    .all(|k| non_negative(k.stiffness) && non_negative(k.damping));
+                require(
+                    springs_sane,
+                    format!("{table}: a negative spring or damper"),
+                );
+                if table == "model" {
+                    require(
+                        model.outputs.len() == s.sizes().l,
+                        format!("{table}: not one output per input"),
+                    );
+                }
+            }
         }
     }
     match (&s.model, s.task) {
@@ -719,7 +772,8 @@ fn check_accepted(s: &Scenario, file: &str) -> Vec<String> {
         ),
         (ModelSpec::Crane { .. }, Task::Crane(_))
         | (ModelSpec::NChain { .. }, Task::RodTop)
-        | (ModelSpec::File { .. }, Task::File(_)) => {}
+        | (ModelSpec::File { .. }, Task::File(_))
+        | (ModelSpec::Robot { .. }, Task::Robot) => {}
         (model, task) => require(false, format!("task {task:?} on model {model:?}")),
     }
     // The plant's model differs from the controller's in parameters only:
@@ -731,6 +785,7 @@ fn check_accepted(s: &Scenario, file: &str) -> Vec<String> {
         (ModelSpec::Crane { .. }, ModelSpec::Crane { .. }) => true,
         (ModelSpec::NChain { params: a }, ModelSpec::NChain { params: b }) => a.masses == b.masses,
         (ModelSpec::File { .. }, ModelSpec::File { .. }) => true,
+        (ModelSpec::Robot { .. }, ModelSpec::Robot { .. }) => true,
         _ => false,
     };
     require(
@@ -964,7 +1019,7 @@ impl Tally {
         match outcome {
             Outcome::Accepted => self.accepted += 1,
             Outcome::Parse => self.parse += 1,
-            Outcome::Invalid => self.invalid += 1,
+            Outcome::Invalid | Outcome::Urdf => self.invalid += 1,
             Outcome::Missing => self.missing += 1,
             Outcome::Read | Outcome::Panic => {}
         }
@@ -978,6 +1033,7 @@ enum Outcome {
     Invalid,
     Missing,
     Read,
+    Urdf,
     Panic,
 }
 
@@ -988,6 +1044,7 @@ impl Outcome {
             ScenarioError::Invalid { .. } => Outcome::Invalid,
             ScenarioError::Missing { .. } => Outcome::Missing,
             ScenarioError::Read { .. } => Outcome::Read,
+            ScenarioError::Urdf { .. } => Outcome::Urdf,
         }
     }
 }

@@ -161,6 +161,7 @@ fn hostile_model_files_are_refused_with_file_and_field_never_a_panic() {
                         message.contains("line") || message.contains("field `")
                     }
                     ScenarioError::Read { .. } => false,
+                    ScenarioError::Urdf { field, .. } => !field.is_empty(),
                 };
                 assert!(
                     located,

@@ -293,6 +293,12 @@ const PINNED: &[(&str, &str, &str, [&str; 3])] = &[
         "AAA",
         ["tail", "tail", "tail"],
     ),
+    (
+        "panda-joint-space.toml",
+        "outputs",
+        "AAA",
+        ["tail", "tail", "tail"],
+    ),
 ];
 
 #[test]

@@ -974,7 +974,9 @@ fn potential(s: &Scenario, q: &[f64]) -> f64 {
             0.5 * p.k * (z[0] - z[1]).powi(2) + p.g * (p.m1 * z[0] + p.m2 * z[1] + p.m3 * z[2])
         }
         ModelSpec::Crane { params: p } => p.mp * p.g * q[2],
-        ModelSpec::File { .. } => unreachable!("the free-run tests use the built-in models"),
+        ModelSpec::File { .. } | ModelSpec::Robot { .. } => {
+            unreachable!("the free-run tests use the built-in models")
+        }
         ModelSpec::NChain { params: p } => {
             let n = p.masses;
             let springs: f64 = (0..n - 2)

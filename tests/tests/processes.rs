@@ -464,3 +464,25 @@ fn lockstep_model_file_scenarios_are_bit_identical_to_in_process() {
         assert_lockstep_matches_in_process(chain, Wait::Event);
     }
 }
+
+/// A URDF robot (the Panda of `scenarios/machines/panda-joint-space.toml`,
+/// seven actuated joints, its fingers locked): the processes read the URDF
+/// themselves, and their records are byte-identical to the in-process run's
+/// with each method.
+#[test]
+fn lockstep_urdf_robot_is_bit_identical_to_in_process() {
+    let _serial = serial();
+    for method in ["backward-euler", "two-step-mlm", "one-step-mlm"] {
+        let m = format!("controller.method={method}");
+        let panda = document(
+            "machines/panda-joint-space.toml",
+            &["timing.horizon=2.0", &m],
+        );
+        assert!(matches!(
+            panda.scenario().model,
+            ctc_shared::scenario::ModelSpec::Robot { .. }
+        ));
+        let run = assert_lockstep_matches_in_process(panda, Wait::Event);
+        assert_eq!(run.plant.steps, 2000, "{method}");
+    }
+}

@@ -1,8 +1,8 @@
 //! The model a scenario selects, behind one type: a linear model (the
 //! paper's chain in either coordinate set, the N-mass chain, a model file
-//! whose equations are all linear), the crane, or a model file's
-//! natural-coordinate machine (shared: cloning it for each controller and
-//! plant allocates nothing).
+//! whose equations are all linear), the crane, a model file's
+//! natural-coordinate machine, or a URDF robot (the last two shared:
+//! cloning them for each controller and plant allocates nothing).
 //! An enum, not a trait object: the equations are generic over the scalar.
 
 use std::sync::Arc;
@@ -10,6 +10,7 @@ use std::sync::Arc;
 use super::crane::Crane;
 use super::linear::LinearModel;
 use super::natural::NaturalModel;
+use super::urdf::UrdfModel;
 use super::{Equations, Real, Sizes, Structure};
 
 // Built once per controller and evaluated every step: kept inline (no Box,
@@ -20,6 +21,7 @@ pub enum AnyModel {
     Linear(LinearModel),
     Crane(Crane),
     Natural(Arc<NaturalModel>),
+    Urdf(Arc<UrdfModel>),
 }
 
 macro_rules! delegate {
@@ -28,6 +30,7 @@ macro_rules! delegate {
             AnyModel::Linear($m) => $e,
             AnyModel::Crane($m) => $e,
             AnyModel::Natural($m) => $e,
+            AnyModel::Urdf($m) => $e,
         }
     };
 }

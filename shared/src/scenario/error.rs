@@ -18,6 +18,12 @@ pub enum ScenarioError {
         value: String,
         reason: String,
     },
+    #[error("{file}: field `{field}`: {source}")]
+    Urdf {
+        file: PathBuf,
+        field: String,
+        source: Box<crate::model::urdf::UrdfError>,
+    },
     #[error("{file}: missing field `{field}`: {reason}")]
     Missing {
         file: PathBuf,
@@ -30,9 +36,9 @@ impl ScenarioError {
     /// The dotted field name the error is about, when it is about one field.
     pub fn field(&self) -> Option<&str> {
         match self {
-            ScenarioError::Invalid { field, .. } | ScenarioError::Missing { field, .. } => {
-                Some(field)
-            }
+            ScenarioError::Invalid { field, .. }
+            | ScenarioError::Missing { field, .. }
+            | ScenarioError::Urdf { field, .. } => Some(field),
             _ => None,
         }
     }

@@ -4,6 +4,7 @@
 mod error;
 mod files;
 mod raw;
+mod robot;
 mod table;
 pub(crate) mod validate;
 
@@ -16,6 +17,7 @@ use crate::model::chain::{rest_configuration, ChainCoordinates, ChainParameters,
 use crate::model::crane::{Crane, CraneParameters, CraneTask};
 use crate::model::file::FileModel;
 use crate::model::nchain::NChainParameters;
+use crate::model::urdf::RobotModel;
 use crate::model::{AnyModel, Equations, ModelData, Sizes};
 use crate::servo::LinearServo;
 use crate::trajectory::Trajectory;
@@ -76,6 +78,10 @@ pub enum ModelSpec {
     File {
         model: Arc<FileModel>,
     },
+    /// A URDF robot (`[model] urdf = "models/urdf/x.urdf"` and `[model.robot]`).
+    Robot {
+        model: Arc<RobotModel>,
+    },
 }
 
 impl ModelSpec {
@@ -92,6 +98,17 @@ impl ModelSpec {
                 Some(linear) => AnyModel::Linear(linear.clone()),
                 None => AnyModel::Natural(model.equations.clone()),
             },
+            ModelSpec::Robot { ref model } => AnyModel::Urdf(model.equations.clone()),
+        }
+    }
+
+    /// The file the model was read from and the `[model]` key that names it
+    /// (`file` for a model file, `urdf` for a robot); `None` for a built-in kind.
+    pub fn source(&self) -> Option<(&'static str, &Path)> {
+        match self {
+            ModelSpec::File { model } => Some(("file", &model.path)),
+            ModelSpec::Robot { model } => Some(("urdf", &model.path)),
+            _ => None,
         }
     }
 
@@ -121,6 +138,7 @@ impl ModelSpec {
                 ("g", p.g),
             ]),
             ModelSpec::File { ref model } => model.parameters.clone(),
+            ModelSpec::Robot { ref model } => model.parameters(),
         }
     }
 
@@ -149,6 +167,8 @@ pub enum Task {
     RodTop,
     /// Task `i` of the scenario's model file.
     File(usize),
+    /// The outputs of a URDF robot's `[model.robot]`.
+    Robot,
 }
 
 impl Task {
@@ -162,6 +182,7 @@ impl Task {
             Task::Crane(CraneTask::PayloadPosition) => "payload-position",
             Task::RodTop => "rod-top",
             Task::File(_) => "model-file task",
+            Task::Robot => "outputs",
         }
     }
 }
@@ -288,6 +309,8 @@ pub enum CoordinateSet {
     Natural,
     /// A model file's (natural coordinates, or its `[coordinates]` change).
     File,
+    /// A URDF robot's joint coordinates.
+    Joints,
 }
 
 impl CoordinateSet {
@@ -297,6 +320,7 @@ impl CoordinateSet {
             CoordinateSet::Relative => "relative",
             CoordinateSet::Natural => "natural",
             CoordinateSet::File => "file",
+            CoordinateSet::Joints => "joints",
         }
     }
 }
@@ -342,6 +366,7 @@ impl Scenario {
             ModelSpec::Crane { .. } => "crane",
             ModelSpec::NChain { .. } => "nchain",
             ModelSpec::File { .. } => "file",
+            ModelSpec::Robot { .. } => "urdf",
         }
     }
 
@@ -369,6 +394,7 @@ impl Scenario {
             } => CoordinateSet::Relative,
             ModelSpec::Crane { .. } => CoordinateSet::Natural,
             ModelSpec::File { .. } => CoordinateSet::File,
+            ModelSpec::Robot { .. } => CoordinateSet::Joints,
         }
     }
 
@@ -402,6 +428,9 @@ impl Scenario {
         if let (Task::File(i), ModelSpec::File { model }) = (self.task, &self.model) {
             return model.servo(i, self.trajectory);
         }
+        if let ModelSpec::Robot { model } = &self.model {
+            return model.servo(self.trajectory);
+        }
         let (row, weight) = match (self.task, &self.model) {
             (Task::Chain(task), ModelSpec::Chain { coordinates, .. }) => {
                 let (row, w) = task.servo_row(*coordinates);
@@ -412,7 +441,7 @@ impl Scenario {
                 (row.to_vec(), w)
             }
             (_, ModelSpec::NChain { params }) => (params.task_row(), 1.0),
-            (Task::File(_), _) => (vec![1.0; self.sizes().n], 1.0),
+            (Task::File(_) | Task::Robot, _) => (vec![1.0; self.sizes().n], 1.0),
             // Validation only builds matching pairs.
             (Task::Chain(task), _) => {
                 let (row, w) = task.servo_row(ChainCoordinates::Absolute);
@@ -483,6 +512,9 @@ impl Scenario {
     pub(crate) fn rest_and_translation(&self) -> (Vec<f64>, Vec<f64>) {
         match self.model {
             ModelSpec::File { ref model } => (model.reference.clone(), model.translation.clone()),
+            ModelSpec::Robot { ref model } => {
+                (model.reference.clone(), vec![0.0; model.reference.len()])
+            }
             ModelSpec::Chain {
                 params,
                 coordinates,

@@ -25,6 +25,10 @@ pub struct RawModel {
     pub kind: Option<String>,
     /// A model file, relative to the scenario's folder or one above it.
     pub file: Option<String>,
+    /// A URDF file, found as model files are.
+    pub urdf: Option<String>,
+    /// What a URDF does not say (`[model.robot]`).
+    pub robot: Option<RawRobot>,
     pub coordinates: Option<String>,
     // chain
     pub m1: Option<f64>,
@@ -43,6 +47,44 @@ pub struct RawModel {
     pub length: Option<f64>,
     // both
     pub g: Option<f64>,
+}
+
+/// `[model.robot]`: what the scenario adds to a URDF.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawRobot {
+    /// Moving joints held at zero (merged as fixed joints).
+    pub locked: Option<Vec<String>>,
+    /// The actuated joints, in input order.
+    pub actuated: Option<Vec<String>>,
+    /// The configuration at t = 0, one value per moving joint.
+    pub reference: Option<Vec<f64>>,
+    pub springs: Option<Vec<RawSpring>>,
+    pub outputs: Option<Vec<RawRobotOutput>>,
+}
+
+/// `[[model.robot.springs]]`: a spring and damper on one joint.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSpring {
+    pub joint: Option<String>,
+    pub stiffness: Option<f64>,
+    pub rest: Option<f64>,
+    pub damping: Option<f64>,
+}
+
+/// `[[model.robot.outputs]]`: one servo output.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawRobotOutput {
+    pub name: Option<String>,
+    /// A joint's value.
+    pub joint: Option<String>,
+    /// A frame origin's coordinate in the world (with `coordinate`).
+    pub frame: Option<String>,
+    pub coordinate: Option<String>,
+    pub weight: Option<f64>,
+    pub hold: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]

@@ -46,7 +46,7 @@ impl Check {
         value.ok_or_else(|| self.missing(field, what))
     }
 
-    fn finite(&self, value: f64, field: &str) -> Result<f64> {
+    pub(super) fn finite(&self, value: f64, field: &str) -> Result<f64> {
         if value.is_finite() {
             Ok(value)
         } else {
@@ -54,7 +54,7 @@ impl Check {
         }
     }
 
-    fn positive(&self, value: f64, field: &str) -> Result<f64> {
+    pub(super) fn positive(&self, value: f64, field: &str) -> Result<f64> {
         if self.finite(value, field)? > 0.0 {
             Ok(value)
         } else {
@@ -62,7 +62,7 @@ impl Check {
         }
     }
 
-    fn non_negative(&self, value: f64, field: &str) -> Result<f64> {
+    pub(super) fn non_negative(&self, value: f64, field: &str) -> Result<f64> {
         if self.finite(value, field)? >= 0.0 {
             Ok(value)
         } else {
@@ -70,12 +70,22 @@ impl Check {
         }
     }
 
-    fn required_positive(&self, value: Option<f64>, field: &str, what: &str) -> Result<f64> {
+    pub(super) fn required_positive(
+        &self,
+        value: Option<f64>,
+        field: &str,
+        what: &str,
+    ) -> Result<f64> {
         self.positive(self.required(value, field, what)?, field)
     }
 
     /// A field that the selected kind does not use is an error, not silently ignored.
-    fn unused<T: std::fmt::Debug>(&self, value: &Option<T>, field: &str, kind: &str) -> Result<()> {
+    pub(super) fn unused<T: std::fmt::Debug>(
+        &self,
+        value: &Option<T>,
+        field: &str,
+        kind: &str,
+    ) -> Result<()> {
         match value {
             Some(v) => {
                 Err(self.invalid(field, format!("{v:?}"), &format!("not a field of {kind}")))
@@ -84,7 +94,12 @@ impl Check {
         }
     }
 
-    fn choice<T: Copy>(&self, value: &str, field: &str, options: &[(&str, T)]) -> Result<T> {
+    pub(super) fn choice<T: Copy>(
+        &self,
+        value: &str,
+        field: &str,
+        options: &[(&str, T)],
+    ) -> Result<T> {
         options
             .iter()
             .find(|(name, _)| *name == value)
@@ -99,7 +114,7 @@ impl Check {
             })
     }
 
-    fn vector(&self, values: &[f64], field: &str, n: usize) -> Result<Vec<f64>> {
+    pub(super) fn vector(&self, values: &[f64], field: &str, n: usize) -> Result<Vec<f64>> {
         if values.len() != n {
             return Err(self.invalid(
                 field,
@@ -355,13 +370,23 @@ fn plant_manifold_is_reachable(check: &Check, s: &Scenario, q0: &[f64]) -> Resul
 /// The [model] table (or, with `prefix` = "plant.model", the plant's).
 fn model(check: &Check, m: &RawModel, prefix: &str, files: &dyn FileSource) -> Result<ModelSpec> {
     let field = |name: &str| format!("{prefix}.{name}");
+    if m.urdf.is_some() || m.kind.as_deref() == Some("urdf") {
+        return super::robot::robot_model(check, m, prefix, files);
+    }
+    if m.robot.is_some() {
+        return Err(check.invalid(
+            &field("robot"),
+            "(given)",
+            "only a URDF robot ([model] urdf = \"...\") has a [model.robot] table",
+        ));
+    }
     if m.file.is_some() || m.kind.as_deref() == Some("file") {
         return file_model(check, m, prefix, files);
     }
     let kind = check.required(
         m.kind.as_deref(),
         &field("kind"),
-        "\"chain\", \"nchain\" or \"crane\" (or `file`, a model file)",
+        "\"chain\", \"nchain\" or \"crane\" (or `file`, a model file, or `urdf`, a URDF robot)",
     )?;
     // The value as written, for a field the kind does not have.
     let unused = |fields: &[(Option<String>, &str)], what: &str| -> Result<()> {
@@ -561,6 +586,42 @@ fn plant_model(
     overrides: &RawModel,
     files: &dyn FileSource,
 ) -> Result<ModelSpec> {
+    if model.urdf.is_some() || model.kind.as_deref() == Some("urdf") {
+        // A robot's plant is another URDF and/or another [plant.model.robot]
+        // of the same size.
+        let base = self::model(check, model, "model", files)?;
+        // Without its own [plant.model.robot], the plant's robot has the
+        // controller's table (its outputs, which only the controller uses, left out).
+        let robot = overrides
+            .robot
+            .clone()
+            .or_else(|| model.robot.clone().map(|r| RawRobot { outputs: None, ..r }));
+        let merged = RawModel {
+            urdf: overrides.urdf.clone().or(model.urdf.clone()),
+            robot,
+            ..overrides.clone()
+        };
+        let plant = self::model(check, &merged, "plant.model", files)?;
+        if plant.equations().sizes() != base.equations().sizes() {
+            return Err(check.invalid(
+                "plant.model.urdf",
+                format!("{:?}", merged.urdf.unwrap_or_default()),
+                &format!(
+                    "gives sizes {:?}, the model {:?}: the plant's robot must have the size of [model]",
+                    plant.equations().sizes(),
+                    base.equations().sizes()
+                ),
+            ));
+        }
+        return Ok(plant);
+    }
+    if overrides.urdf.is_some() || overrides.robot.is_some() {
+        return Err(check.invalid(
+            "plant.model.urdf",
+            "(given)",
+            "a URDF plant needs [model] to be a URDF robot too",
+        ));
+    }
     if model.file.is_some() || model.kind.as_deref() == Some("file") {
         // A model file's plant is another model file of the same size.
         let base = self::model(check, model, "model", files)?;
@@ -659,6 +720,7 @@ fn task(check: &Check, t: &RawTask, model: &ModelSpec) -> Result<Task> {
                 .collect();
             check.choice(kind, "task.kind", &names)
         }
+        ModelSpec::Robot { .. } => check.choice(kind, "task.kind", &[("outputs", Task::Robot)]),
     }
 }
 
@@ -880,7 +942,7 @@ fn initial(check: &Check, i: &RawInitial, s: &Scenario) -> Result<InitialSpec> {
                 "initial.sigma",
                 sigma,
                 &format!(
-                    "the task does not change under the model's rigid translation (a model file without `translation` cannot translate): the reference configuration gives sigma(0) = {at_reference}"
+                    "the task does not change under the model's rigid translation (a model file without `translation`, or a URDF robot, cannot translate): the reference configuration gives sigma(0) = {at_reference}"
                 ),
             ));
         }

@@ -11,23 +11,12 @@ mod raw;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use nalgebra::DMatrix;
-
 use super::linear::LinearModel;
 use super::natural::{NaturalModel, Pair};
 use crate::scenario::ScenarioError;
 use crate::servo::LinearServo;
+pub use crate::servo::Output;
 use crate::trajectory::Trajectory;
-
-/// One servo output: sigma = row q - weight z_d(t), or row q - hold.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Output {
-    pub name: String,
-    /// In descriptor coordinates, n.
-    pub row: Vec<f64>,
-    pub weight: f64,
-    pub hold: Option<f64>,
-}
 
 /// A task: l outputs, one per input.
 #[derive(Clone, Debug, PartialEq)]
@@ -86,30 +75,6 @@ impl FileModel {
     /// The servo constraint of task `index` following `desired`.
     pub fn servo(&self, index: usize, desired: Trajectory) -> LinearServo {
         let task = &self.tasks[index.min(self.tasks.len().saturating_sub(1))];
-        let n = self.reference.len();
-        let l = task.outputs.len();
-        let mut selection = DMatrix::zeros(l, n);
-        let mut weights = Vec::with_capacity(l);
-        let mut trajectories = Vec::with_capacity(l);
-        for (i, o) in task.outputs.iter().enumerate() {
-            for (j, v) in o.row.iter().enumerate() {
-                selection[(i, j)] = *v;
-            }
-            match o.hold {
-                Some(value) => {
-                    weights.push(1.0);
-                    trajectories.push(Trajectory::Constant { value });
-                }
-                None => {
-                    weights.push(o.weight);
-                    trajectories.push(desired);
-                }
-            }
-        }
-        LinearServo {
-            selection,
-            weights,
-            desired: trajectories,
-        }
+        LinearServo::of_outputs(&task.outputs, self.reference.len(), desired)
     }
 }

@@ -1,7 +1,8 @@
 //! A URDF robot as `Equations`: M(q) by the composite rigid body algorithm,
 //! C(q, q') = C(q, q') q' (Newton-Euler without gravity) + the joint
-//! dampers D q', Q(q) = -g(q), H the selection of the actuated joints, no
-//! constraints. Each evaluation works in a workspace on the stack, sized
+//! dampers D q' + the joint springs K (q - q_rest) (a flexible joint, which
+//! URDF cannot say and the scenario adds), Q(q) = -g(q), H the selection of
+//! the actuated joints, no constraints. Each evaluation works in a workspace on the stack, sized
 //! for the robot (8, 16 or `MAX_N` bodies): nothing allocates.
 
 use std::sync::Arc;
@@ -19,6 +20,19 @@ pub struct UrdfModel {
     pub robot: Arc<Robot>,
     /// The actuated joints' bodies, in input order.
     pub actuated: Vec<usize>,
+    /// Springs and dampers on joints beyond the URDF's own `<dynamics>`.
+    pub springs: Vec<JointSpring>,
+}
+
+/// A torsional (or, on a prismatic joint, linear) spring and damper on one
+/// joint: generalised force -stiffness (q - rest) - damping q'.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JointSpring {
+    /// The joint's body (and coordinate).
+    pub body: usize,
+    pub stiffness: f64,
+    pub rest: f64,
+    pub damping: f64,
 }
 
 /// Runs `$body` with `$ws` a workspace of the smallest capacity that holds
@@ -78,7 +92,14 @@ impl UrdfModel {
         Ok(UrdfModel {
             robot: Arc::new(robot),
             actuated,
+            springs: Vec::new(),
         })
+    }
+
+    /// The same robot with `springs` on its joints.
+    pub fn with_springs(mut self, springs: Vec<JointSpring>) -> Self {
+        self.springs = springs;
+        self
     }
 }
 
@@ -120,6 +141,9 @@ impl Equations for UrdfModel {
             if body.damping != 0.0 {
                 *o += *v * body.damping;
             }
+        }
+        for s in &self.springs {
+            out[s.body] += (q[s.body] - T::from(s.rest)) * s.stiffness + qd[s.body] * s.damping;
         }
     }
     fn applied<T: Real>(&self, q: &[T], out: &mut [T]) {

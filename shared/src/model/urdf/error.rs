@@ -93,6 +93,8 @@ pub enum UrdfError {
         count: usize,
         max: usize,
     },
+    #[error("{file}: locked joint `{joint}` is not a moving joint of the file")]
+    UnknownLocked { file: String, joint: String },
     #[error("{file}: actuated joint `{joint}` is not a moving joint of the file")]
     UnknownActuated { file: String, joint: String },
     #[error("{file}: {count} actuated joints, more than the {max} inputs a machine may have")]

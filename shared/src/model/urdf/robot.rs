@@ -79,6 +79,29 @@ impl Robot {
         Robot::from_description(file, &parse(file, text)?)
     }
 
+    /// Reads URDF text with the moving joints `locked` held at zero: each
+    /// becomes a fixed joint, its child merged into its parent (Pinocchio's
+    /// `buildReducedModel` at the zero configuration). A name that is not a
+    /// moving joint of the file is an error.
+    pub fn from_urdf_locked(file: &str, text: &str, locked: &[&str]) -> Result<Robot, UrdfError> {
+        let mut d = parse(file, text)?;
+        for name in locked {
+            match d.joints.iter_mut().find(|j| j.name == *name) {
+                Some(j) if j.kind != JointType::Fixed => j.kind = JointType::Fixed,
+                _ => {
+                    return Err(UrdfError::UnknownLocked {
+                        file: file.to_string(),
+                        joint: name.to_string(),
+                    })
+                }
+            }
+        }
+        if let Some(effort) = &mut d.effort_joints {
+            effort.retain(|j| !locked.contains(&j.as_str()));
+        }
+        Robot::from_description(file, &d)
+    }
+
     /// The number of coordinates (moving joints).
     pub fn dofs(&self) -> usize {
         self.bodies.len()

@@ -1,0 +1,334 @@
+//! `[model] urdf = "models/urdf/x.urdf"` and its `[model.robot]` table:
+//! the URDF found as model files are, read into a `Robot`, and what the
+//! URDF does not say checked field by field (which joints are actuated,
+//! springs on joints, the reference configuration, the task's outputs).
+//! Every error names the scenario, the field and the value, and the URDF
+//! where the value is one of its names.
+
+use std::sync::Arc;
+
+use super::raw::{RawModel, RawRobot, RawRobotOutput, RawSpring};
+use super::validate::Check;
+use super::{FileSource, ModelSpec, ScenarioError};
+use crate::capacity::MAX_L;
+use crate::model::urdf::{JointSpring, Robot, RobotModel, UrdfError, UrdfModel};
+use crate::servo::Output;
+
+type Result<T> = std::result::Result<T, ScenarioError>;
+
+/// The `[model]` (or `[plant.model]`, by `prefix`) of a URDF robot.
+pub(super) fn robot_model(
+    check: &Check,
+    m: &RawModel,
+    prefix: &str,
+    files: &dyn FileSource,
+) -> Result<ModelSpec> {
+    let field = |name: &str| format!("{prefix}.{name}");
+    if let Some(kind) = m.kind.as_deref() {
+        check.choice(kind, &field("kind"), &[("urdf", ())])?;
+    }
+    let given = check.required(m.urdf.as_deref(), &field("urdf"), "the path of a URDF file")?;
+    let others = [
+        (m.file.as_ref().map(|v| format!("\"{v}\"")), "file"),
+        (
+            m.coordinates.as_ref().map(|v| format!("\"{v}\"")),
+            "coordinates",
+        ),
+        (number(m.m1), "m1"),
+        (number(m.m2), "m2"),
+        (number(m.m3), "m3"),
+        (number(m.k), "k"),
+        (number(m.d), "d"),
+        (number(m.l23), "l23"),
+        (m.masses.map(|v| v.to_string()), "masses"),
+        (number(m.mass), "mass"),
+        (number(m.rod), "rod"),
+        (number(m.mc), "mc"),
+        (number(m.mp), "mp"),
+        (number(m.length), "length"),
+        (number(m.g), "g"),
+    ];
+    for (value, name) in others {
+        if let Some(v) = value {
+            return Err(check.invalid(
+                &field(name),
+                v,
+                "not a field of a URDF robot's [model]: the URDF gives the robot, \
+                 [model.robot] what the URDF does not say",
+            ));
+        }
+    }
+    let found = files.model_file(&check.file, given)?.ok_or_else(|| {
+        check.invalid(
+            &field("urdf"),
+            format!("\"{given}\""),
+            &format!("no such file in {}", files.searched()),
+        )
+    })?;
+    let urdf = found.path.display().to_string();
+    let as_urdf = |field: String| urdf_error(check, field);
+    let robot = Robot::from_urdf(&urdf, &found.text).map_err(as_urdf(field("urdf")))?;
+    let table = m.robot.clone().unwrap_or_default();
+    let robot_field = |name: &str| format!("{prefix}.robot.{name}");
+    let robot = match &table.locked {
+        None => robot,
+        Some(names) => {
+            for (i, name) in names.iter().enumerate() {
+                if robot.joint(name).is_none() || names[..i].contains(name) {
+                    return Err(check.invalid(
+                        &robot_field("locked"),
+                        format!("\"{name}\""),
+                        &format!(
+                            "not a moving joint of {urdf}, or named twice (its moving joints: {})",
+                            joint_list(&robot)
+                        ),
+                    ));
+                }
+            }
+            let names: Vec<&str> = names.iter().map(String::as_str).collect();
+            Robot::from_urdf_locked(&urdf, &found.text, &names)
+                .map_err(as_urdf(robot_field("locked")))?
+        }
+    };
+    let model = inputs(check, robot, &table, &robot_field, &urdf)?;
+    let springs = springs(check, &model.robot, &table, &robot_field, &urdf)?;
+    let n = model.robot.dofs();
+    let reference = match &table.reference {
+        Some(values) => check.vector(values, &robot_field("reference"), n)?,
+        None => vec![0.0; n],
+    };
+    // The task is the controller's: a plant's robot has no outputs.
+    let outputs = if prefix == "model" {
+        outputs(check, &model, &table, &robot_field, &urdf)?
+    } else if table.outputs.is_some() {
+        return Err(check.invalid(
+            &robot_field("outputs"),
+            "(given)",
+            "the task's outputs are the controller's: give them under [model.robot] only",
+        ));
+    } else {
+        Vec::new()
+    };
+    Ok(ModelSpec::Robot {
+        model: Arc::new(RobotModel {
+            path: found.path,
+            equations: Arc::new(model.with_springs(springs)),
+            outputs,
+            reference,
+        }),
+    })
+}
+
+/// A URDF error with the scenario's field in front.
+fn urdf_error(check: &Check, field: String) -> impl FnOnce(UrdfError) -> ScenarioError {
+    let file = check.file.clone();
+    move |source| ScenarioError::Urdf {
+        file,
+        field,
+        source: Box::new(source),
+    }
+}
+
+fn number(value: Option<f64>) -> Option<String> {
+    value.map(|v| format!("{v:?}"))
+}
+
+/// The moving joints of the URDF, for messages.
+fn joint_list(robot: &Robot) -> String {
+    let names: Vec<&str> = robot.bodies.iter().map(|b| b.joint.as_str()).collect();
+    names.join(", ")
+}
+
+/// `actuated`: the joints named, in that order; without it, the joints
+/// `<ros2_control>` commands by effort, or, without `<ros2_control>`, every
+/// joint.
+fn inputs(
+    check: &Check,
+    robot: Robot,
+    table: &RawRobot,
+    field: &dyn Fn(&str) -> String,
+    urdf: &str,
+) -> Result<UrdfModel> {
+    let Some(names) = &table.actuated else {
+        let ros2_control = robot.effort_joints.is_some();
+        let model =
+            UrdfModel::with_default_inputs(robot).map_err(urdf_error(check, field("actuated")))?;
+        if model.actuated.is_empty() {
+            return Err(check.missing(
+                &field("actuated"),
+                &format!(
+                    "{urdf} has {}: name the actuated joints",
+                    if ros2_control {
+                        "no joint with an effort command interface under <ros2_control>"
+                    } else {
+                        "no moving joint"
+                    }
+                ),
+            ));
+        }
+        return Ok(model);
+    };
+    if names.is_empty() || names.len() > MAX_L {
+        return Err(check.invalid(
+            &field("actuated"),
+            format!("{names:?}"),
+            &format!("must name between 1 and {MAX_L} joints"),
+        ));
+    }
+    for (i, name) in names.iter().enumerate() {
+        if robot.joint(name).is_none() {
+            return Err(check.invalid(
+                &field("actuated"),
+                format!("\"{name}\""),
+                &format!(
+                    "not a moving joint of {urdf} (its moving joints: {})",
+                    joint_list(&robot)
+                ),
+            ));
+        }
+        if names[..i].contains(name) {
+            return Err(check.invalid(&field("actuated"), format!("\"{name}\""), "named twice"));
+        }
+    }
+    let names: Vec<&str> = names.iter().map(String::as_str).collect();
+    UrdfModel::new(robot, &names).map_err(urdf_error(check, field("actuated")))
+}
+
+/// `[[model.robot.springs]]`: at most one per joint.
+fn springs(
+    check: &Check,
+    robot: &Robot,
+    table: &RawRobot,
+    field: &dyn Fn(&str) -> String,
+    urdf: &str,
+) -> Result<Vec<JointSpring>> {
+    let mut springs: Vec<JointSpring> = Vec::new();
+    for (
+        i,
+        RawSpring {
+            joint,
+            stiffness,
+            rest,
+            damping,
+        },
+    ) in table.springs.iter().flatten().enumerate()
+    {
+        let at = |name: &str| field(&format!("springs[{i}].{name}"));
+        let joint = check.required(
+            joint.as_deref(),
+            &at("joint"),
+            "the joint the spring acts on",
+        )?;
+        let Some(body) = robot.joint(joint) else {
+            return Err(check.invalid(
+                &at("joint"),
+                format!("\"{joint}\""),
+                &format!(
+                    "not a moving joint of {urdf} (its moving joints: {})",
+                    joint_list(robot)
+                ),
+            ));
+        };
+        if springs.iter().any(|s| s.body == body) {
+            return Err(check.invalid(
+                &at("joint"),
+                format!("\"{joint}\""),
+                "has a spring already: one [[model.robot.springs]] per joint",
+            ));
+        }
+        springs.push(JointSpring {
+            body,
+            stiffness: check.non_negative(
+                check.required(
+                    *stiffness,
+                    &at("stiffness"),
+                    "N m/rad (N/m on a prismatic joint)",
+                )?,
+                &at("stiffness"),
+            )?,
+            rest: check.finite(rest.unwrap_or(0.0), &at("rest"))?,
+            damping: check.non_negative(damping.unwrap_or(0.0), &at("damping"))?,
+        });
+    }
+    Ok(springs)
+}
+
+/// `[[model.robot.outputs]]`: one per input, each a joint's value.
+fn outputs(
+    check: &Check,
+    model: &UrdfModel,
+    table: &RawRobot,
+    field: &dyn Fn(&str) -> String,
+    urdf: &str,
+) -> Result<Vec<Output>> {
+    let robot = &model.robot;
+    let l = model.actuated.len();
+    let raw = table.outputs.as_deref().unwrap_or_default();
+    if raw.len() != l {
+        return Err(check.invalid(
+            &field("outputs"),
+            format!("{} outputs", raw.len()),
+            &format!(
+                "the robot has {l} actuated joints: give one [[model.robot.outputs]] per input"
+            ),
+        ));
+    }
+    let mut outputs: Vec<Output> = Vec::with_capacity(l);
+    for (i, o) in raw.iter().enumerate() {
+        let at = |name: &str| field(&format!("outputs[{i}].{name}"));
+        let RawRobotOutput {
+            name,
+            joint,
+            frame,
+            coordinate,
+            weight,
+            hold,
+        } = o;
+        if let Some(frame) = frame {
+            return Err(check.invalid(
+                &at("frame"),
+                format!("\"{frame}\""),
+                "a frame's coordinate is a nonlinear output s(q), which the controllers do not \
+                 take yet: give a joint's value (`joint = \"...\"`)",
+            ));
+        }
+        check.unused(coordinate, &at("coordinate"), "a joint output")?;
+        let joint = check.required(
+            joint.as_deref(),
+            &at("joint"),
+            "the joint whose value is the output",
+        )?;
+        let Some(body) = robot.joint(joint) else {
+            return Err(check.invalid(
+                &at("joint"),
+                format!("\"{joint}\""),
+                &format!(
+                    "not a moving joint of {urdf} (its moving joints: {})",
+                    joint_list(robot)
+                ),
+            ));
+        };
+        let name = name.clone().unwrap_or_else(|| joint.to_string());
+        if outputs.iter().any(|o| o.name == name) {
+            return Err(check.invalid(
+                &at("name"),
+                format!("\"{name}\""),
+                "two outputs have this name",
+            ));
+        }
+        let weight = check.finite(weight.unwrap_or(1.0), &at("weight"))?;
+        if weight == 0.0 {
+            return Err(check.invalid(&at("weight"), weight, "must not be zero"));
+        }
+        let hold = hold.map(|v| check.finite(v, &at("hold"))).transpose()?;
+        let mut row = vec![0.0; robot.dofs()];
+        row[body] = 1.0;
+        outputs.push(Output {
+            name,
+            row,
+            weight,
+            hold,
+        });
+    }
+    Ok(outputs)
+}

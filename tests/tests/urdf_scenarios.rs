@@ -1,0 +1,268 @@
+//! Scenarios of URDF robots (`[model] urdf` and `[model.robot]`): what the
+//! URDF does not say is checked field by field, and every error names the
+//! scenario, the field and the value (and the URDF where the value is one of
+//! its names).
+
+use std::path::PathBuf;
+
+use ctc_shared::model::Equations;
+use ctc_shared::scenario::{ModelSpec, Scenario};
+
+fn urdf(name: &str) -> String {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../models/urdf")
+        .join(name)
+        .display()
+        .to_string()
+}
+
+/// A double pendulum scenario with `robot` as its [model.robot] body and
+/// `extra` appended.
+fn pendulum(robot: &str, extra: &str) -> String {
+    format!(
+        r#"
+name = "pendulum"
+[model]
+urdf = "{}"
+[model.robot]
+{robot}
+[task]
+kind = "outputs"
+[trajectory]
+kind = "quintic"
+from = 0.0
+to = 0.5
+duration = 1.0
+[controller]
+method = "two-step-mlm"
+kp = 4.0
+kd = 4.0
+[timing]
+h = 0.001
+horizon = 1.0
+{extra}
+"#,
+        urdf("double_pendulum.urdf")
+    )
+}
+
+fn load(text: &str) -> Result<Scenario, String> {
+    Scenario::from_toml(text, "/tmp/robot-test.toml").map_err(|e| e.to_string())
+}
+
+fn refused(text: &str, needles: &[&str]) {
+    let e = load(text).expect_err("must be refused");
+    for n in needles {
+        assert!(e.contains(n), "`{n}` not in: {e}");
+    }
+    assert!(
+        e.contains("/tmp/robot-test.toml"),
+        "the scenario is not named: {e}"
+    );
+}
+
+const TWO_OUTPUTS: &str = r#"
+[[model.robot.outputs]]
+joint = "shoulder"
+[[model.robot.outputs]]
+joint = "elbow"
+weight = -1.0
+"#;
+
+#[test]
+fn a_urdf_scenario_loads_with_its_inputs_springs_and_outputs() {
+    let text = pendulum(
+        &format!(
+            "actuated = [\"shoulder\", \"elbow\"]\nreference = [0.1, -0.2]\n\
+             [[model.robot.springs]]\njoint = \"elbow\"\nstiffness = 40.0\nrest = 0.05\ndamping = 0.2\n{TWO_OUTPUTS}"
+        ),
+        // sigma(0) of the first output at the reference: 0.1 - z_d(0).
+        "[initial]\nsigma = 0.1",
+    );
+    let s = load(&text).unwrap_or_else(|e| panic!("{e}"));
+    let ModelSpec::Robot { model } = &s.model else {
+        panic!("not a robot")
+    };
+    assert_eq!(model.coordinate_names(), ["shoulder", "elbow"]);
+    assert_eq!(model.input_names(), ["shoulder", "elbow"]);
+    assert_eq!(s.sizes().n, 2);
+    assert_eq!(s.sizes().l, 2);
+    assert_eq!(s.initial_state().0, [0.1, -0.2]);
+    // The spring acts: at rest with q = reference and q' = 0 the elbow's
+    // generalised force is 40 (q - rest) + 0.2 q'.
+    let equations = s.model();
+    let mut c = [0.0; 2];
+    equations.coupling(&[0.1, -0.2], &[0.0, 1.0], &mut c);
+    let mut no_spring = [0.0; 2];
+    let ModelSpec::Robot { model: plain } = &load(&pendulum(TWO_OUTPUTS, "")).expect("loads").model
+    else {
+        panic!("not a robot")
+    };
+    plain
+        .equations
+        .coupling(&[0.1, -0.2], &[0.0, 1.0], &mut no_spring);
+    let added: f64 = c[1] - no_spring[1];
+    assert!(
+        (added - (40.0 * (-0.2 - 0.05) + 0.2)).abs() < 1e-12,
+        "{added}"
+    );
+    assert_eq!(c[0], no_spring[0]);
+    // The servo rows: the joint's value, weighted.
+    let servo = s.servo();
+    assert_eq!(servo.selection.as_slice(), [1.0, 0.0, 0.0, 1.0]);
+    assert_eq!(servo.weights, [1.0, -1.0]);
+    // The spring and the inputs are in the loop identity's parameters.
+    let keys: Vec<String> = s.model.parameters().into_iter().map(|(k, _)| k).collect();
+    assert!(
+        keys.iter().any(|k| k == "elbow.spring.stiffness"),
+        "{keys:?}"
+    );
+    assert!(keys.iter().any(|k| k == "input1.joint"), "{keys:?}");
+    assert_ne!(
+        s.model.parameter_hash(),
+        load(&pendulum(TWO_OUTPUTS, ""))
+            .expect("loads")
+            .model
+            .parameter_hash()
+    );
+}
+
+#[test]
+fn an_actuated_joint_that_is_not_in_the_urdf_is_refused() {
+    refused(
+        &pendulum(
+            &format!("actuated = [\"shoulder\", \"wrist\"]\n{TWO_OUTPUTS}"),
+            "",
+        ),
+        &[
+            "model.robot.actuated",
+            "\"wrist\"",
+            "double_pendulum.urdf",
+            "shoulder, elbow",
+        ],
+    );
+}
+
+#[test]
+fn a_spring_on_an_unknown_joint_or_negative_is_refused() {
+    refused(
+        &pendulum(
+            &format!("[[model.robot.springs]]\njoint = \"knee\"\nstiffness = 1.0\n{TWO_OUTPUTS}"),
+            "",
+        ),
+        &[
+            "model.robot.springs[0].joint",
+            "\"knee\"",
+            "double_pendulum.urdf",
+        ],
+    );
+    refused(
+        &pendulum(
+            &format!("[[model.robot.springs]]\njoint = \"elbow\"\nstiffness = -1.0\n{TWO_OUTPUTS}"),
+            "",
+        ),
+        &["model.robot.springs[0].stiffness", "-1", "negative"],
+    );
+}
+
+#[test]
+fn outputs_must_be_one_per_input_and_name_joints() {
+    refused(
+        &pendulum("[[model.robot.outputs]]\njoint = \"elbow\"\n", ""),
+        &["model.robot.outputs", "1 outputs", "2 actuated joints"],
+    );
+    refused(
+        &pendulum(
+            "[[model.robot.outputs]]\njoint = \"elbow\"\n[[model.robot.outputs]]\njoint = \"hip\"\n",
+            "",
+        ),
+        &["model.robot.outputs[1].joint", "\"hip\"", "double_pendulum.urdf"],
+    );
+    refused(
+        &pendulum(
+            "[[model.robot.outputs]]\nframe = \"tip\"\ncoordinate = \"z\"\n[[model.robot.outputs]]\njoint = \"elbow\"\n",
+            "",
+        ),
+        &["model.robot.outputs[0].frame", "\"tip\"", "nonlinear"],
+    );
+    refused(
+        &pendulum(
+            "[[model.robot.outputs]]\njoint = \"shoulder\"\nweight = 0.0\n[[model.robot.outputs]]\njoint = \"elbow\"\n",
+            "",
+        ),
+        &["model.robot.outputs[0].weight", "zero"],
+    );
+}
+
+#[test]
+fn a_locked_joint_must_be_a_moving_joint_and_leaves_the_coordinates() {
+    refused(
+        &pendulum(&format!("locked = [\"ankle\"]\n{TWO_OUTPUTS}"), ""),
+        &["model.robot.locked", "\"ankle\"", "double_pendulum.urdf"],
+    );
+    let s = load(&pendulum(
+        "locked = [\"elbow\"]\n[[model.robot.outputs]]\njoint = \"shoulder\"\n",
+        "",
+    ))
+    .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(s.sizes().n, 1);
+    assert_eq!(s.sizes().l, 1);
+}
+
+#[test]
+fn model_fields_of_other_kinds_and_a_robot_table_elsewhere_are_refused() {
+    refused(
+        &pendulum(TWO_OUTPUTS, "").replace("[model.robot]", "m1 = 2.0\n[model.robot]"),
+        &["model.m1", "not a field of a URDF robot"],
+    );
+    let chain = std::fs::read_to_string(ctc_tests::scenario("canonical.toml")).expect("shipped");
+    let with_robot = chain.replace("[model]", "[model.robot]\nactuated = [\"a\"]\n[model]");
+    let e = Scenario::from_toml(&with_robot, "/tmp/robot-test.toml").expect_err("refused");
+    assert!(e.to_string().contains("model.robot"), "{e}");
+    refused(
+        &pendulum(TWO_OUTPUTS, "").replace("double_pendulum.urdf", "no_such_robot.urdf"),
+        &["model.urdf", "no_such_robot.urdf", "no such file"],
+    );
+}
+
+#[test]
+fn a_plant_robot_of_another_size_is_refused_and_one_with_a_spring_is_a_mismatch() {
+    refused(
+        &pendulum(
+            TWO_OUTPUTS,
+            &format!("[plant.model]\nurdf = \"{}\"", urdf("ur5.urdf")),
+        ),
+        &["plant.model.urdf", "size"],
+    );
+    refused(
+        &pendulum(
+            TWO_OUTPUTS,
+            "[plant.model.robot]\n[[plant.model.robot.outputs]]\njoint = \"elbow\"\n",
+        ),
+        &["plant.model.robot.outputs", "controller's"],
+    );
+    let text = pendulum(
+        TWO_OUTPUTS,
+        "[plant.model.robot]\n[[plant.model.robot.springs]]\njoint = \"elbow\"\nstiffness = 5.0\n",
+    );
+    let s = load(&text).unwrap_or_else(|e| panic!("{e}"));
+    assert!(s.has_plant_overrides());
+    assert_ne!(s.model.parameter_hash(), s.plant_model.parameter_hash());
+}
+
+/// The URDF's own errors reach the user with the scenario's field in front.
+#[test]
+fn a_broken_urdf_names_the_scenario_field_and_the_urdf() {
+    let dir = std::env::temp_dir().join(format!("ctc-urdf-scenario-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let broken = dir.join("broken.urdf");
+    std::fs::write(
+        &broken,
+        r#"<robot name="r"><link name="a"/><link name="b"/><joint name="j" type="revolute"><parent link="a"/><child link="c"/><axis xyz="0 0 1"/></joint></robot>"#,
+    )
+    .expect("writes");
+    let text = pendulum(TWO_OUTPUTS, "")
+        .replace(&urdf("double_pendulum.urdf"), &broken.display().to_string());
+    refused(&text, &["model.urdf", "broken.urdf", "joint `j`", "`c`"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
