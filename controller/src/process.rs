@@ -1,14 +1,14 @@
 //! The controller process: one of the three controllers on one end of a loop.
 //! Its command line and run, here so that the tests can wrap them
-//! (tests/src/bin/); the `controller` binary is `main(Args::parse())`.
+//! (tests/src/bin/); the `controller` binary is `main(Args::parse())`. The
+//! options and steps it shares with the plant are in `ctc_shared::process`.
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
 use crate::serve::{ControllerLoop, Exit};
 use crate::AnyController;
-use ctc_shared::rt;
+use ctc_shared::process::{self, ProcessArgs};
 use ctc_shared::scenario::Scenario;
 use ctc_shared::transport::{
     ControllerEndpoint, LoopIdentity, TransportArgs, Wait, WithControllerEnd,
@@ -17,33 +17,18 @@ use ctc_shared::transport::{
 #[derive(clap::Parser)]
 #[command(version, about = "The controller of a computed torque control loop")]
 pub struct Args {
-    /// Scenario file.
-    scenario: PathBuf,
-    /// Loop name (service names derive from it); default: the scenario's name.
-    #[arg(long)]
-    loop_name: Option<String>,
+    #[command(flatten)]
+    common: ProcessArgs,
     /// How to wait for states: hybrid (sleep until shortly before the next
     /// state is due, spin, fall back to the event), spin or event.
     #[arg(long, default_value = "hybrid")]
     wait: Wait,
-    /// Pin to this core.
-    #[arg(long)]
-    core: Option<usize>,
-    /// SCHED_FIFO priority (with mlockall; idle CPUs kept polling: /dev/cpu_dma_latency held at 0).
-    #[arg(long)]
-    rt_priority: Option<i32>,
     /// How long to wait for the plant to connect (s).
     #[arg(long, default_value_t = 10.0)]
     connect_timeout: f64,
     /// Exit non-zero when no state arrives for this long (s).
     #[arg(long, default_value_t = 2.0)]
     state_timeout: f64,
-    /// Write the histograms as .hgrm files into this folder.
-    #[arg(long)]
-    hgrm_dir: Option<PathBuf>,
-    /// Write the report as TOML (for the launcher).
-    #[arg(long)]
-    report: Option<PathBuf>,
     /// Accept a plant whose model parameters differ from the scenario's
     /// (a plant that is heavier than the controller believes, on purpose).
     #[arg(long)]
@@ -56,43 +41,32 @@ pub struct Args {
 /// `controller` binary runs (and the tests' wrapper of it, with the test fault
 /// layer set in `args.transport`).
 pub fn main(args: Args) -> ExitCode {
-    rt::install_stop_handler();
-    let scenario = match Scenario::load(&args.scenario) {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("controller: error: {e}");
-            return ExitCode::from(2);
-        }
+    let started = match process::start(WHO, &args.common, &args.transport) {
+        Ok(started) => started,
+        Err(code) => return code,
     };
-    let loop_name = args
-        .loop_name
-        .clone()
-        .unwrap_or_else(|| scenario.name.clone());
-    let wait = args.wait;
-    rt::apply_process_settings("controller", args.core, args.rt_priority);
-    let identity = LoopIdentity::of(&scenario).allowing_model_mismatch(args.allow_model_mismatch);
-    for warning in args.transport.warnings() {
-        eprintln!("controller: warning: {warning}");
-    }
+    let scenario = &started.scenario;
+    let loop_name = &started.loop_name;
+    let identity = LoopIdentity::of(scenario).allowing_model_mismatch(args.allow_model_mismatch);
     let serve = Serve {
         args: &args,
-        scenario: &scenario,
-        loop_name: &loop_name,
+        scenario,
+        loop_name,
     };
     match args.transport.controller(
-        &loop_name,
+        loop_name,
         identity,
-        wait,
+        args.wait,
         Duration::from_secs_f64(args.connect_timeout),
         serve,
     ) {
         Ok(code) => code,
-        Err(e) => {
-            eprintln!("controller: error: {e}");
-            ExitCode::from(3)
-        }
+        Err(e) => process::no_transport(WHO, e),
     }
 }
+
+/// The controller's name in its messages.
+const WHO: &str = "controller";
 
 /// The controller's run once it has its end of the loop, whatever the transport.
 struct Serve<'a> {
@@ -110,12 +84,10 @@ impl WithControllerEnd for Serve<'_> {
             scenario,
             loop_name,
         } = self;
-        if !link.wait_for_peer(Duration::from_secs_f64(args.connect_timeout)) {
-            eprintln!(
-                "controller: error: no plant connected to loop `{loop_name}` within {} s",
-                args.connect_timeout
-            );
-            return ExitCode::from(4);
+        if let Err(code) =
+            process::wait_for_peer(WHO, "plant", link, loop_name, args.connect_timeout)
+        {
+            return code;
         }
         if !link.model_differences().is_empty() {
             eprintln!(
@@ -135,27 +107,15 @@ impl WithControllerEnd for Serve<'_> {
         let report = control_loop.report();
         print!("{report}");
         let mut ok = true;
-        if let Some(dir) = &args.hgrm_dir {
-            for (histogram, file) in [
+        if let Some(dir) = &args.common.hgrm_dir {
+            let files = [
                 (&control_loop.compute, "controller_compute.hgrm"),
                 (&control_loop.wake_up, "controller_wake_up.hgrm"),
-            ] {
-                let path = dir.join(file);
-                if let Err(e) = histogram.write_hgrm(&path) {
-                    eprintln!("controller: error: {}: {e}", path.display());
-                    ok = false;
-                }
-            }
+            ];
+            ok &= process::write_histograms(WHO, dir, &files, false);
         }
-        if let Some(path) = &args.report {
-            let text = toml::to_string(&report).unwrap_or_else(|e| {
-                eprintln!("controller: error: the report does not serialise as TOML: {e}");
-                String::new()
-            });
-            if let Err(e) = std::fs::write(path, text) {
-                eprintln!("controller: error: {}: {e}", path.display());
-                ok = false;
-            }
+        if let Some(path) = &args.common.report {
+            ok &= process::write_report(WHO, path, &report);
         }
         match exit {
             Ok(Exit::Finished) if ok => ExitCode::SUCCESS,

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use ctc_controller::serve::ControllerReport;
 use ctc_plant::serve::PlantReport;
 use ctc_shared::scenario::LoopMode;
-use ctc_shared::transport::Wait;
+use ctc_shared::transport::{TransportKind, Wait, ZENOH_BUILT};
 
 use crate::document::{DocumentError, ScenarioDocument};
 
@@ -249,6 +249,45 @@ pub enum LaunchTransport {
     /// (`ca.pem`, `plant.pem`, `plant-key.pem`, `controller.pem`,
     /// `controller-key.pem`); otherwise `--insecure`.
     Zenoh { tls_dir: Option<PathBuf> },
+}
+
+/// `ctc run`'s transport flags that do not make a transport.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum TransportFlagError {
+    #[error("--tls-dir and --insecure are zenoh options: add --transport zenoh")]
+    NotZenoh,
+    #[error(
+        "--transport zenoh: this build has no zenoh transport; \
+         build with `cargo build --release --features zenoh`"
+    )]
+    NotBuilt,
+    #[error("--transport zenoh needs --tls-dir DIR (mutual TLS) or --insecure")]
+    NoTlsChoice,
+    #[error("--tls-dir and --insecure exclude each other")]
+    TlsAndInsecure,
+}
+
+impl LaunchTransport {
+    /// The transport `--transport KIND [--tls-dir DIR | --insecure]` names:
+    /// zenoh needs exactly one of the two (and a build with zenoh),
+    /// iceoryx2 neither.
+    pub fn from_flags(
+        kind: TransportKind,
+        tls_dir: Option<PathBuf>,
+        insecure: bool,
+    ) -> Result<Self, TransportFlagError> {
+        match (kind, tls_dir, insecure) {
+            (TransportKind::Iceoryx2, None, false) => Ok(LaunchTransport::Iceoryx2),
+            (TransportKind::Iceoryx2, _, _) => Err(TransportFlagError::NotZenoh),
+            (TransportKind::Zenoh, _, _) if !ZENOH_BUILT => Err(TransportFlagError::NotBuilt),
+            (TransportKind::Zenoh, Some(dir), false) => {
+                Ok(LaunchTransport::Zenoh { tls_dir: Some(dir) })
+            }
+            (TransportKind::Zenoh, None, true) => Ok(LaunchTransport::Zenoh { tls_dir: None }),
+            (TransportKind::Zenoh, None, false) => Err(TransportFlagError::NoTlsChoice),
+            (TransportKind::Zenoh, Some(_), true) => Err(TransportFlagError::TlsAndInsecure),
+        }
+    }
 }
 
 impl LaunchBuilder {
@@ -707,5 +746,49 @@ impl std::fmt::Display for LoopRun {
             writeln!(f, "  controller: {}", c.waiting.throttling)?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn transport_flags_name_one_transport_or_say_what_is_wrong() {
+        use TransportKind::{Iceoryx2, Zenoh};
+        let dir = || Some(PathBuf::from("certs"));
+        assert_eq!(
+            LaunchTransport::from_flags(Iceoryx2, None, false),
+            Ok(LaunchTransport::Iceoryx2)
+        );
+        for (tls_dir, insecure) in [(dir(), false), (None, true), (dir(), true)] {
+            assert_eq!(
+                LaunchTransport::from_flags(Iceoryx2, tls_dir, insecure),
+                Err(TransportFlagError::NotZenoh)
+            );
+        }
+        if !ZENOH_BUILT {
+            assert_eq!(
+                LaunchTransport::from_flags(Zenoh, None, true),
+                Err(TransportFlagError::NotBuilt)
+            );
+            return;
+        }
+        assert_eq!(
+            LaunchTransport::from_flags(Zenoh, dir(), false),
+            Ok(LaunchTransport::Zenoh { tls_dir: dir() })
+        );
+        assert_eq!(
+            LaunchTransport::from_flags(Zenoh, None, true),
+            Ok(LaunchTransport::Zenoh { tls_dir: None })
+        );
+        assert_eq!(
+            LaunchTransport::from_flags(Zenoh, None, false),
+            Err(TransportFlagError::NoTlsChoice)
+        );
+        assert_eq!(
+            LaunchTransport::from_flags(Zenoh, dir(), true),
+            Err(TransportFlagError::TlsAndInsecure)
+        );
     }
 }

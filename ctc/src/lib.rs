@@ -6,6 +6,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod check;
+pub mod cli;
 pub mod doctor;
 pub mod document;
 pub mod latency_plot;

@@ -1,6 +1,8 @@
 //! The plant process: the simulator (or any `PlantDriver`) on one end of a loop.
 //! Its command line and run, here so that the tests can wrap them
-//! (tests/src/bin/); the `plant` binary is `main(Args::parse())`.
+//! (tests/src/bin/); the `plant` binary is `main(Args::parse())`. The
+//! options and steps it shares with the controller are in
+//! `ctc_shared::process`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -10,18 +12,16 @@ use crate::driver::SimulatedPlant;
 use crate::serve::{PlantLoop, PlantOptions};
 use crate::Simulator;
 use ctc_shared::monitor::Mirror;
+use ctc_shared::process::{self, ProcessArgs};
 use ctc_shared::rt;
-use ctc_shared::scenario::{LoopMode, Scenario, ScenarioError};
+use ctc_shared::scenario::{LoopMode, Scenario};
 use ctc_shared::transport::{LoopIdentity, PlantEndpoint, TransportArgs, Wait, WithPlantEnd};
 
 #[derive(clap::Parser)]
 #[command(version, about = "The plant of a computed torque control loop")]
 pub struct Args {
-    /// Scenario file.
-    scenario: PathBuf,
-    /// Loop name (service names derive from it); default: the scenario's name.
-    #[arg(long)]
-    loop_name: Option<String>,
+    #[command(flatten)]
+    common: ProcessArgs,
     /// Timing mode, lockstep or realtime; default: the scenario's loop.mode.
     #[arg(long)]
     mode: Option<LoopMode>,
@@ -29,12 +29,6 @@ pub struct Args {
     /// to the tick; spin, then the event for the command), spin or event.
     #[arg(long, default_value = "hybrid")]
     wait: Wait,
-    /// Pin to this core.
-    #[arg(long)]
-    core: Option<usize>,
-    /// SCHED_FIFO priority (with mlockall; idle CPUs kept polling: /dev/cpu_dma_latency held at 0).
-    #[arg(long)]
-    rt_priority: Option<i32>,
     /// How long to wait for the controller to connect (s).
     #[arg(long, default_value_t = 10.0)]
     connect_timeout: f64,
@@ -49,12 +43,6 @@ pub struct Args {
     /// and `ctc replay`. Written after the loop from what it kept in memory.
     #[arg(long)]
     mcap: Option<PathBuf>,
-    /// Write the histograms as .hgrm files into this folder.
-    #[arg(long)]
-    hgrm_dir: Option<PathBuf>,
-    /// Write the report as TOML (for the launcher).
-    #[arg(long)]
-    report: Option<PathBuf>,
     /// Realtime: write the per-period timeline (tick lateness, round trip,
     /// misses, machine stalls) as CSV, for `ctc plot --timeline`.
     #[arg(long)]
@@ -67,49 +55,33 @@ pub struct Args {
 /// `plant` binary runs (and the tests' wrapper of it, with the test fault
 /// layer set in `args.transport`).
 pub fn main(args: Args) -> ExitCode {
-    rt::install_stop_handler();
-    let loaded = std::fs::read_to_string(&args.scenario)
-        .map_err(|source| ScenarioError::Read {
-            file: args.scenario.clone(),
-            source,
-        })
-        .and_then(|text| Scenario::from_toml(&text, &args.scenario).map(|s| (text, s)));
-    let (scenario_text, scenario) = match loaded {
-        Ok(loaded) => loaded,
-        Err(e) => {
-            eprintln!("plant: error: {e}");
-            return ExitCode::from(2);
-        }
+    let started = match process::start(WHO, &args.common, &args.transport) {
+        Ok(started) => started,
+        Err(code) => return code,
     };
-    let loop_name = args
-        .loop_name
-        .clone()
-        .unwrap_or_else(|| scenario.name.clone());
-    let wait = args.wait;
+    let scenario = &started.scenario;
+    let loop_name = &started.loop_name;
     let mode = args.mode.unwrap_or(scenario.control_loop.mode);
-    rt::apply_process_settings("plant", args.core, args.rt_priority);
-
-    for warning in args.transport.warnings() {
-        eprintln!("plant: warning: {warning}");
-    }
     let serve = Serve {
         args: &args,
-        scenario: &scenario,
-        scenario_text: &scenario_text,
-        loop_name: &loop_name,
+        scenario,
+        scenario_text: &started.scenario_text,
+        loop_name,
         mode,
     };
-    match args
-        .transport
-        .plant(&loop_name, LoopIdentity::of_plant(&scenario), wait, serve)
-    {
+    match args.transport.plant(
+        loop_name,
+        LoopIdentity::of_plant(scenario),
+        args.wait,
+        serve,
+    ) {
         Ok(code) => code,
-        Err(e) => {
-            eprintln!("plant: error: {e}");
-            ExitCode::from(3)
-        }
+        Err(e) => process::no_transport(WHO, e),
     }
 }
+
+/// The plant's name in its messages.
+const WHO: &str = "plant";
 
 /// The plant's run once it has its end of the loop, whatever the transport.
 struct Serve<'a> {
@@ -140,12 +112,10 @@ impl WithPlantEnd for Serve<'_> {
                 None
             }
         };
-        if !link.wait_for_peer(Duration::from_secs_f64(args.connect_timeout)) {
-            eprintln!(
-                "plant: error: no controller connected to loop `{loop_name}` within {} s",
-                args.connect_timeout
-            );
-            return ExitCode::from(4);
+        if let Err(code) =
+            process::wait_for_peer(WHO, "controller", link, loop_name, args.connect_timeout)
+        {
+            return code;
         }
         if !link.model_differences().is_empty() {
             eprintln!(
@@ -207,34 +177,18 @@ impl WithPlantEnd for Serve<'_> {
                 ok = false;
             }
         }
-        if let Some(dir) = &args.hgrm_dir {
+        if let Some(dir) = &args.common.hgrm_dir {
             let files = [
                 (&plant_loop.round_trip, "plant_round_trip.hgrm"),
                 (&plant_loop.tick_jitter, "plant_tick_jitter.hgrm"),
             ];
-            for (histogram, file) in files {
-                if histogram.count() == 0 {
-                    continue;
-                }
-                let path = dir.join(file);
-                if let Err(e) = histogram.write_hgrm(&path) {
-                    eprintln!("plant: error: {}: {e}", path.display());
-                    ok = false;
-                }
-            }
+            ok &= process::write_histograms(WHO, dir, &files, true);
         }
         match result {
             Ok(report) => {
                 print!("{report}");
-                if let Some(path) = &args.report {
-                    let text = toml::to_string(&report).unwrap_or_else(|e| {
-                        eprintln!("plant: error: the report does not serialise as TOML: {e}");
-                        String::new()
-                    });
-                    if let Err(e) = std::fs::write(path, text) {
-                        eprintln!("plant: error: {}: {e}", path.display());
-                        ok = false;
-                    }
+                if let Some(path) = &args.common.report {
+                    ok &= process::write_report(WHO, path, &report);
                 }
                 if rt::stop_requested() {
                     eprintln!("plant: stopped by signal");

@@ -20,6 +20,7 @@ pub mod model;
 pub mod monitor;
 pub mod offcpu;
 pub mod periods;
+pub mod process;
 pub mod rt;
 pub mod sample;
 pub mod scenario;

@@ -1,0 +1,171 @@
+//! `ctc run`: one scenario through the plant and controller processes, one summary.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use super::{document, fail};
+use crate::launch::{Binaries, LaunchBuilder, LaunchTransport};
+use ctc_shared::scenario::LoopMode;
+use ctc_shared::transport::{TransportKind, Wait};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Scenario file, or the name of a shipped one (`ctc scenarios`; default: canonical).
+    scenario: Option<PathBuf>,
+    /// Change a field first, e.g. `--set controller.kp=100` (repeatable).
+    #[arg(long = "set", value_name = "FIELD=VALUE")]
+    set: Vec<String>,
+    /// Timing mode, lockstep or realtime (default: the scenario's loop.mode).
+    #[arg(long)]
+    mode: Option<LoopMode>,
+    /// How the controller waits for states: hybrid (sleep until shortly
+    /// before the next state is due, then spin; the event when late), spin or event.
+    #[arg(long, default_value = "hybrid")]
+    wait: Wait,
+    /// How the plant waits for its tick and the commands: hybrid, spin or event.
+    #[arg(long, default_value = "hybrid")]
+    plant_wait: Wait,
+    /// Loop name (default: unique, from the scenario's name).
+    #[arg(long)]
+    loop_name: Option<String>,
+    /// Pin the plant and the controller: `--cores 0,1`.
+    #[arg(long, value_delimiter = ',')]
+    cores: Option<Vec<usize>>,
+    /// SCHED_FIFO priority for both processes (with mlockall; idle CPUs kept polling: /dev/cpu_dma_latency held at 0).
+    #[arg(long)]
+    rt_priority: Option<i32>,
+    /// Write the trajectory as CSV.
+    #[arg(long)]
+    csv: Option<PathBuf>,
+    /// Write the run as MCAP (for Foxglove, `ctc plot --mcap`, `ctc replay`).
+    #[arg(long)]
+    mcap: Option<PathBuf>,
+    /// Write the latency histograms (.hgrm) into this folder.
+    #[arg(long)]
+    hgrm_dir: Option<PathBuf>,
+    /// Realtime: write the plant's per-period deadline timeline (CSV) for `ctc plot --timeline`.
+    #[arg(long)]
+    timeline: Option<PathBuf>,
+    /// Write both processes' full reports (plant.toml, controller.toml:
+    /// every itemised deadline miss and time off the CPU) into this folder.
+    #[arg(long, value_name = "DIR")]
+    reports: Option<PathBuf>,
+    /// iceoryx2 (shared memory) or zenoh (on loopback here, as across
+    /// machines; needs a build with `--features zenoh`).
+    #[arg(long, value_enum, default_value = "iceoryx2")]
+    transport: TransportKind,
+    /// zenoh: mutual TLS with the certificates in this folder (ca.pem,
+    /// plant.pem, plant-key.pem, controller.pem, controller-key.pem; see docs/zenoh.md).
+    #[arg(long, value_name = "DIR")]
+    tls_dir: Option<PathBuf>,
+    /// zenoh: run without TLS (anyone who reaches the port could command the plant).
+    #[arg(long)]
+    insecure: bool,
+}
+
+pub fn run(args: Args) -> ExitCode {
+    let Args {
+        scenario,
+        set,
+        mode,
+        wait,
+        plant_wait,
+        loop_name,
+        cores,
+        rt_priority,
+        csv,
+        mcap,
+        hgrm_dir,
+        timeline,
+        reports,
+        transport,
+        tls_dir,
+        insecure,
+    } = args;
+    let transport = match LaunchTransport::from_flags(transport, tls_dir, insecure) {
+        Ok(t) => t,
+        Err(e) => return fail(e, 2),
+    };
+    if transport == (LaunchTransport::Zenoh { tls_dir: None }) {
+        eprintln!("ctc: warning: --insecure: the loop runs over zenoh without TLS");
+    }
+    let document = match document(scenario, &set) {
+        Ok(d) => d,
+        Err(code) => return code,
+    };
+    let binaries = match Binaries::locate() {
+        Ok(b) => b,
+        Err(e) => return fail(e, 2),
+    };
+    let loop_name =
+        loop_name.unwrap_or_else(|| crate::launch::unique_loop_name(&document.scenario().name));
+    eprintln!("ctc: loop `{loop_name}` (watch it with `ctc monitor {loop_name}`)");
+    let mut launch = LaunchBuilder::new(binaries, document)
+        .controller_wait(wait)
+        .plant_wait(plant_wait)
+        .transport(transport);
+    if let Some(mode) = mode {
+        launch = launch.mode(mode);
+    }
+    launch = launch.loop_name(loop_name);
+    match cores.as_deref() {
+        None => {}
+        Some([p, c]) => launch = launch.cores(*p, *c),
+        Some(other) => {
+            return fail(
+                format!(
+                "--cores {other:?}: expected two cores, plant then controller, e.g. `--cores 0,1`"
+            ),
+                2,
+            )
+        }
+    }
+    if let Some(priority) = rt_priority {
+        launch = launch.rt_priority(priority);
+    }
+    if let Some(csv) = &csv {
+        launch = launch.csv(csv);
+    }
+    if let Some(mcap) = &mcap {
+        launch = launch.mcap(mcap);
+    }
+    if let Some(dir) = &hgrm_dir {
+        launch = launch.hgrm_dir(dir);
+    }
+    if let Some(path) = &timeline {
+        launch = launch.timeline(path);
+    }
+    let run = match launch.run() {
+        Ok(run) => run,
+        Err(e) => return fail(e, 1),
+    };
+    print!("{run}");
+    if let Some(csv) = csv {
+        println!("  trajectory written to {}", csv.display());
+    }
+    if let Some(mcap) = mcap {
+        println!("  recording written to {}", mcap.display());
+    }
+    if let Some(dir) = hgrm_dir {
+        println!("  histograms written to {}", dir.display());
+    }
+    if let Some(path) = timeline {
+        match run.mark_timeline(&path) {
+            Ok(()) => println!(
+                "  deadline timeline written to {} (controller stalls marked)",
+                path.display()
+            ),
+            Err(e) => {
+                println!("  deadline timeline written to {}", path.display());
+                eprintln!("ctc: warning: controller stalls not marked: {e}");
+            }
+        }
+    }
+    if let Some(dir) = reports {
+        match run.write_reports(&dir) {
+            Ok(()) => println!("  reports written to {}", dir.display()),
+            Err(e) => return fail(e, 1),
+        }
+    }
+    ExitCode::SUCCESS
+}
