@@ -3,14 +3,12 @@
 
 use ctc_controller::serve::reply;
 use ctc_controller::{AnyController, Controller, StepError};
-use ctc_plant::Simulator;
+use ctc_plant::{Judged, PeriodJudge, Simulator};
+use ctc_shared::classify::Ending;
 use ctc_shared::periods::{Applied, Arrival, Period, PeriodLog, Received};
 use ctc_shared::rt::monotonic_ns;
 use ctc_shared::scenario::{Letter, Scenario};
-use ctc_shared::Inputs;
-
-use ctc_shared::classify::{classify, within_bounds, Ending, TAIL_FRACTION};
-use ctc_shared::trace::{Row, Trace};
+use ctc_shared::trace::Trace;
 
 #[derive(Clone, Debug)]
 pub struct RunReport {
@@ -35,36 +33,18 @@ pub struct RunReport {
 pub fn run(scenario: &Scenario) -> RunReport {
     let mut plant = Simulator::new(scenario);
     let mut controller = AnyController::new(scenario);
-    let servo = scenario.servo();
+    let mut judge = PeriodJudge::new(scenario);
     let steps = scenario.steps();
     let sizes = scenario.sizes();
     let mut trace = Trace::with_capacity(steps + 1, sizes.n, sizes.l);
     let mut periods = PeriodLog::with_capacity(steps + 1);
-    let tail_start = scenario.horizon * (1.0 - TAIL_FRACTION);
-    let mut tail_max_sigma = 0.0_f64;
-    let mut max_drift = 0.0_f64;
     let mut max_iterations = 0;
     let mut ending = Ending::Completed;
     let mut completed = 0;
 
     for i in 0..=steps {
         let m = plant.measure();
-        let sigma = servo.error(&m.q, m.t);
-        max_drift = max_drift.max(plant.constraint_drift());
-        if m.t >= tail_start - 1e-12 {
-            tail_max_sigma = tail_max_sigma.max(sigma.abs());
-        }
-        let mut row = Row {
-            t: m.t,
-            q: m.q,
-            qd: m.qd,
-            sigma,
-            u: Inputs::repeat(sizes.l, f64::NAN),
-            iterations: 0,
-            residual: f64::NAN,
-            condition: f64::NAN,
-        };
-        let diverged = !within_bounds(&m.q, &m.qd);
+        let Judged { mut row, diverged } = judge.judge(&m, plant.constraint_drift());
         if diverged {
             trace.push(&row);
             ending = Ending::Failed { t: m.t };
@@ -119,12 +99,12 @@ pub fn run(scenario: &Scenario) -> RunReport {
     }
     let final_sigma = trace.last().map_or(f64::NAN, |r| r.sigma);
     RunReport {
-        letter: classify(ending, tail_max_sigma),
+        letter: judge.letter(ending),
         ending,
         steps: completed,
         final_sigma,
-        tail_max_sigma,
-        max_drift,
+        tail_max_sigma: judge.tail_max_sigma(),
+        max_drift: judge.max_drift(),
         max_iterations,
         trace,
         periods,

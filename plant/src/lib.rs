@@ -9,6 +9,7 @@
 
 pub mod driver;
 pub mod integrator;
+pub mod judge;
 mod period_map;
 pub mod process;
 mod schur;
@@ -16,4 +17,5 @@ pub mod serve;
 pub mod simulator;
 mod small;
 
+pub use judge::{Judged, PeriodJudge};
 pub use simulator::{Measurement, Simulator};

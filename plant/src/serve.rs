@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use ctc_shared::classify::{classify, within_bounds, Ending, TAIL_FRACTION};
+use ctc_shared::classify::Ending;
 use ctc_shared::deadline::{DeadlineRecord, DeadlineSummary};
 use ctc_shared::latency::{Latency, LatencySummary};
 use ctc_shared::monitor::{Mirror, MonitorSample, MIRROR_INTERVAL_S};
@@ -17,6 +17,8 @@ use ctc_shared::wait::{WaitSummary, Waiter};
 use ctc_shared::{Coordinates, Inputs, Sizes};
 
 use crate::driver::PlantDriver;
+use crate::judge::{Judged, PeriodJudge};
+use crate::Measurement;
 
 /// Realtime: a command must arrive within this fraction of the period.
 pub const DEADLINE_FRACTION: f64 = 0.8;
@@ -109,6 +111,18 @@ struct Outage {
     start_t: f64,
     end_t: Option<f64>,
     periods: u64,
+}
+
+/// One period's clock readings (monotonic ns): its tick, the wake-up for it
+/// and the thread CPU clock then (realtime; else 0), the state's send and
+/// the end of its publish.
+#[derive(Clone, Copy, Debug, Default)]
+struct PeriodClock {
+    tick_ns: u64,
+    woke_ns: u64,
+    woke_cpu_ns: u64,
+    sent_ns: u64,
+    published_ns: u64,
 }
 
 /// Why the plant loop stopped before doing its job.
@@ -237,14 +251,11 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
 
     /// Runs to the horizon, a failure, or a stop request; then tells the controller to finish.
     pub fn run(&mut self) -> Result<PlantReport, PlantError> {
-        let servo = self.scenario.servo();
         let steps = self.scenario.steps();
         let h = self.scenario.h;
         let period_ns = period_ns(self.scenario);
         self.waiter.restart_cpu_meter();
-        let tail_start = self.scenario.horizon * (1.0 - TAIL_FRACTION);
-        let mut tail_max_sigma = 0.0_f64;
-        let mut max_drift = 0.0_f64;
+        let mut judge = PeriodJudge::new(self.scenario);
         let mut ending = Ending::Completed;
         let mut completed = 0u64;
         let start_ns = monotonic_ns() + 2_000_000;
@@ -260,43 +271,17 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
                 ending = Ending::Failed { t: seq as f64 * h };
                 break;
             }
-            let tick_ns = start_ns + seq * period_ns;
-            let mut woke_ns = 0;
-            let mut woke_cpu_ns = 0;
+            let mut clock = PeriodClock {
+                tick_ns: start_ns + seq * period_ns,
+                ..PeriodClock::default()
+            };
             if realtime {
-                let now = monotonic_ns();
-                if let Some((from, cpu)) = waited.take() {
-                    let cpu_ns = thread_cpu_ns().saturating_sub(cpu);
-                    self.waiter.worked(from, now, cpu_ns);
-                }
-                let waited_for_tick = now < tick_ns;
-                woke_ns = self.waiter.tick(tick_ns);
-                woke_cpu_ns = thread_cpu_ns();
-                let lateness = woke_ns.saturating_sub(tick_ns);
-                self.tick_jitter.record(lateness);
-                if waited_for_tick {
-                    self.tick_wake_up.record(lateness);
-                }
-                self.deadlines.tick(lateness);
+                self.wait_for_tick(&mut clock, waited.take());
             }
             let m = self.driver.read_state();
-            let sigma = servo.error(&m.q, m.t);
-            max_drift = max_drift.max(self.driver.constraint_drift());
-            if m.t >= tail_start - 1e-12 {
-                tail_max_sigma = tail_max_sigma.max(sigma.abs());
-            }
-            let mut row = Row {
-                t: m.t,
-                q: m.q,
-                qd: m.qd,
-                sigma,
-                u: Inputs::repeat(self.sizes.l, f64::NAN),
-                iterations: 0,
-                residual: f64::NAN,
-                condition: f64::NAN,
-            };
+            let Judged { mut row, diverged } = judge.judge(&m, self.driver.constraint_drift());
+            let sigma = row.sigma;
             let last = seq == steps as u64;
-            let diverged = !within_bounds(&m.q, &m.qd);
             if last || diverged {
                 self.record(row);
                 if diverged {
@@ -304,27 +289,7 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
                 }
                 break;
             }
-            let sent_ns = monotonic_ns();
-            self.link.send(StateSample::EMPTY, |s| {
-                s.seq = seq;
-                s.t = m.t;
-                s.sent_ns = sent_ns;
-                s.n = m.q.len() as u32;
-                s.m = self.sizes.m as u32;
-                s.l = self.sizes.l as u32;
-                s.q = m.q.padded();
-                s.qd = m.qd.padded();
-            })?;
-            // Realtime: held off the CPU from the wake-up to the end of the
-            // publish is a gap like one in a wait (a thread CPU clock read
-            // is a system call, about 0.3 us).
-            // The state is visible to the controller by the publish's end
-            // (a stall inside it, charged to the thread or not, delays that).
-            let published_ns = monotonic_ns();
-            if realtime {
-                let cpu_ns = thread_cpu_ns().saturating_sub(woke_cpu_ns);
-                self.waiter.worked(woke_ns, published_ns, cpu_ns);
-            }
+            self.publish_state(seq, &m, &mut clock)?;
 
             let mut period = Period {
                 seq,
@@ -336,103 +301,16 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
                 machine_stall: false,
                 applied: Applied::Nothing,
             };
-            let answer = match self.options.mode {
-                LoopMode::Lockstep => self.await_lockstep(seq, m.t, sent_ns),
-                LoopMode::Realtime => {
-                    let deadline = tick_ns + (period_ns as f64 * DEADLINE_FRACTION) as u64;
-                    let answer = self.await_realtime(seq, m.t, sent_ns, deadline);
-                    waited = Some((monotonic_ns(), thread_cpu_ns()));
-                    period.tick_lateness_ns = Some(woke_ns.saturating_sub(tick_ns));
-                    period.deadline_missed = answer.is_none();
-                    period.machine_stall = self.deadlines.period(
-                        seq,
-                        m.t,
-                        tick_ns,
-                        woke_ns,
-                        sent_ns,
-                        published_ns,
-                        deadline,
-                        answer.map(|(_, received_ns)| received_ns),
-                        self.waiter.held_off_at(deadline),
-                    );
-                    answer
-                }
-            };
-            if let Some((_, received_ns)) = answer {
-                period.round_trip_ns = Some(received_ns.saturating_sub(sent_ns));
-            }
-            let answer = answer.map(|(command, _)| command);
-            if let Some(command) = answer.filter(|c| c.status == CommandStatus::Shutdown as u32) {
-                eprintln!(
-                    "plant: the controller shut down (answering state {}); stopping at t = {:.3} s",
-                    command.seq, m.t
-                );
-                self.periods.period(period);
-                self.record(row);
-                ending = Ending::Failed { t: m.t };
-                break;
-            }
-            if let Some(command) = answer {
-                period.compute_ns = Some(command.compute_ns);
-                self.last_compute_ns = command.compute_ns;
-                self.last_status = command.status;
-                self.periods.command(Received {
-                    period: seq,
-                    t: m.t,
-                    arrival: Arrival::InTime,
-                    command,
-                });
-            }
-            let policies = self.scenario.control_loop;
-            let (u, applied) = match answer {
-                Some(command) => {
-                    self.controller_back(m.t);
-                    match self.usable(&command) {
-                        Ok(u) => {
-                            row.iterations = command.iterations;
-                            row.residual = command.residual;
-                            row.condition = command.condition;
-                            (u, Applied::Command)
-                        }
-                        Err(Some(stop)) if self.options.mode == LoopMode::Lockstep => {
-                            // Lockstep mirrors the in-process runner: a failed step ends the run.
-                            self.periods.period(period);
-                            self.record(row);
-                            ending = stop;
-                            break;
-                        }
-                        Err(_) => (
-                            self.safe(policies.safe_command),
-                            Applied::Safe(policies.safe_command),
-                        ),
-                    }
-                }
-                None if self.options.mode == LoopMode::Lockstep => {
-                    eprintln!(
-                        "plant: no command for state {seq} within {:?}; stopping",
-                        self.options.command_timeout
-                    );
+            let answer = self.await_answer(seq, &m, &clock, &mut period, &mut waited);
+            let u = match self.settle(seq, &m, answer, &mut period, &mut row) {
+                Ok(u) => u,
+                Err(stop) => {
                     self.periods.period(period);
                     self.record(row);
-                    ending = Ending::Failed { t: m.t };
+                    ending = stop;
                     break;
                 }
-                None => {
-                    self.counters.deadline_misses += 1;
-                    if self.missed(m.t) {
-                        (
-                            self.safe(policies.safe_command),
-                            Applied::Safe(policies.safe_command),
-                        )
-                    } else {
-                        (
-                            self.safe(policies.late_command),
-                            Applied::LatePolicy(policies.late_command),
-                        )
-                    }
-                }
             };
-            period.applied = applied;
             self.periods.period(period);
             row.u = u;
             self.record(row);
@@ -445,11 +323,202 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
             seq += 1;
         }
         self.finish(seq)?;
+        Ok(self.report(seq, completed, ending, &judge))
+    }
+
+    /// Realtime: waits for the period's tick, after charging the work since
+    /// the last period's wait for its command ended (`waited`: the wall and
+    /// thread CPU clocks then); records the tick's lateness.
+    fn wait_for_tick(&mut self, clock: &mut PeriodClock, waited: Option<(u64, u64)>) {
+        let tick_ns = clock.tick_ns;
+        let now = monotonic_ns();
+        if let Some((from, cpu)) = waited {
+            let cpu_ns = thread_cpu_ns().saturating_sub(cpu);
+            self.waiter.worked(from, now, cpu_ns);
+        }
+        let waited_for_tick = now < tick_ns;
+        clock.woke_ns = self.waiter.tick(tick_ns);
+        clock.woke_cpu_ns = thread_cpu_ns();
+        let lateness = clock.woke_ns.saturating_sub(tick_ns);
+        self.tick_jitter.record(lateness);
+        if waited_for_tick {
+            self.tick_wake_up.record(lateness);
+        }
+        self.deadlines.tick(lateness);
+    }
+
+    /// Publishes the state `m` of period `seq`; its send and publish-end times go into `clock`.
+    fn publish_state(
+        &mut self,
+        seq: u64,
+        m: &Measurement,
+        clock: &mut PeriodClock,
+    ) -> Result<(), SendError> {
+        let sent_ns = monotonic_ns();
+        self.link.send(StateSample::EMPTY, |s| {
+            s.seq = seq;
+            s.t = m.t;
+            s.sent_ns = sent_ns;
+            s.n = m.q.len() as u32;
+            s.m = self.sizes.m as u32;
+            s.l = self.sizes.l as u32;
+            s.q = m.q.padded();
+            s.qd = m.qd.padded();
+        })?;
+        // Realtime: held off the CPU from the wake-up to the end of the
+        // publish is a gap like one in a wait (a thread CPU clock read
+        // is a system call, about 0.3 us).
+        // The state is visible to the controller by the publish's end
+        // (a stall inside it, charged to the thread or not, delays that).
+        let published_ns = monotonic_ns();
+        if self.options.mode == LoopMode::Realtime {
+            let cpu_ns = thread_cpu_ns().saturating_sub(clock.woke_cpu_ns);
+            self.waiter.worked(clock.woke_ns, published_ns, cpu_ns);
+        }
+        clock.sent_ns = sent_ns;
+        clock.published_ns = published_ns;
+        Ok(())
+    }
+
+    /// The command that answers the state of period `seq`, if one comes in
+    /// time (lockstep: within the command timeout; realtime: by the
+    /// deadline, which is judged here); its timing goes into `period`.
+    fn await_answer(
+        &mut self,
+        seq: u64,
+        m: &Measurement,
+        clock: &PeriodClock,
+        period: &mut Period,
+        waited: &mut Option<(u64, u64)>,
+    ) -> Option<CommandSample> {
+        let PeriodClock {
+            tick_ns,
+            woke_ns,
+            sent_ns,
+            published_ns,
+            ..
+        } = *clock;
+        let answer = match self.options.mode {
+            LoopMode::Lockstep => self.await_lockstep(seq, m.t, sent_ns),
+            LoopMode::Realtime => {
+                let deadline =
+                    tick_ns + (period_ns(self.scenario) as f64 * DEADLINE_FRACTION) as u64;
+                let answer = self.await_realtime(seq, m.t, sent_ns, deadline);
+                *waited = Some((monotonic_ns(), thread_cpu_ns()));
+                period.tick_lateness_ns = Some(woke_ns.saturating_sub(tick_ns));
+                period.deadline_missed = answer.is_none();
+                period.machine_stall = self.deadlines.period(
+                    seq,
+                    m.t,
+                    tick_ns,
+                    woke_ns,
+                    sent_ns,
+                    published_ns,
+                    deadline,
+                    answer.map(|(_, received_ns)| received_ns),
+                    self.waiter.held_off_at(deadline),
+                );
+                answer
+            }
+        };
+        if let Some((_, received_ns)) = answer {
+            period.round_trip_ns = Some(received_ns.saturating_sub(sent_ns));
+        }
+        answer.map(|(command, _)| command)
+    }
+
+    /// What period `seq` applies, given its `answer`: the command's force
+    /// (its diagnostics into `row`), else the late-command policy or the safe
+    /// command (`period.applied` says which). Err: how the run ends here
+    /// (the controller shut down; lockstep: a failed step, or no answer).
+    fn settle(
+        &mut self,
+        seq: u64,
+        m: &Measurement,
+        answer: Option<CommandSample>,
+        period: &mut Period,
+        row: &mut Row,
+    ) -> Result<Inputs, Ending> {
+        if let Some(command) = answer.filter(|c| c.status == CommandStatus::Shutdown as u32) {
+            eprintln!(
+                "plant: the controller shut down (answering state {}); stopping at t = {:.3} s",
+                command.seq, m.t
+            );
+            return Err(Ending::Failed { t: m.t });
+        }
+        if let Some(command) = answer {
+            period.compute_ns = Some(command.compute_ns);
+            self.last_compute_ns = command.compute_ns;
+            self.last_status = command.status;
+            self.periods.command(Received {
+                period: seq,
+                t: m.t,
+                arrival: Arrival::InTime,
+                command,
+            });
+        }
+        let policies = self.scenario.control_loop;
+        let (u, applied) = match answer {
+            Some(command) => {
+                self.controller_back(m.t);
+                match self.usable(&command) {
+                    Ok(u) => {
+                        row.iterations = command.iterations;
+                        row.residual = command.residual;
+                        row.condition = command.condition;
+                        (u, Applied::Command)
+                    }
+                    Err(Some(stop)) if self.options.mode == LoopMode::Lockstep => {
+                        // Lockstep mirrors the in-process runner: a failed step ends the run.
+                        return Err(stop);
+                    }
+                    Err(_) => (
+                        self.safe(policies.safe_command),
+                        Applied::Safe(policies.safe_command),
+                    ),
+                }
+            }
+            None if self.options.mode == LoopMode::Lockstep => {
+                eprintln!(
+                    "plant: no command for state {seq} within {:?}; stopping",
+                    self.options.command_timeout
+                );
+                return Err(Ending::Failed { t: m.t });
+            }
+            None => {
+                self.counters.deadline_misses += 1;
+                if self.missed(m.t) {
+                    (
+                        self.safe(policies.safe_command),
+                        Applied::Safe(policies.safe_command),
+                    )
+                } else {
+                    (
+                        self.safe(policies.late_command),
+                        Applied::LatePolicy(policies.late_command),
+                    )
+                }
+            }
+        };
+        period.applied = applied;
+        Ok(u)
+    }
+
+    /// The run's report once its loop is over (`seq` periods, `completed`
+    /// of them applied, `ending` how); the monitors learn how it ended.
+    fn report(
+        &self,
+        seq: u64,
+        completed: u64,
+        mut ending: Ending,
+        judge: &PeriodJudge,
+    ) -> PlantReport {
+        let h = self.scenario.h;
         if let (Some((t, condition)), Ending::Completed) = (self.counters.singular_seen, ending) {
             ending = Ending::Singular { t, condition };
         }
         let c = self.counters;
-        let letter: Letter = classify(ending, tail_max_sigma);
+        let letter: Letter = judge.letter(ending);
         // The monitors learn how the run ended.
         let final_q = self.last_q;
         self.mirror(
@@ -460,15 +529,15 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
             completed,
             Some(letter),
         );
-        Ok(PlantReport {
+        PlantReport {
             scenario: self.scenario.name.clone(),
             mode: self.options.mode.key().into(),
             letter: letter.to_string(),
             ending: describe(ending),
             steps: completed,
             final_sigma: self.last_sigma,
-            tail_max_sigma,
-            max_drift,
+            tail_max_sigma: judge.tail_max_sigma(),
+            max_drift: judge.max_drift(),
             deadline_misses: c.deadline_misses,
             late_commands: c.late,
             stale_commands: c.stale,
@@ -496,7 +565,7 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
                 .then(|| self.tick_wake_up.summary()),
             deadlines: (self.options.mode == LoopMode::Realtime).then(|| self.deadlines.summary()),
             waiting: self.waiter.summary(),
-        })
+        }
     }
 
     /// Lockstep: the command answering `seq` and when it was received;
