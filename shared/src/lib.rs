@@ -32,6 +32,6 @@ pub mod transport;
 pub mod wait;
 
 pub use fixed::{Coordinates, Inputs};
-pub use linalg::{Matrix, Vector};
+pub use linalg::Vector;
 pub use model::{AnyModel, Equations, ModelData, Sizes};
 pub use servo::LinearServo;
