@@ -20,6 +20,7 @@ pub mod model;
 pub mod monitor;
 pub mod offcpu;
 pub mod periods;
+pub mod process;
 pub mod rt;
 pub mod sample;
 pub mod scenario;
@@ -31,6 +32,6 @@ pub mod transport;
 pub mod wait;
 
 pub use fixed::{Coordinates, Inputs};
-pub use linalg::{Matrix, Vector};
+pub use linalg::Vector;
 pub use model::{AnyModel, Equations, ModelData, Sizes};
 pub use servo::LinearServo;
