@@ -12,11 +12,9 @@ pub fn run() -> ExitCode {
             Ok(d) => {
                 let s = d.scenario();
                 let n = s.sizes().n;
-                let model = match &s.model {
-                    ctc_shared::scenario::ModelSpec::File { model } => {
-                        format!("file {}", model.path.display())
-                    }
-                    _ => s.model_kind().to_string(),
+                let model = match s.model.source() {
+                    Some((key, path)) => format!("{key} {}", path.display()),
+                    None => s.model_kind().to_string(),
                 };
                 println!(
                     "{name:<width$} {model} ({} coordinates, n = {n}), task {}, {}, {} at h = {} s for {} s",
