@@ -157,9 +157,42 @@ fn doctor_reports_findings_and_a_measured_floor() {
             );
         }
     }
+    // With a rate: the reference loop, every one of its periods counted.
+    let out = ctc()
+        .args([
+            "doctor",
+            "--cores",
+            "0",
+            "--seconds",
+            "0.2",
+            "--rate",
+            "1000",
+        ])
+        .output()
+        .expect("ctc runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    assert!(
+        stdout.contains("reference loop at 1000 Hz") && stdout.contains(" missed of 200 "),
+        "{stdout}"
+    );
+    let out = ctc()
+        .args(["doctor", "--seconds", "0.1", "--rate", "0"])
+        .output()
+        .expect("ctc runs");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--rate 0"));
     // A core that does not exist: nothing measured, exit code 1.
     let out = ctc()
-        .args(["doctor", "--cores", "4096", "--seconds", "0.1"])
+        .args([
+            "doctor",
+            "--cores",
+            "4096",
+            "--seconds",
+            "0.1",
+            "--rate",
+            "1000",
+        ])
         .output()
         .expect("ctc runs");
     assert_eq!(out.status.code(), Some(1));

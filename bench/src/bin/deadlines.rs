@@ -7,6 +7,10 @@
 //! cores, idle and loaded, with and without SCHED_FIFO, and right after
 //! each run the floor at that run's period, load and scheduling (the VM's
 //! wake-ups drift over minutes, so each tick is compared with its own).
+//! Right before each run it runs the reference loop (the `reference`
+//! binary beside this one: the thinnest loop of the same shape, rate, wait,
+//! priority and cores, written without this project's code) for as long,
+//! and reports the run's misses beside the reference's and their ratio.
 //!
 //! `cargo build --release --workspace && cargo run --release -p ctc-bench --bin deadlines -- [--seconds 60] [--out FILE]`
 
@@ -18,6 +22,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use clap::Parser;
+use ctc::doctor::reference::ReferenceRun;
 use ctc::doctor::{measure_floor, Floor, FloorOptions};
 use ctc::launch::{unique_loop_name, Binaries, LaunchBuilder, LoopRun};
 use ctc::ScenarioDocument;
@@ -57,6 +62,9 @@ struct Args {
     /// rate's h and the run's horizon.
     #[arg(long)]
     scenario: Option<PathBuf>,
+    /// Do not run the reference loop beside each row.
+    #[arg(long)]
+    no_reference: bool,
     /// Also write the markdown report here.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -75,6 +83,47 @@ struct Row {
     result: Result<LoopRun, String>,
     /// The timer floor right after the run, at the run's period (None: not asked for).
     floor: Option<Result<Vec<Floor>, String>>,
+    /// The reference loop right before the run (None: `--no-reference`).
+    reference: Option<Result<ReferenceRun, String>>,
+}
+
+/// Runs the `reference` binary beside this one with a row's settings.
+fn run_reference(args: &Args, rate: u32, wait: Wait, rt: bool) -> Result<ReferenceRun, String> {
+    let exe = std::env::current_exe().map_err(|e| format!("this binary's path: {e}"))?;
+    let reference = exe.with_file_name("reference");
+    let mut command = Command::new(&reference);
+    command.args([
+        "--rate".to_string(),
+        rate.to_string(),
+        "--seconds".to_string(),
+        args.seconds.to_string(),
+        "--wait".to_string(),
+        wait.to_string(),
+        "--cores".to_string(),
+        format!("{},{}", args.cores[0], args.cores[1]),
+    ]);
+    if rt {
+        command.args(["--rt-priority".to_string(), args.rt_priority.to_string()]);
+    }
+    let output = command
+        .stdin(Stdio::null())
+        .stderr(Stdio::inherit())
+        .output()
+        .map_err(|e| {
+            format!(
+                "{}: {e} (build it: cargo build --release -p ctc-bench --bins)",
+                reference.display()
+            )
+        })?;
+    if !output.status.success() {
+        return Err(format!(
+            "{} failed ({})",
+            reference.display(),
+            output.status
+        ));
+    }
+    let text = String::from_utf8_lossy(&output.stdout);
+    toml::from_str(&text).map_err(|e| format!("{}: its result: {e}", reference.display()))
 }
 
 /// One floor measurement: load, SCHED_FIFO or not, the result, the load average before.
@@ -237,6 +286,17 @@ fn main() -> ExitCode {
             };
             for &wait in &args.waits {
                 for rt in [false, true] {
+                    let reference = (!args.no_reference).then(|| {
+                        eprintln!(
+                            "deadlines: {load}, {rate} Hz, {wait}, rt {rt}: the reference loop"
+                        );
+                        let r = run_reference(&args, rate, wait, rt);
+                        match &r {
+                            Ok(run) => eprintln!("  reference: {run}"),
+                            Err(e) => eprintln!("  reference failed: {e}"),
+                        }
+                        r
+                    });
                     let loadavg_before = loadavg();
                     eprintln!(
                         "deadlines: {load}, {rate} Hz, {wait}, rt {rt}, {} s (load average {loadavg_before})",
@@ -273,6 +333,7 @@ fn main() -> ExitCode {
                         loadavg_after,
                         result,
                         floor,
+                        reference,
                     });
                 }
             }
@@ -443,6 +504,75 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
                     r.load, r.rate, r.wait, r.loadavg_before, r.loadavg_after
                 );
             }
+        }
+    }
+    if rows.iter().any(|r| r.reference.is_some()) {
+        let _ = writeln!(
+            out,
+            "\n## Against the reference loop\n\n\
+             reference: the `reference` binary (`ctc::doctor::reference`: std, libc and iceoryx2 only), \
+             run for as long right before each row with its rate, wait, cores and priority \
+             (two threads: the plant sleeps to its tick, publishes 160 B and polls or waits for the 80 B \
+             answer until tick + 0.8 h; the controller answers at once; hybrid: it sleeps to 100 us before the tick); \
+             misses: all of them, stalls included; ratio: the run's over the reference's; \
+             target: at most 1.25 x the reference's plus one per minute.\n\n\
+             | load | rate | wait | rt | misses | reference misses | ratio | target | round trip p50 us: run / reference | reference tick p99 / max us |\n|---|---|---|---|---|---|---|---|---|---|"
+        );
+        for r in rows {
+            let rt = if r.rt { "yes" } else { "no" };
+            let Some(reference) = &r.reference else {
+                continue;
+            };
+            let run = match (&r.result, reference) {
+                (Ok(run), Ok(reference)) => (run, reference),
+                (Err(e), _) | (_, Err(e)) => {
+                    let first = e.lines().next().unwrap_or_default();
+                    let _ = writeln!(
+                        out,
+                        "| {} | {} Hz | {} | {rt} | failed: {first} ||||||",
+                        r.load, r.rate, r.wait
+                    );
+                    continue;
+                }
+            };
+            let (run, reference) = run;
+            let (misses, miss_percent) = run
+                .plant
+                .deadlines
+                .as_ref()
+                .map_or((0, f64::NAN), |d| (d.misses, d.miss_percent));
+            let ratio = if reference.misses > 0 {
+                format!("{:.2}", misses as f64 / reference.misses as f64)
+            } else if misses == 0 {
+                "1.00".to_string()
+            } else {
+                "- (reference 0)".to_string()
+            };
+            let bound = 1.25 * reference.misses as f64 + args.seconds / 60.0;
+            let met = if (misses as f64) <= bound {
+                "met"
+            } else {
+                "missed"
+            };
+            let rt = if r.rt && !reference.rt_scheduled {
+                "refused"
+            } else {
+                rt
+            };
+            let _ = writeln!(
+                out,
+                "| {} | {} Hz | {} | {rt} | {misses} ({:.4} %) | {} ({:.4} %) | {ratio} | {met} | {:.2} / {:.2} | {:.1} / {:.1} |",
+                r.load,
+                r.rate,
+                r.wait,
+                miss_percent,
+                reference.misses,
+                reference.miss_percent(),
+                run.plant.round_trip.p50_us,
+                reference.round_trip_p50_us,
+                reference.tick_p99_us,
+                reference.tick_max_us
+            );
         }
     }
     if rows.iter().any(|r| r.floor.is_some()) {

@@ -198,6 +198,10 @@ enum Command {
         /// Measure under SCHED_FIFO at this priority, idle CPUs kept polling (as the loop with `--rt-priority`).
         #[arg(long)]
         rt_priority: Option<i32>,
+        /// Also run the reference loop at this rate (Hz): the thinnest loop of the
+        /// plant and controller's shape, hybrid waits, on the first two cores.
+        #[arg(long)]
+        rate: Option<u32>,
     },
 }
 
@@ -439,7 +443,11 @@ fn main() -> ExitCode {
             seconds,
             interval_us,
             rt_priority,
+            rate,
         } => {
+            if rate == Some(0) {
+                return fail("--rate 0: must be at least 1 Hz", 2);
+            }
             if !(seconds.is_finite() && seconds > 0.0) {
                 return fail(
                     format!("--seconds {seconds}: must be a positive number of seconds"),
@@ -454,9 +462,10 @@ fn main() -> ExitCode {
                 duration: std::time::Duration::from_secs_f64(seconds),
                 rt_priority,
             };
-            let diagnosis = ctc::doctor::diagnose(&cores, options);
+            let diagnosis = ctc::doctor::diagnose(&cores, options, rate);
             print!("{diagnosis}");
-            if diagnosis.floors.is_ok() {
+            let reference_ok = diagnosis.reference.as_ref().is_none_or(|(_, r)| r.is_ok());
+            if diagnosis.floors.is_ok() && reference_ok {
                 ExitCode::SUCCESS
             } else {
                 ExitCode::FAILURE

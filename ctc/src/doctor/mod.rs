@@ -13,6 +13,7 @@ use ctc_shared::latency::Latency;
 use ctc_shared::rt::{monotonic_ns, sleep_until_ns};
 use ctc_shared::throttling::RtThrottling;
 
+pub mod reference;
 pub mod stalls;
 pub use stalls::{measure_stalls, measure_wake_ups, Stalls, WakeUps};
 
@@ -638,12 +639,16 @@ pub struct Diagnosis {
     pub floors: Result<Vec<Floor>, String>,
     pub stalls: Result<Vec<Stalls>, String>,
     pub wake_ups: Result<WakeUps, String>,
+    /// `--rate`: the reference loop at that rate (hybrid waits, as `ctc run`
+    /// by default) on the first two cores (one core: both threads on it).
+    pub reference: Option<(u32, Result<reference::ReferenceRun, String>)>,
 }
 
 /// Inspects this machine and measures on `cores`, one after the other for
 /// `options.duration` each: the timer floor, the stalls of a spinning
-/// thread, the event wake-ups from the first core to the second.
-pub fn diagnose(cores: &[usize], options: FloorOptions) -> Diagnosis {
+/// thread, the event wake-ups from the first core to the second; with a
+/// `rate`, then the reference loop at that rate for as long.
+pub fn diagnose(cores: &[usize], options: FloorOptions, rate: Option<u32>) -> Diagnosis {
     Diagnosis {
         cores: cores.to_vec(),
         findings: inspect(&Machine::this(), cores),
@@ -651,7 +656,36 @@ pub fn diagnose(cores: &[usize], options: FloorOptions) -> Diagnosis {
         floors: measure_floor(cores, options),
         stalls: measure_stalls(cores, options),
         wake_ups: measure_wake_ups(cores, options),
+        reference: rate.map(|rate_hz| (rate_hz, measure_reference(cores, options, rate_hz))),
     }
+}
+
+/// The reference loop (`reference`) at `rate_hz` on `cores`, hybrid waits.
+pub fn measure_reference(
+    cores: &[usize],
+    options: FloorOptions,
+    rate_hz: u32,
+) -> Result<reference::ReferenceRun, String> {
+    let pair = match cores {
+        [] => return Err("no core to measure on".into()),
+        [one] => [*one, *one],
+        [plant, controller, ..] => [*plant, *controller],
+    };
+    if let Some(bad) = pair.iter().find(|c| !core_exists(**c)) {
+        return Err(format!("core {bad} does not exist"));
+    }
+    reference::run_reference(&reference::ReferenceOptions {
+        rate_hz,
+        seconds: options.duration.as_secs_f64(),
+        wait: reference::ReferenceWait::Hybrid,
+        cores: Some(pair),
+        rt_priority: options.rt_priority,
+        margin_ns: 100_000,
+    })
+}
+
+fn core_exists(core: usize) -> bool {
+    std::path::Path::new(&format!("/sys/devices/system/cpu/cpu{core}")).exists()
 }
 
 impl std::fmt::Display for Finding {
@@ -738,6 +772,21 @@ impl std::fmt::Display for Diagnosis {
         match &self.wake_ups {
             Ok(w) => writeln!(f, "  {w}")?,
             Err(e) => writeln!(f, "  not measured: {e}")?,
+        }
+        if let Some((rate, run)) = &self.reference {
+            writeln!(
+                f,
+                "reference loop at {rate} Hz ({:.1} s, hybrid waits, {}; std, libc and iceoryx2 only): the floor a loop at that rate can reach here",
+                o.duration.as_secs_f64(),
+                match o.rt_priority {
+                    Some(p) => format!("SCHED_FIFO {p}"),
+                    None => "normal scheduling".into(),
+                }
+            )?;
+            match run {
+                Ok(r) => writeln!(f, "  {r}")?,
+                Err(e) => writeln!(f, "  not measured: {e}")?,
+            }
         }
         Ok(())
     }
