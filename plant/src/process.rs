@@ -225,6 +225,16 @@ impl WithPlantEnd for Serve<'_> {
         }
         match result {
             Ok(report) => {
+                // The outages the loop recorded, said after it (no writes on its path).
+                for outage in &report.outages {
+                    eprintln!("{}", outage.notice());
+                }
+                if report.outages_not_itemised > 0 {
+                    eprintln!(
+                        "plant: and {} more outages, not itemised",
+                        report.outages_not_itemised
+                    );
+                }
                 print!("{report}");
                 if let Some(path) = &args.report {
                     let text = toml::to_string(&report).unwrap_or_else(|e| {

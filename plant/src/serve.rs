@@ -658,12 +658,9 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
             return false;
         }
         if self.misses_in_row == OUTAGE_AFTER_MISSES {
+            // No write here: the outage goes to storage reserved up front,
+            // and `OutageRecord::notice` says it on stderr after the run.
             let start_t = t - (OUTAGE_AFTER_MISSES - 1) as f64 * self.scenario.h;
-            ctc_shared::say!(
-                "plant: no command for {OUTAGE_AFTER_MISSES} periods since t = {start_t:.3} s: \
-                 the controller is taken as gone; applying the safe command ({})",
-                self.scenario.control_loop.safe_command.key()
-            );
             if self.outages.len() < MAX_OUTAGES {
                 self.outages.push(Outage {
                     start_t,
@@ -684,10 +681,6 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
         if self.misses_in_row >= OUTAGE_AFTER_MISSES {
             if let Some(o) = self.outages.last_mut().filter(|o| o.end_t.is_none()) {
                 o.end_t = Some(t);
-                ctc_shared::say!(
-                    "plant: a controller answers again at t = {t:.3} s after {} periods",
-                    o.periods
-                );
             }
         }
         self.misses_in_row = 0;
@@ -777,6 +770,29 @@ impl std::fmt::Display for PlantReport {
             )?;
         }
         Ok(())
+    }
+}
+
+impl OutageRecord {
+    /// What the plant says on stderr about this outage after the run (the
+    /// loop itself makes no write: see `PlantLoop::missed`).
+    pub fn notice(&self) -> String {
+        let mut text = format!(
+            "plant: no command for {OUTAGE_AFTER_MISSES} periods since t = {:.3} s: \
+             the controller was taken as gone; the safe command ({}) was applied",
+            self.start_t, self.safe_command
+        );
+        match self.end_t {
+            Some(end) => text.push_str(&format!(
+                " until a controller answered again at t = {end:.3} s after {} periods",
+                self.periods
+            )),
+            None => text.push_str(&format!(
+                " to the end of the run ({} periods)",
+                self.periods
+            )),
+        }
+        text
     }
 }
 

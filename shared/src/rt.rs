@@ -171,15 +171,3 @@ pub fn install_stop_handler() {
 pub fn stop_requested() -> bool {
     STOP.load(Ordering::Relaxed)
 }
-
-/// Writes one line to stderr straight to the descriptor, as `eprintln!` does
-/// in a process, but also inside the test harness, whose output capture of
-/// `eprintln!` grows a buffer (an allocation the loops must not make).
-/// For messages from inside a loop; errors writing stderr are ignored.
-#[macro_export]
-macro_rules! say {
-    ($($arg:tt)*) => {{
-        use std::io::Write as _;
-        let _ = writeln!(std::io::stderr().lock(), $($arg)*);
-    }};
-}

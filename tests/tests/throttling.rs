@@ -9,7 +9,9 @@
 //! and only two in a row fail.
 //!
 //! Where SCHED_FIFO is not granted, the test says so and checks that the
-//! processes warn and report that throttling does not apply.
+//! processes warn and report that throttling does not apply; but not under
+//! `CI=true`: CI runs as root, where a refused SCHED_FIFO means the test
+//! would pass without checking what it is for, so there it fails.
 
 use std::process::Command;
 
@@ -39,6 +41,11 @@ fn fifo_run(wait: Wait) -> LoopRun {
     launch.run().unwrap_or_else(|e| panic!("{wait}: {e}"))
 }
 
+/// `CI=true` in the environment, as `.ci/run` sets it.
+fn in_ci() -> bool {
+    std::env::var("CI").is_ok_and(|v| v == "true")
+}
+
 fn granted(run: &LoopRun) -> bool {
     run.plant.waiting.rt_scheduled && run.controller.waiting.rt_scheduled
 }
@@ -65,6 +72,13 @@ fn fifo_runs_with_hybrid_or_spin_waits_are_never_throttled() {
     for wait in [Wait::Hybrid, Wait::Spin] {
         let mut run = fifo_run(wait);
         if !granted(&run) {
+            assert!(
+                !in_ci(),
+                "CI=true: SCHED_FIFO {PRIORITY} was refused ({wait} waits: plant {}, controller {}); \
+                 CI runs as root, where this test must check the throttling, not skip it",
+                run.plant.waiting.throttling,
+                run.controller.waiting.throttling
+            );
             eprintln!(
                 "throttling test: SCHED_FIFO {PRIORITY} is not granted here; checking the warning instead"
             );
