@@ -268,6 +268,7 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
                 if let Some((from, cpu)) = waited.take() {
                     let cpu_ns = thread_cpu_ns().saturating_sub(cpu);
                     self.waiter.worked(from, now, cpu_ns);
+                    self.deadlines.plant_work(from, now, tick_ns);
                 }
                 let waited_for_tick = now < tick_ns;
                 woke_ns = self.waiter.tick(tick_ns);

@@ -79,6 +79,16 @@ pub struct DeadlineSummary {
     /// (ns; 0 when none arrived or in reports from before it was kept).
     #[serde(default)]
     pub fastest_round_trip_ns: u64,
+    /// Misses in periods the plant entered late through its own overrun:
+    /// its previous period's work (from the end of that period's wait)
+    /// ran past this tick, or the period before it did and the plant has
+    /// not caught up since (`DeadlineRecord::plant_work`). Counted apart,
+    /// not a new rule: the machine stalls still include some of them.
+    #[serde(default)]
+    pub plant_overrun_misses: u64,
+    /// Of those, the ones also counted as machine stalls.
+    #[serde(default)]
+    pub plant_overrun_stalls: u64,
 }
 
 pub struct DeadlineRecord {
@@ -95,6 +105,10 @@ pub struct DeadlineRecord {
     record_timeline: bool,
     /// The fastest round trip so far (None before the first answer).
     fastest_round_trip_ns: Option<u64>,
+    /// The period being entered is late through the plant's own overrun.
+    overrun: bool,
+    overrun_misses: u64,
+    overrun_stalls: u64,
 }
 
 impl DeadlineRecord {
@@ -112,7 +126,21 @@ impl DeadlineRecord {
             timeline: Vec::new(),
             record_timeline: false,
             fastest_round_trip_ns: None,
+            overrun: false,
+            overrun_misses: 0,
+            overrun_stalls: 0,
         }
+    }
+
+    /// The plant's work between two periods: its previous wait ended at
+    /// `from_ns`, and it reached the next period at `now_ns`, whose tick is
+    /// `tick_ns`. That period is late through the plant's own overrun when
+    /// the work ran past the tick, or when the previous wait already ended
+    /// after it and the previous period was late the same way (the periods
+    /// run back to back after an overrun until the plant catches up).
+    #[inline]
+    pub fn plant_work(&mut self, from_ns: u64, now_ns: u64, tick_ns: u64) {
+        self.overrun = now_ns > tick_ns && (from_ns < tick_ns || self.overrun);
     }
 
     /// Keeps a timeline point per period, reserved here for `periods` periods
@@ -168,6 +196,8 @@ impl DeadlineRecord {
         if missed {
             self.misses += 1;
             self.stalls += stall as u64;
+            self.overrun_misses += self.overrun as u64;
+            self.overrun_stalls += (self.overrun && stall) as u64;
             self.run += 1;
             self.longest_run = self.longest_run.max(self.run);
             let record = MissRecord {
@@ -245,6 +275,8 @@ impl DeadlineRecord {
             misses_itemised: self.itemised.clone(),
             misses_not_itemised: self.not_itemised,
             fastest_round_trip_ns: self.fastest_round_trip_ns.unwrap_or(0),
+            plant_overrun_misses: self.overrun_misses,
+            plant_overrun_stalls: self.overrun_stalls,
         }
     }
 
@@ -437,6 +469,14 @@ impl std::fmt::Display for DeadlineSummary {
             self.longest_miss_run,
             self.worst_tick_lateness_us
         )?;
+        if self.plant_overrun_misses > 0 {
+            write!(
+                f,
+                "\n    {} missed in periods the plant entered late through its own overrun \
+                 (its previous period's work past the tick), {} of them counted as machine stalls",
+                self.plant_overrun_misses, self.plant_overrun_stalls
+            )?;
+        }
         const SHOWN: usize = 8;
         if !self.misses_itemised.is_empty() {
             write!(f, "\n    missed at")?;
@@ -461,6 +501,83 @@ impl std::fmt::Display for DeadlineSummary {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn misses_after_the_plants_own_overrun_are_named() {
+        let h = 1_000_000;
+        let mut r = DeadlineRecord::new(h);
+        let deadline = |seq: u64| seq * h + 800_000;
+        // Period 0: waited for its tick, answered.
+        r.period(0, 0.0, 0, 10, 20, 30, deadline(0), Some(100), false);
+        // Its work after the wait (ended at 100) ran to 3.5 periods later:
+        // periods 1 to 3 run back to back, past their deadlines.
+        r.plant_work(100, 3_500_000, h);
+        r.period(
+            1,
+            0.001,
+            h,
+            3_500_000,
+            3_500_010,
+            3_500_020,
+            deadline(1),
+            None,
+            false,
+        );
+        r.plant_work(3_500_030, 3_500_040, 2 * h);
+        r.period(
+            2,
+            0.002,
+            2 * h,
+            3_500_040,
+            3_500_050,
+            3_500_060,
+            deadline(2),
+            None,
+            false,
+        );
+        r.plant_work(3_500_070, 3_500_080, 3 * h);
+        r.period(
+            3,
+            0.003,
+            3 * h,
+            3_500_080,
+            3_500_090,
+            3_500_100,
+            deadline(3),
+            None,
+            false,
+        );
+        // Caught up: period 4 waits for its tick; a miss there is not an overrun.
+        r.plant_work(3_500_200, 3_500_300, 4 * h);
+        r.period(
+            4,
+            0.004,
+            4 * h,
+            4 * h + 10,
+            4 * h + 20,
+            4 * h + 30,
+            deadline(4),
+            None,
+            false,
+        );
+        // A late wake-up that is not the plant's work (the wait ended after
+        // the tick, the previous period was not an overrun).
+        r.plant_work(5 * h - 100, 5 * h - 50, 5 * h);
+        r.plant_work(5 * h + 10, 5 * h + 900_000, 5 * h);
+        let s = r.summary();
+        assert_eq!(s.misses, 4, "{s:?}");
+        assert_eq!(s.plant_overrun_misses, 3, "{s:?}");
+        // Today's rules count periods 1 and 2 (woken past their deadlines)
+        // as machine stalls; period 3 woke before its deadline.
+        assert_eq!((s.machine_stalls, s.plant_overrun_stalls), (2, 2), "{s:?}");
+        assert!(
+            !r.overrun,
+            "a late wait's end after a timely period is not an overrun"
+        );
+        assert!(s
+            .to_string()
+            .contains("3 missed in periods the plant entered late through its own overrun"));
+    }
 
     #[test]
     fn misses_stalls_runs_and_timeline() {

@@ -107,4 +107,12 @@ fn catch_up_ticks_after_a_stall_are_jitter_but_not_wake_ups() {
         wake_up.count,
         jitter.count
     );
+    // The owed periods woke past their deadlines, all through the plant's
+    // own overrun (its driver's stall), and the record names them so
+    // (all but the last one or two, which it may still answer in time).
+    let d = report.deadlines.expect("realtime records the deadlines");
+    assert!(
+        d.plant_overrun_misses >= owed - 2 && d.plant_overrun_misses <= d.misses,
+        "{owed} owed: {d:?}"
+    );
 }
