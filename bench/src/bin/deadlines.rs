@@ -516,7 +516,7 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
              answer until tick + 0.8 h; the controller answers at once; hybrid: it sleeps to 100 us before the tick); \
              misses: all of them, stalls included; ratio: the run's over the reference's; \
              target: at most 1.25 x the reference's plus one per minute.\n\n\
-             | load | rate | wait | rt | misses | reference misses | ratio | target | round trip p50 us: run / reference | reference tick p99 / max us |\n|---|---|---|---|---|---|---|---|---|---|"
+             | load | rate | wait | rt | misses | of them after the plant's own overrun | reference misses | ratio | target | round trip p50 us: run / reference | reference tick p99 / max us |\n|---|---|---|---|---|---|---|---|---|---|---|"
         );
         for r in rows {
             let rt = if r.rt { "yes" } else { "no" };
@@ -529,18 +529,17 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
                     let first = e.lines().next().unwrap_or_default();
                     let _ = writeln!(
                         out,
-                        "| {} | {} Hz | {} | {rt} | failed: {first} ||||||",
+                        "| {} | {} Hz | {} | {rt} | failed: {first} |||||||",
                         r.load, r.rate, r.wait
                     );
                     continue;
                 }
             };
             let (run, reference) = run;
-            let (misses, miss_percent) = run
-                .plant
-                .deadlines
-                .as_ref()
-                .map_or((0, f64::NAN), |d| (d.misses, d.miss_percent));
+            let (misses, miss_percent, overrun) =
+                run.plant.deadlines.as_ref().map_or((0, f64::NAN, 0), |d| {
+                    (d.misses, d.miss_percent, d.plant_overrun_misses)
+                });
             let ratio = if reference.misses > 0 {
                 format!("{:.2}", misses as f64 / reference.misses as f64)
             } else if misses == 0 {
@@ -561,7 +560,7 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
             };
             let _ = writeln!(
                 out,
-                "| {} | {} Hz | {} | {rt} | {misses} ({:.4} %) | {} ({:.4} %) | {ratio} | {met} | {:.2} / {:.2} | {:.1} / {:.1} |",
+                "| {} | {} Hz | {} | {rt} | {misses} ({:.4} %) | {overrun} | {} ({:.4} %) | {ratio} | {met} | {:.2} / {:.2} | {:.1} / {:.1} |",
                 r.load,
                 r.rate,
                 r.wait,
