@@ -162,6 +162,8 @@ fn an_installed_ctc_runs_model_file_scenarios_and_machines_from_any_folder() {
         "machines/four-bar",
         "file built-in:models/four-bar.toml",
         "task rocker-tip",
+        "machines/panda-joint-space",
+        "urdf built-in:models/urdf/panda.urdf",
     ] {
         assert!(listed.contains(line), "`{line}` not listed:\n{listed}");
     }
@@ -230,6 +232,26 @@ fn an_installed_ctc_runs_model_file_scenarios_and_machines_from_any_folder() {
     assert!(out.status.success(), "{}", text(&out));
     assert!(
         text(&out).contains("classification A: completed, 1000 steps"),
+        "{}",
+        text(&out)
+    );
+    // A URDF robot by name: the processes read the built-in URDF ctc writes
+    // into the run folder.
+    let out = run(
+        &bin,
+        &work,
+        &[
+            "run",
+            "panda-joint-space",
+            "--mode",
+            "lockstep",
+            "--loop-name",
+            &unique("installed-panda"),
+        ],
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(
+        text(&out).contains("classification A: completed, 10000 steps"),
         "{}",
         text(&out)
     );
