@@ -121,6 +121,9 @@ impl Equations for UrdfModel {
             linear_forces: false,
         }
     }
+    // Not inlined: three workspace sizes of CRBA or RNEA would grow
+    // `AnyModel`'s dispatch, which the other models' steps go through.
+    #[inline(never)]
     fn mass<T: Real>(&self, q: &[T], out: &mut [T]) {
         with_workspace!(self.robot.dofs(), T, |ws| crba(
             &self.robot,
@@ -129,6 +132,9 @@ impl Equations for UrdfModel {
             out
         ))
     }
+    // Not inlined: three workspace sizes of CRBA or RNEA would grow
+    // `AnyModel`'s dispatch, which the other models' steps go through.
+    #[inline(never)]
     fn coupling<T: Real>(&self, q: &[T], qd: &[T], out: &mut [T]) {
         with_workspace!(self.robot.dofs(), T, |ws| velocity_terms(
             &self.robot,
@@ -146,6 +152,9 @@ impl Equations for UrdfModel {
             out[s.body] += (q[s.body] - T::from(s.rest)) * s.stiffness + qd[s.body] * s.damping;
         }
     }
+    // Not inlined: three workspace sizes of CRBA or RNEA would grow
+    // `AnyModel`'s dispatch, which the other models' steps go through.
+    #[inline(never)]
     fn applied<T: Real>(&self, q: &[T], out: &mut [T]) {
         with_workspace!(self.robot.dofs(), T, |ws| gravity(
             &self.robot,
