@@ -247,6 +247,17 @@ fn a_plant_robot_of_another_size_is_refused_and_one_with_a_spring_is_a_mismatch(
     );
     let s = load(&text).unwrap_or_else(|e| panic!("{e}"));
     assert!(s.has_plant_overrides());
+    // The same URDF again, no other table: the plant is the controller's robot.
+    let same = pendulum(
+        TWO_OUTPUTS,
+        &format!("[plant.model]\nurdf = \"{}\"", urdf("double_pendulum.urdf")),
+    );
+    let same = load(&same).unwrap_or_else(|e| panic!("{e}"));
+    assert!(!same.has_plant_overrides());
+    assert_eq!(
+        same.model.parameter_hash(),
+        same.plant_model.parameter_hash()
+    );
     assert_ne!(s.model.parameter_hash(), s.plant_model.parameter_hash());
 }
 

@@ -405,7 +405,14 @@ impl Scenario {
 
     /// True when the plant simulates other parameters than the controller believes.
     pub fn has_plant_overrides(&self) -> bool {
-        self.plant_model != self.model
+        match (&self.model, &self.plant_model) {
+            // A plant's robot has no outputs (the task is the controller's):
+            // only its equations can differ.
+            (ModelSpec::Robot { model: a }, ModelSpec::Robot { model: b }) => {
+                a.equations != b.equations
+            }
+            (a, b) => a != b,
+        }
     }
 
     /// Number of control periods in the horizon.
