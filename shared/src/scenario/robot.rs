@@ -139,6 +139,27 @@ fn joint_list(robot: &Robot) -> String {
     names.join(", ")
 }
 
+/// The body of the moving joint `name`; an error naming `field`, the value
+/// and the URDF's moving joints when it has none of that name.
+fn moving_joint(
+    check: &Check,
+    robot: &Robot,
+    name: &str,
+    field: &str,
+    urdf: &str,
+) -> Result<usize> {
+    robot.joint(name).ok_or_else(|| {
+        check.invalid(
+            field,
+            format!("\"{name}\""),
+            &format!(
+                "not a moving joint of {urdf} (its moving joints: {})",
+                joint_list(robot)
+            ),
+        )
+    })
+}
+
 /// `actuated`: the joints named, in that order; without it, the joints
 /// `<ros2_control>` commands by effort, or, without `<ros2_control>`, every
 /// joint.
@@ -176,16 +197,7 @@ fn inputs(
         ));
     }
     for (i, name) in names.iter().enumerate() {
-        if robot.joint(name).is_none() {
-            return Err(check.invalid(
-                &field("actuated"),
-                format!("\"{name}\""),
-                &format!(
-                    "not a moving joint of {urdf} (its moving joints: {})",
-                    joint_list(&robot)
-                ),
-            ));
-        }
+        moving_joint(check, &robot, name, &field("actuated"), urdf)?;
         if names[..i].contains(name) {
             return Err(check.invalid(&field("actuated"), format!("\"{name}\""), "named twice"));
         }
@@ -219,16 +231,7 @@ fn springs(
             &at("joint"),
             "the joint the spring acts on",
         )?;
-        let Some(body) = robot.joint(joint) else {
-            return Err(check.invalid(
-                &at("joint"),
-                format!("\"{joint}\""),
-                &format!(
-                    "not a moving joint of {urdf} (its moving joints: {})",
-                    joint_list(robot)
-                ),
-            ));
-        };
+        let body = moving_joint(check, robot, joint, &at("joint"), urdf)?;
         if springs.iter().any(|s| s.body == body) {
             return Err(check.invalid(
                 &at("joint"),
@@ -298,16 +301,7 @@ fn outputs(
             &at("joint"),
             "the joint whose value is the output",
         )?;
-        let Some(body) = robot.joint(joint) else {
-            return Err(check.invalid(
-                &at("joint"),
-                format!("\"{joint}\""),
-                &format!(
-                    "not a moving joint of {urdf} (its moving joints: {})",
-                    joint_list(robot)
-                ),
-            ));
-        };
+        let body = moving_joint(check, robot, joint, &at("joint"), urdf)?;
         let name = name.clone().unwrap_or_else(|| joint.to_string());
         if outputs.iter().any(|o| o.name == name) {
             return Err(check.invalid(
