@@ -680,7 +680,6 @@ fn a_second_controller_is_refused_and_foreign_samples_are_counted() {
         ]),
         &[],
     );
-    std::thread::sleep(Duration::from_millis(1500));
     // A bare zenoh peer publishes on the command key: without an
     // attachment, with a wrong size, and as a well-formed sample of its own.
     let mut config = zenoh::Config::default();
@@ -691,6 +690,18 @@ fn a_second_controller_is_refused_and_foreign_samples_are_counted() {
         .insert_json5("scouting/multicast/enabled", "false")
         .expect("scouting config");
     let session = zenoh::open(config).wait().expect("a bare zenoh session");
+    // Not before the loop runs: states flow once the plant took the first
+    // controller (a fixed pause lost that race on a loaded machine).
+    let states = session
+        .declare_subscriber(format!("ctc/{loop_name}/state"))
+        .wait()
+        .expect("a state subscriber");
+    states
+        .recv_timeout(Duration::from_secs(30))
+        .ok()
+        .flatten()
+        .expect("the plant publishes states within 30 s");
+    drop(states);
     let key = format!("ctc/{loop_name}/command");
     let mut command = CommandSample::EMPTY;
     command.l = 1;
@@ -726,7 +737,13 @@ fn a_second_controller_is_refused_and_foreign_samples_are_counted() {
     match second {
         Err(ConnectError::AlreadyConnected { role, .. }) => assert_eq!(role, "controller"),
         Err(other) => panic!("the second controller got another error: {other}"),
-        Ok(_) => panic!("a second controller was admitted"),
+        Ok(_) => {
+            let (out, text) = plant.finish(Duration::from_secs(60));
+            panic!(
+                "a second controller was admitted; plant report:\n{text}\nplant stderr:\n{}",
+                String::from_utf8_lossy(&out.stderr)
+            )
+        }
     }
     let (p_out, p_text) = plant.finish(Duration::from_secs(60));
     let (c_out, c_text) = controller.finish(Duration::from_secs(10));

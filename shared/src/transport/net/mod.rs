@@ -52,6 +52,11 @@ const INBOX_CAPACITY: usize = 64;
 const MAX_NAP_NS: u64 = 50_000_000;
 /// How long one handshake query waits for the plant's answer.
 const HANDSHAKE_QUERY: Duration = Duration::from_millis(500);
+/// A controller heard from this recently still holds the loop, whatever
+/// the liveliness subscriber last said: the plant's own evidence is the
+/// commands that keep arriving (zenoh has delivered token drops for
+/// tokens still declared, eclipse-zenoh/zenoh#1320 and #1438).
+const HEARD_WITHIN_NS: u64 = 500_000_000;
 
 fn zenoh_error(what: &'static str, e: impl std::fmt::Display) -> ConnectError {
     ConnectError::Zenoh {
@@ -90,6 +95,8 @@ struct Inbox<Rx> {
     peer: Mutex<Option<Peer>>,
     /// Session ids of the other role whose liveliness tokens are alive.
     alive: Mutex<Vec<[u8; 16]>>,
+    /// CLOCK_MONOTONIC time of the newest sample from the peer (0: none).
+    heard_ns: AtomicU64,
 }
 
 impl<Rx: WireSample> Inbox<Rx> {
@@ -100,6 +107,7 @@ impl<Rx: WireSample> Inbox<Rx> {
             refused: AtomicU64::new(0),
             peer: Mutex::new(None),
             alive: Mutex::new(Vec::new()),
+            heard_ns: AtomicU64::new(0),
         }
     }
 
@@ -109,6 +117,13 @@ impl<Rx: WireSample> Inbox<Rx> {
 
     fn is_alive(&self, id: &[u8; 16]) -> bool {
         self.alive.lock().map(|a| a.contains(id)).unwrap_or(false)
+    }
+
+    /// The peer still holds the loop: its liveliness token is alive, or
+    /// one of its samples arrived within `HEARD_WITHIN_NS` of `now`.
+    fn holds(&self, peer: &Peer, now: u64) -> bool {
+        let heard = self.heard_ns.load(Ordering::Relaxed);
+        self.is_alive(&peer.zid) || (heard != 0 && now.saturating_sub(heard) < HEARD_WITHIN_NS)
     }
 
     fn refuse(&self) {
@@ -124,6 +139,7 @@ impl<Rx: WireSample> Inbox<Rx> {
                 break;
             };
             if arrival.from == peer {
+                self.heard_ns.store(arrival.release_ns, Ordering::Relaxed);
                 newest = Some(arrival.sample);
             } else {
                 self.refuse();
@@ -223,12 +239,17 @@ impl NetLinkBuilder {
                     // A controller whose liveliness token is gone (killed,
                     // exited) no longer holds the loop: the next one takes
                     // over, as over iceoryx2.
-                    let serving = (*peer).filter(|p| inbox.is_alive(&p.zid));
+                    let serving = (*peer).filter(|p| inbox.holds(p, monotonic_ns()));
                     let model = judge(&ours, &hello, serving)?;
-                    *peer = Some(Peer {
+                    let taken = Peer {
                         zid: hello.sender,
                         key: hello.secret,
-                    });
+                    };
+                    if *peer != Some(taken) {
+                        // What was heard was the predecessor's.
+                        inbox.heard_ns.store(0, Ordering::Relaxed);
+                    }
+                    *peer = Some(taken);
                     let _ = differences.set(model);
                     Ok(())
                 });
@@ -548,5 +569,36 @@ impl<Tx: WireSample, Rx: WireSample> Endpoint for NetLink<Tx, Rx> {
 
     fn refused_samples(&self) -> u64 {
         self.inbox.refused.load(Ordering::Relaxed)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_controller_heard_recently_holds_the_loop_without_its_liveliness_token() {
+        let inbox = Inbox::<CommandSample>::new();
+        let peer = Peer {
+            zid: [3; 16],
+            key: [9; 16],
+        };
+        let t = 10_000_000_000;
+        // Neither a token nor a sample: gone.
+        assert!(!inbox.holds(&peer, t));
+        *inbox.peer.lock().expect("unpoisoned") = Some(peer);
+        let mut queue = VecDeque::new();
+        queue.push_back(Arrival {
+            release_ns: t,
+            from: peer,
+            sample: CommandSample::EMPTY,
+        });
+        assert!(inbox.drain(&mut queue, t).is_some());
+        // Its token dropped (or never seen), but its command just arrived.
+        assert!(inbox.holds(&peer, t + HEARD_WITHIN_NS - 1));
+        assert!(!inbox.holds(&peer, t + HEARD_WITHIN_NS));
+        // Its token alive, nothing heard for long: still holds.
+        inbox.alive.lock().expect("unpoisoned").push(peer.zid);
+        assert!(inbox.holds(&peer, t + 10 * HEARD_WITHIN_NS));
     }
 }
