@@ -46,6 +46,7 @@ pub const FILES: &[Shipped] = &[
     ship!("scenarios/machines/double-pendulum-crane.toml"),
     ship!("scenarios/machines/flexible-joint-arm.toml"),
     ship!("scenarios/machines/four-bar.toml"),
+    ship!("scenarios/machines/four-bar-urdf.toml"),
     ship!("scenarios/machines/hoisting-crane.toml"),
     ship!("scenarios/machines/nchain-5.toml"),
     ship!("scenarios/machines/panda-joint-space.toml"),
@@ -59,6 +60,7 @@ pub const FILES: &[Shipped] = &[
     ship!("models/nchain-5.toml"),
     ship!("models/urdf/cart_pendulum.urdf"),
     ship!("models/urdf/double_pendulum.urdf"),
+    ship!("models/urdf/four_bar.urdf"),
     ship!("models/urdf/panda.urdf"),
     ship!("models/urdf/ur5.urdf"),
 ];
@@ -337,7 +339,7 @@ mod tests {
     use super::*;
     use ctc_shared::scenario::ModelSpec;
 
-    const NAMES: [&str; 10] = [
+    const NAMES: [&str; 11] = [
         "canonical",
         "crane",
         "crane-file",
@@ -345,6 +347,7 @@ mod tests {
         "machines/double-pendulum-crane",
         "machines/flexible-joint-arm",
         "machines/four-bar",
+        "machines/four-bar-urdf",
         "machines/hoisting-crane",
         "machines/nchain-5",
         "machines/panda-joint-space",
@@ -403,6 +406,7 @@ mod tests {
                 "double-pendulum-crane",
                 "flexible-joint-arm",
                 "four-bar",
+                "four-bar-urdf",
                 "hoisting-crane",
                 "nchain-5",
                 "panda-joint-space"

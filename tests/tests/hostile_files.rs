@@ -71,7 +71,15 @@ const MODEL_KEYS: &[&str] = &[
     "g",
 ];
 
-const ROBOT_KEYS: &[&str] = &["locked", "actuated", "reference", "springs", "outputs"];
+const ROBOT_KEYS: &[&str] = &[
+    "locked",
+    "actuated",
+    "reference",
+    "springs",
+    "closures",
+    "outputs",
+];
+const CLOSURE_KEYS: &[&str] = &["frames", "along", "distance"];
 const SPRING_KEYS: &[&str] = &["joint", "stiffness", "rest", "damping"];
 const OUTPUT_KEYS: &[&str] = &["name", "joint", "frame", "coordinate", "weight", "hold"];
 
@@ -126,7 +134,9 @@ const ROBOT_SCHEMA: &[(&str, &[&str])] = &[
     ("model.robot", ROBOT_KEYS),
     ("model.robot.springs", SPRING_KEYS),
     ("model.robot.outputs", OUTPUT_KEYS),
+    ("model.robot.closures", CLOSURE_KEYS),
     ("plant.model.robot", ROBOT_KEYS),
+    ("plant.model.robot.closures", CLOSURE_KEYS),
     ("plant.model.robot.springs", SPRING_KEYS),
     ("plant.model.robot.outputs", OUTPUT_KEYS),
 ];

@@ -4,7 +4,7 @@
 //! the N-mass chain at N = 3 against the paper's chain; and a plant that
 //! differs from the controller's model (it must show).
 
-use ctc_shared::model::urdf::{Robot, UrdfModel};
+use ctc_shared::model::urdf::{Closure, ClosureKind, Robot, UrdfModel};
 use ctc_shared::model::{Equations, ModelData, Real, Sizes, Structure};
 use ctc_shared::scenario::{Letter, Method, ModelSpec, Scenario};
 use ctc_shared::AnyModel;
@@ -511,8 +511,34 @@ fn urdf_models() -> Vec<(&'static str, UrdfModel)> {
         |file| UrdfModel::with_default_inputs(load(file)).unwrap_or_else(|e| panic!("{e}"));
     let arm: Vec<String> = (1..=7).map(|i| format!("panda_joint{i}")).collect();
     let arm: Vec<&str> = arm.iter().map(String::as_str).collect();
+    // The four-bar with its loop closed at C in the x-z plane (m = 2), and by
+    // a distance (m = 1): phi(q) from forward kinematics.
+    let four_bar = |kind| {
+        let robot = load("four_bar.urdf");
+        let frame = |name| {
+            robot
+                .frames
+                .iter()
+                .position(|f: &ctc_shared::model::urdf::Frame| f.name == name)
+                .expect("the frame is in the URDF")
+        };
+        let frames = [frame("coupler_tip"), frame("rocker_tip")];
+        UrdfModel::new(robot, &["crank_joint"])
+            .unwrap_or_else(|e| panic!("{e}"))
+            .with_closures(vec![Closure { frames, kind }])
+    };
     vec![
         ("double_pendulum.urdf", default("double_pendulum.urdf")),
+        (
+            "four_bar.urdf closed in x-z",
+            four_bar(ClosureKind::Point {
+                axes: [true, false, true],
+            }),
+        ),
+        (
+            "four_bar.urdf closed by a distance",
+            four_bar(ClosureKind::Distance { length: 0.3 }),
+        ),
         ("ur5.urdf", default("ur5.urdf")),
         ("cart_pendulum.urdf", default("cart_pendulum.urdf")),
         (

@@ -297,6 +297,7 @@ fn urdf_dynamics_and_kinematics_match_pinocchio() {
         "ur5.urdf",
         "panda.urdf",
         "cart_pendulum.urdf",
+        "four_bar.urdf",
     ]
     .into_iter()
     .enumerate()

@@ -465,24 +465,27 @@ fn lockstep_model_file_scenarios_are_bit_identical_to_in_process() {
     }
 }
 
-/// A URDF robot (the Panda of `scenarios/machines/panda-joint-space.toml`,
-/// seven actuated joints, its fingers locked): the processes read the URDF
-/// themselves, and their records are byte-identical to the in-process run's
-/// with each method.
+/// The URDF robots of the machines: the Panda of
+/// `scenarios/machines/panda-joint-space.toml` (seven actuated joints, its
+/// fingers locked) and the four-bar of `four-bar-urdf.toml` (a loop closed
+/// by the scenario): the processes read the URDF themselves, and their
+/// records are byte-identical to the in-process run's with each method.
 #[test]
 fn lockstep_urdf_robot_is_bit_identical_to_in_process() {
     let _serial = serial();
-    for method in ["backward-euler", "two-step-mlm", "one-step-mlm"] {
-        let m = format!("controller.method={method}");
-        let panda = document(
-            "machines/panda-joint-space.toml",
-            &["timing.horizon=2.0", &m],
-        );
-        assert!(matches!(
-            panda.scenario().model,
-            ctc_shared::scenario::ModelSpec::Robot { .. }
-        ));
-        let run = assert_lockstep_matches_in_process(panda, Wait::Event);
-        assert_eq!(run.plant.steps, 2000, "{method}");
+    for machine in [
+        "machines/panda-joint-space.toml",
+        "machines/four-bar-urdf.toml",
+    ] {
+        for method in ["backward-euler", "two-step-mlm", "one-step-mlm"] {
+            let m = format!("controller.method={method}");
+            let doc = document(machine, &["timing.horizon=2.0", &m]);
+            assert!(matches!(
+                doc.scenario().model,
+                ctc_shared::scenario::ModelSpec::Robot { .. }
+            ));
+            let run = assert_lockstep_matches_in_process(doc, Wait::Event);
+            assert_eq!(run.plant.steps, 2000, "{machine} {method}");
+        }
     }
 }

@@ -277,3 +277,166 @@ fn a_broken_urdf_names_the_scenario_field_and_the_urdf() {
     refused(&text, &["model.urdf", "broken.urdf", "joint `j`", "`c`"]);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The four-bar of models/urdf/four_bar.urdf, its crank actuated and the
+/// rocker's angle the output, with `closure` as its closures and `extra`.
+fn four_bar(closure: &str, extra: &str) -> String {
+    format!(
+        r#"
+name = "four-bar"
+[model]
+urdf = "{}"
+[model.robot]
+actuated = ["crank_joint"]
+{extra}
+{closure}
+[[model.robot.outputs]]
+joint = "rocker_joint"
+weight = 0.2
+[task]
+kind = "outputs"
+[trajectory]
+kind = "quintic"
+from = 0.0
+to = 1.0
+duration = 1.0
+[controller]
+method = "two-step-mlm"
+kp = 4.0
+kd = 4.0
+[timing]
+h = 0.001
+horizon = 1.0
+"#,
+        urdf("four_bar.urdf")
+    )
+}
+
+const CLOSED_IN_XZ: &str = r#"
+[[model.robot.closures]]
+frames = ["coupler_tip", "rocker_tip"]
+along = ["x", "z"]
+"#;
+
+/// Rotation about y by `a` of (x, z), as a revolute joint about y turns it.
+fn about_y(a: f64, [x, z]: [f64; 2]) -> [f64; 2] {
+    [x * a.cos() + z * a.sin(), -x * a.sin() + z * a.cos()]
+}
+
+#[test]
+fn a_closure_is_the_two_frames_apart_in_the_world_by_the_linkage_geometry() {
+    let s = load(&four_bar(CLOSED_IN_XZ, "")).expect("the four-bar loads");
+    assert_eq!(s.sizes().n, 3);
+    assert_eq!(s.sizes().m, 2);
+    assert_eq!(s.sizes().l, 1);
+    let ModelSpec::Robot { model } = &s.model else {
+        panic!("not a robot")
+    };
+    let eq = &model.equations;
+    assert!(!eq.structure().affine_constraints);
+    // The joints in the tree's order: by name here.
+    let names = model.coordinate_names();
+    let index = |joint: &str| names.iter().position(|n| n == joint).expect("a joint");
+    let slots = [
+        index("crank_joint"),
+        index("coupler_joint"),
+        index("rocker_joint"),
+    ];
+    // The tips by hand: B = R(q1) (0, 0.5), C = B + R(q1 + q2) (1.25, 0.5)
+    // on the crank's branch, C = D + R(q3) (0, 1) on the rocker's.
+    for q in [[0.0, 0.0, 0.0], [0.3, -0.5, 0.2], [-1.1, 2.0, 0.7]] {
+        let b = about_y(q[0], [0.0, 0.5]);
+        let bc = about_y(q[0] + q[1], [1.25, 0.5]);
+        let dc = about_y(q[2], [0.0, 1.0]);
+        let expected = [b[0] + bc[0] - (1.25 + dc[0]), b[1] + bc[1] - dc[1]];
+        let mut in_tree_order = [0.0; 3];
+        for (slot, v) in slots.iter().zip(q) {
+            in_tree_order[*slot] = v;
+        }
+        let mut phi = [0.0; 2];
+        eq.constraint(&in_tree_order, &mut phi);
+        for k in 0..2 {
+            assert!(
+                (phi[k] - expected[k]).abs() < 1e-14,
+                "q = {q:?}: phi = {phi:?}, by hand {expected:?}"
+            );
+        }
+    }
+    // A distance closure of 0.3 m: (|d|^2 - L^2) / (2 L).
+    let distance = load(&four_bar(
+        "[[model.robot.closures]]\nframes = [\"coupler_tip\", \"rocker_tip\"]\ndistance = 0.3",
+        // The reference must close the loop: any q with the tips 0.3 m apart.
+        "reference = [0.0, 0.0, 0.3]",
+    ));
+    let e =
+        distance.expect_err("one joint turned alone by 0.3 rad does not put the tips 0.3 m apart");
+    assert!(
+        e.contains("model.robot.reference") && e.contains("misses the closures by"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_closure_that_names_an_unknown_frame_or_holds_nothing_is_refused() {
+    let closure = |body: &str| format!("[[model.robot.closures]]\n{body}");
+    refused(
+        &four_bar(&closure("frames = [\"coupler_tip\", \"rocker_end\"]"), ""),
+        &[
+            "model.robot.closures[0].frames",
+            "\"rocker_end\"",
+            "four_bar.urdf",
+            "rocker_tip",
+        ],
+    );
+    refused(
+        &four_bar(&closure("frames = [\"coupler_tip\"]"), ""),
+        &["model.robot.closures[0].frames", "must name two frames"],
+    );
+    // The coupler's link frame and its tip are fixed to one body.
+    refused(
+        &four_bar(&closure("frames = [\"coupler\", \"coupler_tip\"]"), ""),
+        &["model.robot.closures[0].frames", "same body"],
+    );
+    refused(
+        &four_bar(&closure("along = [\"x\"]"), ""),
+        &["model.robot.closures[0].frames", "missing"],
+    );
+    let pair = "frames = [\"coupler_tip\", \"rocker_tip\"]\n";
+    refused(
+        &four_bar(&closure(&format!("{pair}along = [\"x\", \"w\"]")), ""),
+        &["model.robot.closures[0].along", "\"w\""],
+    );
+    refused(
+        &four_bar(&closure(&format!("{pair}along = [\"x\", \"x\"]")), ""),
+        &["model.robot.closures[0].along", "named twice"],
+    );
+    refused(
+        &four_bar(&closure(&format!("{pair}along = []")), ""),
+        &["model.robot.closures[0].along", "at least one"],
+    );
+    refused(
+        &four_bar(
+            &closure(&format!("{pair}along = [\"x\"]\ndistance = 1.0")),
+            "",
+        ),
+        &["model.robot.closures[0].distance", "not both"],
+    );
+    refused(
+        &four_bar(&closure(&format!("{pair}distance = -1.0")), ""),
+        &["model.robot.closures[0].distance", "-1"],
+    );
+    // Held in x, y and z twice over: 6 equations on 3 joints.
+    refused(
+        &four_bar(&format!("{}{}", closure(pair), closure(pair)), ""),
+        &["model.robot.closures", "6 closure equations on 3 joints"],
+    );
+    // A reference off the loop: the crank turned alone.
+    refused(
+        &four_bar(CLOSED_IN_XZ, "reference = [0.2, 0.0, 0.0]"),
+        &[
+            "model.robot.reference",
+            "[0.2, 0.0, 0.0]",
+            "misses the closures",
+        ],
+    );
+}

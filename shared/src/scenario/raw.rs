@@ -60,7 +60,17 @@ pub struct RawRobot {
     /// The configuration at t = 0, one value per moving joint.
     pub reference: Option<Vec<f64>>,
     pub springs: Option<Vec<RawSpring>>,
+    pub closures: Option<Vec<RawClosure>>,
     pub outputs: Option<Vec<RawRobotOutput>>,
+}
+
+/// `[[model.robot.closures]]`: two frames held together.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawClosure {
+    pub frames: Option<Vec<String>>,
+    pub along: Option<Vec<String>>,
+    pub distance: Option<f64>,
 }
 
 /// `[[model.robot.springs]]`: a spring and damper on one joint.

@@ -1,17 +1,21 @@
 //! `[model] urdf = "models/urdf/x.urdf"` and its `[model.robot]` table:
 //! the URDF found as model files are, read into a `Robot`, and what the
 //! URDF does not say checked field by field (which joints are actuated,
-//! springs on joints, the reference configuration, the task's outputs).
+//! springs on joints, loop closures, the reference configuration, the
+//! task's outputs).
 //! Every error names the scenario, the field and the value, and the URDF
 //! where the value is one of its names.
 
 use std::sync::Arc;
 
-use super::raw::{RawModel, RawRobot, RawRobotOutput, RawSpring};
+use super::raw::{RawClosure, RawModel, RawRobot, RawRobotOutput, RawSpring};
 use super::validate::Check;
 use super::{FileSource, ModelSpec, ScenarioError};
 use crate::capacity::MAX_L;
-use crate::model::urdf::{JointSpring, Robot, RobotModel, UrdfError, UrdfModel};
+use crate::model::urdf::{
+    Closure, ClosureKind, JointSpring, Robot, RobotModel, UrdfError, UrdfModel,
+};
+use crate::model::{Equations, ModelData};
 use crate::servo::Output;
 
 type Result<T> = std::result::Result<T, ScenarioError>;
@@ -92,11 +96,14 @@ pub(super) fn robot_model(
     };
     let model = inputs(check, robot, &table, &robot_field, &urdf)?;
     let springs = springs(check, &model.robot, &table, &robot_field, &urdf)?;
+    let closures = closures(check, &model.robot, &table, &robot_field, &urdf)?;
+    let model = model.with_springs(springs).with_closures(closures);
     let n = model.robot.dofs();
     let reference = match &table.reference {
         Some(values) => check.vector(values, &robot_field("reference"), n)?,
         None => vec![0.0; n],
     };
+    closed_at_reference(check, &model, &reference, &table, &robot_field)?;
     // The task is the controller's: a plant's robot has no outputs.
     let outputs = if prefix == "model" {
         outputs(check, &model, &table, &robot_field, &urdf)?
@@ -112,7 +119,7 @@ pub(super) fn robot_model(
     Ok(ModelSpec::Robot {
         model: Arc::new(RobotModel {
             path: found.path,
-            equations: Arc::new(model.with_springs(springs)),
+            equations: Arc::new(model),
             outputs,
             reference,
         }),
@@ -254,6 +261,138 @@ fn springs(
         });
     }
     Ok(springs)
+}
+
+/// `[[model.robot.closures]]`: two frames of the URDF (links or joints)
+/// held together, along the world axes of `along` (default all three) or
+/// at a `distance`.
+fn closures(
+    check: &Check,
+    robot: &Robot,
+    table: &RawRobot,
+    field: &dyn Fn(&str) -> String,
+    urdf: &str,
+) -> Result<Vec<Closure>> {
+    let mut closures = Vec::new();
+    for (
+        i,
+        RawClosure {
+            frames,
+            along,
+            distance,
+        },
+    ) in table.closures.iter().flatten().enumerate()
+    {
+        let at = |name: &str| field(&format!("closures[{i}].{name}"));
+        let names = check.required(
+            frames.as_deref(),
+            &at("frames"),
+            "the two frames (links or joints of the URDF) the closure holds together",
+        )?;
+        let [a, b] = names else {
+            return Err(check.invalid(&at("frames"), format!("{names:?}"), "must name two frames"));
+        };
+        let mut index = [0; 2];
+        for (slot, name) in index.iter_mut().zip([a, b]) {
+            *slot = robot
+                .frames
+                .iter()
+                .position(|f| f.name == *name)
+                .ok_or_else(|| {
+                    let known: Vec<&str> = robot.frames.iter().map(|f| f.name.as_str()).collect();
+                    check.invalid(
+                        &at("frames"),
+                        format!("\"{name}\""),
+                        &format!("not a frame of {urdf} (its frames: {})", known.join(", ")),
+                    )
+                })?;
+        }
+        if index[0] == index[1] || robot.frames[index[0]].body == robot.frames[index[1]].body {
+            return Err(check.invalid(
+                &at("frames"),
+                format!("{names:?}"),
+                "the two frames are fixed to the same body: nothing would close",
+            ));
+        }
+        let kind = match (along, distance) {
+            (Some(_), Some(d)) => {
+                return Err(check.invalid(
+                    &at("distance"),
+                    d,
+                    "give either `along` (the origins coincide) or `distance`, not both",
+                ))
+            }
+            (None, Some(d)) => ClosureKind::Distance {
+                length: check.positive(*d, &at("distance"))?,
+            },
+            (along, None) => {
+                let mut axes = [false; 3];
+                let given = along
+                    .clone()
+                    .unwrap_or_else(|| vec!["x".into(), "y".into(), "z".into()]);
+                for axis in &given {
+                    let k = check.choice(axis, &at("along"), &[("x", 0), ("y", 1), ("z", 2)])?;
+                    if axes[k] {
+                        return Err(check.invalid(
+                            &at("along"),
+                            format!("\"{axis}\""),
+                            "named twice",
+                        ));
+                    }
+                    axes[k] = true;
+                }
+                if given.is_empty() {
+                    return Err(check.invalid(
+                        &at("along"),
+                        "[]",
+                        "must name at least one of x, y, z",
+                    ));
+                }
+                ClosureKind::Point { axes }
+            }
+        };
+        closures.push(Closure {
+            frames: index,
+            kind,
+        });
+    }
+    Ok(closures)
+}
+
+/// The run starts at the reference configuration: it must close every loop.
+fn closed_at_reference(
+    check: &Check,
+    model: &UrdfModel,
+    reference: &[f64],
+    table: &RawRobot,
+    field: &dyn Fn(&str) -> String,
+) -> Result<()> {
+    if model.closures.is_empty() {
+        return Ok(());
+    }
+    let mut data = ModelData::new(model);
+    data.constraint(model, reference);
+    let residual = crate::dense::amax(data.constraint.as_slice());
+    if residual.is_nan() || residual > 1e-9 || model.sizes().m > model.robot.dofs() {
+        let (name, value) = match &table.reference {
+            Some(_) => (field("reference"), format!("{reference:?}")),
+            None => (
+                field("closures"),
+                format!("q = {reference:?} (no reference given)"),
+            ),
+        };
+        let why = if model.sizes().m > model.robot.dofs() {
+            format!(
+                "{} closure equations on {} joints",
+                model.sizes().m,
+                model.robot.dofs()
+            )
+        } else {
+            format!("the reference configuration misses the closures by {residual:.3e} m")
+        };
+        return Err(check.invalid(&name, value, &why));
+    }
+    Ok(())
 }
 
 /// `[[model.robot.outputs]]`: one per input, each a joint's value.

@@ -2,11 +2,13 @@
 //! C(q, q') = C(q, q') q' (Newton-Euler without gravity) + the joint
 //! dampers D q' + the joint springs K (q - q_rest) (a flexible joint, which
 //! URDF cannot say and the scenario adds), Q(q) = -g(q), H the selection of
-//! the actuated joints, no constraints. Each evaluation works in a workspace on the stack, sized
+//! the actuated joints, phi(q) the scenario's loop closures (two frames held
+//! together; none for a tree). Each evaluation works in a workspace on the stack, sized
 //! for the robot (8, 16 or `MAX_N` bodies): nothing allocates.
 
 use std::sync::Arc;
 
+use super::closure::{closures, Closure};
 use super::crba::crba;
 use super::error::UrdfError;
 use super::rnea::{gravity, velocity_terms};
@@ -22,6 +24,8 @@ pub struct UrdfModel {
     pub actuated: Vec<usize>,
     /// Springs and dampers on joints beyond the URDF's own `<dynamics>`.
     pub springs: Vec<JointSpring>,
+    /// Pairs of frames held together: the constraints phi(q) = 0.
+    pub closures: Vec<Closure>,
 }
 
 /// A torsional (or, on a prismatic joint, linear) spring and damper on one
@@ -93,6 +97,7 @@ impl UrdfModel {
             robot: Arc::new(robot),
             actuated,
             springs: Vec::new(),
+            closures: Vec::new(),
         })
     }
 
@@ -101,13 +106,19 @@ impl UrdfModel {
         self.springs = springs;
         self
     }
+
+    /// The same robot with `closures` holding its frames together.
+    pub fn with_closures(mut self, closures: Vec<Closure>) -> Self {
+        self.closures = closures;
+        self
+    }
 }
 
 impl Equations for UrdfModel {
     fn sizes(&self) -> Sizes {
         Sizes {
             n: self.robot.dofs(),
-            m: 0,
+            m: self.closures.iter().map(Closure::equations).sum(),
             l: self.actuated.len(),
         }
     }
@@ -115,8 +126,8 @@ impl Equations for UrdfModel {
         Structure {
             constant_mass: false,
             constant_input: true,
-            // No constraints: trivially affine.
-            affine_constraints: true,
+            // A tree has no constraints: trivially affine.
+            affine_constraints: self.closures.is_empty(),
             quadratic_constraints: false,
             linear_forces: false,
         }
@@ -172,5 +183,17 @@ impl Equations for UrdfModel {
             out[k * n + b] = T::from(1.0);
         }
     }
-    fn constraint<T: Real>(&self, _q: &[T], _out: &mut [T]) {}
+    #[inline(never)]
+    fn constraint<T: Real>(&self, q: &[T], out: &mut [T]) {
+        if self.closures.is_empty() {
+            return;
+        }
+        with_workspace!(self.robot.dofs(), T, |ws| closures(
+            &self.robot,
+            &self.closures,
+            &mut ws,
+            q,
+            out
+        ))
+    }
 }

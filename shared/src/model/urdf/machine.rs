@@ -7,6 +7,7 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 
+use super::closure::ClosureKind;
 use super::equations::UrdfModel;
 use super::robot::JointKind;
 use crate::servo::{LinearServo, Output};
@@ -97,6 +98,21 @@ impl RobotModel {
             p.push((format!("{joint}.spring.stiffness"), s.stiffness));
             p.push((format!("{joint}.spring.rest"), s.rest));
             p.push((format!("{joint}.spring.damping"), s.damping));
+        }
+        for (k, c) in m.closures.iter().enumerate() {
+            for (end, f) in ["a", "b"].iter().zip(c.frames) {
+                p.push((format!("closure{k}.{end}"), f as f64));
+            }
+            match c.kind {
+                ClosureKind::Point { axes } => {
+                    for (axis, held) in ["x", "y", "z"].iter().zip(axes) {
+                        p.push((format!("closure{k}.{axis}"), f64::from(u8::from(held))));
+                    }
+                }
+                ClosureKind::Distance { length } => {
+                    p.push((format!("closure{k}.distance"), length))
+                }
+            }
         }
         p
     }

@@ -12,6 +12,7 @@
 //! missing; here every field is read by hand and every error names the
 //! file, the joint or link, and the field.
 
+mod closure;
 mod crba;
 mod equations;
 mod error;
@@ -23,6 +24,7 @@ mod robot;
 pub mod spatial;
 mod workspace;
 
+pub use closure::{closures, Closure, ClosureKind};
 pub use crba::crba;
 pub use equations::{JointSpring, UrdfModel};
 pub use error::UrdfError;
