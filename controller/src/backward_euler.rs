@@ -51,6 +51,8 @@ pub struct BackwardEuler<Mo: Equations = AnyModel> {
     /// q = q0 + h y and y - y0 at the current iterate.
     q: Vec<f64>,
     dy: Vec<f64>,
+    /// (y - y0) / h: the acceleration the inverse dynamics is taken at.
+    acceleration: Vec<f64>,
     servo_terms: Vec<f64>,
     /// w zd, w zd' and w zd'' at the step's t (one trajectory evaluation per step).
     desired: Vec<f64>,
@@ -102,6 +104,7 @@ impl<Mo: Equations> BackwardEuler<Mo> {
             svd: Svd::new(s, s),
             q: vec![0.0; n],
             dy: vec![0.0; n],
+            acceleration: vec![0.0; n],
             servo_terms: vec![0.0; 2 * l],
             desired: vec![0.0; 3 * l],
             last_u: vec![0.0; l],
@@ -194,29 +197,56 @@ impl<Mo: Equations> BackwardEuler<Mo> {
         let (y, rest) = self.z.as_slice().split_at(n);
         let (u, lambda) = rest.split_at(l);
         let d = &mut self.data;
-        d.newton_derivatives(&self.model, &self.q, y, &self.dy, u, lambda);
+        let st = d.structure;
         // Column-major s x s on slices: column c starts at c * s.
         let s = n + l + m;
         let j = self.jacobian.as_mut_slice();
         j.fill(0.0);
         let h2 = h * h;
-        let st = d.structure;
-        let (mass, coupling_qd) = (d.mass.as_slice(), d.coupling_qd.as_slice());
-        let (applied_q, coupling_q) = (d.applied_q.as_slice(), d.coupling_q.as_slice());
-        for c in 0..n {
-            for r in 0..n {
-                let e = c * n + r;
-                let mut v = mass[e] + h * coupling_qd[e] - h2 * (applied_q[e] - coupling_q[e]);
-                if !st.constant_mass {
-                    v += h * d.mass_action_q.as_slice()[e];
+        if st.recursive_inverse_dynamics {
+            // d/dy of M (y - y0) + h (C - Q) with q = q0 + h y is
+            // M + h dC/dq' + h^2 d(M a + C - Q)/dq at a = (y - y0) / h.
+            for (a, dy) in self.acceleration.iter_mut().zip(&self.dy) {
+                *a = dy / h;
+            }
+            d.inverse_dynamics_derivatives(&self.model, &self.q, y, &self.acceleration, u, lambda);
+            let (mass, coupling_qd) = (d.mass.as_slice(), d.coupling_qd.as_slice());
+            let dynamics_q = d.dynamics_q.as_slice();
+            for c in 0..n {
+                for r in 0..n {
+                    let e = c * n + r;
+                    j[c * s + r] = mass[e] + h * coupling_qd[e] + h2 * dynamics_q[e];
                 }
-                if !st.constant_input {
-                    v -= h2 * d.input_action_q.as_slice()[e];
+            }
+        } else {
+            d.newton_derivatives(&self.model, &self.q, y, &self.dy, u, lambda);
+            let (mass, coupling_qd) = (d.mass.as_slice(), d.coupling_qd.as_slice());
+            let (applied_q, coupling_q) = (d.applied_q.as_slice(), d.coupling_q.as_slice());
+            for c in 0..n {
+                for r in 0..n {
+                    let e = c * n + r;
+                    let mut v = mass[e] + h * coupling_qd[e] - h2 * (applied_q[e] - coupling_q[e]);
+                    if !st.constant_mass {
+                        v += h * d.mass_action_q.as_slice()[e];
+                    }
+                    j[c * s + r] = v;
                 }
-                if !st.affine_constraints {
-                    v += h2 * d.constraint_force_q.as_slice()[e];
+            }
+        }
+        // The input's and the constraint forces' slopes, where they vary.
+        if !(st.constant_input && st.affine_constraints) {
+            for c in 0..n {
+                for r in 0..n {
+                    let e = c * n + r;
+                    let mut v = j[c * s + r];
+                    if !st.constant_input {
+                        v -= h2 * d.input_action_q.as_slice()[e];
+                    }
+                    if !st.affine_constraints {
+                        v += h2 * d.constraint_force_q.as_slice()[e];
+                    }
+                    j[c * s + r] = v;
                 }
-                j[c * s + r] = v;
             }
         }
         for (k, input) in d.input.as_slice().chunks_exact(n).enumerate() {

@@ -47,6 +47,12 @@ fn coupling_of(model: &impl Equations, q: &[f64], qd: &[f64]) -> Vec<f64> {
     out
 }
 
+fn inverse_dynamics_of(model: &impl Equations, q: &[f64], qd: &[f64], a: &[f64]) -> Vec<f64> {
+    let mut out = vec![0.0; model.sizes().n];
+    model.inverse_dynamics(q, qd, a, &mut out);
+    out
+}
+
 fn applied_of(model: &impl Equations, q: &[f64]) -> Vec<f64> {
     let mut out = vec![0.0; model.sizes().n];
     model.applied(q, &mut out);
@@ -306,6 +312,40 @@ fn check_model_around(
             "d(phi_q^T lambda)/dq",
             state,
             data.constraint_force_q.as_slice(),
+            fd.as_slice(),
+            TOLERANCE,
+        );
+
+        // The inverse dynamics at a = v against M v + C - Q (for a URDF
+        // robot: Newton-Euler with the acceleration against CRBA and
+        // Newton-Euler without), and backward Euler's derivatives from it.
+        let composed: Vec<f64> = times(&mass_of(model, &q), n, &v)
+            .iter()
+            .zip(coupling_of(model, &q, &qd))
+            .zip(applied_of(model, &q))
+            .map(|((mv, c), f)| mv + c - f)
+            .collect();
+        compare(
+            "M a + C - Q",
+            state,
+            &inverse_dynamics_of(model, &q, &qd, &v),
+            &composed,
+            1e-12,
+        );
+        data.inverse_dynamics_derivatives(model, &q, &qd, &v, &u, &lambda);
+        let fd = jacobian_fd(&|x| inverse_dynamics_of(model, x, &qd, &v), &q);
+        compare(
+            "d(M a + C - Q)/dq",
+            state,
+            data.dynamics_q.as_slice(),
+            fd.as_slice(),
+            TOLERANCE,
+        );
+        let fd = jacobian_fd(&|x| inverse_dynamics_of(model, &q, x, &v), &qd);
+        compare(
+            "d(M a + C - Q)/dq'",
+            state,
+            data.coupling_qd.as_slice(),
             fd.as_slice(),
             TOLERANCE,
         );
@@ -620,6 +660,7 @@ fn finite_differences_catch_a_false_structure_claim() {
         affine_constraints: false,
         quadratic_constraints: true,
         linear_forces: true,
+        recursive_inverse_dynamics: false,
     };
     let failures = check_model(&Claiming(ARM, lie), 3, STATES);
     for what in [

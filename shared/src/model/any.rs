@@ -57,4 +57,7 @@ impl Equations for AnyModel {
     fn constraint<T: Real>(&self, q: &[T], out: &mut [T]) {
         delegate!(self, m => m.constraint(q, out))
     }
+    fn inverse_dynamics<T: Real>(&self, q: &[T], qd: &[T], a: &[T], out: &mut [T]) {
+        delegate!(self, m => m.inverse_dynamics(q, qd, a, out))
+    }
 }

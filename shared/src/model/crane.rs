@@ -64,6 +64,7 @@ impl Equations for Crane {
             quadratic_constraints: true,
             // No coupling forces; gravity is constant.
             linear_forces: true,
+            recursive_inverse_dynamics: false,
         }
     }
     fn mass<T: Real>(&self, _q: &[T], out: &mut [T]) {

@@ -130,6 +130,9 @@ pub struct ModelData {
     pub input_action_q: DMatrix<f64>,
     /// d(phi_q(q)^T lambda)/dq for the lambda of the last `newton_derivatives`.
     pub constraint_force_q: DMatrix<f64>,
+    /// d(M(q) a + C(q, q') - Q(q))/dq for the a of the last
+    /// `inverse_dynamics_derivatives`.
+    pub dynamics_q: DMatrix<f64>,
     /// C and Q do not depend on (q, q'): `coupling` and `applied` hold them.
     constant_forces: bool,
     /// The q of `constraint` and `constraint_jacobian` after
@@ -143,6 +146,7 @@ pub struct ModelData {
     // Dual-number scratch, sized once.
     g_q: Vec<G>,
     g_qd: Vec<G>,
+    g_a: Vec<G>,
     g_out: Vec<G>,
     j_q: Vec<J>,
     j_out: Vec<J>,
@@ -173,6 +177,7 @@ impl ModelData {
             applied_q: DMatrix::zeros(n, n),
             input_action_q: DMatrix::zeros(n, n),
             constraint_force_q: DMatrix::zeros(n, n),
+            dynamics_q: DMatrix::zeros(n, n),
             constant_forces: false,
             constraint_at: Key::new(n),
             jacobian_at: Key::new(n),
@@ -180,6 +185,7 @@ impl ModelData {
             quadratic: None,
             g_q: vec![G0; n],
             g_qd: vec![G0; n],
+            g_a: vec![G0; n],
             g_out: vec![G0; n * n.max(l).max(m).max(1)],
             j_q: vec![J0; n],
             j_out: vec![J0; m],
@@ -442,7 +448,7 @@ impl ModelData {
         u: &[f64],
         lambda: &[f64],
     ) {
-        let Sizes { n, l, .. } = self.sizes;
+        let n = self.sizes.n;
         let st = self.structure;
         if !st.linear_forces {
             self.force_derivatives(model, q, qd);
@@ -464,20 +470,70 @@ impl ModelData {
                     }
                 }
                 if !st.constant_input {
-                    let out = &mut self.g_out[..n * l];
-                    out.fill(G0);
-                    model.input(&self.g_q, out);
-                    for k in 0..lanes {
-                        for i in 0..n {
-                            self.input_action_q[(i, start + k)] =
-                                (0..l).map(|c| out[c * n + i].eps.0[k] * u[c]).sum();
-                        }
-                    }
+                    self.input_action_chunk(model, start, u);
                 }
             }
         }
         if !self.structure.affine_constraints {
             self.constraint_hessian(model, q, lambda);
+        }
+    }
+
+    /// Backward Euler's derivatives from the inverse dynamics
+    /// F = M(q) a + C(q, q') - Q(q) (`Equations::inverse_dynamics`), for a
+    /// model that evaluates it in one recursive pass
+    /// (`Structure::recursive_inverse_dynamics`): `dynamics_q` = dF/dq,
+    /// `coupling_qd` = dF/dq' = dC/dq', and `input_action_q` and
+    /// `constraint_force_q` as `newton_derivatives` gives them. One pass per
+    /// [`LANES`] coordinates of q and of q', where `newton_derivatives` takes
+    /// M, C and Q apart, each with its own passes.
+    pub fn inverse_dynamics_derivatives(
+        &mut self,
+        model: &impl Equations,
+        q: &[f64],
+        qd: &[f64],
+        a: &[f64],
+        u: &[f64],
+        lambda: &[f64],
+    ) {
+        let n = self.sizes.n;
+        seed_chunk(&mut self.g_a, a, None);
+        for start in (0..n).step_by(LANES) {
+            seed_chunk(&mut self.g_q, q, Some(start));
+            seed_chunk(&mut self.g_qd, qd, None);
+            let out = &mut self.g_out[..n];
+            out.fill(G0);
+            model.inverse_dynamics(&self.g_q, &self.g_qd, &self.g_a, out);
+            columns_from_lanes(&mut self.dynamics_q, start, out);
+            if !self.structure.constant_input {
+                self.input_action_chunk(model, start, u);
+            }
+        }
+        for start in (0..n).step_by(LANES) {
+            seed_chunk(&mut self.g_q, q, None);
+            seed_chunk(&mut self.g_qd, qd, Some(start));
+            let out = &mut self.g_out[..n];
+            out.fill(G0);
+            model.inverse_dynamics(&self.g_q, &self.g_qd, &self.g_a, out);
+            columns_from_lanes(&mut self.coupling_qd, start, out);
+        }
+        if !self.structure.affine_constraints {
+            self.constraint_hessian(model, q, lambda);
+        }
+    }
+
+    /// The columns start.. start + LANES of d(H u)/dq, with `g_q` seeded
+    /// for them.
+    fn input_action_chunk(&mut self, model: &impl Equations, start: usize, u: &[f64]) {
+        let Sizes { n, l, .. } = self.sizes;
+        let out = &mut self.g_out[..n * l];
+        out.fill(G0);
+        model.input(&self.g_q, out);
+        for k in 0..LANES.min(n - start) {
+            for i in 0..n {
+                self.input_action_q[(i, start + k)] =
+                    (0..l).map(|c| out[c * n + i].eps.0[k] * u[c]).sum();
+            }
         }
     }
 

@@ -126,6 +126,7 @@ impl Equations for LinearModel {
             affine_constraints: true,
             quadratic_constraints: true,
             linear_forces: true,
+            recursive_inverse_dynamics: false,
         }
     }
     fn mass<T: Real>(&self, _q: &[T], out: &mut [T]) {

@@ -25,6 +25,8 @@ pub mod nchain;
 pub mod urdf;
 
 pub use any::AnyModel;
+
+use crate::capacity::MAX_N;
 pub use data::ModelData;
 
 /// The scalars a model is evaluated with: f64, and num-dual's dual numbers.
@@ -61,6 +63,11 @@ pub struct Structure {
     /// C is affine in (q, q') and Q in q: dC/dq, dC/dq' and dQ/dq are
     /// constant (taken once).
     pub linear_forces: bool,
+    /// `Equations::inverse_dynamics` is one recursive pass (Newton-Euler),
+    /// cheaper than M, C and Q apart: backward Euler takes its Jacobian
+    /// from it (`ModelData::inverse_dynamics_derivatives`). A speed claim
+    /// only: the composed default is as correct.
+    pub recursive_inverse_dynamics: bool,
 }
 
 /// A model's equations. Every output slice arrives zeroed; a model writes
@@ -78,4 +85,25 @@ pub trait Equations {
     fn input<T: Real>(&self, q: &[T], out: &mut [T]);
     /// phi(q): the geometric constraints, m.
     fn constraint<T: Real>(&self, q: &[T], out: &mut [T]);
+
+    /// M(q) a + C(q, q') - Q(q), n: the inverse dynamics. By default
+    /// composed from the three equations (M in a buffer on the stack); a
+    /// model with a recursive algorithm for it (Newton-Euler) gives that.
+    fn inverse_dynamics<T: Real>(&self, q: &[T], qd: &[T], a: &[T], out: &mut [T]) {
+        let n = self.sizes().n;
+        let mut mass = [T::from(0.0); MAX_N * MAX_N];
+        let mass = &mut mass[..n * n];
+        self.mass(q, mass);
+        let mut applied = [T::from(0.0); MAX_N];
+        let applied = &mut applied[..n];
+        self.applied(q, applied);
+        self.coupling(q, qd, out);
+        for (i, (o, p)) in out.iter_mut().zip(applied.iter()).enumerate() {
+            let mut force = *o - *p;
+            for (j, aj) in a.iter().enumerate() {
+                force += mass[j * n + i] * *aj;
+            }
+            *o = force;
+        }
+    }
 }

@@ -353,6 +353,7 @@ impl Equations for NaturalModel {
             quadratic_constraints: true,
             // Their derivatives are taken once, at q = q' = 0.
             linear_forces: self.linear_forces(),
+            recursive_inverse_dynamics: false,
         }
     }
 

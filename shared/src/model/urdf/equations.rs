@@ -11,7 +11,7 @@ use std::sync::Arc;
 use super::closure::{closures, Closure};
 use super::crba::crba;
 use super::error::UrdfError;
-use super::rnea::{gravity, velocity_terms};
+use super::rnea::{gravity, rnea, velocity_terms};
 use super::robot::Robot;
 use super::workspace::Workspace;
 use crate::capacity::{MAX_L, MAX_N};
@@ -107,6 +107,18 @@ impl UrdfModel {
         self
     }
 
+    /// The URDF dampers and the scenario's springs, added to `out`.
+    fn joint_forces<T: Real>(&self, q: &[T], qd: &[T], out: &mut [T]) {
+        for ((o, body), v) in out.iter_mut().zip(&self.robot.bodies).zip(qd) {
+            if body.damping != 0.0 {
+                *o += *v * body.damping;
+            }
+        }
+        for s in &self.springs {
+            out[s.body] += (q[s.body] - T::from(s.rest)) * s.stiffness + qd[s.body] * s.damping;
+        }
+    }
+
     /// The same robot with `closures` holding its frames together.
     pub fn with_closures(mut self, closures: Vec<Closure>) -> Self {
         self.closures = closures;
@@ -130,6 +142,7 @@ impl Equations for UrdfModel {
             affine_constraints: self.closures.is_empty(),
             quadratic_constraints: false,
             linear_forces: false,
+            recursive_inverse_dynamics: true,
         }
     }
     // Not inlined: three workspace sizes of CRBA or RNEA would grow
@@ -154,14 +167,7 @@ impl Equations for UrdfModel {
             qd,
             out
         ));
-        for ((o, body), v) in out.iter_mut().zip(&self.robot.bodies).zip(qd) {
-            if body.damping != 0.0 {
-                *o += *v * body.damping;
-            }
-        }
-        for s in &self.springs {
-            out[s.body] += (q[s.body] - T::from(s.rest)) * s.stiffness + qd[s.body] * s.damping;
-        }
+        self.joint_forces(q, qd, out);
     }
     // Not inlined: three workspace sizes of CRBA or RNEA would grow
     // `AnyModel`'s dispatch, which the other models' steps go through.
@@ -176,6 +182,21 @@ impl Equations for UrdfModel {
         for o in out.iter_mut() {
             *o = -*o;
         }
+    }
+    /// Newton-Euler with the acceleration and gravity: M a + C q' + g in
+    /// one pass, and the dampers and springs of `coupling`.
+    #[inline(never)]
+    fn inverse_dynamics<T: Real>(&self, q: &[T], qd: &[T], a: &[T], out: &mut [T]) {
+        with_workspace!(self.robot.dofs(), T, |ws| rnea(
+            &self.robot,
+            &mut ws,
+            q,
+            Some(qd),
+            Some(a),
+            true,
+            out
+        ));
+        self.joint_forces(q, qd, out);
     }
     fn input<T: Real>(&self, _q: &[T], out: &mut [T]) {
         let n = self.robot.dofs();
