@@ -5,6 +5,7 @@
 pub mod baseline;
 pub mod netns;
 pub mod pingpong;
+pub mod pinocchio;
 pub mod scaling;
 
 use std::path::PathBuf;
