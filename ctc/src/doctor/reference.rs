@@ -85,6 +85,9 @@ pub struct ReferenceRun {
     /// Of them, periods whose tick the plant woke up for after the deadline.
     pub woke_after_deadline: u64,
     pub longest_miss_run: u64,
+    /// Answers that came after their deadline (seen in a later period):
+    /// the controller was there but late.
+    pub answered_late: u64,
     /// Round trip (publish to answer received) of the answered periods.
     pub round_trip_p50_us: f64,
     pub round_trip_p99_us: f64,
@@ -387,6 +390,7 @@ fn plant_thread(
     let mut round_trips = Vec::with_capacity(periods as usize);
     let mut ticks = Vec::with_capacity(periods as usize);
     let (mut misses, mut woke_late, mut run, mut longest) = (0u64, 0u64, 0u64, 0u64);
+    let mut answered_late = 0u64;
     let mut state = State {
         seq: 0,
         tick_ns: 0,
@@ -411,7 +415,9 @@ fn plant_thread(
                 .receive()
                 .map_err(|e| format!("iceoryx2 receive: {e:?}"))?
             {
-                got |= sample.payload().seq == seq;
+                let answered = sample.payload().seq;
+                got |= answered == seq;
+                answered_late += u64::from(answered < seq);
             }
             let now = now_ns();
             if got {
@@ -448,6 +454,7 @@ fn plant_thread(
             misses,
             woke_after_deadline: woke_late,
             longest_miss_run: longest,
+            answered_late,
             round_trip_p50_us: percentile_us(&round_trips, 0.5),
             round_trip_p99_us: percentile_us(&round_trips, 0.99),
             tick_p99_us: percentile_us(&ticks, 0.99),
@@ -524,12 +531,13 @@ impl std::fmt::Display for ReferenceRun {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "{} missed of {} ({:.4} %; {} woke after the deadline, longest run {}), round trip p50 {:.2} us p99 {:.1} us, tick p99 {:.1} us max {:.1} us{}",
+            "{} missed of {} ({:.4} %; {} woke after the deadline, longest run {}, {} answered late), round trip p50 {:.2} us p99 {:.1} us, tick p99 {:.1} us max {:.1} us{}",
             self.misses,
             self.periods,
             self.miss_percent(),
             self.woke_after_deadline,
             self.longest_miss_run,
+            self.answered_late,
             self.round_trip_p50_us,
             self.round_trip_p99_us,
             self.tick_p99_us,
@@ -573,9 +581,11 @@ mod tests {
         }
     }
 
-    /// Every period is either answered or counted missed, and a controller
-    /// that cannot keep up (a 1 kHz loop whose controller wakes up 2 periods
-    /// late) misses.
+    /// Every period is either answered or counted missed, the controller
+    /// answers (in time, or late when the machine is loaded: under a full
+    /// test build CI has seen all 300 periods missed, the plant itself
+    /// waking 12 ms late), and a controller that cannot keep up (a 1 kHz
+    /// loop whose controller sleeps until 0.9 h after each tick) misses.
     #[test]
     fn the_reference_counts_its_periods_and_misses() {
         let mut o = ReferenceOptions {
@@ -594,7 +604,10 @@ mod tests {
             o.wait = wait;
             let r = run_reference(&o).expect("the reference runs");
             assert_eq!(r.periods, 300, "{r}");
-            assert!(r.misses < r.periods, "{wait:?}: nothing answered: {r}");
+            assert!(
+                r.misses < r.periods || r.answered_late > 0,
+                "{wait:?}: the controller answered nothing: {r}"
+            );
             assert!(!r.rt_scheduled);
         }
         // A negative margin: the hybrid controller sleeps until 0.9 h after
