@@ -89,6 +89,8 @@ impl WithControllerEnd for Serve<'_> {
         {
             return code;
         }
+        // With the peer found the transport has started its threads.
+        process::enter_loop_thread(WHO, &args.common);
         if !link.model_differences().is_empty() {
             eprintln!(
                 "controller: warning: the plant's model differs ({}); accepted (--allow-model-mismatch)",

@@ -117,6 +117,8 @@ impl WithPlantEnd for Serve<'_> {
         {
             return code;
         }
+        // With the peer found the transport has started its threads.
+        process::enter_loop_thread(WHO, &args.common);
         if !link.model_differences().is_empty() {
             eprintln!(
                 "plant: warning: the controller believes other model parameters ({}); \

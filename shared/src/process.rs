@@ -54,7 +54,8 @@ pub struct Started {
 
 /// The start both processes make, `who` naming them in messages: the stop
 /// handler, the scenario (an error and exit 2 when it cannot be read), the
-/// loop name, `--core` and `--rt-priority`, and the transport's warnings.
+/// loop name, the timer slack, and the transport's warnings. `--core` and
+/// `--rt-priority` wait for [`enter_loop_thread`], once the link is open.
 pub fn start(
     who: &str,
     args: &ProcessArgs,
@@ -78,7 +79,7 @@ pub fn start(
         .loop_name
         .clone()
         .unwrap_or_else(|| scenario.name.clone());
-    rt::apply_process_settings(who, args.core, args.rt_priority);
+    rt::reduce_timer_slack(who);
     for warning in transport.warnings() {
         eprintln!("{who}: warning: {warning}");
     }
@@ -87,6 +88,13 @@ pub fn start(
         scenario_text,
         loop_name,
     })
+}
+
+/// `--core` and `--rt-priority` on the calling thread, which runs the loop:
+/// called with the link open, after the transport's own threads have
+/// started, so that they inherit neither (`rt::apply_loop_thread_settings`).
+pub fn enter_loop_thread(who: &str, args: &ProcessArgs) {
+    rt::apply_loop_thread_settings(who, args.core, args.rt_priority);
 }
 
 /// The transport gave no end of the loop: the error, exit 3.

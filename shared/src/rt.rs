@@ -120,10 +120,10 @@ pub fn limit_cpu_exit_latency(max_us: i32) -> Result<std::fs::File, String> {
 /// The process's own exit-latency request, held until it exits.
 static CPU_LATENCY: std::sync::OnceLock<std::fs::File> = std::sync::OnceLock::new();
 
-/// Applies `--core` and `--rt-priority`; where the OS refuses, says so once and goes on.
-/// Always asks for a 1 ns timer slack: the default 50 us would be added to
-/// every absolute sleep of a 1 kHz loop.
-pub fn apply_process_settings(who: &str, core: Option<usize>, rt_priority: Option<i32>) {
+/// Asks for a 1 ns timer slack on the calling thread (and the threads it
+/// starts after): the default 50 us would be added to every absolute sleep
+/// of a 1 kHz loop. Where the OS refuses, says so and goes on.
+pub fn reduce_timer_slack(who: &str) {
     // SAFETY: plain prctl on the calling thread.
     if unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) } != 0 {
         eprintln!(
@@ -131,6 +131,14 @@ pub fn apply_process_settings(who: &str, core: Option<usize>, rt_priority: Optio
             std::io::Error::last_os_error()
         );
     }
+}
+
+/// Applies `--core` and `--rt-priority` to the calling thread, the loop's;
+/// where the OS refuses, says so once and goes on. A thread inherits its
+/// creator's affinity and policy, so this comes after the transport has
+/// started its own threads (zenoh's runtime): they must not share the
+/// loop's core at its priority.
+pub fn apply_loop_thread_settings(who: &str, core: Option<usize>, rt_priority: Option<i32>) {
     if let Some(core) = core {
         if let Err(e) = pin_to_core(core) {
             eprintln!("{who}: warning: not pinned: {e}; continuing");

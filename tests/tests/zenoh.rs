@@ -1204,3 +1204,131 @@ fn with_mutual_tls_only_the_controller_the_plant_took_can_command_it() {
         "the second controller's commands never reached the plant"
     );
 }
+
+/// One thread of a process as /proc shows it.
+#[derive(Debug)]
+struct ThreadSettings {
+    tid: u32,
+    name: String,
+    /// SCHED_OTHER 0, SCHED_FIFO 1 (`stat` field 41).
+    policy: u32,
+    /// `Cpus_allowed_list` of `status`.
+    cpus: String,
+}
+
+fn thread_settings(pid: u32) -> Vec<ThreadSettings> {
+    let mut threads = Vec::new();
+    let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
+        return threads;
+    };
+    for task in tasks.flatten() {
+        let dir = task.path();
+        let (Ok(stat), Ok(status)) = (
+            std::fs::read_to_string(dir.join("stat")),
+            std::fs::read_to_string(dir.join("status")),
+        ) else {
+            continue; // the thread ended meanwhile
+        };
+        let Some((head, rest)) = stat.rsplit_once(')') else {
+            continue;
+        };
+        // Fields from 3 on follow the name; the policy is field 41.
+        let policy = rest
+            .split_whitespace()
+            .nth(41 - 3)
+            .and_then(|p| p.parse().ok());
+        let cpus = status
+            .lines()
+            .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+            .map(|c| c.trim().to_string());
+        if let (Some(policy), Some(cpus)) = (policy, cpus) {
+            threads.push(ThreadSettings {
+                tid: task.file_name().to_string_lossy().parse().unwrap_or(0),
+                name: head.split_once('(').map_or("", |(_, n)| n).to_string(),
+                policy,
+                cpus,
+            });
+        }
+    }
+    threads
+}
+
+/// `--core` and `--rt-priority` are for the loop thread only: zenoh's
+/// runtime threads (its receive and transmit tasks) must neither share the
+/// loop's core nor its SCHED_FIFO priority, behind a spinning loop thread
+/// with no priority inheritance on their locks (issue 23, item 5). Over
+/// loopback at 1 kHz for 5 s, both processes pinned and SCHED_FIFO 80.
+#[test]
+fn with_a_core_and_rt_priority_only_the_loop_thread_takes_them_and_zenoh_threads_do_not() {
+    let _serial = serial();
+    let b = binaries();
+    let doc = document("canonical.toml", &["timing.horizon=5.0"]);
+    let scenario = TempFile::new("zenoh-rt-threads", "toml");
+    doc.write(&scenario.0).expect("temp dir is writable");
+    let loop_name = unique("zenoh-rt-threads");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let common = |core: &str| {
+        args(&[
+            "--loop-name",
+            &loop_name,
+            "--transport",
+            "zenoh",
+            "--insecure",
+            "--core",
+            core,
+            "--rt-priority",
+            "80",
+        ])
+    };
+    let mut plant_args = common("0");
+    plant_args.extend(args(&["--mode", "realtime", "--listen", &endpoint]));
+    let mut controller_args = common("1");
+    controller_args.extend(args(&["--connect", &endpoint]));
+    let plant = start(None, &b.plant, &scenario.0, &plant_args, &[]);
+    let controller = start(None, &b.controller, &scenario.0, &controller_args, &[]);
+    // Mid-run: the loop is going and zenoh has opened what it opens.
+    std::thread::sleep(Duration::from_secs(3));
+    let seen = [
+        ("plant", plant.child.id(), "0"),
+        ("controller", controller.child.id(), "1"),
+    ]
+    .map(|(who, pid, core)| (who, pid, core, thread_settings(pid)));
+    let (p_out, p_text) = plant.finish(Duration::from_secs(60));
+    let (c_out, c_text) = controller.finish(Duration::from_secs(10));
+    let p = plant_report(&p_out, &p_text);
+    controller_report(&c_out, &c_text);
+    for (who, pid, core, threads) in &seen {
+        assert!(
+            threads.len() > 1,
+            "{who}: no zenoh threads seen: {threads:?}"
+        );
+        for t in threads {
+            let loop_thread = t.tid == *pid;
+            if loop_thread {
+                assert_eq!(t.policy, 1, "{who}'s loop thread is not SCHED_FIFO: {t:?}");
+                assert_eq!(
+                    &t.cpus, core,
+                    "{who}'s loop thread is not on its core: {t:?}"
+                );
+            } else {
+                assert_eq!(
+                    t.policy, 0,
+                    "{who}: thread {} took the loop's SCHED_FIFO ({threads:?})",
+                    t.name
+                );
+                assert_ne!(
+                    &t.cpus, core,
+                    "{who}: thread {} is pinned to the loop's core ({threads:?})",
+                    t.name
+                );
+            }
+        }
+    }
+    let misses = p.deadlines.as_ref().map_or(0, |d| d.misses);
+    eprintln!(
+        "pinned SCHED_FIFO 80 over zenoh: {misses} of 5000 periods missed, letter {}",
+        p.letter
+    );
+    assert_eq!(p.steps, 5000);
+    assert_eq!(p.letter, "A", "{p:?}");
+}

@@ -113,6 +113,13 @@ pub trait Endpoint {
     /// How this end waits for its peer's samples.
     fn wait(&self) -> Wait;
 
+    /// The peer's samples are delivered by threads of this process (zenoh's
+    /// receive runtime), not written by the peer into shared memory: a
+    /// waiting loop thread must leave them the CPU (`Waiter::beside_delivery_threads`).
+    fn delivered_by_own_threads(&self) -> bool {
+        false
+    }
+
     /// Parameters in which the peer's model differs (accepted on purpose
     /// with `--allow-model-mismatch`); empty when they agree.
     fn model_differences(&self) -> &[String];

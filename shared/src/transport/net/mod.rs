@@ -512,6 +512,10 @@ impl<Tx: WireSample, Rx: WireSample> Endpoint for NetLink<Tx, Rx> {
         self.wait
     }
 
+    fn delivered_by_own_threads(&self) -> bool {
+        true
+    }
+
     fn model_differences(&self) -> &[String] {
         self.model_differences.get().map_or(&[], Vec::as_slice)
     }
