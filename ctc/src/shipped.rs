@@ -43,6 +43,7 @@ pub const FILES: &[Shipped] = &[
     ship!("scenarios/crane-file.toml"),
     ship!("scenarios/nchain.toml"),
     ship!("scenarios/paper_tables.toml"),
+    ship!("scenarios/machines/acrobot-urdf.toml"),
     ship!("scenarios/machines/double-pendulum-crane.toml"),
     ship!("scenarios/machines/flexible-joint-arm.toml"),
     ship!("scenarios/machines/four-bar.toml"),
@@ -339,11 +340,12 @@ mod tests {
     use super::*;
     use ctc_shared::scenario::ModelSpec;
 
-    const NAMES: [&str; 11] = [
+    const NAMES: [&str; 12] = [
         "canonical",
         "crane",
         "crane-file",
         "nchain",
+        "machines/acrobot-urdf",
         "machines/double-pendulum-crane",
         "machines/flexible-joint-arm",
         "machines/four-bar",
@@ -403,6 +405,7 @@ mod tests {
         assert_eq!(
             names,
             [
+                "acrobot-urdf",
                 "double-pendulum-crane",
                 "flexible-joint-arm",
                 "four-bar",

@@ -294,6 +294,12 @@ const PINNED: &[(&str, &str, &str, [&str; 3])] = &[
         ["tail", "tail", "tail"],
     ),
     (
+        "acrobot-urdf.toml",
+        "outputs",
+        "AAA",
+        ["tail", "tail", "tail"],
+    ),
+    (
         "four-bar-urdf.toml",
         "outputs",
         "AAA",

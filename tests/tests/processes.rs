@@ -467,8 +467,9 @@ fn lockstep_model_file_scenarios_are_bit_identical_to_in_process() {
 
 /// The URDF robots of the machines: the Panda of
 /// `scenarios/machines/panda-joint-space.toml` (seven actuated joints, its
-/// fingers locked) and the four-bar of `four-bar-urdf.toml` (a loop closed
-/// by the scenario): the processes read the URDF themselves, and their
+/// fingers locked), the four-bar of `four-bar-urdf.toml` (a loop closed
+/// by the scenario) and the acrobot (one input, the passive shoulder's
+/// angle as output): the processes read the URDF themselves, and their
 /// records are byte-identical to the in-process run's with each method.
 #[test]
 fn lockstep_urdf_robot_is_bit_identical_to_in_process() {
@@ -476,6 +477,7 @@ fn lockstep_urdf_robot_is_bit_identical_to_in_process() {
     for machine in [
         "machines/panda-joint-space.toml",
         "machines/four-bar-urdf.toml",
+        "machines/acrobot-urdf.toml",
     ] {
         for method in ["backward-euler", "two-step-mlm", "one-step-mlm"] {
             let m = format!("controller.method={method}");
