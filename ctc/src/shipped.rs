@@ -50,6 +50,8 @@ pub const FILES: &[Shipped] = &[
     ship!("scenarios/machines/four-bar-urdf.toml"),
     ship!("scenarios/machines/hoisting-crane.toml"),
     ship!("scenarios/machines/nchain-5.toml"),
+    ship!("scenarios/machines/panda-elastic-wrist.toml"),
+    ship!("scenarios/machines/panda-elastic-wrist-noncollocated.toml"),
     ship!("scenarios/machines/panda-joint-space.toml"),
     ship!("models/chain-absolute.toml"),
     ship!("models/chain-relative.toml"),
@@ -340,7 +342,7 @@ mod tests {
     use super::*;
     use ctc_shared::scenario::ModelSpec;
 
-    const NAMES: [&str; 12] = [
+    const NAMES: [&str; 14] = [
         "canonical",
         "crane",
         "crane-file",
@@ -352,6 +354,8 @@ mod tests {
         "machines/four-bar-urdf",
         "machines/hoisting-crane",
         "machines/nchain-5",
+        "machines/panda-elastic-wrist",
+        "machines/panda-elastic-wrist-noncollocated",
         "machines/panda-joint-space",
     ];
 
@@ -412,6 +416,8 @@ mod tests {
                 "four-bar-urdf",
                 "hoisting-crane",
                 "nchain-5",
+                "panda-elastic-wrist",
+                "panda-elastic-wrist-noncollocated",
                 "panda-joint-space"
             ]
         );

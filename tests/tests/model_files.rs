@@ -306,6 +306,18 @@ const PINNED: &[(&str, &str, &str, [&str; 3])] = &[
         ["tail", "tail", "tail"],
     ),
     (
+        "panda-elastic-wrist.toml",
+        "outputs",
+        "AAA",
+        ["tail", "tail", "tail"],
+    ),
+    (
+        "panda-elastic-wrist-noncollocated.toml",
+        "outputs",
+        "BBB",
+        ["failed", "failed", "failed"],
+    ),
+    (
         "panda-joint-space.toml",
         "outputs",
         "AAA",

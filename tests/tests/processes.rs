@@ -468,8 +468,9 @@ fn lockstep_model_file_scenarios_are_bit_identical_to_in_process() {
 /// The URDF robots of the machines: the Panda of
 /// `scenarios/machines/panda-joint-space.toml` (seven actuated joints, its
 /// fingers locked), the four-bar of `four-bar-urdf.toml` (a loop closed
-/// by the scenario) and the acrobot (one input, the passive shoulder's
-/// angle as output): the processes read the URDF themselves, and their
+/// by the scenario), the acrobot (one input, the passive shoulder's
+/// angle as output) and the Panda with an elastic wrist (a spring on a
+/// passive joint): the processes read the URDF themselves, and their
 /// records are byte-identical to the in-process run's with each method.
 #[test]
 fn lockstep_urdf_robot_is_bit_identical_to_in_process() {
@@ -478,6 +479,7 @@ fn lockstep_urdf_robot_is_bit_identical_to_in_process() {
         "machines/panda-joint-space.toml",
         "machines/four-bar-urdf.toml",
         "machines/acrobot-urdf.toml",
+        "machines/panda-elastic-wrist.toml",
     ] {
         for method in ["backward-euler", "two-step-mlm", "one-step-mlm"] {
             let m = format!("controller.method={method}");
