@@ -481,9 +481,10 @@ mod tests {
                 let base = baseline.step(&q, &qd, t).expect("baseline step");
                 assert_eq!(base.u.len(), opt.u.len(), "{}", case.name);
                 let error = relative_difference(&opt.u, base.u.as_slice());
-                // At rest on the servo constraint (step 0) u is zero: one
-                // implementation gives 0, the other 1e-30, a relative
-                // difference of 1 that is rounding of zero.
+                // At rest on the servo constraint (step 0) u can be zero:
+                // one implementation gives 0, the other 1e-30 (the chain)
+                // or 4e-16 N m (the four-bar from URDF, its forces of order
+                // 1), a relative difference of 1 that is rounding of zero.
                 let absolute = opt
                     .u
                     .iter()
@@ -491,7 +492,7 @@ mod tests {
                     .map(|(a, b)| (a - b).abs())
                     .fold(0.0, f64::max);
                 assert!(
-                    error < 1e-9 || absolute < 1e-20,
+                    error < 1e-9 || absolute < 1e-12,
                     "{} step {i}: u = {:?} (optimized) vs {:?} (baseline)",
                     case.name,
                     opt.u.as_slice(),
