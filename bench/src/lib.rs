@@ -3,6 +3,7 @@
 //! baselines of every step ([`baseline`]) and the scaling figure ([`scaling`]).
 
 pub mod baseline;
+pub mod lcg;
 pub mod netns;
 pub mod pingpong;
 pub mod pinocchio;

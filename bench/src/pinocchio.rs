@@ -15,6 +15,8 @@ use std::time::Instant;
 use ctc_shared::model::urdf::{bias, crba, gravity, rnea, Robot, UrdfError, UrdfModel, Workspace};
 use ctc_shared::model::ModelData;
 
+use crate::lcg::Lcg;
+
 /// The algorithms timed on both sides, in the order `timing.cpp` prints
 /// them. ABA has no counterpart here (the plant factors M from CRBA).
 pub const ALGORITHMS: [&str; 6] = [
@@ -60,20 +62,6 @@ impl TimedRobot {
 /// Median ns per call of each algorithm, `None` where a side has none.
 pub type Times = [Option<f64>; ALGORITHMS.len()];
 
-/// A 64-bit linear congruential generator (Knuth's MMIX constants), uniform
-/// in [-1, 1): the generator of `timing.cpp` and tests/tests/pinocchio.rs.
-struct Lcg(u64);
-
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-    }
-}
-
 /// The median over `batches` batches of `batch` calls of the mean ns per
 /// call, after one batch of warm-up; `call` gets the call's index.
 fn median_ns(batch: usize, batches: usize, mut call: impl FnMut(usize)) -> f64 {
@@ -98,11 +86,7 @@ pub fn time_ours(robot: &TimedRobot, batch: usize, batches: usize) -> Result<Tim
     let n = tree.dofs();
     let model = UrdfModel::new(tree.clone(), &[])?;
     let mut rng = Lcg(5);
-    let mut draw = || -> Vec<Vec<f64>> {
-        (0..STATES)
-            .map(|_| (0..n).map(|_| rng.next()).collect())
-            .collect()
-    };
+    let mut draw = || -> Vec<Vec<f64>> { (0..STATES).map(|_| rng.vector(n, 1.0)).collect() };
     let (q, v, a) = (draw(), draw(), draw());
     let mut ws = Workspace::<f64, 16>::new();
     let mut mass = vec![0.0; n * n];

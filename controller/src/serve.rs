@@ -93,8 +93,7 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
             out_of_sequence: 0,
             last_seq: 0,
             served_any: false,
-            waiter: Waiter::new(link.wait(), None)
-                .beside_delivery_threads(link.delivered_by_own_threads()),
+            waiter: Waiter::for_endpoint(link, None),
             arrivals: None,
             slow: SlowCycles::new(),
             answered_ns: 0,
@@ -106,8 +105,7 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
     /// before each state is due, and every wait paces itself to it.
     pub fn period(mut self, h: f64) -> Self {
         let period_ns = (h * 1e9).round() as u64;
-        self.waiter = Waiter::new(self.link.wait(), Some(period_ns))
-            .beside_delivery_threads(self.link.delivered_by_own_threads());
+        self.waiter = Waiter::for_endpoint(self.link, Some(period_ns));
         self.arrivals = Some(Arrivals::new(period_ns));
         self
     }

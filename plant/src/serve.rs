@@ -206,8 +206,7 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
             last_u: Inputs::zeros(scenario.sizes().l),
             gravity_u: Inputs::from_slice(&scenario.gravity_compensation())
                 .unwrap_or(Inputs::zeros(scenario.sizes().l)),
-            waiter: Waiter::new(link.wait(), Some(period_ns(scenario)))
-                .beside_delivery_threads(link.delivered_by_own_threads()),
+            waiter: Waiter::for_endpoint(link, Some(period_ns(scenario))),
             deadlines: DeadlineRecord::new(period_ns(scenario)),
             periods: PeriodLog::off(),
             mirror: None,

@@ -475,17 +475,19 @@ impl Waiter {
         }
     }
 
-    /// For samples delivered by threads of this process (zenoh's receive
-    /// runtime, `Endpoint::delivered_by_own_threads`): the late spin is the
-    /// short one whatever the scheduling. A pinned SCHED_FIFO loop thread
-    /// spinning `LATE_SPIN_NS` would hold those threads off the CPU they
-    /// need to deliver what it waits for: with both loops pinned on a
-    /// 2-core machine, 4 994 of 5 000 periods missed over zenoh.
-    pub fn beside_delivery_threads(mut self, yes: bool) -> Self {
-        if yes {
-            self.late_spin_ns = self.late_spin_ns.min(SPIN_BEFORE_EVENT_NS / 2);
+    /// The waiter of `link`'s end: its wait, and for samples delivered by
+    /// threads of this process (zenoh's receive runtime,
+    /// `Endpoint::delivered_by_own_threads`) the short late spin whatever
+    /// the scheduling. A pinned SCHED_FIFO loop thread spinning
+    /// `LATE_SPIN_NS` would hold those threads off the CPU they need to
+    /// deliver what it waits for: with both loops pinned on a 2-core
+    /// machine, 4 994 of 5 000 periods missed over zenoh.
+    pub fn for_endpoint<L: Endpoint>(link: &L, period_ns: Option<u64>) -> Self {
+        let mut waiter = Waiter::new(link.wait(), period_ns);
+        if link.delivered_by_own_threads() {
+            waiter.late_spin_ns = waiter.late_spin_ns.min(SPIN_BEFORE_EVENT_NS / 2);
         }
-        self
+        waiter
     }
 
     pub fn wait(&self) -> Wait {

@@ -4,33 +4,13 @@
 //! the N-mass chain at N = 3 against the paper's chain; and a plant that
 //! differs from the controller's model (it must show).
 
+use ctc_bench::lcg::Lcg;
 use ctc_shared::model::urdf::{Closure, ClosureKind, Robot, UrdfModel};
 use ctc_shared::model::{Equations, ModelData, Real, Sizes, Structure};
 use ctc_shared::scenario::{Letter, Method, ModelSpec, Scenario};
 use ctc_shared::AnyModel;
 use ctc_tests::document;
 use nalgebra::DMatrix;
-
-// ------------------------------------------------------------ random states
-
-/// A 64-bit linear congruential generator (Knuth's MMIX constants): random
-/// enough for states, reproducible, no crate.
-struct Lcg(u64);
-
-impl Lcg {
-    /// Uniform in [-1, 1).
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-    }
-
-    fn vector(&mut self, len: usize, scale: f64) -> Vec<f64> {
-        (0..len).map(|_| scale * self.next()).collect()
-    }
-}
 
 // ------------------------------------------------- the f64 equations, plainly
 

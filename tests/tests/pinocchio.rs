@@ -14,6 +14,7 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 
+use ctc_bench::lcg::Lcg;
 use ctc_shared::model::urdf::{
     bias, crba, forward_kinematics, frame_jacobian, frame_placement, gravity, FrameKind, JointKind,
     Robot, UrdfModel, Workspace,
@@ -24,20 +25,6 @@ use serde_json::{json, Value};
 
 const STATES: usize = 100;
 const TOLERANCE: f64 = 1e-10;
-
-/// A 64-bit linear congruential generator (Knuth's MMIX constants).
-struct Lcg(u64);
-
-impl Lcg {
-    /// Uniform in [-1, 1).
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-    }
-}
 
 fn urdf_path(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -132,11 +119,11 @@ fn compare_with_pinocchio(file: &str, seed: u64) -> Comparison {
                 .bodies
                 .iter()
                 .map(|b| match b.kind {
-                    JointKind::Revolute => std::f64::consts::PI * rng.next(),
-                    JointKind::Prismatic => rng.next(),
+                    JointKind::Revolute => std::f64::consts::PI * rng.uniform(),
+                    JointKind::Prismatic => rng.uniform(),
                 })
                 .collect();
-            let v = (0..n).map(|_| 2.0 * rng.next()).collect();
+            let v = (0..n).map(|_| 2.0 * rng.uniform()).collect();
             (q, v)
         })
         .collect();
@@ -346,8 +333,8 @@ fn print_the_median_times_of_mass_and_bias() {
         let robot = Robot::from_urdf(name, &text).unwrap_or_else(|e| panic!("{e}"));
         let n = robot.dofs();
         let mut rng = Lcg(5);
-        let q: Vec<f64> = (0..n).map(|_| rng.next()).collect();
-        let v: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+        let q: Vec<f64> = (0..n).map(|_| rng.uniform()).collect();
+        let v: Vec<f64> = (0..n).map(|_| rng.uniform()).collect();
         let mut ws = Workspace::<f64, 16>::new();
         let mut mass = vec![0.0; n * n];
         let mut tau = vec![0.0; n];

@@ -16,12 +16,12 @@ fn urdf(name: &str) -> String {
         .to_string()
 }
 
-/// A double pendulum scenario with `robot` as its [model.robot] body and
-/// `extra` appended.
-fn pendulum(robot: &str, extra: &str) -> String {
+/// A scenario of the URDF `file` with `robot` as its [model.robot] body:
+/// outputs following a quintic from 0 to `to` in 1 s, the 2-step MLM.
+fn robot_scenario(name: &str, file: &str, robot: &str, to: f64) -> String {
     format!(
         r#"
-name = "pendulum"
+name = "{name}"
 [model]
 urdf = "{}"
 [model.robot]
@@ -31,7 +31,7 @@ kind = "outputs"
 [trajectory]
 kind = "quintic"
 from = 0.0
-to = 0.5
+to = {to:?}
 duration = 1.0
 [controller]
 method = "two-step-mlm"
@@ -40,10 +40,15 @@ kd = 4.0
 [timing]
 h = 0.001
 horizon = 1.0
-{extra}
 "#,
-        urdf("double_pendulum.urdf")
+        urdf(file)
     )
+}
+
+/// A double pendulum scenario with `robot` as its [model.robot] body and
+/// `extra` appended.
+fn pendulum(robot: &str, extra: &str) -> String {
+    robot_scenario("pendulum", "double_pendulum.urdf", robot, 0.5) + extra + "\n"
 }
 
 fn load(text: &str) -> Result<Scenario, String> {
@@ -281,35 +286,15 @@ fn a_broken_urdf_names_the_scenario_field_and_the_urdf() {
 /// The four-bar of models/urdf/four_bar.urdf, its crank actuated and the
 /// rocker's angle the output, with `closure` as its closures and `extra`.
 fn four_bar(closure: &str, extra: &str) -> String {
-    format!(
-        r#"
-name = "four-bar"
-[model]
-urdf = "{}"
-[model.robot]
-actuated = ["crank_joint"]
+    let robot = format!(
+        r#"actuated = ["crank_joint"]
 {extra}
 {closure}
 [[model.robot.outputs]]
 joint = "rocker_joint"
-weight = 0.2
-[task]
-kind = "outputs"
-[trajectory]
-kind = "quintic"
-from = 0.0
-to = 1.0
-duration = 1.0
-[controller]
-method = "two-step-mlm"
-kp = 4.0
-kd = 4.0
-[timing]
-h = 0.001
-horizon = 1.0
-"#,
-        urdf("four_bar.urdf")
-    )
+weight = 0.2"#
+    );
+    robot_scenario("four-bar", "four_bar.urdf", &robot, 1.0)
 }
 
 const CLOSED_IN_XZ: &str = r#"

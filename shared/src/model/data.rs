@@ -484,9 +484,10 @@ impl ModelData {
     /// model that evaluates it in one recursive pass
     /// (`Structure::recursive_inverse_dynamics`): `dynamics_q` = dF/dq,
     /// `coupling_qd` = dF/dq' = dC/dq', and `input_action_q` and
-    /// `constraint_force_q` as `newton_derivatives` gives them. One pass per
-    /// [`LANES`] coordinates of q and of q', where `newton_derivatives` takes
-    /// M, C and Q apart, each with its own passes.
+    /// `constraint_force_q` as `newton_derivatives` gives them. One pass of
+    /// the inverse dynamics per [`LANES`] coordinates of q and one of C per
+    /// LANES of q', where `newton_derivatives` takes M, C and Q apart, each
+    /// with its own passes over q.
     pub fn inverse_dynamics_derivatives(
         &mut self,
         model: &impl Equations,
@@ -509,14 +510,8 @@ impl ModelData {
                 self.input_action_chunk(model, start, u);
             }
         }
-        for start in (0..n).step_by(LANES) {
-            seed_chunk(&mut self.g_q, q, None);
-            seed_chunk(&mut self.g_qd, qd, Some(start));
-            let out = &mut self.g_out[..n];
-            out.fill(G0);
-            model.inverse_dynamics(&self.g_q, &self.g_qd, &self.g_a, out);
-            columns_from_lanes(&mut self.coupling_qd, start, out);
-        }
+        // dF/dq' = dC/dq': M a and Q do not depend on q'.
+        self.coupling_velocity_derivative(model, q, qd);
         if !self.structure.affine_constraints {
             self.constraint_hessian(model, q, lambda);
         }
@@ -551,6 +546,13 @@ impl ModelData {
             model.applied(&self.g_q, out);
             columns_from_lanes(&mut self.applied_q, start, out);
         }
+        self.coupling_velocity_derivative(model, q, qd);
+    }
+
+    /// dC/dq' at (q, q') into `coupling_qd`: one pass per [`LANES`]
+    /// coordinates of q'.
+    fn coupling_velocity_derivative(&mut self, model: &impl Equations, q: &[f64], qd: &[f64]) {
+        let n = self.sizes.n;
         for start in (0..n).step_by(LANES) {
             seed_chunk(&mut self.g_q, q, None);
             seed_chunk(&mut self.g_qd, qd, Some(start));

@@ -115,7 +115,7 @@ pub trait Endpoint {
 
     /// The peer's samples are delivered by threads of this process (zenoh's
     /// receive runtime), not written by the peer into shared memory: a
-    /// waiting loop thread must leave them the CPU (`Waiter::beside_delivery_threads`).
+    /// waiting loop thread must leave them the CPU (`Waiter::for_endpoint`).
     fn delivered_by_own_threads(&self) -> bool {
         false
     }
