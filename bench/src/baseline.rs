@@ -16,7 +16,7 @@
 
 use ctc_controller::StepError;
 use ctc_shared::scenario::{NewtonSettings, Scenario};
-use ctc_shared::{AnyModel, Equations, LinearServo, ModelData, Sizes};
+use ctc_shared::{AnyModel, Equations, ModelData, Servo, Sizes};
 use nalgebra::{DMatrix, DVector};
 
 /// 1-norm of a heap matrix: the largest absolute column sum.
@@ -129,27 +129,40 @@ fn finite(q: &[f64], qd: &[f64], t: f64, n: usize) -> bool {
 
 /// sigma, sigma' and w zd'' of the servo, as fresh heap vectors.
 fn servo_terms(
-    servo: &LinearServo,
+    servo: &Servo,
     q: &[f64],
     qd: &[f64],
     t: f64,
 ) -> (DVector<f64>, DVector<f64>, DVector<f64>) {
     let l = servo.rows();
+    let (jacobian, bias) = servo_rows(servo, q, qd);
     let mut sigma = vec![0.0; l];
-    let mut rate = vec![0.0; l];
+    let mut time_rate = vec![0.0; l];
     let mut acceleration = vec![0.0; l];
     servo.sigma(q, t, &mut sigma);
-    servo.rate(qd, t, &mut rate);
+    servo.time_rate(t, &mut time_rate);
     servo.desired_acceleration(t, &mut acceleration);
+    // sigma' = sigma_q q' + c; the acceleration term (d/dt sigma_q) q' goes
+    // with w zd'' (zero for a linear servo).
+    let rate = jacobian * DVector::from_column_slice(qd) + DVector::from_vec(time_rate);
     (
         DVector::from_vec(sigma),
-        DVector::from_vec(rate),
-        DVector::from_vec(acceleration),
+        rate,
+        DVector::from_vec(acceleration) - bias,
     )
 }
 
-/// The stabilized servo right-hand side w zd'' - K_D sigma' - K_P sigma.
-fn servo_rhs(servo: &LinearServo, kp: f64, kd: f64, q: &[f64], qd: &[f64], t: f64) -> DVector<f64> {
+/// sigma_q (l x n) and (d/dt sigma_q) q' (l) at (q, q'), fresh.
+fn servo_rows(servo: &Servo, q: &[f64], qd: &[f64]) -> (DMatrix<f64>, DVector<f64>) {
+    let l = servo.rows();
+    let mut jacobian = DMatrix::zeros(l, q.len());
+    let mut bias = DVector::zeros(l);
+    servo.jacobian_and_bias(q, qd, jacobian.as_mut_slice(), bias.as_mut_slice());
+    (jacobian, bias)
+}
+
+/// The stabilized servo right-hand side w zd'' - (d/dt sigma_q) q' - K_D sigma' - K_P sigma.
+fn servo_rhs(servo: &Servo, kp: f64, kd: f64, q: &[f64], qd: &[f64], t: f64) -> DVector<f64> {
     let (sigma, rate, acceleration) = servo_terms(servo, q, qd, t);
     acceleration - rate * kd - sigma * kp
 }
@@ -181,14 +194,14 @@ fn terms(model: &AnyModel, data: &mut ModelData, q: &[f64], qd: &[f64]) -> Terms
 pub struct BaselineOneStep {
     pub model: AnyModel,
     data: ModelData,
-    pub servo: LinearServo,
+    pub servo: Servo,
     pub kp: f64,
     pub kd: f64,
     pub singular_condition: f64,
 }
 
 impl BaselineOneStep {
-    pub fn new(scenario: &Scenario, servo: LinearServo) -> Self {
+    pub fn new(scenario: &Scenario, servo: Servo) -> Self {
         let model = scenario.model();
         Self {
             data: ModelData::new(&model),
@@ -214,7 +227,7 @@ impl BaselineOneStep {
         a.view_mut((0, n + m), (n, l)).copy_from(&(-&k.input));
         a.view_mut((n, 0), (m, n)).copy_from(&k.phi_q);
         a.view_mut((n + m, 0), (l, n))
-            .copy_from(&self.servo.selection.clone());
+            .copy_from(&servo_rows(&self.servo, q, qd).0);
 
         let mut b = DVector::<f64>::zeros(s);
         b.rows_mut(0, n).copy_from(&(&k.applied - &k.coupling));
@@ -262,14 +275,14 @@ pub fn null_space_rows(h: &DMatrix<f64>) -> Option<DMatrix<f64>> {
 pub struct BaselineTwoStep {
     pub model: AnyModel,
     data: ModelData,
-    pub servo: LinearServo,
+    pub servo: Servo,
     pub kp: f64,
     pub kd: f64,
     pub rank_tolerance: f64,
 }
 
 impl BaselineTwoStep {
-    pub fn new(scenario: &Scenario, servo: LinearServo) -> Self {
+    pub fn new(scenario: &Scenario, servo: Servo) -> Self {
         let model = scenario.model();
         Self {
             data: ModelData::new(&model),
@@ -298,7 +311,7 @@ impl BaselineTwoStep {
             .copy_from(&(&v * k.phi_q.transpose()));
         a.view_mut((p, 0), (m, n)).copy_from(&k.phi_q);
         a.view_mut((p + m, 0), (l, n))
-            .copy_from(&self.servo.selection.clone());
+            .copy_from(&servo_rows(&self.servo, q, qd).0);
         let mut b = DVector::<f64>::zeros(p + m + l);
         b.rows_mut(0, p)
             .copy_from(&(&v * (&k.applied - &k.coupling)));
@@ -344,7 +357,7 @@ impl BaselineTwoStep {
 pub struct BaselineBackwardEuler {
     pub model: AnyModel,
     data: ModelData,
-    pub servo: LinearServo,
+    pub servo: Servo,
     pub kp: f64,
     pub kd: f64,
     pub h: f64,
@@ -354,7 +367,7 @@ pub struct BaselineBackwardEuler {
 }
 
 impl BaselineBackwardEuler {
-    pub fn new(scenario: &Scenario, servo: LinearServo) -> Self {
+    pub fn new(scenario: &Scenario, servo: Servo) -> Self {
         let model = scenario.model();
         let Sizes { m, l, .. } = model.sizes();
         Self {
@@ -401,7 +414,8 @@ impl BaselineBackwardEuler {
         let f2 = &k.mass * &dy
             - (&k.applied + &k.input * &u - &k.coupling - k.phi_q.transpose() * &lambda) * h;
         let (sigma, rate, acceleration) = servo_terms(&self.servo, q.as_slice(), y.as_slice(), t);
-        let f4 = &self.servo.selection * &dy / h - acceleration + rate * self.kd + sigma * self.kp;
+        let (jacobian, _) = servo_rows(&self.servo, q.as_slice(), y.as_slice());
+        let f4 = jacobian * &dy / h - acceleration + rate * self.kd + sigma * self.kp;
         let mut r = DVector::<f64>::zeros(n + m + l);
         r.rows_mut(0, n).copy_from(&f2);
         r.rows_mut(n, m).copy_from(&phi);
@@ -410,7 +424,13 @@ impl BaselineBackwardEuler {
     }
 
     /// d(F2, F3, F4)/d(y, u, lambda) with dq/dy = h I.
-    fn jacobian(&mut self, z: &DVector<f64>, q0: &DVector<f64>, y0: &DVector<f64>) -> DMatrix<f64> {
+    fn jacobian(
+        &mut self,
+        z: &DVector<f64>,
+        q0: &DVector<f64>,
+        y0: &DVector<f64>,
+        t: f64,
+    ) -> DMatrix<f64> {
         let Sizes { n, m, l } = self.model.sizes();
         let h = self.h;
         let (q, y, u, lambda) = self.unknowns(z, q0);
@@ -448,6 +468,21 @@ impl BaselineBackwardEuler {
         let servo_scale = 1.0 / h + self.kd + self.kp * h;
         j.view_mut((n + m, 0), (l, n))
             .copy_from(&(&self.servo.selection * servo_scale));
+        if !self.servo.is_linear() {
+            // A frame's coordinate: its rows by central differences of the
+            // residual in y (the optimized code takes them by AD).
+            for c in 0..n {
+                let step = 1e-6 * (1.0 + z[c].abs());
+                let (mut plus, mut minus) = (z.clone(), z.clone());
+                plus[c] += step;
+                minus[c] -= step;
+                let d = (self.residual(&plus, q0, y0, t) - self.residual(&minus, q0, y0, t))
+                    / (2.0 * step);
+                for r in n + m..s {
+                    j[(r, c)] = d[r];
+                }
+            }
+        }
         j
     }
 
@@ -478,7 +513,7 @@ impl BaselineBackwardEuler {
                     residual: norm,
                 });
             }
-            let j = self.jacobian(&z, &q0, &y0);
+            let j = self.jacobian(&z, &q0, &y0, t);
             let (scaled, row_scale, column_scale) = equilibrate(&j);
             let rhs = -residual.component_mul(&row_scale);
             let (lu_step, lu_condition) = lu_solve(&scaled, &rhs);

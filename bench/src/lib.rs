@@ -17,7 +17,7 @@ use ctc_shared::model::chain::{ChainCoordinates, ChainTask};
 use ctc_shared::model::crane::CraneTask;
 use ctc_shared::model::nchain::NChainParameters;
 use ctc_shared::scenario::{Method, ModelSpec, Scenario, ScenarioError, Task};
-use ctc_shared::LinearServo;
+use ctc_shared::Servo;
 
 use baseline::{BaselineBackwardEuler, BaselineCommand, BaselineOneStep, BaselineTwoStep};
 
@@ -84,7 +84,7 @@ pub struct Case {
     /// The scenario's own servo, except for the 1-step MLM on the N-mass
     /// chain, which tracks the collocated task s = z1 (the rod-top task is
     /// singular for it).
-    pub servo: LinearServo,
+    pub servo: Servo,
 }
 
 impl Case {
@@ -158,7 +158,7 @@ pub fn nchain_case(masses: usize, method: Method, task: NChainTask) -> Result<Ca
     let params = NChainParameters::canonical(masses);
     let mut row = vec![0.0; masses];
     row[0] = 1.0;
-    let servo = LinearServo::single(&row, 1.0, scenario.trajectory);
+    let servo = Servo::single(&row, 1.0, scenario.trajectory);
     let shift = scenario.initial.sigma;
     let q: Vec<f64> = params
         .rest_configuration()

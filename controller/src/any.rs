@@ -1,7 +1,7 @@
 //! The controller a scenario selects, for the scenario's model at its own size.
 
 use ctc_shared::scenario::{Method, Scenario};
-use ctc_shared::LinearServo;
+use ctc_shared::Servo;
 
 use crate::backward_euler::BackwardEuler;
 use crate::command::{Command, Controller, StepError};
@@ -25,7 +25,7 @@ impl AnyController {
 
     /// The scenario's controller with another servo constraint (a task the
     /// scenario format does not name, as the benchmarks use).
-    pub fn with_servo(scenario: &Scenario, servo: LinearServo) -> Self {
+    pub fn with_servo(scenario: &Scenario, servo: Servo) -> Self {
         let model = scenario.model();
         let c = &scenario.controller;
         match c.method {

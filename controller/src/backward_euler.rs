@@ -19,10 +19,14 @@
 //! `svd_fallback_condition` the Newton step is the SVD least-squares step.
 
 use ctc_shared::by_size;
+use ctc_shared::capacity::{MAX_L, MAX_N};
 use ctc_shared::dense::{amax, Lu, Svd};
+use ctc_shared::model::Real;
 use ctc_shared::scenario::NewtonSettings;
-use ctc_shared::{AnyModel, Equations, Inputs, LinearServo, ModelData, Sizes};
+use ctc_shared::servo::FrameOutputs;
+use ctc_shared::{AnyModel, Equations, Inputs, ModelData, Servo, Sizes};
 use nalgebra::{DMatrix, DVector};
+use num_dual::{Dual, Dual2, Dual64};
 
 use crate::command::{usable, Command, Controller, Diagnostics, StepError};
 
@@ -32,7 +36,7 @@ pub const RESIDUAL_HISTORY: usize = 16;
 pub struct BackwardEuler<Mo: Equations = AnyModel> {
     model: Mo,
     data: ModelData,
-    servo: LinearServo,
+    servo: Servo,
     kp: f64,
     kd: f64,
     h: f64,
@@ -70,7 +74,7 @@ pub struct BackwardEuler<Mo: Equations = AnyModel> {
 impl<Mo: Equations> BackwardEuler<Mo> {
     pub fn new(
         model: Mo,
-        servo: LinearServo,
+        servo: Servo,
         kp: f64,
         kd: f64,
         h: f64,
@@ -189,9 +193,17 @@ impl<Mo: Equations> BackwardEuler<Mo> {
             let sdy = ctc_shared::servo::row_dot(s, l, k, &self.dy);
             r[n + m + k] = sdy / h - acceleration[k] + self.kd * rate[k] + self.kp * sigma[k];
         }
+        if let Some(frames) = &self.servo.frames {
+            // The frame rows' S is zero: their r above holds the trajectory's terms.
+            let mut nonlinear = [0.0; MAX_L];
+            frame_rows(frames, q0, y0, y, h, self.kd, self.kp, &mut nonlinear[..l]);
+            for (row, _) in &frames.rows {
+                r[n + m + row] += nonlinear[*row];
+            }
+        }
     }
 
-    fn evaluate_jacobian(&mut self) {
+    fn evaluate_jacobian(&mut self, q0: &[f64], y0: &[f64]) {
         let Sizes { n, m, l } = self.data.sizes;
         let h = self.h;
         let (y, rest) = self.z.as_slice().split_at(n);
@@ -269,6 +281,31 @@ impl<Mo: Equations> BackwardEuler<Mo> {
                 j[i * s + n + m + k] = selection[i * l + k] * servo_scale;
             }
         }
+        if let Some(frames) = &self.servo.frames {
+            // d/dy of the frame rows by a dual y, one coordinate at a time
+            // (their second derivatives in y are second and third
+            // derivatives of s(q)).
+            let mut dual_y = [Dual64::from(0.0); MAX_N];
+            let mut out = [Dual64::from(0.0); MAX_L];
+            for c in 0..n {
+                for (i, (d, v)) in dual_y.iter_mut().zip(y).enumerate() {
+                    *d = Dual64::new(*v, if i == c { 1.0 } else { 0.0 });
+                }
+                frame_rows(
+                    frames,
+                    q0,
+                    y0,
+                    &dual_y[..n],
+                    h,
+                    self.kd,
+                    self.kp,
+                    &mut out[..l],
+                );
+                for (row, _) in &frames.rows {
+                    j[c * s + n + m + row] = out[*row].eps;
+                }
+            }
+        }
     }
 
     fn record(&mut self, residual: f64) {
@@ -332,7 +369,7 @@ impl<Mo: Equations> Controller for BackwardEuler<Mo> {
                 });
             }
             if !(self.jacobian_constant && self.jacobian_ready) {
-                self.evaluate_jacobian();
+                self.evaluate_jacobian(q0, y0);
                 // Equilibrate: the rows mix units (momenta per h, the constraint,
                 // the servo per h^2), which inflates the condition estimate by
                 // orders of magnitude and would send regular steps to the SVD path.
@@ -396,6 +433,43 @@ impl<Mo: Equations> Controller for BackwardEuler<Mo> {
     }
 }
 
+/// The frame rows' part of the servo equation (SPEC §2) at y, with
+/// q = q0 + h y: s_q(q) (y - y0) / h + (d/dt s_q)(q, y) y + K_D s_q(q) y
+/// + K_P s(q), into `out[row]`. s_q v and (d/dt s_q) y = y^T s_qq y are
+/// the derivatives of s(q + r v) and s(q + r y) in r at r = 0, by dual
+/// numbers over the scalar T (f64 for the residual, a dual y for its
+/// Jacobian).
+#[allow(clippy::too_many_arguments)]
+fn frame_rows<T: Real>(
+    frames: &FrameOutputs,
+    q0: &[f64],
+    y0: &[f64],
+    y: &[T],
+    h: f64,
+    kd: f64,
+    kp: f64,
+    out: &mut [T],
+) {
+    let n = q0.len();
+    let zero = T::from(0.0);
+    let mut along_y = [Dual2::from_re(zero); MAX_N];
+    let mut along_dy = [Dual::from_re(zero); MAX_N];
+    for i in 0..n {
+        let q = y[i] * h + q0[i];
+        along_y[i] = Dual2::new(q, y[i], zero);
+        along_dy[i] = Dual::new(q, y[i] - y0[i]);
+    }
+    let l = out.len();
+    let mut second = [Dual2::from_re(zero); MAX_L];
+    let mut first = [Dual::from_re(zero); MAX_L];
+    frames.evaluate(&along_y[..n], &mut second[..l]);
+    frames.evaluate(&along_dy[..n], &mut first[..l]);
+    for (row, _) in &frames.rows {
+        let (s2, s1) = (&second[*row], &first[*row]);
+        out[*row] = s1.eps / h + s2.v2 + s2.v1 * kd + s2.re * kp;
+    }
+}
+
 /// out[..n] = M v for the column-major n x n M, column by column.
 #[inline(always)]
 fn mass_times(mass: &[f64], v: &[f64], out: &mut [f64], n: usize) {
@@ -432,6 +506,129 @@ fn power_of_two_scale(x: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::power_of_two_scale;
+    use super::BackwardEuler;
+    use ctc_shared::scenario::Scenario;
+
+    /// The acrobot from URDF with its tip's height and horizontal position
+    /// as outputs (nonlinear s(q)), both joints driven.
+    fn tip_scenario() -> Scenario {
+        let urdf = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../models/urdf/double_pendulum.urdf"
+        );
+        let text = format!(
+            r#"
+name = "tip"
+[model]
+urdf = "{urdf}"
+[model.robot]
+actuated = ["shoulder", "elbow"]
+[[model.robot.outputs]]
+frame = "tip"
+coordinate = "z"
+[[model.robot.outputs]]
+frame = "tip"
+along = [3.0, 0.0, 4.0]
+weight = 0.8
+[task]
+kind = "outputs"
+[trajectory]
+kind = "quintic"
+from = 0.2
+to = 0.3
+duration = 1.0
+[controller]
+method = "backward-euler"
+kp = 4.0
+kd = 4.0
+[timing]
+h = 0.01
+horizon = 1.0
+"#
+        );
+        Scenario::from_toml(&text, "/tmp/tip.toml").expect("the tip scenario loads")
+    }
+
+    /// The servo rows of the Newton Jacobian (second and third derivatives
+    /// of s(q) among them) equal central differences of the residual.
+    #[test]
+    fn frame_rows_of_the_jacobian_are_the_residuals_derivative() {
+        let scenario = tip_scenario();
+        let c = &scenario.controller;
+        let mut be = BackwardEuler::new(
+            scenario.model(),
+            scenario.servo(),
+            c.kp,
+            c.kd,
+            scenario.h,
+            c.newton,
+        );
+        let (n, l) = (2, 2);
+        let (q0, y0) = ([0.4, -0.9], [0.7, -1.3]);
+        let z = [0.9, -1.1, 3.0, -2.0];
+        let t = 0.3;
+        {
+            let (p, rest) = be.desired.split_at_mut(l);
+            let (v, a) = rest.split_at_mut(l);
+            be.servo.desired(t, p, v, a);
+        }
+        be.z.as_mut_slice().copy_from_slice(&z);
+        be.evaluate_residual(&q0, &y0);
+        // SPEC §2's servo row from the servo's own sigma, sigma_q and
+        // (d/dt sigma_q) q' (one Jet pass, not the residual's nested duals).
+        let h = scenario.h;
+        let y = [z[0], z[1]];
+        let q = [q0[0] + h * y[0], q0[1] + h * y[1]];
+        let (mut s_q, mut bias, mut sigma) = ([0.0; 4], [0.0; 2], [0.0; 2]);
+        be.servo.jacobian_and_bias(&q, &y, &mut s_q, &mut bias);
+        be.servo.sigma(&q, t, &mut sigma);
+        for k in 0..l {
+            let (w, zd) = (be.servo.weights[k], &be.servo.desired[k]);
+            let row = |v: &[f64]| s_q[k] * v[0] + s_q[l + k] * v[1];
+            let dy = [y[0] - y0[0], y[1] - y0[1]];
+            let expected = row(&dy) / h + bias[k] - w * zd.acceleration(t)
+                + c.kd * (row(&y) - w * zd.velocity(t))
+                + c.kp * sigma[k];
+            let got = be.residual[n + k];
+            assert!(
+                (got - expected).abs() <= 1e-12 * (1.0 + expected.abs()),
+                "servo row {k}: {got} vs {expected}"
+            );
+        }
+        be.evaluate_jacobian(&q0, &y0);
+        let jacobian = be.jacobian.clone();
+        let residual = |be: &mut BackwardEuler, z: &[f64]| {
+            be.z.as_mut_slice().copy_from_slice(z);
+            be.evaluate_residual(&q0, &y0);
+            be.residual.clone()
+        };
+        let mut worst = 0.0_f64;
+        for c in 0..n {
+            let step = 1e-6;
+            let (mut plus, mut minus) = (z, z);
+            plus[c] += step;
+            minus[c] -= step;
+            let d = (residual(&mut be, &plus) - residual(&mut be, &minus)) / (2.0 * step);
+            for row in n..n + l {
+                let e = (d[row] - jacobian[(row, c)]).abs() / (1.0 + d[row].abs());
+                worst = worst.max(e);
+            }
+        }
+        assert!(
+            worst < 1e-6,
+            "servo rows differ from the residual's derivative by {worst:e}"
+        );
+        // Not the linear servo's S (1/h + K_D + h K_P): the curvature terms are there.
+        let s_q = be
+            .servo
+            .jacobian(&[q0[0] + 0.01 * z[0], q0[1] + 0.01 * z[1]]);
+        let scale = 1.0 / 0.01 + 4.0 + 0.01 * 4.0;
+        let linear = (jacobian[(n, 0)] - s_q[(0, 0)] * scale).abs();
+        assert!(
+            linear > 1e-3,
+            "the frame rows are only S's scaling: {linear:e}"
+        );
+    }
 
     #[test]
     fn power_of_two_scale_brings_values_into_half_to_one() {

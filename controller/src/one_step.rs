@@ -15,7 +15,7 @@
 
 use ctc_shared::by_size;
 use ctc_shared::dense::Lu;
-use ctc_shared::{AnyModel, Equations, Inputs, LinearServo, ModelData, Sizes};
+use ctc_shared::{AnyModel, Equations, Inputs, ModelData, Servo, Sizes};
 use nalgebra::{DMatrix, DVector};
 
 use crate::command::{usable, Command, Controller, Diagnostics, StepError};
@@ -23,7 +23,7 @@ use crate::command::{usable, Command, Controller, Diagnostics, StepError};
 pub struct OneStepMlm<Mo: Equations = AnyModel> {
     model: Mo,
     data: ModelData,
-    servo: LinearServo,
+    servo: Servo,
     kp: f64,
     kd: f64,
     singular_condition: f64,
@@ -32,18 +32,21 @@ pub struct OneStepMlm<Mo: Equations = AnyModel> {
     /// The assembled hyper-matrix and its factors (a q-dependent M).
     a: DMatrix<f64>,
     lu: Lu,
-    /// The block inverse (a constant, regular M).
+    /// The block inverse (a constant, regular M, a linear servo).
     blocks: Option<Blocks>,
+    /// sigma_q and (d/dt sigma_q) q' of a nonlinear servo, l x n and l.
+    servo_jacobian: Vec<f64>,
+    servo_bias: Vec<f64>,
 }
 
 impl<Mo: Equations> OneStepMlm<Mo> {
     /// `singular_condition`: above this condition number the step reports `Singular`.
-    pub fn new(model: Mo, servo: LinearServo, kp: f64, kd: f64, singular_condition: f64) -> Self {
+    pub fn new(model: Mo, servo: Servo, kp: f64, kd: f64, singular_condition: f64) -> Self {
         let Sizes { n, m, l } = model.sizes();
         let s = n + m + l;
         let data = ModelData::new(&model);
         let st = data.structure;
-        let blocks = if st.constant_mass {
+        let blocks = if st.constant_mass && servo.is_linear() {
             Blocks::new(
                 &data,
                 &servo.selection,
@@ -52,6 +55,9 @@ impl<Mo: Equations> OneStepMlm<Mo> {
         } else {
             None
         };
+        // The servo rows of the hyper-matrix: S, or sigma_q(q) of each step
+        // for a nonlinear servo.
+        let servo_jacobian = servo.selection.as_slice().to_vec();
         OneStepMlm {
             data,
             model,
@@ -67,6 +73,8 @@ impl<Mo: Equations> OneStepMlm<Mo> {
             },
             lu: Lu::new(s),
             blocks,
+            servo_jacobian,
+            servo_bias: vec![0.0; l],
         }
     }
 
@@ -75,7 +83,7 @@ impl<Mo: Equations> OneStepMlm<Mo> {
     pub fn matrix(&self) -> DMatrix<f64> {
         let Sizes { n, m, l } = self.data.sizes;
         let mut a = DMatrix::zeros(n + m + l, n + m + l);
-        assemble(&self.data, &self.servo, a.as_mut_slice());
+        assemble(&self.data, &self.servo_jacobian, a.as_mut_slice());
         a
     }
 
@@ -95,18 +103,33 @@ impl<Mo: Equations> OneStepMlm<Mo> {
         for (bi, gamma) in b[n..n + m].iter_mut().zip(d.constraint_bias.as_slice()) {
             *bi = -gamma;
         }
-        self.servo
-            .target_acceleration(q, qd, t, self.kp, self.kd, &mut b[n + m..]);
+        let servo = &self.servo;
+        if servo.is_linear() {
+            servo.target_acceleration(q, qd, t, self.kp, self.kd, &mut b[n + m..]);
+        } else {
+            let (jacobian, bias) = (&mut self.servo_jacobian, &mut self.servo_bias);
+            servo.jacobian_and_bias(q, qd, jacobian, bias);
+            servo.stabilised_acceleration(
+                q,
+                qd,
+                t,
+                self.kp,
+                self.kd,
+                jacobian,
+                bias,
+                &mut b[n + m..],
+            );
+        }
     }
 }
 
-/// The hyper-matrix of `data`'s terms into `a` (column-major s x s, zeroed here).
-fn assemble(data: &ModelData, servo: &LinearServo, a: &mut [f64]) {
+/// The hyper-matrix of `data`'s terms and the servo rows `selection`
+/// (sigma_q, l x n) into `a` (column-major s x s, zeroed here).
+fn assemble(data: &ModelData, selection: &[f64], a: &mut [f64]) {
     let Sizes { n, m, l } = data.sizes;
     let s = n + m + l;
     a.fill(0.0);
     let (mass, jacobian) = (data.mass.as_slice(), data.constraint_jacobian.as_slice());
-    let selection = servo.selection.as_slice();
     for j in 0..n {
         let column = &mut a[j * s..(j + 1) * s];
         column[..n].copy_from_slice(&mass[j * n..(j + 1) * n]);
@@ -488,7 +511,7 @@ impl<Mo: Equations> Controller for OneStepMlm<Mo> {
             blocks.inputs(self.b.as_slice(), m, &mut u);
             condition
         } else {
-            assemble(&self.data, &self.servo, self.a.as_mut_slice());
+            assemble(&self.data, &self.servo_jacobian, self.a.as_mut_slice());
             if !self.lu.factor(self.a.as_slice(), s) {
                 return Err(StepError::Singular {
                     condition: f64::INFINITY,
@@ -541,7 +564,7 @@ mod tests {
     fn blocks_agree_with_the_assembled_hyper_matrix() {
         for row in [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]] {
             let desired = Trajectory::Constant { value: 0.1 };
-            let servo = LinearServo::single(&row, 1.0, desired);
+            let servo = Servo::single(&row, 1.0, desired);
             let mut controller = OneStepMlm::new(crane(), servo, 4.0, 4.0, 1e12);
             assert!(controller.blocks.is_some());
             for tilt in [0.3_f64, -0.7, 1.2] {
@@ -572,7 +595,7 @@ mod tests {
             }
         }
         // The payload task with the cable vertical: exactly singular.
-        let servo = LinearServo::single(&[0.0, 1.0, 0.0], 1.0, Trajectory::Constant { value: 0.0 });
+        let servo = Servo::single(&[0.0, 1.0, 0.0], 1.0, Trajectory::Constant { value: 0.0 });
         let mut controller = OneStepMlm::new(crane(), servo, 4.0, 4.0, 1e12);
         let step = controller.step(&[0.0, 0.0, -1.0], &[0.0; 3], 0.0);
         assert!(

@@ -9,7 +9,7 @@
 //! the least-squares answer there is what the paper's A and B come from.
 
 use ctc_shared::dense::Svd;
-use ctc_shared::{AnyModel, Equations, Inputs, LinearServo, ModelData, Sizes};
+use ctc_shared::{AnyModel, Equations, Inputs, ModelData, Servo, Sizes};
 use nalgebra::{DMatrix, DVector};
 
 use crate::command::{usable, Command, Controller, Diagnostics, StepError};
@@ -19,7 +19,7 @@ use crate::solve::InputProjection;
 pub struct TwoStepMlm<Mo: Equations = AnyModel> {
     model: Mo,
     data: ModelData,
-    servo: LinearServo,
+    servo: Servo,
     kp: f64,
     kd: f64,
     rank_tolerance: f64,
@@ -32,10 +32,13 @@ pub struct TwoStepMlm<Mo: Equations = AnyModel> {
     svd: Svd,
     /// V M and the force balance, scratch.
     force: Vec<f64>,
+    /// sigma_q and (d/dt sigma_q) q' of a nonlinear servo, l x n and l.
+    servo_jacobian: Vec<f64>,
+    servo_bias: Vec<f64>,
 }
 
 impl<Mo: Equations> TwoStepMlm<Mo> {
-    pub fn new(model: Mo, servo: LinearServo, kp: f64, kd: f64, rank_tolerance: f64) -> Self {
+    pub fn new(model: Mo, servo: Servo, kp: f64, kd: f64, rank_tolerance: f64) -> Self {
         let Sizes { n, m, l } = model.sizes();
         let k = n + m;
         let data = ModelData::new(&model);
@@ -55,6 +58,8 @@ impl<Mo: Equations> TwoStepMlm<Mo> {
             x: DVector::zeros(k),
             svd: Svd::new(k, k),
             force: vec![0.0; n],
+            servo_jacobian: vec![0.0; l * n],
+            servo_bias: vec![0.0; l],
         }
     }
 
@@ -110,18 +115,30 @@ impl<Mo: Equations> Controller for TwoStepMlm<Mo> {
             }
             b[p + i] = -d.constraint_bias[i];
         }
-        let selection = self.servo.selection.as_slice();
+        // sigma_q rows and their target: S and w zd'' - K_D sigma' - K_P sigma
+        // for a linear servo, sigma_q(q) and the (d/dt sigma_q) q' term for a frame's coordinate.
+        let (b, servo) = (self.b.as_mut_slice(), &self.servo);
+        let selection = if servo.is_linear() {
+            servo.target_acceleration(q, qd, t, self.kp, self.kd, &mut b[p + m..]);
+            servo.selection.as_slice()
+        } else {
+            let (jacobian, bias) = (&mut self.servo_jacobian, &mut self.servo_bias);
+            servo.jacobian_and_bias(q, qd, jacobian, bias);
+            servo.stabilised_acceleration(
+                q,
+                qd,
+                t,
+                self.kp,
+                self.kd,
+                jacobian,
+                bias,
+                &mut b[p + m..],
+            );
+            jacobian.as_slice()
+        };
         for j in 0..n {
             a[j * k + p + m..j * k + p + m + l].copy_from_slice(&selection[j * l..(j + 1) * l]);
         }
-        self.servo.target_acceleration(
-            q,
-            qd,
-            t,
-            self.kp,
-            self.kd,
-            &mut self.b.as_mut_slice()[p + m..],
-        );
 
         let solution = self
             .svd

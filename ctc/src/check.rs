@@ -19,7 +19,7 @@ use ctc_plant::Simulator;
 use ctc_shared::classify::{SIGMA_TOLERANCE, STATE_BOUND, TAIL_FRACTION};
 use ctc_shared::scenario::{Letter, Method, ModelSpec, Scenario};
 use ctc_shared::trajectory::Trajectory;
-use ctc_shared::{AnyModel, LinearServo, ModelData};
+use ctc_shared::{AnyModel, ModelData, Servo};
 use nalgebra::{Complex, DMatrix, DVector};
 
 use crate::linearise::{holding_input, linearise, relative_degree, RelativeDegree};
@@ -227,7 +227,7 @@ const MOVE_SAMPLES: usize = 2000;
 /// k - r - 1, which a controller sampling every h sees as J / h^(k-r-1)
 /// in one period (the force it asks for at the start of the move). The
 /// state terms are of the size of the holding force and are left out.
-fn smoothness(model: &AnyModel, servo: &LinearServo, samples: &[State], h: f64) -> Vec<Smoothness> {
+fn smoothness(model: &AnyModel, servo: &Servo, samples: &[State], h: f64) -> Vec<Smoothness> {
     let rows = servo.rows();
     let mut degrees: Vec<Option<RelativeDegree>> = vec![None; rows];
     let mut reached = vec![true; rows];
@@ -236,8 +236,9 @@ fn smoothness(model: &AnyModel, servo: &LinearServo, samples: &[State], h: f64) 
         let Some(lin) = linearise(model, q, qd, &u) else {
             continue;
         };
+        let jacobian = servo.jacobian(q);
         for (i, best) in degrees.iter_mut().enumerate() {
-            let s: Vec<f64> = servo.selection.row(i).iter().copied().collect();
+            let s: Vec<f64> = jacobian.row(i).iter().copied().collect();
             match relative_degree(&lin, &s) {
                 None => reached[i] = false,
                 Some(d) => {
@@ -324,10 +325,11 @@ fn move_window(z: &Trajectory) -> Option<(f64, f64)> {
     }
 }
 
-fn mass_coupling(model: &AnyModel, servo: &LinearServo, q: &[f64]) -> f64 {
+fn mass_coupling(model: &AnyModel, servo: &Servo, q: &[f64]) -> f64 {
     let mut data = ModelData::new(model);
     data.dynamics(model, q, &vec![0.0; q.len()]);
-    let (m, h, s) = (&data.mass, &data.input, &servo.selection);
+    let s = servo.jacobian(q);
+    let (m, h) = (&data.mass, &data.input);
     let n = q.len();
     let mut coupling = 0.0_f64;
     for i in (0..n).filter(|i| s.column(*i).amax() != 0.0) {
@@ -338,7 +340,7 @@ fn mass_coupling(model: &AnyModel, servo: &LinearServo, q: &[f64]) -> f64 {
     coupling
 }
 
-fn input_to_servo_acceleration(model: &AnyModel, servo: &LinearServo, q: &[f64]) -> f64 {
+fn input_to_servo_acceleration(model: &AnyModel, servo: &Servo, q: &[f64]) -> f64 {
     let mut data = ModelData::new(model);
     data.dynamics(model, q, &vec![0.0; q.len()]);
     let Some(m_inv) = data.mass.clone().try_inverse() else {
@@ -351,7 +353,7 @@ fn input_to_servo_acceleration(model: &AnyModel, servo: &LinearServo, q: &[f64])
     };
     // Accelerations that respect the constraints, per unit input.
     let projected = &m_inv - &m_inv * g.transpose() * schur_inv * g * &m_inv;
-    (&servo.selection * projected * &data.input).amax()
+    (servo.jacobian(q) * projected * &data.input).amax()
 }
 
 fn check_method(
@@ -706,7 +708,7 @@ fn closed_loop(
     let eigenvalues: Vec<Complex<f64>> = map.complex_eigenvalues().iter().copied().collect();
     let radius = spectral_radius(&eigenvalues);
     let rate = radius.ln() / scenario.h;
-    let selection = regulated.servo().selection;
+    let selection = regulated.servo().jacobian(&q_eq);
     let dx = join(q0, qd0) - &x_eq;
     let Ok(tail_max) = propagate(scenario, &map, &selection, dx) else {
         return (
@@ -758,6 +760,8 @@ struct Stretch {
     t: f64,
     periods: usize,
     map: DMatrix<f64>,
+    /// sigma_q at the stretch's state: what a perturbation of q does to sigma.
+    output: DMatrix<f64>,
     powers: [Scaled; 2],
     radius: f64,
     coarse_radius: f64,
@@ -938,6 +942,7 @@ fn motion_loop(
         stretches.push(Stretch {
             t: state.t,
             periods,
+            output: scenario.servo().jacobian(&state.q),
             powers: [power(&maps[0], periods), power(&maps[1], periods)],
             radius: spectral_radius(&eigenvalues),
             coarse_radius: spectral_radius(&coarse),
@@ -1037,7 +1042,6 @@ fn motion_loop(
         );
     }
     // The initial perturbation, period by period through the maps.
-    let selection = scenario.servo().selection;
     let n = q0.len();
     let mut dx = join(q0, qd0) - join(&states[0].q, &states[0].qd);
     let tail_start = ((1.0 - TAIL_FRACTION) * scenario.steps() as f64) as usize;
@@ -1053,7 +1057,7 @@ fn motion_loop(
                 break 'stretches;
             }
             if k >= tail_start {
-                tail_max = tail_max.max((&selection * dx.rows(0, n)).amax());
+                tail_max = tail_max.max((&stretch.output * dx.rows(0, n)).amax());
             }
         }
     }
@@ -1128,7 +1132,8 @@ pub fn rest_on_servo(regulated: &Scenario, guess: &[f64]) -> Option<(Vec<f64>, C
             .copy_from(&(-data.constraint_jacobian.transpose()));
         j.view_mut((n, 0), (m, n))
             .copy_from(&data.constraint_jacobian);
-        j.view_mut((n + m, 0), (l, n)).copy_from(&servo.selection);
+        j.view_mut((n + m, 0), (l, n))
+            .copy_from(&servo.jacobian(&q));
         let step = j
             .clone()
             .lu()

@@ -33,7 +33,7 @@
 
 use ctc_shared::classify::{within_bounds, STATE_BOUND};
 use ctc_shared::scenario::Scenario;
-use ctc_shared::{AnyModel, LinearServo, ModelData, Sizes};
+use ctc_shared::{AnyModel, ModelData, Servo, Sizes};
 use nalgebra::{DMatrix, DVector};
 
 use crate::check::{regulated_at, rest_on_servo};
@@ -201,13 +201,13 @@ pub struct PeriodResidual {
 /// Newton's workspace for one period.
 struct Period<'a> {
     model: &'a AnyModel,
-    servo: &'a LinearServo,
+    servo: &'a Servo,
     data: ModelData,
     h: f64,
 }
 
 impl<'a> Period<'a> {
-    fn new(model: &'a AnyModel, servo: &'a LinearServo, h: f64) -> Self {
+    fn new(model: &'a AnyModel, servo: &'a Servo, h: f64) -> Self {
         Period {
             model,
             servo,
@@ -293,7 +293,7 @@ impl<'a> Period<'a> {
         j.view_mut((n, 0), (m, n))
             .copy_from(&(&d.constraint_jacobian * h));
         j.view_mut((n + m, 0), (l, n))
-            .copy_from(&(&self.servo.selection * h));
+            .copy_from(&(self.servo.jacobian(&q) * h));
         j
     }
 

@@ -7,13 +7,13 @@
 use ctc_shared::classify::{classify, within_bounds, Ending, TAIL_FRACTION};
 use ctc_shared::scenario::{Letter, Scenario};
 use ctc_shared::trace::Row;
-use ctc_shared::{Inputs, LinearServo};
+use ctc_shared::{Inputs, Servo};
 
 use crate::Measurement;
 
 /// Judges the measured states of one run, period after period.
 pub struct PeriodJudge {
-    servo: LinearServo,
+    servo: Servo,
     /// The number of inputs (the NaN input of a row without a command).
     l: usize,
     /// Plant time from which |sigma| is judged (the last `TAIL_FRACTION` of the horizon).

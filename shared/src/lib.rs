@@ -34,4 +34,4 @@ pub mod wait;
 pub use fixed::{Coordinates, Inputs};
 pub use linalg::Vector;
 pub use model::{AnyModel, Equations, ModelData, Sizes};
-pub use servo::LinearServo;
+pub use servo::Servo;

@@ -185,13 +185,6 @@ fn outputs_must_be_one_per_input_and_name_joints() {
     );
     refused(
         &pendulum(
-            "[[model.robot.outputs]]\nframe = \"tip\"\ncoordinate = \"z\"\n[[model.robot.outputs]]\njoint = \"elbow\"\n",
-            "",
-        ),
-        &["model.robot.outputs[0].frame", "\"tip\"", "nonlinear"],
-    );
-    refused(
-        &pendulum(
             "[[model.robot.outputs]]\njoint = \"shoulder\"\nweight = 0.0\n[[model.robot.outputs]]\njoint = \"elbow\"\n",
             "",
         ),
@@ -424,4 +417,151 @@ fn a_closure_that_names_an_unknown_frame_or_holds_nothing_is_refused() {
             "misses the closures",
         ],
     );
+}
+
+/// A double pendulum whose first output is the frame output `first`, the
+/// second the elbow's angle.
+fn frame_output(first: &str) -> String {
+    pendulum(
+        &format!("[[model.robot.outputs]]\n{first}\n[[model.robot.outputs]]\njoint = \"elbow\"\n"),
+        "",
+    )
+}
+
+#[test]
+fn a_frame_output_names_a_frame_of_the_urdf_and_one_direction() {
+    refused(
+        &frame_output("frame = \"hand\"\ncoordinate = \"z\""),
+        &[
+            "model.robot.outputs[0].frame",
+            "\"hand\"",
+            "double_pendulum.urdf",
+            "tip",
+        ],
+    );
+    refused(
+        &frame_output("frame = \"tip\"\ncoordinate = \"w\""),
+        &[
+            "model.robot.outputs[0].coordinate",
+            "\"w\"",
+            "\"x\", \"y\" or \"z\"",
+        ],
+    );
+    refused(
+        &frame_output("frame = \"tip\""),
+        &["model.robot.outputs[0].coordinate", "along"],
+    );
+    refused(
+        &frame_output("frame = \"tip\"\nalong = [0.0, 0.0, 0.0]"),
+        &["model.robot.outputs[0].along", "nonzero"],
+    );
+    refused(
+        &frame_output("frame = \"tip\"\nalong = [1.0, 0.0]"),
+        &["model.robot.outputs[0].along", "three numbers"],
+    );
+    refused(
+        &frame_output("frame = \"tip\"\ncoordinate = \"x\"\nalong = [1.0, 0.0, 0.0]"),
+        &["model.robot.outputs[0].along", "not both"],
+    );
+    refused(
+        &frame_output("frame = \"tip\"\njoint = \"shoulder\"\ncoordinate = \"x\""),
+        &["model.robot.outputs[0].frame", "not both"],
+    );
+    refused(
+        &frame_output("joint = \"shoulder\"\ncoordinate = \"x\""),
+        &["model.robot.outputs[0].coordinate"],
+    );
+    refused(
+        &frame_output("weight = 1.0"),
+        &["model.robot.outputs[0].joint", "frame"],
+    );
+}
+
+/// sigma of a frame output is the frame's coordinate from forward
+/// kinematics, and sigma_q and (d/dt sigma_q) q' are its derivatives (by
+/// central differences, to the differences' error).
+#[test]
+fn a_frame_output_is_the_frames_coordinate_with_its_derivatives() {
+    // The tip of the double pendulum: shoulder at z = 2, links of 1 and 0.8,
+    // both turning about y; its height 2 - cos a - 0.8 cos(a + b).
+    let text = pendulum(
+        "actuated = [\"shoulder\", \"elbow\"]\n[[model.robot.outputs]]\nframe = \"tip\"\ncoordinate = \"z\"\n\
+         [[model.robot.outputs]]\nframe = \"tip\"\nalong = [3.0, 0.0, 4.0]\nweight = 0.8\n",
+        "",
+    )
+    .replace("from = 0.0", "from = 0.2")
+    .replace("to = 0.5", "to = 0.3");
+    let scenario = load(&text).expect("loads");
+    let servo = scenario.servo();
+    assert!(!servo.is_linear());
+    let height = |q: &[f64]| 2.0 - q[0].cos() - 0.8 * (q[0] + q[1]).cos();
+    // About +y, (0, 0, -1) turns to (-sin a, 0, -cos a).
+    let across = |q: &[f64]| -q[0].sin() - 0.8 * (q[0] + q[1]).sin();
+    let sigma_at = |q: &[f64]| {
+        let mut s = [0.0; 2];
+        servo.sigma(q, 0.0, &mut s);
+        s
+    };
+    let mut worst = 0.0_f64;
+    for (q, qd) in [([0.3, -0.8], [1.1, 0.4]), ([-1.2, 2.0], [-0.5, 2.5])] {
+        let s = sigma_at(&q);
+        assert!((s[0] - (height(&q) - 0.2)).abs() < 1e-14, "{s:?}");
+        // x along the direction, the trajectory times 0.8.
+        let expected = (3.0 * across(&q) + 4.0 * height(&q)) / 5.0 - 0.8 * 0.2;
+        assert!((s[1] - expected).abs() < 1e-14, "{} vs {expected}", s[1]);
+        let (mut jacobian, mut bias) = ([0.0; 4], [0.0; 2]);
+        servo.jacobian_and_bias(&q, &qd, &mut jacobian, &mut bias);
+        let e = 1e-5;
+        for c in 0..2 {
+            let (mut plus, mut minus) = (q, q);
+            plus[c] += e;
+            minus[c] -= e;
+            let (sp, sm) = (sigma_at(&plus), sigma_at(&minus));
+            for r in 0..2 {
+                worst = worst.max((jacobian[c * 2 + r] - (sp[r] - sm[r]) / (2.0 * e)).abs());
+            }
+        }
+        let along = |r: f64| sigma_at(&[q[0] + r * qd[0], q[1] + r * qd[1]]);
+        let (p, z, m) = (along(e), along(0.0), along(-e));
+        for r in 0..2 {
+            worst = worst.max((bias[r] - (p[r] - 2.0 * z[r] + m[r]) / (e * e)).abs() * 1e-3);
+        }
+        assert!(bias[0].abs() > 0.1, "the bias vanished: {bias:?}");
+    }
+    assert!(worst < 1e-8, "derivatives off by {worst:e}");
+}
+
+/// A frame whose coordinate is a joint's value plus a constant (the cart's
+/// origin along its rail) is the same task as the joint's output: all
+/// three controllers give the same u along a run, to rounding.
+#[test]
+fn a_frame_on_a_prismatic_joint_gives_the_joint_outputs_commands() {
+    use ctc_controller::{AnyController, Controller};
+    // The rail: at (0.1, -0.2, 0.5), yawed by 0.3 rad; the cart slides along its x.
+    let (c, s) = (0.3_f64.cos(), 0.3_f64.sin());
+    let offset = 0.1 * c - 0.2 * s;
+    let joint = "[[model.robot.outputs]]\njoint = \"cart_joint\"\n".to_string();
+    let frame = format!("[[model.robot.outputs]]\nframe = \"cart\"\nalong = [{c:?}, {s:?}, 0.0]\n");
+    for method in ["backward-euler", "two-step-mlm", "one-step-mlm"] {
+        let scenario = |robot: &str, from: f64| {
+            let text = robot_scenario("cart", "cart_pendulum.urdf", robot, from + 0.3)
+                .replace("from = 0.0", &format!("from = {from:?}"))
+                .replace("two-step-mlm", method);
+            load(&text).expect("loads")
+        };
+        let (a, b) = (scenario(&joint, 0.0), scenario(&frame, offset));
+        assert!(a.servo().is_linear() && !b.servo().is_linear());
+        let (mut ca, mut cb) = (AnyController::new(&a), AnyController::new(&b));
+        let mut plant = ctc_plant::Simulator::new(&a);
+        let mut worst = 0.0_f64;
+        for _ in 0..300 {
+            let m = plant.measure();
+            let (q, qd, t) = (m.q.to_vec(), m.qd.to_vec(), m.t);
+            let ua = ca.step(&q, &qd, t).expect("joint output");
+            let ub = cb.step(&q, &qd, t).expect("frame output");
+            worst = worst.max((ua.u[0] - ub.u[0]).abs() / (1.0 + ua.u[0].abs()));
+            plant.advance(&ua.u);
+        }
+        assert!(worst < 1e-9, "{method}: u differs by {worst:e}");
+    }
 }

@@ -19,7 +19,7 @@ use crate::model::file::FileModel;
 use crate::model::nchain::NChainParameters;
 use crate::model::urdf::RobotModel;
 use crate::model::{AnyModel, Equations, ModelData, Sizes};
-use crate::servo::LinearServo;
+use crate::servo::Servo;
 use crate::trajectory::Trajectory;
 
 pub use error::ScenarioError;
@@ -431,7 +431,7 @@ impl Scenario {
     }
 
     /// The servo constraint of the task.
-    pub fn servo(&self) -> LinearServo {
+    pub fn servo(&self) -> Servo {
         if let (Task::File(i), ModelSpec::File { model }) = (self.task, &self.model) {
             return model.servo(i, self.trajectory);
         }
@@ -456,7 +456,7 @@ impl Scenario {
             }
             (Task::RodTop, _) => (vec![0.0, 1.0, 0.0], 1.0),
         };
-        LinearServo::single(&row, weight, self.trajectory)
+        Servo::single(&row, weight, self.trajectory)
     }
 
     /// The same scenario with another cell of the paper's tables.
@@ -565,7 +565,7 @@ impl Scenario {
 
 /// sigma of the servo constraint's first row at q, t = 0 (the row the
 /// initial translation sets).
-pub(crate) fn first_sigma(servo: &LinearServo, q: &[f64]) -> f64 {
+pub(crate) fn first_sigma(servo: &Servo, q: &[f64]) -> f64 {
     let mut sigma = vec![0.0; servo.rows()];
     servo.sigma(q, 0.0, &mut sigma);
     sigma[0]

@@ -90,9 +90,10 @@ pub struct RawRobotOutput {
     pub name: Option<String>,
     /// A joint's value.
     pub joint: Option<String>,
-    /// A frame origin's coordinate in the world (with `coordinate`).
+    /// A frame origin's coordinate in the world (with `coordinate` or `along`).
     pub frame: Option<String>,
     pub coordinate: Option<String>,
+    pub along: Option<Vec<f64>>,
     pub weight: Option<f64>,
     pub hold: Option<f64>,
 }

@@ -16,7 +16,7 @@ use crate::model::urdf::{
     Closure, ClosureKind, JointSpring, Robot, RobotModel, UrdfError, UrdfModel,
 };
 use crate::model::{Equations, ModelData};
-use crate::servo::Output;
+use crate::servo::{FrameCoordinate, Output};
 
 type Result<T> = std::result::Result<T, ScenarioError>;
 
@@ -294,18 +294,7 @@ fn closures(
         };
         let mut index = [0; 2];
         for (slot, name) in index.iter_mut().zip([a, b]) {
-            *slot = robot
-                .frames
-                .iter()
-                .position(|f| f.name == *name)
-                .ok_or_else(|| {
-                    let known: Vec<&str> = robot.frames.iter().map(|f| f.name.as_str()).collect();
-                    check.invalid(
-                        &at("frames"),
-                        format!("\"{name}\""),
-                        &format!("not a frame of {urdf} (its frames: {})", known.join(", ")),
-                    )
-                })?;
+            *slot = frame_index(check, robot, name, &at("frames"), urdf)?;
         }
         if index[0] == index[1] || robot.frames[index[0]].body == robot.frames[index[1]].body {
             return Err(check.invalid(
@@ -395,7 +384,63 @@ fn closed_at_reference(
     Ok(())
 }
 
-/// `[[model.robot.outputs]]`: one per input, each a joint's value.
+/// The index of the frame (a link or a joint of the URDF) named `name`.
+fn frame_index(check: &Check, robot: &Robot, name: &str, field: &str, urdf: &str) -> Result<usize> {
+    robot
+        .frames
+        .iter()
+        .position(|f| f.name == name)
+        .ok_or_else(|| {
+            let known: Vec<&str> = robot.frames.iter().map(|f| f.name.as_str()).collect();
+            check.invalid(
+                field,
+                format!("\"{name}\""),
+                &format!("not a frame of {urdf} (its frames: {})", known.join(", ")),
+            )
+        })
+}
+
+/// A frame output's direction in world axes: `coordinate = "x" | "y" | "z"`,
+/// or `along = [dx, dy, dz]` (normalised), with its label for the output's name.
+fn output_direction(
+    check: &Check,
+    coordinate: &Option<String>,
+    along: &Option<Vec<f64>>,
+    at: &dyn Fn(&str) -> String,
+) -> Result<(String, [f64; 3])> {
+    match (coordinate, along) {
+        (Some(c), None) => {
+            let axis = ["x", "y", "z"].iter().position(|a| a == c).ok_or_else(|| {
+                check.invalid(&at("coordinate"), format!("\"{c}\""), "must be \"x\", \"y\" or \"z\" (world axes)")
+            })?;
+            let mut direction = [0.0; 3];
+            direction[axis] = 1.0;
+            Ok((c.clone(), direction))
+        }
+        (None, Some(v)) => {
+            let [x, y, z] = v.as_slice() else {
+                return Err(check.invalid(&at("along"), format!("{v:?}"), "must be three numbers (a direction in world axes)"));
+            };
+            let norm = (x * x + y * y + z * z).sqrt();
+            if !norm.is_finite() || norm == 0.0 {
+                return Err(check.invalid(&at("along"), format!("{v:?}"), "must be a finite, nonzero direction"));
+            }
+            Ok(("along".to_string(), [x / norm, y / norm, z / norm]))
+        }
+        (Some(_), Some(v)) => Err(check.invalid(
+            &at("along"),
+            format!("{v:?}"),
+            "give `coordinate` or `along`, not both",
+        )),
+        (None, None) => Err(check.missing(
+            &at("coordinate"),
+            "the world axis (\"x\", \"y\" or \"z\") of the frame's origin that is the output, or `along = [dx, dy, dz]`",
+        )),
+    }
+}
+
+/// `[[model.robot.outputs]]`: one per input, each a joint's value or a
+/// frame origin's coordinate in the world.
 fn outputs(
     check: &Check,
     model: &UrdfModel,
@@ -423,25 +468,43 @@ fn outputs(
             joint,
             frame,
             coordinate,
+            along,
             weight,
             hold,
         } = o;
-        if let Some(frame) = frame {
-            return Err(check.invalid(
-                &at("frame"),
-                format!("\"{frame}\""),
-                "a frame's coordinate is a nonlinear output s(q), which the controllers do not \
-                 take yet: give a joint's value (`joint = \"...\"`)",
-            ));
-        }
-        check.unused(coordinate, &at("coordinate"), "a joint output")?;
-        let joint = check.required(
-            joint.as_deref(),
-            &at("joint"),
-            "the joint whose value is the output",
-        )?;
-        let body = moving_joint(check, robot, joint, &at("joint"), urdf)?;
-        let name = name.clone().unwrap_or_else(|| joint.to_string());
+        let (default_name, row, frame) = match (joint, frame) {
+            (Some(_), Some(frame)) => {
+                return Err(check.invalid(
+                    &at("frame"),
+                    format!("\"{frame}\""),
+                    "an output is a joint's value or a frame's coordinate: give `joint` or `frame`, not both",
+                ))
+            }
+            (Some(joint), None) => {
+                check.unused(coordinate, &at("coordinate"), "a joint output")?;
+                check.unused(along, &at("along"), "a joint output")?;
+                let body = moving_joint(check, robot, joint, &at("joint"), urdf)?;
+                let mut row = vec![0.0; robot.dofs()];
+                row[body] = 1.0;
+                (joint.to_string(), row, None)
+            }
+            (None, Some(frame)) => {
+                let index = frame_index(check, robot, frame, &at("frame"), urdf)?;
+                let (label, direction) = output_direction(check, coordinate, along, &at)?;
+                let coordinate = FrameCoordinate {
+                    frame: index,
+                    direction,
+                };
+                (format!("{frame}.{label}"), vec![0.0; robot.dofs()], Some(coordinate))
+            }
+            (None, None) => {
+                return Err(check.missing(
+                    &at("joint"),
+                    "the joint whose value is the output, or `frame` (with `coordinate` or `along`) for a frame origin's coordinate",
+                ))
+            }
+        };
+        let name = name.clone().unwrap_or(default_name);
         if outputs.iter().any(|o| o.name == name) {
             return Err(check.invalid(
                 &at("name"),
@@ -454,9 +517,8 @@ fn outputs(
             return Err(check.invalid(&at("weight"), weight, "must not be zero"));
         }
         let hold = hold.map(|v| check.finite(v, &at("hold"))).transpose()?;
-        let mut row = vec![0.0; robot.dofs()];
-        row[body] = 1.0;
         outputs.push(Output {
+            frame,
             name,
             row,
             weight,

@@ -1007,6 +1007,7 @@ fn outputs(
             return Err(check.invalid(&field("weight"), weight, "must not be zero"));
         }
         outputs.push(Output {
+            frame: None,
             name,
             row,
             weight,

@@ -14,8 +14,8 @@ use std::sync::Arc;
 use super::linear::LinearModel;
 use super::natural::{NaturalModel, Pair};
 use crate::scenario::ScenarioError;
-use crate::servo::LinearServo;
 pub use crate::servo::Output;
+use crate::servo::Servo;
 use crate::trajectory::Trajectory;
 
 /// A task: l outputs, one per input.
@@ -73,8 +73,8 @@ impl FileModel {
     }
 
     /// The servo constraint of task `index` following `desired`.
-    pub fn servo(&self, index: usize, desired: Trajectory) -> LinearServo {
+    pub fn servo(&self, index: usize, desired: Trajectory) -> Servo {
         let task = &self.tasks[index.min(self.tasks.len().saturating_sub(1))];
-        LinearServo::of_outputs(&task.outputs, self.reference.len(), desired)
+        Servo::of_outputs(&task.outputs, self.reference.len(), desired)
     }
 }

@@ -13,8 +13,8 @@ use super::crba::crba;
 use super::error::UrdfError;
 use super::rnea::{gravity, rnea, velocity_terms};
 use super::robot::Robot;
-use super::workspace::Workspace;
-use crate::capacity::{MAX_L, MAX_N};
+use super::with_workspace;
+use crate::capacity::MAX_L;
 use crate::model::{Equations, Real, Sizes, Structure};
 
 #[derive(Clone, Debug, PartialEq)]
@@ -37,24 +37,6 @@ pub struct JointSpring {
     pub stiffness: f64,
     pub rest: f64,
     pub damping: f64,
-}
-
-/// Runs `$body` with `$ws` a workspace of the smallest capacity that holds
-/// `$n` bodies.
-macro_rules! with_workspace {
-    ($n:expr, $t:ty, |$ws:ident| $body:expr) => {{
-        let n = $n;
-        if n <= 8 {
-            let mut $ws = Workspace::<$t, 8>::new();
-            $body
-        } else if n <= 16 {
-            let mut $ws = Workspace::<$t, 16>::new();
-            $body
-        } else {
-            let mut $ws = Workspace::<$t, MAX_N>::new();
-            $body
-        }
-    }};
 }
 
 impl UrdfModel {

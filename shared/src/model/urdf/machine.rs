@@ -10,7 +10,7 @@ use std::sync::Arc;
 use super::closure::ClosureKind;
 use super::equations::UrdfModel;
 use super::robot::JointKind;
-use crate::servo::{LinearServo, Output};
+use crate::servo::{Output, Servo};
 use crate::trajectory::Trajectory;
 
 #[derive(Clone, Debug, PartialEq)]
@@ -47,8 +47,9 @@ impl RobotModel {
     }
 
     /// The servo constraint of the task following `desired`.
-    pub fn servo(&self, desired: Trajectory) -> LinearServo {
-        LinearServo::of_outputs(&self.outputs, self.reference.len(), desired)
+    pub fn servo(&self, desired: Trajectory) -> Servo {
+        Servo::of_outputs(&self.outputs, self.reference.len(), desired)
+            .with_frames(self.equations.robot.clone(), &self.outputs)
     }
 
     /// Every number of the robot and of what the scenario adds, by key: the

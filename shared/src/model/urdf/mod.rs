@@ -33,4 +33,5 @@ pub use machine::RobotModel;
 pub use parse::{parse, Description, Inertial, Joint, JointType, Link};
 pub use rnea::{bias, gravity, rnea, velocity_terms};
 pub use robot::{Body, Frame, FrameKind, JointKind, Robot};
+pub(crate) use workspace::with_workspace;
 pub use workspace::Workspace;

@@ -35,3 +35,22 @@ impl<T: Real, const B: usize> Default for Workspace<T, B> {
         Self::new()
     }
 }
+
+/// Runs `$body` with `$ws` a workspace of the smallest capacity that holds
+/// `$n` bodies.
+macro_rules! with_workspace {
+    ($n:expr, $t:ty, |$ws:ident| $body:expr) => {{
+        let n = $n;
+        if n <= 8 {
+            let mut $ws = $crate::model::urdf::Workspace::<$t, 8>::new();
+            $body
+        } else if n <= 16 {
+            let mut $ws = $crate::model::urdf::Workspace::<$t, 16>::new();
+            $body
+        } else {
+            let mut $ws = $crate::model::urdf::Workspace::<$t, { $crate::capacity::MAX_N }>::new();
+            $body
+        }
+    }};
+}
+pub(crate) use with_workspace;
