@@ -434,8 +434,13 @@ impl<Mo: Equations> Controller for BackwardEuler<Mo> {
 }
 
 /// The frame rows' part of the servo equation (SPEC §2) at y, with
-/// q = q0 + h y: s_q(q) (y - y0) / h + (d/dt s_q)(q, y) y + K_D s_q(q) y
-/// + K_P s(q), into `out[row]`. s_q v and (d/dt s_q) y = y^T s_qq y are
+/// q = q0 + h y, into `out[row]`:
+///
+/// ```text
+/// s_q(q) (y - y0) / h + (d/dt s_q)(q, y) y + K_D s_q(q) y + K_P s(q)
+/// ```
+///
+/// s_q v and (d/dt s_q) y = y^T s_qq y are
 /// the derivatives of s(q + r v) and s(q + r y) in r at r = 0, by dual
 /// numbers over the scalar T (f64 for the residual, a dual y for its
 /// Jacobian).

@@ -43,11 +43,13 @@ pub const FILES: &[Shipped] = &[
     ship!("scenarios/crane-file.toml"),
     ship!("scenarios/nchain.toml"),
     ship!("scenarios/paper_tables.toml"),
+    ship!("scenarios/machines/acrobot-tip-urdf.toml"),
     ship!("scenarios/machines/acrobot-urdf.toml"),
     ship!("scenarios/machines/double-pendulum-crane.toml"),
     ship!("scenarios/machines/flexible-joint-arm.toml"),
     ship!("scenarios/machines/four-bar.toml"),
     ship!("scenarios/machines/four-bar-urdf.toml"),
+    ship!("scenarios/machines/gantry-crane-3d.toml"),
     ship!("scenarios/machines/hoisting-crane.toml"),
     ship!("scenarios/machines/nchain-5.toml"),
     ship!("scenarios/machines/panda-elastic-wrist.toml"),
@@ -64,6 +66,7 @@ pub const FILES: &[Shipped] = &[
     ship!("models/urdf/cart_pendulum.urdf"),
     ship!("models/urdf/double_pendulum.urdf"),
     ship!("models/urdf/four_bar.urdf"),
+    ship!("models/urdf/gantry_crane.urdf"),
     ship!("models/urdf/panda.urdf"),
     ship!("models/urdf/ur5.urdf"),
 ];
@@ -342,16 +345,18 @@ mod tests {
     use super::*;
     use ctc_shared::scenario::ModelSpec;
 
-    const NAMES: [&str; 14] = [
+    const NAMES: [&str; 16] = [
         "canonical",
         "crane",
         "crane-file",
         "nchain",
+        "machines/acrobot-tip-urdf",
         "machines/acrobot-urdf",
         "machines/double-pendulum-crane",
         "machines/flexible-joint-arm",
         "machines/four-bar",
         "machines/four-bar-urdf",
+        "machines/gantry-crane-3d",
         "machines/hoisting-crane",
         "machines/nchain-5",
         "machines/panda-elastic-wrist",
@@ -409,11 +414,13 @@ mod tests {
         assert_eq!(
             names,
             [
+                "acrobot-tip-urdf",
                 "acrobot-urdf",
                 "double-pendulum-crane",
                 "flexible-joint-arm",
                 "four-bar",
                 "four-bar-urdf",
+                "gantry-crane-3d",
                 "hoisting-crane",
                 "nchain-5",
                 "panda-elastic-wrist",

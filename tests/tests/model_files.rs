@@ -300,6 +300,18 @@ const PINNED: &[(&str, &str, &str, [&str; 3])] = &[
         ["tail", "tail", "tail"],
     ),
     (
+        "acrobot-tip-urdf.toml",
+        "outputs",
+        "AAA",
+        ["tail", "tail", "tail"],
+    ),
+    (
+        "gantry-crane-3d.toml",
+        "outputs",
+        "ABB",
+        ["tail", "failed", "failed"],
+    ),
+    (
         "four-bar-urdf.toml",
         "outputs",
         "AAA",

@@ -469,8 +469,9 @@ fn lockstep_model_file_scenarios_are_bit_identical_to_in_process() {
 /// `scenarios/machines/panda-joint-space.toml` (seven actuated joints, its
 /// fingers locked), the four-bar of `four-bar-urdf.toml` (a loop closed
 /// by the scenario), the acrobot (one input, the passive shoulder's
-/// angle as output) and the Panda with an elastic wrist (a spring on a
-/// passive joint): the processes read the URDF themselves, and their
+/// angle as output), the Panda with an elastic wrist (a spring on a
+/// passive joint), and the acrobot and the 3D gantry crane with frame
+/// coordinates as outputs (nonlinear s(q)): the processes read the URDF themselves, and their
 /// records are byte-identical to the in-process run's with each method.
 #[test]
 fn lockstep_urdf_robot_is_bit_identical_to_in_process() {
@@ -480,6 +481,8 @@ fn lockstep_urdf_robot_is_bit_identical_to_in_process() {
         "machines/four-bar-urdf.toml",
         "machines/acrobot-urdf.toml",
         "machines/panda-elastic-wrist.toml",
+        "machines/acrobot-tip-urdf.toml",
+        "machines/gantry-crane-3d.toml",
     ] {
         for method in ["backward-euler", "two-step-mlm", "one-step-mlm"] {
             let m = format!("controller.method={method}");
