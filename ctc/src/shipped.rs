@@ -54,6 +54,7 @@ pub const FILES: &[Shipped] = &[
     ship!("scenarios/machines/nchain-5.toml"),
     ship!("scenarios/machines/panda-elastic-wrist.toml"),
     ship!("scenarios/machines/panda-elastic-wrist-noncollocated.toml"),
+    ship!("scenarios/machines/panda-elastic-wrist-tcp.toml"),
     ship!("scenarios/machines/panda-joint-space.toml"),
     ship!("models/chain-absolute.toml"),
     ship!("models/chain-relative.toml"),
@@ -345,7 +346,7 @@ mod tests {
     use super::*;
     use ctc_shared::scenario::ModelSpec;
 
-    const NAMES: [&str; 16] = [
+    const NAMES: [&str; 17] = [
         "canonical",
         "crane",
         "crane-file",
@@ -361,6 +362,7 @@ mod tests {
         "machines/nchain-5",
         "machines/panda-elastic-wrist",
         "machines/panda-elastic-wrist-noncollocated",
+        "machines/panda-elastic-wrist-tcp",
         "machines/panda-joint-space",
     ];
 
@@ -425,6 +427,7 @@ mod tests {
                 "nchain-5",
                 "panda-elastic-wrist",
                 "panda-elastic-wrist-noncollocated",
+                "panda-elastic-wrist-tcp",
                 "panda-joint-space"
             ]
         );

@@ -330,6 +330,12 @@ const PINNED: &[(&str, &str, &str, [&str; 3])] = &[
         ["failed", "failed", "failed"],
     ),
     (
+        "panda-elastic-wrist-tcp.toml",
+        "outputs",
+        "AAA",
+        ["tail", "tail", "tail"],
+    ),
+    (
         "panda-joint-space.toml",
         "outputs",
         "AAA",

@@ -285,6 +285,7 @@ fn urdf_dynamics_and_kinematics_match_pinocchio() {
         "panda.urdf",
         "cart_pendulum.urdf",
         "four_bar.urdf",
+        "gantry_crane.urdf",
     ]
     .into_iter()
     .enumerate()

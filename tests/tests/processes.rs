@@ -470,8 +470,8 @@ fn lockstep_model_file_scenarios_are_bit_identical_to_in_process() {
 /// fingers locked), the four-bar of `four-bar-urdf.toml` (a loop closed
 /// by the scenario), the acrobot (one input, the passive shoulder's
 /// angle as output), the Panda with an elastic wrist (a spring on a
-/// passive joint), and the acrobot and the 3D gantry crane with frame
-/// coordinates as outputs (nonlinear s(q)): the processes read the URDF themselves, and their
+/// passive joint), and the acrobot, the 3D gantry crane and the elastic
+/// Panda with frame coordinates as outputs (nonlinear s(q)): the processes read the URDF themselves, and their
 /// records are byte-identical to the in-process run's with each method.
 #[test]
 fn lockstep_urdf_robot_is_bit_identical_to_in_process() {
@@ -483,6 +483,7 @@ fn lockstep_urdf_robot_is_bit_identical_to_in_process() {
         "machines/panda-elastic-wrist.toml",
         "machines/acrobot-tip-urdf.toml",
         "machines/gantry-crane-3d.toml",
+        "machines/panda-elastic-wrist-tcp.toml",
     ] {
         for method in ["backward-euler", "two-step-mlm", "one-step-mlm"] {
             let m = format!("controller.method={method}");
