@@ -252,7 +252,7 @@ fn run() -> Result<(), String> {
             iterations = iterations.max(opt.diagnostics.iterations);
             u_difference = u_difference.max(relative_difference(&opt.u, base.u.as_slice()));
         }
-        if u_difference > 1e-9 {
+        if u_difference > case.u_tolerance() {
             return Err(format!(
                 "{}: the baseline's u differs from the optimized one by {u_difference:.1e} (relative)",
                 case.name

@@ -8,7 +8,7 @@ use std::sync::Arc;
 
 use crate::capacity::{MAX_L, MAX_N};
 use crate::model::jet::{Jet, Lanes, LANES};
-use crate::model::urdf::{forward_kinematics, frame_placement, with_workspace, Robot};
+use crate::model::urdf::{frame_origin, Robot};
 use crate::model::Real;
 
 /// The coordinate of one frame's origin along `direction` (world axes, unit length).
@@ -33,13 +33,10 @@ impl FrameOutputs {
     /// s(q) of each frame row into `out[row]` (other entries untouched).
     pub fn evaluate<T: Real>(&self, q: &[T], out: &mut [T]) {
         let robot = &*self.robot;
-        with_workspace!(robot.dofs(), T, |ws| {
-            forward_kinematics(robot, &mut ws, q);
-            for (row, c) in &self.rows {
-                let p = frame_placement(&ws, &robot.frames[c.frame]).pos;
-                out[*row] = p[0] * c.direction[0] + p[1] * c.direction[1] + p[2] * c.direction[2];
-            }
-        })
+        for (row, c) in &self.rows {
+            let p = frame_origin(robot, &robot.frames[c.frame], q);
+            out[*row] = p[0] * c.direction[0] + p[1] * c.direction[1] + p[2] * c.direction[2];
+        }
     }
 
     /// s_q added into the rows of `jacobian` (l x n, column-major) and

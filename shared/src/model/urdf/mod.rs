@@ -28,7 +28,9 @@ pub use closure::{closures, Closure, ClosureKind};
 pub use crba::crba;
 pub use equations::{JointSpring, UrdfModel};
 pub use error::UrdfError;
-pub use kinematics::{forward_kinematics, frame_jacobian, frame_placement, joint_placements};
+pub use kinematics::{
+    forward_kinematics, frame_jacobian, frame_origin, frame_placement, joint_placements,
+};
 pub use machine::RobotModel;
 pub use parse::{parse, Description, Inertial, Joint, JointType, Link};
 pub use rnea::{bias, gravity, rnea, velocity_terms};
