@@ -42,7 +42,7 @@
     <inertial>
       <origin xyz="0.02 0.01 0.4" rpy="0.3 0.2 0.1"/>
       <mass value="0.7"/>
-      <inertia ixx="0.04" ixy="0.002" ixz="-0.003" iyy="0.035" iyz="0.001" izz="0.006"/>
+      <inertia ixx="0.04" ixy="0.002" ixz="-0.003" iyy="0.035" iyz="0.001" izz="0.012"/>
     </inertial>
   </link>
   <joint name="pole_tip_joint" type="fixed">
@@ -69,7 +69,7 @@
     <inertial>
       <origin xyz="0.05 0 0.02" rpy="0 0 0"/>
       <mass value="0.3"/>
-      <inertia ixx="0.002" ixy="0.0001" ixz="0" iyy="0.003" iyz="0" izz="0.001"/>
+      <inertia ixx="0.002" ixy="0.0001" ixz="0" iyy="0.0025" iyz="0" izz="0.001"/>
     </inertial>
   </link>
   <ros2_control name="cart_pendulum" type="system">

@@ -36,8 +36,13 @@
     <child link="gimbal"/>
     <axis xyz="1 0 0"/>
   </joint>
-  <!-- The gimbal between the two swing axes carries no mass. -->
-  <link name="gimbal"/>
+  <!-- The gimbal ring between the two swing axes. -->
+  <link name="gimbal">
+    <inertial>
+      <mass value="0.1"/>
+      <inertia ixx="0.0001" ixy="0" ixz="0" iyy="0.0001" iyz="0" izz="0.0001"/>
+    </inertial>
+  </link>
   <joint name="swing_y" type="continuous">
     <parent link="gimbal"/>
     <child link="cable"/>

@@ -8,6 +8,8 @@ use std::time::{Duration, Instant};
 
 use ctc::{Binaries, ScenarioDocument};
 
+pub mod reference;
+
 /// A shipped scenario file, e.g. `scenario("canonical.toml")`.
 pub fn scenario(file: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -10,101 +10,21 @@
 //! Needs `pin==4.1.0` in the Python of `ctc_tests::python()`: `./test.sh`
 //! installs it into target/venv; without it the test fails and says so.
 
-use std::io::Write;
-use std::path::PathBuf;
-use std::process::{Command, Stdio};
-
 use ctc_bench::lcg::Lcg;
 use ctc_shared::model::urdf::{
-    bias, crba, forward_kinematics, frame_jacobian, frame_placement, gravity, FrameKind, JointKind,
-    Robot, UrdfModel, Workspace,
+    bias, crba, forward_kinematics, frame_jacobian, frame_placement, gravity, FrameKind, Robot,
+    UrdfModel, Workspace,
 };
 use ctc_shared::model::Equations;
-use ctc_tests::python;
+use ctc_tests::reference::{self, matrix, numbers, urdf_path, Comparison};
 use serde_json::{json, Value};
 
 const STATES: usize = 100;
 const TOLERANCE: f64 = 1e-10;
 
-fn urdf_path(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../models/urdf")
-        .join(name)
-}
-
 /// Pinocchio's answer to `request`.
 fn pinocchio(request: &Value) -> Value {
-    let python = python();
-    let check = Command::new(&python)
-        .args(["-c", "import pinocchio"])
-        .output()
-        .unwrap_or_else(|e| panic!("{} does not run ({e}): run ./test.sh", python.display()));
-    assert!(
-        check.status.success(),
-        "{} lacks pinocchio (pin==4.1.0): run ./test.sh, which installs it into target/venv\n{}",
-        python.display(),
-        String::from_utf8_lossy(&check.stderr)
-    );
-    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("python/pinocchio_reference.py");
-    let mut child = Command::new(&python)
-        .arg(script)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("python starts");
-    child
-        .stdin
-        .take()
-        .expect("stdin")
-        .write_all(request.to_string().as_bytes())
-        .expect("request written");
-    let output = child.wait_with_output().expect("python ends");
-    assert!(
-        output.status.success(),
-        "pinocchio_reference.py failed:\n{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    serde_json::from_slice(&output.stdout).expect("pinocchio_reference.py writes JSON")
-}
-
-fn numbers(v: &Value) -> Vec<f64> {
-    v.as_array()
-        .expect("an array")
-        .iter()
-        .map(|x| x.as_f64().expect("a number"))
-        .collect()
-}
-
-fn matrix(v: &Value) -> Vec<Vec<f64>> {
-    v.as_array().expect("rows").iter().map(numbers).collect()
-}
-
-/// Collects the worst relative error of each quantity and the failures.
-#[derive(Default)]
-struct Comparison {
-    worst: std::collections::BTreeMap<String, f64>,
-    failures: Vec<String>,
-}
-
-impl Comparison {
-    /// `ours` against `theirs`, relative to the largest |entry| of theirs.
-    fn check(&mut self, what: &str, state: usize, ours: &[f64], theirs: &[f64]) {
-        assert_eq!(ours.len(), theirs.len(), "{what}: shapes");
-        let scale = theirs.iter().fold(f64::MIN_POSITIVE, |a, x| a.max(x.abs()));
-        let error = ours
-            .iter()
-            .zip(theirs)
-            .fold(0.0_f64, |a, (x, y)| a.max((x - y).abs()));
-        let relative = error / scale;
-        let worst = self.worst.entry(what.to_string()).or_insert(0.0);
-        *worst = worst.max(relative);
-        if relative.is_nan() || relative > TOLERANCE {
-            self.failures.push(format!(
-                "{what} at state {state}: max error {error:.3e}, {relative:.3e} of {scale:.3e}"
-            ));
-        }
-    }
+    reference::answer("pinocchio", "pin==4.1.0", "pinocchio_reference.py", request)
 }
 
 fn compare_with_pinocchio(file: &str, seed: u64) -> Comparison {
@@ -112,30 +32,8 @@ fn compare_with_pinocchio(file: &str, seed: u64) -> Comparison {
     let text = std::fs::read_to_string(&path).expect("the URDF reads");
     let robot = Robot::from_urdf(file, &text).unwrap_or_else(|e| panic!("{e}"));
     let n = robot.dofs();
-    let mut rng = Lcg(seed);
-    let states: Vec<(Vec<f64>, Vec<f64>)> = (0..STATES)
-        .map(|_| {
-            let q = robot
-                .bodies
-                .iter()
-                .map(|b| match b.kind {
-                    JointKind::Revolute => std::f64::consts::PI * rng.uniform(),
-                    JointKind::Prismatic => rng.uniform(),
-                })
-                .collect();
-            let v = (0..n).map(|_| 2.0 * rng.uniform()).collect();
-            (q, v)
-        })
-        .collect();
-    let by_name = |x: &[f64]| -> Value {
-        robot
-            .bodies
-            .iter()
-            .zip(x)
-            .map(|(b, x)| (b.joint.clone(), json!(x)))
-            .collect::<serde_json::Map<_, _>>()
-            .into()
-    };
+    let states = reference::random_states(&robot, seed, STATES);
+    let by_name = |x: &[f64]| reference::by_name(&robot, x);
     let request = json!({
         "urdf": path,
         "states": states.iter().map(|(q, v)| json!({"q": by_name(q), "v": by_name(v)})).collect::<Vec<_>>(),
@@ -155,7 +53,7 @@ fn compare_with_pinocchio(file: &str, seed: u64) -> Comparison {
         })
         .collect();
     assert_eq!(perm.len(), n, "{file}: the number of joints");
-    let mut cmp = Comparison::default();
+    let mut cmp = Comparison::new(TOLERANCE);
     let damping: Vec<f64> = (0..n)
         .map(|i| {
             reference["damping"][&robot.bodies[i].joint]
