@@ -73,12 +73,21 @@ fn svd_solve(
     let s_max = svd.singular_values.max();
     let s_min = svd.singular_values.min();
     let mut x = svd.solve(b, rank_tolerance * s_max).ok()?;
-    // One step of iterative refinement: nalgebra's SVD can come back with
-    // a residual of 1e-6 on a well-conditioned matrix (the four-bar's
-    // 2-step system, condition 4.8); the correction solve restores it to
-    // rounding. A no-op where the first solve is accurate.
-    let r = b - a * &x;
-    x += svd.solve(&r, rank_tolerance * s_max).ok()?;
+    // Iterative refinement: nalgebra's SVD can come back with a residual
+    // of 1e-6 on a well-conditioned matrix (the four-bar's 2-step system,
+    // condition 4.8), and one correction left 8e-10 on the 3D crane's
+    // (condition 4.9e3, u off by 2.7e-6): correct while the residual
+    // shrinks, at most four times. A no-op where the first solve is accurate.
+    let mut residual = (b - a * &x).amax();
+    for _ in 0..4 {
+        let r = b - a * &x;
+        let corrected = &x + svd.solve(&r, rank_tolerance * s_max).ok()?;
+        let after = (b - a * &corrected).amax();
+        if after >= residual || after.is_nan() {
+            break;
+        }
+        (x, residual) = (corrected, after);
+    }
     if !x.iter().all(|v| v.is_finite()) {
         return None;
     }

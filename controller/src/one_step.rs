@@ -15,6 +15,7 @@
 
 use ctc_shared::by_size;
 use ctc_shared::dense::Lu;
+use ctc_shared::servo::ServoRows;
 use ctc_shared::{AnyModel, Equations, Inputs, ModelData, Servo, Sizes};
 use nalgebra::{DMatrix, DVector};
 
@@ -34,9 +35,8 @@ pub struct OneStepMlm<Mo: Equations = AnyModel> {
     lu: Lu,
     /// The block inverse (a constant, regular M, a linear servo).
     blocks: Option<Blocks>,
-    /// sigma_q and (d/dt sigma_q) q' of a nonlinear servo, l x n and l.
-    servo_jacobian: Vec<f64>,
-    servo_bias: Vec<f64>,
+    /// The servo rows and their target at the step's state.
+    servo_rows: ServoRows,
 }
 
 impl<Mo: Equations> OneStepMlm<Mo> {
@@ -55,9 +55,7 @@ impl<Mo: Equations> OneStepMlm<Mo> {
         } else {
             None
         };
-        // The servo rows of the hyper-matrix: S, or sigma_q(q) of each step
-        // for a nonlinear servo.
-        let servo_jacobian = servo.selection.as_slice().to_vec();
+        let servo_rows = ServoRows::new(&servo);
         OneStepMlm {
             data,
             model,
@@ -73,8 +71,7 @@ impl<Mo: Equations> OneStepMlm<Mo> {
             },
             lu: Lu::new(s),
             blocks,
-            servo_jacobian,
-            servo_bias: vec![0.0; l],
+            servo_rows,
         }
     }
 
@@ -83,7 +80,11 @@ impl<Mo: Equations> OneStepMlm<Mo> {
     pub fn matrix(&self) -> DMatrix<f64> {
         let Sizes { n, m, l } = self.data.sizes;
         let mut a = DMatrix::zeros(n + m + l, n + m + l);
-        assemble(&self.data, &self.servo_jacobian, a.as_mut_slice());
+        assemble(
+            &self.data,
+            self.servo_rows.rows(&self.servo),
+            a.as_mut_slice(),
+        );
         a
     }
 
@@ -103,23 +104,8 @@ impl<Mo: Equations> OneStepMlm<Mo> {
         for (bi, gamma) in b[n..n + m].iter_mut().zip(d.constraint_bias.as_slice()) {
             *bi = -gamma;
         }
-        let servo = &self.servo;
-        if servo.is_linear() {
-            servo.target_acceleration(q, qd, t, self.kp, self.kd, &mut b[n + m..]);
-        } else {
-            let (jacobian, bias) = (&mut self.servo_jacobian, &mut self.servo_bias);
-            servo.jacobian_and_bias(q, qd, jacobian, bias);
-            servo.stabilised_acceleration(
-                q,
-                qd,
-                t,
-                self.kp,
-                self.kd,
-                jacobian,
-                bias,
-                &mut b[n + m..],
-            );
-        }
+        self.servo_rows
+            .evaluate(&self.servo, q, qd, t, self.kp, self.kd, &mut b[n + m..]);
     }
 }
 
@@ -511,7 +497,11 @@ impl<Mo: Equations> Controller for OneStepMlm<Mo> {
             blocks.inputs(self.b.as_slice(), m, &mut u);
             condition
         } else {
-            assemble(&self.data, &self.servo_jacobian, self.a.as_mut_slice());
+            assemble(
+                &self.data,
+                self.servo_rows.rows(&self.servo),
+                self.a.as_mut_slice(),
+            );
             if !self.lu.factor(self.a.as_slice(), s) {
                 return Err(StepError::Singular {
                     condition: f64::INFINITY,

@@ -9,6 +9,7 @@
 //! the least-squares answer there is what the paper's A and B come from.
 
 use ctc_shared::dense::Svd;
+use ctc_shared::servo::ServoRows;
 use ctc_shared::{AnyModel, Equations, Inputs, ModelData, Servo, Sizes};
 use nalgebra::{DMatrix, DVector};
 
@@ -32,9 +33,8 @@ pub struct TwoStepMlm<Mo: Equations = AnyModel> {
     svd: Svd,
     /// V M and the force balance, scratch.
     force: Vec<f64>,
-    /// sigma_q and (d/dt sigma_q) q' of a nonlinear servo, l x n and l.
-    servo_jacobian: Vec<f64>,
-    servo_bias: Vec<f64>,
+    /// The servo rows and their target at the step's state.
+    servo_rows: ServoRows,
 }
 
 impl<Mo: Equations> TwoStepMlm<Mo> {
@@ -44,6 +44,7 @@ impl<Mo: Equations> TwoStepMlm<Mo> {
         let data = ModelData::new(&model);
         let mut projection = InputProjection::new(n, l);
         let projection_ready = data.structure.constant_input && projection.update(&data.input);
+        let servo_rows = ServoRows::new(&servo);
         TwoStepMlm {
             model,
             data,
@@ -58,8 +59,7 @@ impl<Mo: Equations> TwoStepMlm<Mo> {
             x: DVector::zeros(k),
             svd: Svd::new(k, k),
             force: vec![0.0; n],
-            servo_jacobian: vec![0.0; l * n],
-            servo_bias: vec![0.0; l],
+            servo_rows,
         }
     }
 
@@ -115,27 +115,15 @@ impl<Mo: Equations> Controller for TwoStepMlm<Mo> {
             }
             b[p + i] = -d.constraint_bias[i];
         }
-        // sigma_q rows and their target: S and w zd'' - K_D sigma' - K_P sigma
-        // for a linear servo, sigma_q(q) and the (d/dt sigma_q) q' term for a frame's coordinate.
-        let (b, servo) = (self.b.as_mut_slice(), &self.servo);
-        let selection = if servo.is_linear() {
-            servo.target_acceleration(q, qd, t, self.kp, self.kd, &mut b[p + m..]);
-            servo.selection.as_slice()
-        } else {
-            let (jacobian, bias) = (&mut self.servo_jacobian, &mut self.servo_bias);
-            servo.jacobian_and_bias(q, qd, jacobian, bias);
-            servo.stabilised_acceleration(
-                q,
-                qd,
-                t,
-                self.kp,
-                self.kd,
-                jacobian,
-                bias,
-                &mut b[p + m..],
-            );
-            jacobian.as_slice()
-        };
+        let selection = self.servo_rows.evaluate(
+            &self.servo,
+            q,
+            qd,
+            t,
+            self.kp,
+            self.kd,
+            &mut self.b.as_mut_slice()[p + m..],
+        );
         for j in 0..n {
             a[j * k + p + m..j * k + p + m + l].copy_from_slice(&selection[j * l..(j + 1) * l]);
         }

@@ -266,6 +266,56 @@ impl Servo {
     }
 }
 
+/// The servo rows of the MLMs' systems at a state, sigma_q, and their
+/// target, what sigma_q q'' must equal: S and `Servo::target_acceleration`
+/// for a linear servo, sigma_q(q) and `Servo::stabilised_acceleration` for
+/// one with frame coordinates, whose sigma_q and bias are kept here
+/// (allocated once).
+#[derive(Clone, Debug)]
+pub struct ServoRows {
+    jacobian: Vec<f64>,
+    bias: Vec<f64>,
+}
+
+impl ServoRows {
+    pub fn new(servo: &Servo) -> Self {
+        ServoRows {
+            jacobian: servo.selection.as_slice().to_vec(),
+            bias: vec![0.0; servo.rows()],
+        }
+    }
+
+    /// sigma_q at (q, q') (l x n, column-major), with the target into `target` (l).
+    #[allow(clippy::too_many_arguments)]
+    pub fn evaluate<'a>(
+        &'a mut self,
+        servo: &'a Servo,
+        q: &[f64],
+        qd: &[f64],
+        t: f64,
+        kp: f64,
+        kd: f64,
+        target: &mut [f64],
+    ) -> &'a [f64] {
+        if servo.is_linear() {
+            servo.target_acceleration(q, qd, t, kp, kd, target);
+            return servo.selection.as_slice();
+        }
+        servo.jacobian_and_bias(q, qd, &mut self.jacobian, &mut self.bias);
+        servo.stabilised_acceleration(q, qd, t, kp, kd, &self.jacobian, &self.bias, target);
+        &self.jacobian
+    }
+
+    /// The rows of the last `evaluate` (S for a linear servo).
+    pub fn rows<'a>(&'a self, servo: &'a Servo) -> &'a [f64] {
+        if servo.is_linear() {
+            servo.selection.as_slice()
+        } else {
+            &self.jacobian
+        }
+    }
+}
+
 /// Row i of the column-major l x n `s` times x, summed in column order (a
 /// contiguous row for l = 1).
 #[inline]
