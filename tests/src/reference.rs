@@ -94,6 +94,43 @@ pub fn answer(module: &str, package: &str, script: &str, request: &Value) -> Val
         .unwrap_or_else(|e| panic!("{} writes no JSON: {e}", script.display()))
 }
 
+/// The URDFs both references check: every file of models/urdf/.
+pub const URDFS: [&str; 6] = [
+    "double_pendulum.urdf",
+    "ur5.urdf",
+    "panda.urdf",
+    "cart_pendulum.urdf",
+    "four_bar.urdf",
+    "gantry_crane.urdf",
+];
+
+/// `compare` on each of `URDFS` (seeded `seed + k`, the k-th file), its
+/// worst errors printed with what else it says; fails listing the first
+/// 20 comparisons beyond their tolerance.
+pub fn over_urdfs(seed: u64, compare: impl Fn(&str, u64) -> (Comparison, String)) {
+    let mut failures = Vec::new();
+    for (k, file) in URDFS.into_iter().enumerate() {
+        let (cmp, also) = compare(file, seed + k as u64);
+        let worst: Vec<String> = cmp
+            .worst
+            .iter()
+            .map(|(what, e)| format!("{what} {e:.1e}"))
+            .collect();
+        println!("{file}: worst relative errors: {}{also}", worst.join(", "));
+        failures.extend(
+            cmp.failures
+                .iter()
+                .map(|f| format!("{file}: {f} (tolerance {:e})", cmp.tolerance)),
+        );
+    }
+    let shown: Vec<&String> = failures.iter().take(20).collect();
+    assert!(
+        failures.is_empty(),
+        "{} comparisons beyond their tolerance:\n{shown:#?}",
+        failures.len()
+    );
+}
+
 pub fn numbers(v: &Value) -> Vec<f64> {
     v.as_array()
         .expect("an array")

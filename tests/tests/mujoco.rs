@@ -126,39 +126,13 @@ fn compare_with_mujoco(file: &str, seed: u64) -> (Comparison, Vec<String>) {
 
 #[test]
 fn urdf_dynamics_match_mujoco() {
-    let mut failures = Vec::new();
-    for (seed, file) in [
-        "double_pendulum.urdf",
-        "ur5.urdf",
-        "panda.urdf",
-        "cart_pendulum.urdf",
-        "four_bar.urdf",
-        "gantry_crane.urdf",
-    ]
-    .into_iter()
-    .enumerate()
-    {
-        let (cmp, limited) = compare_with_mujoco(file, 300 + seed as u64);
-        let worst: Vec<String> = cmp
-            .worst
-            .iter()
-            .map(|(k, v)| format!("{k} {v:.1e}"))
-            .collect();
-        println!(
-            "{file}: worst relative errors: {}; limited by MuJoCo's import: {}",
-            worst.join(", "),
-            if limited.is_empty() {
-                "none".to_string()
-            } else {
-                limited.join(", ")
-            }
-        );
-        failures.extend(cmp.failures.into_iter().map(|f| format!("{file}: {f}")));
-    }
-    let shown: Vec<&String> = failures.iter().take(20).collect();
-    assert!(
-        failures.is_empty(),
-        "{} comparisons beyond {TOLERANCE:e}:\n{shown:#?}",
-        failures.len()
-    );
+    reference::over_urdfs(300, |file, seed| {
+        let (cmp, limited) = compare_with_mujoco(file, seed);
+        let limited = if limited.is_empty() {
+            "none".to_string()
+        } else {
+            limited.join(", ")
+        };
+        (cmp, format!("; limited by MuJoCo's import: {limited}"))
+    });
 }

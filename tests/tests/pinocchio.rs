@@ -176,33 +176,9 @@ fn frame_is_fixed(robot: &Robot, name: &str) -> bool {
 
 #[test]
 fn urdf_dynamics_and_kinematics_match_pinocchio() {
-    let mut failures = Vec::new();
-    for (seed, file) in [
-        "double_pendulum.urdf",
-        "ur5.urdf",
-        "panda.urdf",
-        "cart_pendulum.urdf",
-        "four_bar.urdf",
-        "gantry_crane.urdf",
-    ]
-    .into_iter()
-    .enumerate()
-    {
-        let cmp = compare_with_pinocchio(file, 100 + seed as u64);
-        let worst: Vec<String> = cmp
-            .worst
-            .iter()
-            .map(|(what, e)| format!("{what} {e:.1e}"))
-            .collect();
-        println!("{file}: worst relative errors: {}", worst.join(", "));
-        failures.extend(cmp.failures.into_iter().map(|f| format!("{file}: {f}")));
-    }
-    let shown: Vec<&String> = failures.iter().take(20).collect();
-    assert!(
-        failures.is_empty(),
-        "{} comparisons beyond {TOLERANCE:e}:\n{shown:#?}",
-        failures.len()
-    );
+    reference::over_urdfs(100, |file, seed| {
+        (compare_with_pinocchio(file, seed), String::new())
+    });
 }
 
 /// Not a test of speed: prints the median time of M(q) (CRBA) and of the
