@@ -166,21 +166,34 @@ fn beside_a_running_loop_a_hostile_process_gets_no_port() {
                 .run()
         })
     };
-    // Both ends attached: one publisher and one subscriber on each service.
+    // Both ends attached: one publisher and one subscriber on each data service.
     let node = node();
     let [state, command, state_ev, command_ev] = service_names(&name);
     let state_service = open::<StateSample>(&node, &state);
     let command_service = open::<CommandSample>(&node, &command);
+    let (state_events, command_events) =
+        (open_event(&node, &state_ev), open_event(&node, &command_ev));
     let end = Instant::now() + Duration::from_secs(10);
+    // And one notifier and one listener on each event service: the ends
+    // create those after their data ports, and a hostile port taken in
+    // between would be a race of this test, not a hole in the loop.
     let attached = || {
         let (s, c) = (
             state_service.dynamic_config(),
             command_service.dynamic_config(),
         );
+        let (se, ce) = (
+            state_events.dynamic_config(),
+            command_events.dynamic_config(),
+        );
         s.number_of_publishers() > 0
             && s.number_of_subscribers() > 0
             && c.number_of_publishers() > 0
             && c.number_of_subscribers() > 0
+            && se.number_of_notifiers() > 0
+            && se.number_of_listeners() > 0
+            && ce.number_of_notifiers() > 0
+            && ce.number_of_listeners() > 0
     };
     while !attached() {
         assert!(Instant::now() < end, "the loop did not start");
