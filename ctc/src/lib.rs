@@ -16,6 +16,7 @@ pub mod machines;
 pub mod monitor;
 pub mod motion;
 pub mod picture;
+pub mod plant_description;
 pub mod plot;
 pub mod replay;
 pub mod runner;

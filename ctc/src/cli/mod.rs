@@ -19,6 +19,7 @@ pub mod header;
 pub mod machines;
 pub mod monitor;
 pub mod nchain;
+pub mod plant_description;
 pub mod plot;
 pub mod replay;
 pub mod run;
@@ -79,6 +80,11 @@ enum Command {
     /// the chosen cores (the floor the plant's tick can reach). Exit code 0
     /// when it could measure, whatever it found.
     Doctor(doctor::Args),
+    /// A scenario's loop as a plant written outside this project sees it, as
+    /// TOML: the identity to announce, timing, safe commands, the initial
+    /// state, the robot (URDF, joints, inputs, springs) and the outputs with
+    /// their desired values per sample. The Python package `ctc_plant` reads it.
+    PlantDescription(plant_description::Args),
 }
 
 /// The `ctc` binary: parses the command line and runs the subcommand.
@@ -97,6 +103,7 @@ pub fn main() -> ExitCode {
         Command::Plot(args) => plot::run(args),
         Command::Sweep(args) => sweep::run(args),
         Command::Doctor(args) => doctor::run(args),
+        Command::PlantDescription(args) => plant_description::run(args),
     }
 }
 

@@ -60,6 +60,20 @@ impl LoopIdentity {
         }
     }
 
+    /// The attributes the creator of a loop's services writes, in order: the
+    /// structure (`entries`), the parameters, their hash and whether it
+    /// accepts other parameters (only a controller may). A plant written
+    /// outside this project announces these (`ctc plant-description`).
+    pub fn attributes(&self, role: super::Role) -> Vec<(&'static str, String)> {
+        let allow = role == super::Role::Controller && self.allow_model_mismatch;
+        let mut out: Vec<(&'static str, String)> =
+            self.entries.iter().map(|(k, v)| (*k, v.clone())).collect();
+        out.push((PARAMETERS_KEY, self.parameter_string()));
+        out.push((HASH_KEY, self.parameter_hash.clone()));
+        out.push((ALLOW_KEY, allow.to_string()));
+        out
+    }
+
     /// Accept a peer whose model parameters differ (the controller's `--allow-model-mismatch`).
     pub fn allowing_model_mismatch(mut self, allow: bool) -> Self {
         self.allow_model_mismatch = allow;

@@ -42,24 +42,11 @@ impl LoopIdentity {
         Ok(v)
     }
 
-    /// The attributes a creator writes: the structure, its parameters and
-    /// whether it accepts other parameters.
+    /// The attributes a creator writes (see [`LoopIdentity::attributes`]).
     fn specifier(&self, role: Role) -> Result<AttributeSpecifier, ConnectError> {
         let mut s = AttributeSpecifier::new();
-        let allow = (role == Role::Controller && self.allow_model_mismatch).to_string();
-        let parameters = self.parameter_string();
-        let extra = [
-            (PARAMETERS_KEY, parameters.as_str()),
-            (HASH_KEY, self.parameter_hash.as_str()),
-            (ALLOW_KEY, allow.as_str()),
-        ];
-        for (key, value) in self
-            .entries
-            .iter()
-            .map(|(k, v)| (*k, v.as_str()))
-            .chain(extra)
-        {
-            let (k, val) = attribute(key, value)?;
+        for (key, value) in self.attributes(role) {
+            let (k, val) = attribute(key, &value)?;
             s = s
                 .define(&k, &val)
                 .map_err(|e| ConnectError::iceoryx("attribute", e))?;
