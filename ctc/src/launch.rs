@@ -57,6 +57,8 @@ pub enum LaunchError {
     },
     #[error("the loop did not finish within {timeout:?}; both processes were stopped")]
     Timeout { timeout: Duration },
+    #[error("--plant mujoco: {0}")]
+    Mujoco(String),
     #[error("{name} wrote no readable report at {}: {reason}", file.display())]
     Report {
         name: &'static str,
@@ -236,6 +238,18 @@ pub struct LaunchBuilder {
     timeline: Option<PathBuf>,
     timeout: Option<Duration>,
     transport: LaunchTransport,
+    plant: PlantKind,
+}
+
+/// Which plant a launch starts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum PlantKind {
+    /// The project's `plant` binary.
+    #[default]
+    Rust,
+    /// MuJoCo through the Python package `ctc_plant` (`python -m
+    /// ctc_plant.mujoco`, run by `$CTC_PYTHON` or `python3`).
+    Mujoco,
 }
 
 /// What carries a launched loop.
@@ -307,6 +321,7 @@ impl LaunchBuilder {
             timeline: None,
             timeout: None,
             transport: LaunchTransport::Iceoryx2,
+            plant: PlantKind::Rust,
         }
     }
 
@@ -373,6 +388,12 @@ impl LaunchBuilder {
         self
     }
 
+    /// Default: the project's plant.
+    pub fn plant(mut self, plant: PlantKind) -> Self {
+        self.plant = plant;
+        self
+    }
+
     /// Default: a minute plus four times the horizon.
     pub fn timeout(mut self, timeout: Duration) -> Self {
         self.timeout = Some(timeout);
@@ -410,23 +431,31 @@ impl LaunchBuilder {
         let dir = RunDir::create(&loop_name)?;
         let scenario_file = self.document.write_in(&dir.path)?;
 
-        let mut plant = Command::new(&self.binaries.plant);
-        plant
-            .arg(&scenario_file)
-            .args(["--loop-name", &loop_name, "--wait", self.plant_wait.key()])
-            .arg("--report")
-            .arg(dir.path.join("plant.toml"));
+        let mut plant = match self.plant {
+            PlantKind::Rust => {
+                let mut plant = Command::new(&self.binaries.plant);
+                plant.arg(&scenario_file).args([
+                    "--loop-name",
+                    &loop_name,
+                    "--wait",
+                    self.plant_wait.key(),
+                ]);
+                if let Some(timeline) = &self.timeline {
+                    plant.arg("--timeline").arg(timeline);
+                }
+                if let Some(mcap) = &self.mcap {
+                    plant.arg("--mcap").arg(mcap);
+                }
+                plant
+            }
+            PlantKind::Mujoco => self.mujoco_plant(scenario, &dir.path, &loop_name)?,
+        };
+        plant.arg("--report").arg(dir.path.join("plant.toml"));
         if let Some(mode) = self.mode {
             plant.args(["--mode", mode.key()]);
         }
         if let Some(csv) = &self.csv {
             plant.arg("--csv").arg(csv);
-        }
-        if let Some(timeline) = &self.timeline {
-            plant.arg("--timeline").arg(timeline);
-        }
-        if let Some(mcap) = &self.mcap {
-            plant.arg("--mcap").arg(mcap);
         }
         let mut controller = Command::new(&self.binaries.controller);
         controller
@@ -443,10 +472,13 @@ impl LaunchBuilder {
             // The scenario itself says the plant differs: that is the experiment.
             controller.arg("--allow-model-mismatch");
         }
-        for command in [&mut plant, &mut controller] {
-            if let Some(hgrm) = &self.hgrm_dir {
-                command.arg("--hgrm-dir").arg(hgrm);
+        if let Some(hgrm) = &self.hgrm_dir {
+            controller.arg("--hgrm-dir").arg(hgrm);
+            if self.plant == PlantKind::Rust {
+                plant.arg("--hgrm-dir").arg(hgrm);
             }
+        }
+        for command in [&mut plant, &mut controller] {
             if let Some(priority) = self.rt_priority {
                 command.args(["--rt-priority", &priority.to_string()]);
             }
@@ -643,6 +675,86 @@ impl RunDir {
 impl Drop for RunDir {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.path);
+    }
+}
+
+impl LaunchBuilder {
+    /// `python -m ctc_plant.mujoco --description FILE`: the MuJoCo plant with
+    /// the scenario's plant description written beside the run's scenario.
+    /// The repository's `python/` goes on PYTHONPATH (the package need not
+    /// be installed from a source tree); `mujoco` and `iceoryx2` must be.
+    fn mujoco_plant(
+        &self,
+        scenario: &ctc_shared::scenario::Scenario,
+        dir: &Path,
+        loop_name: &str,
+    ) -> Result<Command, LaunchError> {
+        let refused = [
+            (self.mcap.is_some(), "--mcap (the Rust plant records)"),
+            (
+                self.timeline.is_some(),
+                "--timeline (the Rust plant's deadline record)",
+            ),
+            (
+                self.transport != LaunchTransport::Iceoryx2,
+                "--transport zenoh (the Python plant speaks iceoryx2)",
+            ),
+        ];
+        if let Some((_, what)) = refused.iter().find(|(given, _)| *given) {
+            return Err(LaunchError::Mujoco(format!("not with {what}")));
+        }
+        let description = crate::plant_description::PlantDescription::of(scenario)
+            .map_err(|e| LaunchError::Mujoco(e.to_string()))?;
+        if description.robot.is_none() {
+            return Err(LaunchError::Mujoco(format!(
+                "scenario `{}` is not a URDF robot: the MuJoCo plant loads `[model] urdf = \"...\"` \
+                 scenarios (ctc machines lists them)",
+                scenario.name
+            )));
+        }
+        let file = dir.join("plant-description.toml");
+        std::fs::write(&file, description.to_toml()).map_err(|source| LaunchError::Io {
+            what: format!("{} (writing it)", file.display()),
+            source,
+        })?;
+        let python = std::env::var_os("CTC_PYTHON").unwrap_or_else(|| "python3".into());
+        let package = Path::new(env!("CARGO_MANIFEST_DIR")).join("../python");
+        let mut path = std::env::var_os("PYTHONPATH").unwrap_or_default();
+        if package.is_dir() {
+            let mut joined = package.into_os_string();
+            if !path.is_empty() {
+                joined.push(":");
+                joined.push(&path);
+            }
+            path = joined;
+        }
+        let probe = Command::new(&python)
+            .args(["-c", "import ctc_plant.mujoco, mujoco, iceoryx2, numpy"])
+            .env("PYTHONPATH", &path)
+            .output()
+            .map_err(|source| LaunchError::Spawn {
+                name: "python (CTC_PYTHON)",
+                source,
+            })?;
+        if !probe.status.success() {
+            return Err(LaunchError::Mujoco(format!(
+                "{} cannot import what it needs ({}); install it with \
+                 `python3 -m pip install ./python mujoco iceoryx2==0.10.0 numpy` from the repository \
+                 (or name another interpreter with CTC_PYTHON)",
+                Path::new(&python).display(),
+                String::from_utf8_lossy(&probe.stderr)
+                    .lines()
+                    .last()
+                    .unwrap_or("no output")
+            )));
+        }
+        let mut plant = Command::new(&python);
+        plant
+            .env("PYTHONPATH", &path)
+            .args(["-m", "ctc_plant.mujoco", "--description"])
+            .arg(&file)
+            .args(["--loop-name", loop_name]);
+        Ok(plant)
     }
 }
 

@@ -27,7 +27,7 @@ pub mod table;
 pub mod timeline_plot;
 
 pub use document::{DocumentError, ScenarioDocument};
-pub use launch::{Binaries, LaunchBuilder, LaunchError, LoopRun};
+pub use launch::{Binaries, LaunchBuilder, LaunchError, LoopRun, PlantKind};
 pub use runner::{run, RunReport};
 
 pub use ctc_shared::{classify, trace};

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use super::{document, fail};
-use crate::launch::{Binaries, LaunchBuilder, LaunchTransport};
+use crate::launch::{Binaries, LaunchBuilder, LaunchTransport, PlantKind};
 use ctc_shared::scenario::LoopMode;
 use ctc_shared::transport::{TransportKind, Wait};
 
@@ -61,6 +61,12 @@ pub struct Args {
     /// zenoh: run without TLS (anyone who reaches the port could command the plant).
     #[arg(long)]
     insecure: bool,
+    /// The plant: the project's (`rust`), or MuJoCo through the Python
+    /// package `ctc_plant` (`mujoco`; URDF scenarios; needs
+    /// `python3 -m pip install ./python mujoco`, or CTC_PYTHON naming a
+    /// Python that has it).
+    #[arg(long, value_enum, default_value = "rust")]
+    plant: PlantKind,
 }
 
 pub fn run(args: Args) -> ExitCode {
@@ -81,6 +87,7 @@ pub fn run(args: Args) -> ExitCode {
         transport,
         tls_dir,
         insecure,
+        plant,
     } = args;
     let transport = match LaunchTransport::from_flags(transport, tls_dir, insecure) {
         Ok(t) => t,
@@ -103,7 +110,8 @@ pub fn run(args: Args) -> ExitCode {
     let mut launch = LaunchBuilder::new(binaries, document)
         .controller_wait(wait)
         .plant_wait(plant_wait)
-        .transport(transport);
+        .transport(transport)
+        .plant(plant);
     if let Some(mode) = mode {
         launch = launch.mode(mode);
     }
