@@ -47,6 +47,13 @@ if ! cmp -s "$requirements" "$stamp" 2>/dev/null; then
         || die "pip could not install $requirements"
     cp "$requirements" "$stamp"
 fi
+# The loop's protocol package (python/ctc_plant), installed editable: the
+# tests run the tree's code, and `pip install ./python` is shown to work.
+if ! "$venv/bin/python3" -c "import ctc_plant" 2>/dev/null; then
+    say "pip install -e ./python"
+    "$venv/bin/python3" -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e ./python \
+        || die "pip could not install ./python"
+fi
 # The tests run Python as $CTC_PYTHON (tests/src/lib.rs, `python()`).
 export CTC_PYTHON="$PWD/$venv/bin/python3"
 
