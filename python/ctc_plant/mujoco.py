@@ -74,9 +74,19 @@ class MujocoPlant:
             spec = mujoco.MjSpec.from_string(mujoco_urdf(robot["urdf_text"]))
         except ValueError as e:
             raise BadDescription(f"{robot['urdf']}: MuJoCo cannot read it: {e}") from e
+        locked = [j.name for j in spec.joints if j.name not in joints]
+        # A URDF <mimic> becomes a joint equality: gone with its locked joint.
+        for equality in list(spec.equalities):
+            if equality.name1 in locked or equality.name2 in locked:
+                spec.delete(equality)
         for joint in list(spec.joints):
-            if joint.name not in joints:
+            if joint.name in locked:
                 spec.delete(joint)  # locked: its child is welded at q = 0
+        if spec.equalities:
+            raise BadDescription(
+                f"{robot['urdf']}: MuJoCo adds {len(spec.equalities)} equality constraints "
+                "(<mimic> joints) the project's model does not have"
+            )
         springs = {s["joint"]: s for s in robot["springs"]}
         by_name = {j.name: j for j in spec.joints}
         for name, damping in zip(joints, robot["damping"]):

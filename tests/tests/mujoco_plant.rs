@@ -13,8 +13,9 @@ use std::time::{Duration, Instant};
 use ctc::{LaunchBuilder, LoopRun, PlantKind, ScenarioDocument};
 use ctc_tests::{binaries, ctc_binary, finish_within, python, unique, TempFile};
 
-/// The two plants agree to rounding: measured 1.1e-16 (acrobot) and
-/// 2.1e-15 (3D crane) in sigma over 10 s; a wrong damper, spring, gravity,
+/// The two plants agree to rounding: measured 1.1e-16 (acrobot), 2.1e-15
+/// (3D crane) and 4.4e-15 (the Panda with its fingers locked, an elastic
+/// wrist and the TCP height as an output) in sigma over 10 s; a wrong damper, spring, gravity,
 /// inertia or input mapping moves sigma by 1e-6 or more within a second.
 const AGREEMENT: f64 = 1e-12;
 
@@ -82,7 +83,7 @@ fn both_plants(doc: &ScenarioDocument) -> (LoopRun, LoopRun, f64, f64) {
 
 #[test]
 fn the_mujoco_plant_gives_the_rust_plants_letter_and_trajectory_in_lockstep() {
-    for name in ["acrobot-urdf", "gantry-crane-3d"] {
+    for name in ["acrobot-urdf", "gantry-crane-3d", "panda-elastic-wrist-tcp"] {
         let (rust, mujoco, sigma, q) = both_plants(&machine(name, &[]));
         assert_eq!(rust.plant.letter, "A", "{name}: {}", rust.plant.ending);
         assert_eq!(
