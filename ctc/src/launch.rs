@@ -448,13 +448,41 @@ impl LaunchBuilder {
                 }
                 plant
             }
-            PlantKind::Mujoco => self.mujoco_plant(scenario, &dir.path, &loop_name)?,
+            PlantKind::Mujoco => {
+                let mut plant = self.mujoco_plant(scenario, &dir.path, &loop_name)?;
+                // The Python plant spins or waits on the event; hybrid and
+                // the others are the Rust plant's.
+                let wait = if self.plant_wait == Wait::Spin {
+                    "spin"
+                } else {
+                    "event"
+                };
+                plant.args(["--wait", wait]);
+                plant
+            }
         };
         plant.arg("--report").arg(dir.path.join("plant.toml"));
         if let Some(mode) = self.mode {
             plant.args(["--mode", mode.key()]);
         }
-        if let Some(csv) = &self.csv {
+        // A MuJoCo plant's recording is made here from its CSV and period log.
+        let foreign_record = match (&self.mcap, self.plant) {
+            (Some(mcap), PlantKind::Mujoco) => {
+                let csv = self
+                    .csv
+                    .clone()
+                    .unwrap_or_else(|| dir.path.join("trajectory.csv"));
+                let periods = dir.path.join("periods.json");
+                plant.arg("--periods").arg(&periods);
+                Some((mcap.clone(), csv, periods))
+            }
+            _ => None,
+        };
+        if let Some(csv) = self
+            .csv
+            .as_ref()
+            .or(foreign_record.as_ref().map(|(_, csv, _)| csv))
+        {
             plant.arg("--csv").arg(csv);
         }
         let mut controller = Command::new(&self.binaries.controller);
@@ -541,9 +569,24 @@ impl LaunchBuilder {
                 });
             }
         }
+        let plant_report: PlantReport = read_report("plant", &dir.path.join("plant.toml"))?;
+        if let Some((mcap, csv, periods)) = &foreign_record {
+            let text =
+                std::fs::read_to_string(&scenario_file).map_err(|source| LaunchError::Io {
+                    what: format!("{} (the run's scenario)", scenario_file.display()),
+                    source,
+                })?;
+            let info = ctc_record::RunInfo {
+                recorder: "mujoco plant (ctc_plant)",
+                mode: &plant_report.mode,
+                scenario_text: &text,
+            };
+            crate::foreign_record::write(mcap, scenario, &info, csv, periods)
+                .map_err(|e| LaunchError::Mujoco(format!("the recording: {e}")))?;
+        }
         Ok(LoopRun {
             loop_name,
-            plant: read_report("plant", &dir.path.join("plant.toml"))?,
+            plant: plant_report,
             controller: read_report("controller", &dir.path.join("controller.toml"))?,
             wall_time,
         })
@@ -690,7 +733,6 @@ impl LaunchBuilder {
         loop_name: &str,
     ) -> Result<Command, LaunchError> {
         let refused = [
-            (self.mcap.is_some(), "--mcap (the Rust plant records)"),
             (
                 self.timeline.is_some(),
                 "--timeline (the Rust plant's deadline record)",

@@ -9,6 +9,7 @@ pub mod check;
 pub mod cli;
 pub mod doctor;
 pub mod document;
+pub mod foreign_record;
 pub mod latency_plot;
 pub mod launch;
 pub mod linearise;

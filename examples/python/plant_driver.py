@@ -419,8 +419,7 @@ def main() -> int:
         scenario = load_scenario(args.scenario, args.mode)
     except BadScenario as e:
         return cli.error(f"{args.scenario}: {e}", EXIT_BAD_INPUT)
-    wait = "event (lockstep)" if scenario.mode == "lockstep" else "sleep, then spin (realtime)"
-    return cli.run(args, scenario, identity(scenario), ChainSimulator(scenario), "python", wait)
+    return cli.run(args, scenario, identity(scenario), ChainSimulator(scenario), "python")
 
 
 if __name__ == "__main__":

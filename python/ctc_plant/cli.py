@@ -14,7 +14,7 @@ from . import EXIT_BAD_INPUT, EXIT_DONE, EXIT_NO_PEER, EXIT_REFUSED, EXIT_RUNTIM
 from .identity import Identity
 from .link import STOP, PlantLink, Refused
 from .loop import FAULTS, PlantLoop
-from .report import Usage, latency_summary, report_toml, write_csv
+from .report import Usage, latency_summary, report_toml, write_csv, write_periods
 from .samples import StateSample, malformed_state_sample
 
 
@@ -27,8 +27,20 @@ def parser(description: str) -> argparse.ArgumentParser:
     p.add_argument("--command-timeout", type=float, default=5.0, help="lockstep: wait this long per command (s)")
     p.add_argument("--csv", help="write the trajectory as CSV")
     p.add_argument("--report", help="write the report as TOML (the Rust plant's schema)")
+    p.add_argument(
+        "--periods",
+        help="write every period's record and every command received as JSON (for a recording: "
+        "`ctc run --plant mujoco --mcap` makes the MCAP file from it and the CSV)",
+    )
     p.add_argument("--core", type=int, help="pin the plant to this CPU core")
     p.add_argument("--rt-priority", type=int, help="run under SCHED_FIFO at this priority (1-99)")
+    p.add_argument(
+        "--wait",
+        choices=["spin", "event"],
+        default="event",
+        help="realtime: how to wait for the answer until its deadline (lockstep waits on the event); "
+        "event leaves the CPU to the controller, which on a 2-core machine missed fewer deadlines",
+    )
     p.add_argument("--identity", action="store_true", help="print the loop identity this plant announces and exit")
     p.add_argument("--fault", choices=FAULTS, help="publish malformed samples on purpose (for the tests)")
     p.add_argument("--fault-every", type=int, default=100, help="nan-q, wrong-sequence: one state in this many")
@@ -52,7 +64,7 @@ def real_time(core: int | None, priority: int | None) -> str | None:
     return None
 
 
-def run(args, plan, identity: Identity, driver, label: str, wait: str) -> int:
+def run(args, plan, identity: Identity, driver, label: str) -> int:
     """Connects to the loop as its plant, runs it with `driver`, writes what was asked; the exit code."""
     if args.identity:
         print(identity.toml(), end="")
@@ -82,7 +94,16 @@ def run(args, plan, identity: Identity, driver, label: str, wait: str) -> int:
         )
     if not link.wait_for_peer(args.connect_timeout):
         return error(f"no controller connected to loop `{loop_name}` within {args.connect_timeout} s", EXIT_NO_PEER)
-    plant_loop = PlantLoop(plan, driver, link, args.command_timeout, args.fault, args.fault_every)
+    plant_loop = PlantLoop(
+        plan,
+        driver,
+        link,
+        args.command_timeout,
+        args.fault,
+        args.fault_every,
+        spin=args.wait == "spin",
+        record=args.periods is not None,
+    )
     usage = Usage()
     report = plant_loop.run()
     report["outages"] = plant_loop.outages
@@ -90,6 +111,7 @@ def run(args, plan, identity: Identity, driver, label: str, wait: str) -> int:
     report["round_trip"] = latency_summary("plant round trip", plant_loop.round_trips)
     if plant_loop.wake_ups:
         report["tick_wake_up"] = latency_summary("plant tick wake-up", plant_loop.wake_ups)
+    wait = "event (lockstep)" if plan.mode == "lockstep" else f"sleep to the tick, then {args.wait} (realtime)"
     report["waiting"] = usage.summary(wait)
     report["transport"] = "iceoryx2"
     report["plant"] = label
@@ -99,6 +121,11 @@ def run(args, plan, identity: Identity, driver, label: str, wait: str) -> int:
             write_csv(args.csv, plant_loop.rows, plan.n, plan.l)
         except OSError as e:
             ok = not error(f"{args.csv}: {e}", EXIT_RUNTIME)
+    if args.periods:
+        try:
+            write_periods(args.periods, plant_loop.periods, plant_loop.commands)
+        except OSError as e:
+            ok = not error(f"{args.periods}: {e}", EXIT_RUNTIME)
     if args.report:
         try:
             with open(args.report, "w") as f:

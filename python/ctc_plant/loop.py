@@ -24,6 +24,7 @@ The driver has `read_state() -> (t, q, qd)`, `apply_command(u)` and
 
 from __future__ import annotations
 
+import gc
 import math
 import sys
 import time
@@ -90,6 +91,8 @@ class PlantLoop:
     command_timeout: float
     fault: str | None = None
     fault_every: int = 100
+    # Realtime: spin for the answer (else wait on the controller's event).
+    spin: bool = True
     counters: Counters = field(default_factory=Counters)
     rows: list = field(default_factory=list)
     # Realtime: the periods of controller silence, as the Rust plant lists them.
@@ -98,6 +101,10 @@ class PlantLoop:
     round_trips: list = field(default_factory=list)
     # Realtime: how late the plant woke for each tick (ns).
     wake_ups: list = field(default_factory=list)
+    # Keep every period's record and every command received (for a recording).
+    record: bool = False
+    periods: list = field(default_factory=list)
+    commands: list = field(default_factory=list)
 
     def __post_init__(self):
         self.last_u = np.zeros(self.plan.l)
@@ -117,6 +124,18 @@ class PlantLoop:
         return self.fault in ("nan-q", "wrong-sequence") and seq % self.fault_every == self.fault_every // 2
 
     def run(self) -> dict:
+        # No cyclic garbage collection inside the loop: a collection walks
+        # every object alive (the rows kept for the CSV grow each period)
+        # and would stall a period by milliseconds late in a long run.
+        collecting = gc.isenabled()
+        gc.disable()
+        try:
+            return self._run()
+        finally:
+            if collecting:
+                gc.enable()
+
+    def _run(self) -> dict:
         s = self.plan
         steps = s.steps
         period_ns = round(s.h * 1e9)
@@ -143,9 +162,20 @@ class PlantLoop:
             if t >= tail_start - 1e-12:
                 tail_max_sigma = max(tail_max_sigma, abs(sigma))
             row = Row(t, q, qd, sigma, np.full(s.l, math.nan))
+            # The period as a recording keeps it (shared/src/periods.rs Period).
+            period = {
+                "seq": seq,
+                "t": t,
+                "tick_lateness_ns": max(woke - tick_ns, 0) if realtime else None,
+                "round_trip_ns": None,
+                "compute_ns": None,
+                "deadline_missed": False,
+                "machine_stall": False,
+                "applied": "none",
+            }
             diverged = not all(abs(x) <= STATE_BOUND for x in np.concatenate([q, qd]))
             if seq == steps or diverged:
-                self.rows.append(row)
+                self.keep(row, period)
                 if diverged:
                     ending = ("failed", t)
                 break
@@ -172,17 +202,23 @@ class PlantLoop:
                 self.counters.faults_injected += 1
             if realtime:
                 deadline = tick_ns + int(period_ns * DEADLINE_FRACTION)
-                answer = self.await_realtime(sent_seq, deadline)
+                answer = self.await_realtime(seq, sent_seq, t, deadline)
             else:
-                answer = self.await_lockstep(sent_seq, sent_ns)
+                answer = self.await_lockstep(seq, sent_seq, t, sent_ns)
             if answer is not None:
                 self.round_trips.append(monotonic_ns() - sent_ns)
+                period["round_trip_ns"] = self.round_trips[-1]
+                period["compute_ns"] = answer.compute_ns
+            elif realtime:
+                period["deadline_missed"] = True
+                # The plant itself was past the deadline when it woke or published.
+                period["machine_stall"] = max(woke, sent_ns) >= deadline
             if answer is not None and answer.status == STATUS_SHUTDOWN:
                 print(
                     f"plant: the controller shut down (answering state {answer.seq}); stopping at t = {t:.3f} s",
                     file=sys.stderr,
                 )
-                self.rows.append(row)
+                self.keep(row, period)
                 ending = ("failed", t)
                 break
             if corrupt:
@@ -200,30 +236,35 @@ class PlantLoop:
                 else:
                     self.counters.fault_answers_unexpected += 1
                 u = self.safe(s.safe_command)
+                period["applied"] = f"safe:{s.safe_command}"
             elif answer is not None:
                 self.controller_back(t)
                 u, stop = self.usable(answer)
                 if u is not None:
                     row.iterations, row.residual, row.condition = answer.iterations, answer.residual, answer.condition
+                    period["applied"] = "command"
                 elif stop is not None and not realtime:
                     # Lockstep mirrors the in-process runner: a failed step ends the run.
-                    self.rows.append(row)
+                    self.keep(row, period)
                     ending = stop
                     break
                 else:
                     if stop is not None and stop[0] == "singular" and singular_seen is None:
                         singular_seen = stop
                     u = self.safe(s.safe_command)
+                    period["applied"] = f"safe:{s.safe_command}"
             elif not realtime:
                 print(f"plant: no command for state {seq} within {self.command_timeout} s; stopping", file=sys.stderr)
-                self.rows.append(row)
+                self.keep(row, period)
                 ending = ("failed", t)
                 break
             else:
                 self.counters.deadline_misses += 1
-                u = self.safe(s.safe_command if self.missed(t) else s.late_command)
+                outage = self.missed(t)
+                u = self.safe(s.safe_command if outage else s.late_command)
+                period["applied"] = f"safe:{s.safe_command}" if outage else f"late:{s.late_command}"
             row.u = u
-            self.rows.append(row)
+            self.keep(row, period)
             self.driver.apply_command(u)
             self.last_u = u
             completed += 1
@@ -254,7 +295,18 @@ class PlantLoop:
             **self.counters.__dict__,
         }
 
-    def await_lockstep(self, seq: int, sent_ns: int) -> CommandSample | None:
+    def keep(self, row: Row, period: dict) -> None:
+        """The period's trace row, and its record when the run is recorded."""
+        self.rows.append(row)
+        if self.record:
+            self.periods.append(period)
+
+    def received(self, period: int, t: float, arrival: str, command: CommandSample) -> None:
+        """A command that arrived while the plant waited on state `period` (recorded runs)."""
+        if self.record:
+            self.commands.append({"period": period, "t": t, "arrival": arrival, "command": command})
+
+    def await_lockstep(self, period: int, seq: int, t: float, sent_ns: int) -> CommandSample | None:
         """The command answering seq; others are counted as out of sequence, never applied."""
         deadline = sent_ns + int(self.command_timeout * 1e9)
         while True:
@@ -262,20 +314,25 @@ class PlantLoop:
             if command is None:
                 return None
             if command.seq == seq or command.status == STATUS_SHUTDOWN:
+                self.received(period, t, "in-time", command)
                 return command
+            self.received(period, t, "out-of-sequence", command)
             self.counters.out_of_sequence_commands += 1
 
-    def await_realtime(self, seq: int, deadline: int) -> CommandSample | None:
+    def await_realtime(self, period: int, seq: int, t: float, deadline: int) -> CommandSample | None:
         """The command answering seq if it arrives before the deadline; late and stale ones are counted."""
         while True:
-            command = self.link.receive_until(deadline, spin=True)
+            command = self.link.receive_until(deadline, spin=self.spin)
             if command is None:
                 return None
             if command.seq == seq or command.status == STATUS_SHUTDOWN:
+                self.received(period, t, "in-time", command)
                 return command
             if command.seq + 1 == seq:
+                self.received(period, t, "late", command)
                 self.counters.late_commands += 1
             else:
+                self.received(period, t, "stale", command)
                 self.counters.stale_commands += 1
 
     def usable(self, command: CommandSample):

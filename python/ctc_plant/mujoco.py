@@ -170,8 +170,7 @@ def main() -> int:
     except BadDescription as e:
         return cli.error(str(e), EXIT_BAD_INPUT)
     d.frame_origin = plant.frame_origin
-    wait = "event (lockstep)" if d.mode == "lockstep" else "sleep, then spin (realtime)"
-    return cli.run(args, d, d.identity, plant, "mujoco", wait)
+    return cli.run(args, d, d.identity, plant, "mujoco")
 
 
 if __name__ == "__main__":

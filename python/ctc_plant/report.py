@@ -4,6 +4,7 @@ so `ctc run --plant ...` reads and prints it as it does the Rust plant's."""
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import resource
@@ -112,3 +113,41 @@ def report_toml(report: dict) -> str:
         for item in items:
             table(name, item, f"[[{name}]]")
     return "\n".join(lines) + "\n"
+
+
+def _finite(x: float):
+    """JSON has no NaN: null stands for it (infinities as strings, as the recordings write them)."""
+    x = float(x)
+    if math.isnan(x):
+        return None
+    if math.isinf(x):
+        return "Infinity" if x > 0 else "-Infinity"
+    return x
+
+
+def write_periods(path: str, periods: list, commands: list) -> None:
+    """Every period's record and every command received, as JSON: what a
+    recording needs beyond the trajectory CSV (`ctc run --plant mujoco
+    --mcap` writes the MCAP file from both with the project's writer)."""
+    out = {
+        "periods": periods,
+        "commands": [
+            {
+                "period": r["period"],
+                "t": r["t"],
+                "arrival": r["arrival"],
+                "seq": r["command"].seq,
+                "compute_ns": r["command"].compute_ns,
+                "l": r["command"].l,
+                "status": r["command"].status,
+                "iterations": r["command"].iterations,
+                "rank": r["command"].rank,
+                "residual": _finite(r["command"].residual),
+                "condition": _finite(r["command"].condition),
+                "u": [_finite(x) for x in r["command"].u],
+            }
+            for r in commands
+        ],
+    }
+    with open(path, "w") as f:
+        json.dump(out, f, allow_nan=False)

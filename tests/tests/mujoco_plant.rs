@@ -285,3 +285,33 @@ fn python_ctc_plant_unit_tests_pass() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+#[test]
+fn a_mujoco_plant_run_recorded_as_mcap_replays_bit_for_bit() {
+    let doc = machine("acrobot-urdf", &["timing.horizon=3.0"]);
+    let mcap = TempFile::new("mujoco-recording", "mcap");
+    std::env::set_var("CTC_PYTHON", python());
+    let run = LaunchBuilder::new(binaries(), doc)
+        .loop_name(unique("mujoco-mcap"))
+        .plant(PlantKind::Mujoco)
+        .mcap(&mcap.0)
+        .run()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(run.plant.letter, "A", "{}", run.plant.ending);
+    let out = Command::new(ctc_binary())
+        .arg("replay")
+        .arg(&mcap.0)
+        .output()
+        .expect("ctc runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("recorded by mujoco plant"), "{stdout}");
+    assert!(
+        stdout.contains("3000 of 3000 recorded answers identical bit for bit, 0 differ"),
+        "{stdout}"
+    );
+}

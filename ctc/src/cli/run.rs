@@ -22,7 +22,8 @@ pub struct Args {
     /// before the next state is due, then spin; the event when late), spin or event.
     #[arg(long, default_value = "hybrid")]
     wait: Wait,
-    /// How the plant waits for its tick and the commands: hybrid, spin or event.
+    /// How the plant waits for its tick and the commands: hybrid, spin or event
+    /// (the MuJoCo plant: spin, else the event).
     #[arg(long, default_value = "hybrid")]
     plant_wait: Wait,
     /// Loop name (default: unique, from the scenario's name).
