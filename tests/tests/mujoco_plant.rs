@@ -211,6 +211,44 @@ fn a_mujoco_plant_of_another_robot_is_refused_with_what_differs() {
     );
     let plant = finish_within(plant, Duration::from_secs(20), "the MuJoCo plant");
     assert_eq!(plant.status.code(), Some(4), "no controller came");
+
+    // The same crane with a heavier payload: the same structure, other
+    // parameters, refused unless the controller accepts a mismatch.
+    let urdf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/urdf/gantry_crane.urdf");
+    let text = std::fs::read_to_string(&urdf).expect("the crane's URDF");
+    let heavy = TempFile::new("heavy-crane", "urdf");
+    std::fs::write(
+        &heavy.0,
+        text.replace("<mass value=\"2.0\"/>", "<mass value=\"2.6\"/>"),
+    )
+    .expect("temp dir");
+    let heavy_crane = description(&machine(
+        "gantry-crane-3d",
+        &[&format!("model.urdf={}", heavy.0.display())],
+    ));
+    let loop_name = unique("mujoco-heavy");
+    let plant = mujoco_plant(&heavy_crane.0, &loop_name, &["--connect-timeout", "5"])
+        .spawn()
+        .expect("python starts");
+    std::thread::sleep(Duration::from_millis(1500));
+    let file = TempFile::new("nominal", "toml");
+    let out = controller(
+        &machine("gantry-crane-3d", &[]),
+        &file,
+        &loop_name,
+        &["--connect-timeout", "5"],
+    )
+    .output()
+    .expect("controller runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{stderr}");
+    // The payload's mass is past the first 256 bytes of the listed
+    // parameters: the hash tells them apart.
+    assert!(
+        stderr.contains("other parameters") && stderr.contains("model-hash"),
+        "{stderr}"
+    );
+    let _ = finish_within(plant, Duration::from_secs(20), "the MuJoCo plant");
 }
 
 #[test]
