@@ -70,14 +70,29 @@ fn a_realtime_run_keeps_its_reports_and_a_timeline_with_controller_stalls_marked
     assert!(text.starts_with(ctc_shared::deadline::TIMELINE_HEADER_MARKED));
     assert_eq!(points.len(), 500, "one line per period");
     assert!(points.iter().all(|p| p.controller_stall.is_some()));
-    // Only a miss can be a controller stall.
-    assert!(points
-        .iter()
-        .all(|p| p.missed || p.controller_stall == Some(false)));
     for report in ["plant.toml", "controller.toml"] {
         let text = std::fs::read_to_string(reports.join(report)).expect("the report is written");
         assert!(text.contains("[waiting"), "{report}: {text}");
     }
+    // The timeline's misses are the plant report's, period by period, and
+    // its controller stalls are the ones the summary counts (marked point by
+    // point from the reports, counted from the itemised misses).
+    let plant: ctc_plant::serve::PlantReport =
+        toml::from_str(&std::fs::read_to_string(reports.join("plant.toml")).expect("read"))
+            .expect("the plant's report parses");
+    let d = plant.deadlines.expect("realtime records deadlines");
+    let missed: Vec<u64> = points.iter().filter(|p| p.missed).map(|p| p.seq).collect();
+    let itemised: Vec<u64> = d.misses_itemised.iter().map(|m| m.seq).collect();
+    assert_eq!(missed, itemised);
+    let marked = points
+        .iter()
+        .filter(|p| p.controller_stall == Some(true))
+        .count();
+    let counted = stdout
+        .split_once(" in periods the controller was held off its CPU")
+        .and_then(|(before, _)| before.rsplit(' ').next())
+        .map_or(0, |n| n.parse::<usize>().expect("a count"));
+    assert_eq!(marked, counted, "{stdout}");
     // A folder that cannot be made is refused before the run, by name.
     let out = ctc()
         .args(["run", "--mode", "realtime", "--set", "timing.horizon=0.1"])

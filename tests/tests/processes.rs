@@ -212,20 +212,37 @@ fn realtime_at_one_khz_completes_and_records_every_cycle() {
         "canonical.toml",
         &["timing.horizon=3.0", "loop.mode=realtime"],
     );
+    let csv = TempFile::new("realtime", "csv");
     let run = LaunchBuilder::new(binaries(), doc)
         .loop_name(unique("realtime"))
         .hgrm_dir(&hgrm.0)
+        .csv(&csv.0)
         .run()
         .unwrap_or_else(|e| panic!("{e}"));
     let p = &run.plant;
+    let c = &run.controller;
     assert_eq!(p.mode, "realtime");
     assert_eq!(
         p.steps, 3000,
         "every period was served (by a command or the safe one)"
     );
-    // Each period either got its command in time (a round-trip sample) or
-    // counts as a deadline miss.
-    assert_eq!(p.round_trip.count + p.deadline_misses, 3000, "{p:?}");
+    // The trajectory is written from the trace, apart from the counters and
+    // the deadline record: one row per period at t = k h and the final
+    // state, and a row carries the controller's residual exactly when its
+    // command was applied (the final row has none).
+    let (times, residuals) = csv_columns(&csv.0, "t", "residual");
+    assert_eq!(times.len(), 3001);
+    assert!(
+        times
+            .iter()
+            .enumerate()
+            .all(|(k, t)| *t == k as f64 * 0.001),
+        "{times:?}"
+    );
+    let without: Vec<u64> = (0..3000u64)
+        .filter(|k| residuals[*k as usize].is_nan())
+        .collect();
+    assert!(residuals[3000].is_nan());
     // The safe command stood in for exactly the misses, the rejected and the
     // failed commands (the canonical controller fails none): nothing else.
     assert_eq!(
@@ -238,16 +255,29 @@ fn realtime_at_one_khz_completes_and_records_every_cycle() {
     let d = p.deadlines.as_ref().expect("realtime records deadlines");
     assert_eq!(d.periods, 3000, "{d:?}");
     assert_eq!(d.misses, p.deadline_misses, "{d:?}");
-    assert!(d.machine_stalls <= d.misses, "{d:?}");
-    assert_eq!(
-        d.misses_itemised.len() as u64 + d.misses_not_itemised,
-        d.misses
-    );
-    assert!(
-        d.misses_itemised.windows(2).all(|w| w[0].seq < w[1].seq),
-        "{d:?}"
-    );
-    assert!(d.misses_itemised.iter().all(|m| m.seq < 3000), "{d:?}");
+    // The periods without a command in the trajectory are the misses the
+    // record itemises (the canonical controller fails and is refused none),
+    // their count is the counters', and the rest are the round trips.
+    let itemised: Vec<u64> = d.misses_itemised.iter().map(|m| m.seq).collect();
+    assert_eq!(without, itemised, "{d:?}");
+    assert_eq!(without.len() as u64, p.deadline_misses);
+    assert_eq!(p.round_trip.count, 3000 - without.len() as u64, "{p:?}");
+    // The controller is another process: every state it did not read is a
+    // miss, and every round trip the plant timed is one of its cycles.
+    assert!(3000 - c.cycles <= p.deadline_misses, "{c:?} {p:?}");
+    assert!(p.round_trip.count <= c.cycles, "{c:?} {p:?}");
+    let longest = without
+        .iter()
+        .fold((0u64, 0u64, None::<u64>), |(best, run, last), k| {
+            let run = if last == Some(k.wrapping_sub(1)) {
+                run + 1
+            } else {
+                1
+            };
+            (best.max(run), run, Some(*k))
+        })
+        .0;
+    assert_eq!(d.longest_miss_run, longest, "{d:?}");
     // Each miss keeps its deadline on the clock both processes share: the
     // plant's absolute ticks, one period (1 ms) per sequence number apart.
     assert!(d.misses_itemised.iter().all(|m| m.deadline_ns > 0), "{d:?}");
@@ -257,28 +287,22 @@ fn realtime_at_one_khz_completes_and_records_every_cycle() {
             .all(|w| w[1].deadline_ns - w[0].deadline_ns == (w[1].seq - w[0].seq) * 1_000_000),
         "{d:?}"
     );
-    // The gaps of both processes are real gaps, in time order, counted.
-    for off in [&p.waiting.off_cpu, &run.controller.waiting.off_cpu] {
-        assert_eq!(
-            off.itemised.len() as u64 + off.not_itemised,
-            off.gaps,
-            "{off:?}"
-        );
+    // The time each process says it was held off its CPU in its gaps cannot
+    // exceed the time it was off its CPU by the kernel's accounting (wall
+    // time less the process's CPU time over the run); its gaps are in time order.
+    for w in [&p.waiting, &run.controller.waiting] {
+        let off = &w.off_cpu;
         assert!(
-            off.itemised
-                .iter()
-                .all(|g| g.to_ns - g.from_ns > ctc_shared::offcpu::GAP_NS),
-            "{off:?}"
+            off.total_ms / 1e3 <= w.wall_seconds - w.cpu_seconds + 1e-3,
+            "{} s in gaps, {} s off the CPU: {w:?}",
+            off.total_ms / 1e3,
+            w.wall_seconds - w.cpu_seconds
         );
         assert!(
             off.itemised.windows(2).all(|w| w[0].to_ns <= w[1].from_ns),
             "{off:?}"
         );
     }
-    let peer = d.peer_stalls(&run.controller.waiting);
-    assert!(peer.stalls + d.machine_stalls <= d.misses, "{d:?} {peer:?}");
-    assert_eq!(d.longest_miss_run == 0, d.misses == 0, "{d:?}");
-    assert!(d.longest_miss_run <= d.misses, "{d:?}");
     // An outage is a run of at least OUTAGE_AFTER_MISSES misses, and only that.
     let outage_after = ctc_plant::serve::OUTAGE_AFTER_MISSES;
     assert_eq!(
@@ -300,7 +324,6 @@ fn realtime_at_one_khz_completes_and_records_every_cycle() {
         .expect("realtime records tick jitter");
     assert_eq!(jitter.count, 3001);
     // The controller served every state it received, and timed each.
-    let c = &run.controller;
     assert_eq!(c.compute.count, c.cycles);
     assert_eq!(c.wake_up.count, c.cycles);
     assert!(c.cycles >= p.round_trip.count && c.cycles <= 3000);
@@ -496,4 +519,22 @@ fn lockstep_urdf_robot_is_bit_identical_to_in_process() {
             assert_eq!(run.plant.steps, 2000, "{machine} {method}");
         }
     }
+}
+
+/// Two columns of a trajectory CSV.
+fn csv_columns(path: &std::path::Path, a: &str, b: &str) -> (Vec<f64>, Vec<f64>) {
+    let text = std::fs::read_to_string(path).expect("the plant wrote its CSV");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("a header").split(',').collect();
+    let at = |name: &str| header.iter().position(|h| *h == name).expect("the column");
+    let (i, j) = (at(a), at(b));
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                f[i].parse::<f64>().expect("a number"),
+                f[j].parse::<f64>().expect("a number"),
+            )
+        })
+        .unzip()
 }

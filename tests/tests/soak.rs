@@ -432,10 +432,9 @@ fn soak(cycles: u64, wait: Wait) {
     assert_eq!(c.cycles, cycles, "{c:?}");
     assert_eq!(rt.count, cycles, "{p:?}");
     assert_eq!(c.compute.count, cycles, "{c:?}");
-    assert_eq!(p.stale_commands, 0, "{p:?}");
+    // Late, stale and missed are counted only in realtime: nothing to assert
+    // in lockstep (the counters are 0 there by construction).
     assert_eq!(p.out_of_sequence_commands, 0, "{p:?}");
-    assert_eq!(p.late_commands, 0, "{p:?}");
-    assert_eq!(p.deadline_misses, 0, "{p:?}");
     assert_eq!(p.rejected_commands, 0, "{p:?}");
     assert_eq!(p.failed_commands, 0, "{p:?}");
     assert_eq!(p.safe_applied, 0, "{p:?}");

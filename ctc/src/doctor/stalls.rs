@@ -324,12 +324,16 @@ mod tests {
         let s = &all[0];
         // 100 ms stretch, 12 ms rest, 38 ms stretch.
         assert!(s.spun_s > 0.12 && s.spun_s <= 0.15, "{s}");
-        assert!(s.lost_percent >= 0.0 && s.lost_percent < 100.0, "{s}");
+        // The stalls' total is at least each stall's threshold and at least
+        // the longest one, and no more than the time spun.
+        let lost_s = s.lost_percent / 100.0 * s.spun_s;
         assert!(
-            s.stalls == 0 || s.longest_us > GAP_NS as f64 / 1000.0,
+            lost_s >= s.stalls as f64 * GAP_NS as f64 / 1e9 - 1e-9,
             "{s}"
         );
-        assert!((0.0..=100.0).contains(&s.charged_percent), "{s}");
+        assert!(lost_s >= s.longest_us / 1e6 - 1e-9, "{s}");
+        assert!(lost_s < s.spun_s, "{s}");
+        assert_eq!(s.stalls == 0, s.longest_us == 0.0, "{s}");
         assert!(measure_stalls(&[4096], options(10))
             .unwrap_err()
             .contains("4096"));
