@@ -10,6 +10,7 @@ pub mod cli;
 pub mod doctor;
 pub mod document;
 pub mod foreign_record;
+pub mod grants;
 pub mod latency_plot;
 pub mod launch;
 pub mod linearise;

@@ -213,3 +213,49 @@ fn doctor_reports_findings_and_a_measured_floor() {
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stdout).contains("not measured"));
 }
+
+#[test]
+fn ctc_run_says_what_it_took_from_the_machine_and_what_was_declined() {
+    let out = ctc()
+        .args([
+            "run",
+            "--set",
+            "timing.horizon=0.3",
+            "--no-rt",
+            "--no-pin",
+            "--no-latency-hold",
+        ])
+        .output()
+        .expect("ctc runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    let machine = stdout
+        .lines()
+        .find(|l| l.trim_start().starts_with("machine:"))
+        .unwrap_or_else(|| panic!("no machine line in\n{stdout}"));
+    for declined in ["(--no-pin)", "(--no-rt)", "(--no-latency-hold)"] {
+        assert!(machine.contains(declined), "{machine}");
+    }
+    // Declined, the processes are not pinned and not under SCHED_FIFO.
+    assert!(
+        stdout.contains("does not apply: not running under SCHED_FIFO"),
+        "{stdout}"
+    );
+    let out = ctc()
+        .args([
+            "run",
+            "--set",
+            "timing.horizon=0.3",
+            "--cores",
+            "1,0",
+            "--no-rt",
+        ])
+        .output()
+        .expect("ctc runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    assert!(
+        stdout.contains("plant on core 1, controller on core 0 (--cores)"),
+        "{stdout}"
+    );
+}

@@ -29,12 +29,25 @@ pub struct Args {
     /// Loop name (default: unique, from the scenario's name).
     #[arg(long)]
     loop_name: Option<String>,
-    /// Pin the plant and the controller: `--cores 0,1`.
+    /// Pin the plant and the controller: `--cores 0,1` (default: the first
+    /// two cores this process may use, when it may use two).
     #[arg(long, value_delimiter = ',')]
     cores: Option<Vec<usize>>,
-    /// SCHED_FIFO priority for both processes (with mlockall; idle CPUs kept polling: /dev/cpu_dma_latency held at 0).
+    /// SCHED_FIFO priority for both processes (with mlockall; idle CPUs kept
+    /// polling: /dev/cpu_dma_latency held at 0). Default: 80 when the machine
+    /// grants SCHED_FIFO.
     #[arg(long)]
     rt_priority: Option<i32>,
+    /// Do not pin the two processes (the default pins them to two cores).
+    #[arg(long, conflicts_with = "cores")]
+    no_pin: bool,
+    /// Do not use SCHED_FIFO even when granted.
+    #[arg(long, conflicts_with = "rt_priority")]
+    no_rt: bool,
+    /// Do not hold /dev/cpu_dma_latency at 0 for the run (idle CPUs may
+    /// then halt, and a halted vCPU wakes late for its timer).
+    #[arg(long)]
+    no_latency_hold: bool,
     /// Write the trajectory as CSV.
     #[arg(long)]
     csv: Option<PathBuf>,
@@ -80,6 +93,9 @@ pub fn run(args: Args) -> ExitCode {
         loop_name,
         cores,
         rt_priority,
+        no_pin,
+        no_rt,
+        no_latency_hold,
         csv,
         mcap,
         hgrm_dir,
@@ -117,9 +133,9 @@ pub fn run(args: Args) -> ExitCode {
         launch = launch.mode(mode);
     }
     launch = launch.loop_name(loop_name);
-    match cores.as_deref() {
-        None => {}
-        Some([p, c]) => launch = launch.cores(*p, *c),
+    let cores = match cores.as_deref() {
+        None => None,
+        Some([p, c]) => Some((*p, *c)),
         Some(other) => {
             return fail(
                 format!(
@@ -128,8 +144,21 @@ pub fn run(args: Args) -> ExitCode {
                 2,
             )
         }
+    };
+    // What the machine grants, unless declined; held (the latency request) until the end.
+    let declined = crate::grants::Declined {
+        pin: no_pin,
+        rt: no_rt,
+        latency_hold: no_latency_hold,
+    };
+    let grants = crate::grants::take(declined, cores, rt_priority);
+    for note in &grants.notes {
+        eprintln!("ctc: {note}");
     }
-    if let Some(priority) = rt_priority {
+    if let Some((p, c)) = grants.cores {
+        launch = launch.cores(p, c);
+    }
+    if let Some(priority) = grants.rt_priority {
         launch = launch.rt_priority(priority);
     }
     if let Some(csv) = &csv {
@@ -149,6 +178,7 @@ pub fn run(args: Args) -> ExitCode {
         Err(e) => return fail(e, 1),
     };
     print!("{run}");
+    println!("  machine: {}", grants.notes.join("; "));
     if let Some(csv) = csv {
         println!("  trajectory written to {}", csv.display());
     }
