@@ -21,12 +21,16 @@
 use ctc_shared::by_size;
 use ctc_shared::capacity::{MAX_L, MAX_N};
 use ctc_shared::dense::{amax, Lu, Svd};
+use ctc_shared::model::jet::{Grad, Lanes, LANES};
 use ctc_shared::model::Real;
 use ctc_shared::scenario::NewtonSettings;
 use ctc_shared::servo::FrameOutputs;
 use ctc_shared::{AnyModel, Equations, Inputs, ModelData, Servo, Sizes};
 use nalgebra::{DMatrix, DVector};
-use num_dual::{Dual, Dual2, Dual64};
+use num_dual::{Dual, Dual2};
+
+/// The frame rows' Jacobian: LANES directions per pass.
+type G = Grad<f64, LANES>;
 
 use crate::command::{usable, Command, Controller, Diagnostics, StepError};
 
@@ -282,14 +286,19 @@ impl<Mo: Equations> BackwardEuler<Mo> {
             }
         }
         if let Some(frames) = &self.servo.frames {
-            // d/dy of the frame rows by a dual y, one coordinate at a time
-            // (their second derivatives in y are second and third
-            // derivatives of s(q)).
-            let mut dual_y = [Dual64::from(0.0); MAX_N];
-            let mut out = [Dual64::from(0.0); MAX_L];
-            for c in 0..n {
+            // d/dy of the frame rows by a dual y, LANES coordinates a pass
+            // (each lane is bit for bit a Dual64 pass seeded with its
+            // coordinate; their second derivatives in y are second and
+            // third derivatives of s(q)).
+            let mut dual_y = [G::from_re(0.0); MAX_N];
+            let mut out = [G::from_re(0.0); MAX_L];
+            for first in (0..n).step_by(LANES) {
                 for (i, (d, v)) in dual_y.iter_mut().zip(y).enumerate() {
-                    *d = Dual64::new(*v, if i == c { 1.0 } else { 0.0 });
+                    let mut eps = Lanes::zero();
+                    if (first..first + LANES).contains(&i) {
+                        eps.0[i - first] = 1.0;
+                    }
+                    *d = G::new(*v, eps);
                 }
                 frame_rows(
                     frames,
@@ -301,8 +310,10 @@ impl<Mo: Equations> BackwardEuler<Mo> {
                     self.kp,
                     &mut out[..l],
                 );
-                for (row, _) in &frames.rows {
-                    j[c * s + n + m + row] = out[*row].eps;
+                for c in first..n.min(first + LANES) {
+                    for (row, _) in &frames.rows {
+                        j[c * s + n + m + row] = out[*row].eps.0[c - first];
+                    }
                 }
             }
         }

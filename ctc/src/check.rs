@@ -720,7 +720,8 @@ fn closed_loop(
         );
     };
     let summary = format!(
-        "spectral radius {radius:.6} per period ({rate:+.3} /s), predicted tail max |sigma| {tail_max:.1e} m"
+        "spectral radius {radius:.6} per period ({rate:+.3} /s), predicted tail max |sigma| {tail_max:.1e}{}",
+        unit(scenario)
     );
     if tail_max < SIGMA_TOLERANCE {
         (
@@ -833,6 +834,14 @@ fn largest_growth(powers: &[&Scaled]) -> (f64, usize, usize) {
 }
 
 /// e^log as text (10^k beyond what an f64 holds).
+/// " m", " rad" or nothing, after a value of sigma.
+fn unit(scenario: &Scenario) -> String {
+    match scenario.sigma_unit() {
+        "" => String::new(),
+        u => format!(" {u}"),
+    }
+}
+
 fn exp_text(log: f64) -> String {
     let exponent = log / std::f64::consts::LN_10;
     if exponent < 300.0 {
@@ -1077,14 +1086,18 @@ fn motion_loop(
         None if tail_max >= SIGMA_TOLERANCE => (
             Some(Letter::B),
             format!(
-                "the servo error is not driven to zero: predicted tail max |sigma| {tail_max:.1e} m \
-                 through {summary}"
+                "the servo error is not driven to zero: predicted tail max |sigma| {tail_max:.1e}{} \
+                 through {summary}",
+                unit(scenario)
             ),
             values,
         ),
         None => (
             Some(Letter::A),
-            format!("stable: predicted tail max |sigma| {tail_max:.1e} m through {summary}"),
+            format!(
+                "stable: predicted tail max |sigma| {tail_max:.1e}{} through {summary}",
+                unit(scenario)
+            ),
             values,
         ),
     }
@@ -1250,6 +1263,33 @@ impl std::fmt::Display for CheckReport {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sigma_is_in_radians_for_angles_metres_for_lengths_and_unitless_when_mixed() {
+        let machine = |name: &str, set: &[&str]| {
+            let mut d = crate::shipped::document(Some(std::path::Path::new(name)))
+                .unwrap_or_else(|e| panic!("{e}"));
+            for a in set {
+                d.assign(a).unwrap_or_else(|e| panic!("{e}"));
+            }
+            d.scenario().clone()
+        };
+        assert_eq!(
+            machine("machines/panda-joint-space", &[]).sigma_unit(),
+            "rad"
+        );
+        assert_eq!(machine("machines/gantry-crane-3d", &[]).sigma_unit(), "m");
+        assert_eq!(
+            machine("machines/panda-elastic-wrist-tcp", &[]).sigma_unit(),
+            ""
+        );
+        assert_eq!(machine("canonical", &[]).sigma_unit(), "m");
+        let report = check(&machine("machines/panda-joint-space", &[]));
+        assert!(
+            report.methods.iter().any(|m| m.reason.contains(" rad")),
+            "{report}"
+        );
+    }
 
     /// The hoisting crane's 2-step system at rest (cable vertical), q =
     /// [cart.x, payload.x, payload.y], l = 2, m = 0: the projected dynamics

@@ -81,10 +81,11 @@ pub fn evaluate(scenario: &Scenario) -> Vec<MachineCell> {
     cells
 }
 
+/// A model file's machine by its name; a robot by its scenario's, since
+/// several machines share one URDF (the Pandas, the two acrobots).
 fn machine_name(s: &Scenario) -> String {
     match &s.model {
         ModelSpec::File { model } => model.name.clone(),
-        ModelSpec::Robot { model } => model.name().to_string(),
         _ => s.name.clone(),
     }
 }

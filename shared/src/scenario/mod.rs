@@ -490,6 +490,32 @@ impl Scenario {
         s
     }
 
+    /// The unit of sigma, for messages: `rad` when every output is a
+    /// revolute joint's angle, `m` when every one is a length (a prismatic
+    /// joint, a frame's coordinate, the chain's and the crane's positions),
+    /// empty when a robot's outputs mix the two.
+    pub fn sigma_unit(&self) -> &'static str {
+        let ModelSpec::Robot { model } = &self.model else {
+            return "m";
+        };
+        let bodies = &model.equations.robot.bodies;
+        let angle = |o: &crate::servo::Output| {
+            o.frame.is_none()
+                && o.row.iter().enumerate().any(|(j, v)| {
+                    *v != 0.0
+                        && bodies
+                            .get(j)
+                            .is_some_and(|b| b.kind == crate::model::urdf::JointKind::Revolute)
+                })
+        };
+        let angles = model.outputs.iter().filter(|o| angle(o)).count();
+        match angles {
+            0 => "m",
+            n if n == model.outputs.len() => "rad",
+            _ => "",
+        }
+    }
+
     /// The initial descriptor state (q, q').
     pub fn initial_state(&self) -> (Vec<f64>, Vec<f64>) {
         let n = self.sizes().n;
