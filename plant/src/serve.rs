@@ -11,6 +11,7 @@ use ctc_shared::periods::{Applied, Arrival, Period, PeriodLog, Received};
 use ctc_shared::rt::{monotonic_ns, stop_requested, thread_cpu_ns};
 use ctc_shared::sample::{CommandSample, CommandStatus, PlantStatus, StateSample, MAX_L};
 use ctc_shared::scenario::{Letter, LoopMode, SafeCommand, Scenario};
+use ctc_shared::schedstat::RunQueue;
 use ctc_shared::trace::{Row, Trace};
 use ctc_shared::transport::{PlantEndpoint, PlantLink, SendError};
 use ctc_shared::wait::{WaitSummary, Waiter};
@@ -119,6 +120,8 @@ struct Outage {
 #[derive(Clone, Copy, Debug, Default)]
 struct PeriodClock {
     tick_ns: u64,
+    /// The plant thread's run-queue wait before its tick wait (schedstat, ns).
+    run_queue_ns: Option<u64>,
     woke_ns: u64,
     woke_cpu_ns: u64,
     sent_ns: u64,
@@ -155,6 +158,8 @@ pub struct PlantLoop<'a, D: PlantDriver, L: PlantEndpoint = PlantLink> {
     gravity_u: Inputs,
     waiter: Waiter,
     deadlines: DeadlineRecord,
+    /// The kernel's evidence of the plant waiting for a CPU.
+    run_queue: RunQueue,
     periods: PeriodLog,
     /// The read-only mirror for monitors (`ctc monitor`), if any.
     mirror: Option<&'a Mirror>,
@@ -208,6 +213,8 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
                 .unwrap_or(Inputs::zeros(scenario.sizes().l)),
             waiter: Waiter::for_endpoint(link, Some(period_ns(scenario))),
             deadlines: DeadlineRecord::new(period_ns(scenario)),
+            // Opened here, on the loop's thread (`run` runs on it too).
+            run_queue: RunQueue::of_this_thread(),
             periods: PeriodLog::off(),
             mirror: None,
             mirror_every: ((MIRROR_INTERVAL_S / scenario.h).round() as u64).max(1),
@@ -331,6 +338,7 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
     /// thread CPU clocks then); records the tick's lateness.
     fn wait_for_tick(&mut self, clock: &mut PeriodClock, waited: Option<(u64, u64)>) {
         let tick_ns = clock.tick_ns;
+        clock.run_queue_ns = self.run_queue.waited_ns();
         let now = monotonic_ns();
         if let Some((from, cpu)) = waited {
             let cpu_ns = thread_cpu_ns().saturating_sub(cpu);
@@ -406,6 +414,12 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
                     tick_ns + (period_ns(self.scenario) as f64 * DEADLINE_FRACTION) as u64;
                 let answer = self.await_realtime(seq, m.t, sent_ns, deadline);
                 *waited = Some((monotonic_ns(), thread_cpu_ns()));
+                // From before the tick wait (its wake-up included) to now.
+                let run_queue_ns = clock
+                    .run_queue_ns
+                    .zip(self.run_queue.waited_ns())
+                    .map(|(before, now)| now.saturating_sub(before));
+                self.deadlines.run_queue(run_queue_ns);
                 period.tick_lateness_ns = Some(woke_ns.saturating_sub(tick_ns));
                 period.deadline_missed = answer.is_none();
                 period.machine_stall = self.deadlines.period(

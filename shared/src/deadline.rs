@@ -29,6 +29,11 @@ pub struct MissRecord {
     /// The deadline, CLOCK_MONOTONIC ns (0 in reports from before it was kept).
     #[serde(default)]
     pub deadline_ns: u64,
+    /// The kernel's word: how long the plant's thread waited on a run
+    /// queue (runnable, not running) from before its tick wait to the end
+    /// of its wait for the answer (us; schedstat). None where not read.
+    #[serde(default)]
+    pub plant_run_queue_us: Option<f64>,
     /// When the plant had published the period's state (the publish's
     /// end), CLOCK_MONOTONIC ns (0 in reports from before it was kept).
     #[serde(default)]
@@ -89,7 +94,19 @@ pub struct DeadlineSummary {
     /// Of those, the ones also counted as machine stalls.
     #[serde(default)]
     pub plant_overrun_stalls: u64,
+    /// Misses in periods whose plant thread waited on a run queue for more
+    /// than `EVIDENCE_NS` (schedstat: the kernel's evidence that the machine
+    /// held the plant up), whatever the stall rules above say; and whether
+    /// the kernel gave that figure at all.
+    #[serde(default)]
+    pub plant_run_queue_misses: u64,
+    #[serde(default)]
+    pub run_queue_read: bool,
 }
+
+/// A run-queue wait longer than this in a missed period is the kernel's
+/// evidence against the machine (the off-CPU gaps' threshold).
+pub const EVIDENCE_NS: u64 = crate::offcpu::GAP_NS;
 
 pub struct DeadlineRecord {
     period_ns: u64,
@@ -109,6 +126,10 @@ pub struct DeadlineRecord {
     overrun: bool,
     overrun_misses: u64,
     overrun_stalls: u64,
+    /// The run-queue wait of the period being recorded (`run_queue`).
+    run_queue_ns: Option<u64>,
+    run_queue_misses: u64,
+    run_queue_read: bool,
 }
 
 impl DeadlineRecord {
@@ -129,7 +150,18 @@ impl DeadlineRecord {
             overrun: false,
             overrun_misses: 0,
             overrun_stalls: 0,
+            run_queue_ns: None,
+            run_queue_misses: 0,
+            run_queue_read: false,
         }
+    }
+
+    /// The plant thread's run-queue wait over the period about to be
+    /// recorded by `period` (None: not read).
+    #[inline]
+    pub fn run_queue(&mut self, waited_ns: Option<u64>) {
+        self.run_queue_ns = waited_ns;
+        self.run_queue_read |= waited_ns.is_some();
     }
 
     /// The plant's work between two periods: its previous wait ended at
@@ -198,6 +230,7 @@ impl DeadlineRecord {
             self.stalls += stall as u64;
             self.overrun_misses += self.overrun as u64;
             self.overrun_stalls += (self.overrun && stall) as u64;
+            self.run_queue_misses += self.run_queue_ns.is_some_and(|w| w > EVIDENCE_NS) as u64;
             self.run += 1;
             self.longest_run = self.longest_run.max(self.run);
             let record = MissRecord {
@@ -206,6 +239,7 @@ impl DeadlineRecord {
                 tick_lateness_us,
                 machine_stall: stall,
                 deadline_ns,
+                plant_run_queue_us: self.run_queue_ns.map(|w| w as f64 / 1000.0),
                 published_ns,
             };
             if self.itemised.len() < self.itemised.capacity() {
@@ -277,6 +311,8 @@ impl DeadlineRecord {
             fastest_round_trip_ns: self.fastest_round_trip_ns.unwrap_or(0),
             plant_overrun_misses: self.overrun_misses,
             plant_overrun_stalls: self.overrun_stalls,
+            plant_run_queue_misses: self.run_queue_misses,
+            run_queue_read: self.run_queue_read,
         }
     }
 
@@ -469,6 +505,15 @@ impl std::fmt::Display for DeadlineSummary {
             self.longest_miss_run,
             self.worst_tick_lateness_us
         )?;
+        if self.run_queue_read && self.misses > 0 {
+            write!(
+                f,
+                "\n    {} missed in periods the plant waited more than {} us for a CPU \
+                 (the kernel's run-queue time, schedstat)",
+                self.plant_run_queue_misses,
+                EVIDENCE_NS / 1000
+            )?;
+        }
         if self.plant_overrun_misses > 0 {
             write!(
                 f,
@@ -804,6 +849,69 @@ mod tests {
         assert!(parse_timeline_csv(&short)
             .unwrap_err()
             .contains("expected 7"));
+    }
+
+    #[test]
+    fn a_miss_with_a_run_queue_wait_is_the_kernels_evidence_and_is_counted_apart() {
+        let h = 1_000_000;
+        let deadline = |seq: u64| seq * h + 800_000;
+        let mut r = DeadlineRecord::new(h);
+        // Answered in time with a long run-queue wait: not a miss, not counted.
+        r.run_queue(Some(500_000));
+        r.period(0, 0.0, 0, 10, 20, 30, deadline(0), Some(100), false);
+        // Missed, with 30 us on the run queue: evidence.
+        r.run_queue(Some(30_000));
+        r.period(
+            1,
+            0.001,
+            h,
+            h + 10,
+            h + 20,
+            h + 30,
+            deadline(1),
+            None,
+            false,
+        );
+        // Missed, 5 us only: the loop's.
+        r.run_queue(Some(5_000));
+        r.period(
+            2,
+            0.002,
+            2 * h,
+            2 * h + 10,
+            2 * h + 20,
+            2 * h + 30,
+            deadline(2),
+            None,
+            false,
+        );
+        // Missed, not read: no evidence.
+        r.run_queue(None);
+        r.period(
+            3,
+            0.003,
+            3 * h,
+            3 * h + 10,
+            3 * h + 20,
+            3 * h + 30,
+            deadline(3),
+            None,
+            false,
+        );
+        let s = r.summary();
+        assert_eq!((s.misses, s.plant_run_queue_misses), (3, 1), "{s:?}");
+        assert!(s.run_queue_read);
+        let waits: Vec<Option<f64>> = s
+            .misses_itemised
+            .iter()
+            .map(|m| m.plant_run_queue_us)
+            .collect();
+        assert_eq!(waits, [Some(30.0), Some(5.0), None]);
+        assert!(
+            s.to_string()
+                .contains("1 missed in periods the plant waited more than 20 us"),
+            "{s}"
+        );
     }
 
     #[test]

@@ -24,6 +24,7 @@ pub mod process;
 pub mod rt;
 pub mod sample;
 pub mod scenario;
+pub mod schedstat;
 pub mod servo;
 pub mod throttling;
 pub mod trace;

@@ -115,4 +115,16 @@ fn catch_up_ticks_after_a_stall_are_jitter_but_not_wake_ups() {
         d.plant_overrun_misses >= owed - 2 && d.plant_overrun_misses <= d.misses,
         "{owed} owed: {d:?}"
     );
+    // The loop's own rules count most of them as machine stalls (the
+    // plant woke past their deadlines); the kernel does not: a sleeping
+    // driver is not waiting for a CPU, so at most the few misses the
+    // machine itself added show a run-queue wait.
+    assert!(d.run_queue_read, "schedstat was read: {d:?}");
+    assert!(d.machine_stalls >= owed - 2, "{owed} owed: {d:?}");
+    assert!(
+        d.plant_run_queue_misses + owed / 2 <= d.machine_stalls,
+        "{} misses with a run-queue wait against {} stalls: {d:?}",
+        d.plant_run_queue_misses,
+        d.machine_stalls
+    );
 }
