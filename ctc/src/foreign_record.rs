@@ -3,7 +3,8 @@
 //! plant's columns, full precision) and its period log as JSON (`--periods`,
 //! python/ctc_plant/report.py `write_periods`); they are read back here into
 //! the trace and the period log the Rust plant keeps, and written by the
-//! one MCAP writer (`ctc_record::write`), so `ctc replay` and `ctc plot`
+//! one MCAP writer (`ctc_record::write`; the CSV read by `ctc plot`'s
+//! reader), so `ctc replay` and `ctc plot`
 //! read it as any other recording. Nothing is read silently wrong: a
 //! column, a value or a record that does not parse is an error naming the
 //! file, the line or record and the field.
@@ -15,8 +16,7 @@ use serde_json::Value;
 use ctc_shared::periods::{Applied, Arrival, Period, PeriodLog, Received};
 use ctc_shared::sample::{CommandSample, MAX_L};
 use ctc_shared::scenario::Scenario;
-use ctc_shared::trace::{Row, Trace};
-use ctc_shared::{Coordinates, Inputs};
+use ctc_shared::trace::Trace;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ForeignRecordError {
@@ -54,14 +54,15 @@ fn read(file: &Path) -> Result<String, ForeignRecordError> {
 /// condition`) as a trace of n coordinates and l inputs.
 pub fn read_trace(file: &Path, n: usize, l: usize) -> Result<Trace, ForeignRecordError> {
     let text = read(file)?;
-    let mut lines = text.lines();
+    // Every column the plant writes, in its order: a column left out would
+    // otherwise read as NaN (`ctc plot` allows that; a recording must not).
     let mut expected = vec!["t".to_string()];
     expected.extend((0..n).map(|i| format!("q{i}")));
     expected.extend((0..n).map(|i| format!("qd{i}")));
     expected.push("sigma".into());
     expected.extend((0..l).map(|i| format!("u{i}")));
     expected.extend(["iterations", "residual", "condition"].map(String::from));
-    let header = lines.next().unwrap_or_default();
+    let header = text.lines().next().unwrap_or_default();
     if header != expected.join(",") {
         return Err(content(
             file,
@@ -72,42 +73,13 @@ pub fn read_trace(file: &Path, n: usize, l: usize) -> Result<Trace, ForeignRecor
             ),
         ));
     }
-    let rows: Vec<&str> = lines.collect();
-    let mut trace = Trace::with_capacity(rows.len(), n, l);
-    for (i, line) in rows.iter().enumerate() {
-        let at = || format!("line {}", i + 2);
-        let fields: Vec<&str> = line.split(',').collect();
-        if fields.len() != expected.len() {
-            return Err(content(
-                file,
-                at(),
-                format!("{} fields, expected {}", fields.len(), expected.len()),
-            ));
+    // The rows are the project's CSV, read as `ctc plot` reads it.
+    crate::plot::parse_trace_csv(&text, file).map_err(|e| match e {
+        crate::picture::PlotError::Parse { line, message, .. } => {
+            content(file, format!("line {line}"), message)
         }
-        let mut values = Vec::with_capacity(fields.len());
-        for (name, field) in expected.iter().zip(&fields) {
-            let v: f64 = field
-                .parse()
-                .map_err(|_| content(file, at(), format!("`{name}` = {field:?}: not a number")))?;
-            values.push(v);
-        }
-        let iterations = fields[expected.len() - 3]
-            .parse::<u32>()
-            .map_err(|_| content(file, at(), "`iterations`: not a count"))?;
-        let slice = |from: usize, len: usize| &values[from..from + len];
-        let fixed = || content(file, at(), "more coordinates or inputs than a sample holds");
-        trace.push(&Row {
-            t: values[0],
-            q: Coordinates::from_slice(slice(1, n)).ok_or_else(fixed)?,
-            qd: Coordinates::from_slice(slice(1 + n, n)).ok_or_else(fixed)?,
-            sigma: values[1 + 2 * n],
-            u: Inputs::from_slice(slice(2 + 2 * n, l)).ok_or_else(fixed)?,
-            iterations,
-            residual: values[values.len() - 2],
-            condition: values[values.len() - 1],
-        });
-    }
-    Ok(trace)
+        other => content(file, "the file", other.to_string()),
+    })
 }
 
 /// A number of the period log: JSON null is NaN, "Infinity" and "-Infinity" the infinities.

@@ -343,7 +343,7 @@ pub fn parse_trace_csv(text: &str, path: &Path) -> Result<Trace, PlotError> {
             fields[col].parse::<f64>().map_err(|_| {
                 parse_error(
                     line,
-                    format!("`{}` ({}) is not a number", fields[col], names[col]),
+                    format!("`{}` = {:?}: not a number", names[col], fields[col]),
                 )
             })
         };

@@ -75,6 +75,26 @@ pub fn unique(tag: &str) -> String {
     )
 }
 
+/// Column `name` of a trajectory CSV (`--csv`), every row.
+pub fn csv_column(csv: &std::path::Path, name: &str) -> Vec<f64> {
+    let text = std::fs::read_to_string(csv).unwrap_or_else(|e| panic!("{}: {e}", csv.display()));
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("a header").split(',').collect();
+    let at = header
+        .iter()
+        .position(|h| *h == name)
+        .unwrap_or_else(|| panic!("no column {name} in {header:?}"));
+    lines
+        .map(|l| {
+            l.split(',')
+                .nth(at)
+                .expect("a value")
+                .parse()
+                .expect("a number")
+        })
+        .collect()
+}
+
 /// A fresh path in the temp folder; the file is removed when dropped.
 pub struct TempFile(pub PathBuf);
 

@@ -11,7 +11,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use ctc::{LaunchBuilder, LoopRun, PlantKind, ScenarioDocument};
-use ctc_tests::{binaries, ctc_binary, finish_within, python, unique, TempFile};
+use ctc_tests::{binaries, csv_column, ctc_binary, finish_within, python, unique, TempFile};
 
 /// The two plants agree to rounding: measured 1.1e-16 (acrobot), 2.1e-15
 /// (3D crane) and 4.4e-15 (the Panda with its fingers locked, an elastic
@@ -40,24 +40,19 @@ fn launch(doc: &ScenarioDocument, plant: PlantKind, csv: &Path) -> LoopRun {
         .unwrap_or_else(|e| panic!("{plant:?} plant: {e}"))
 }
 
-/// Column `name` of a trajectory CSV.
-fn column(csv: &Path, name: &str) -> Vec<f64> {
-    let text = std::fs::read_to_string(csv).expect("the plant wrote its CSV");
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().expect("a header").split(',').collect();
-    let at = header
-        .iter()
-        .position(|h| *h == name)
-        .unwrap_or_else(|| panic!("no column {name} in {header:?}"));
-    lines
-        .map(|l| {
-            l.split(',')
-                .nth(at)
-                .expect("a value")
-                .parse()
-                .expect("a number")
-        })
-        .collect()
+/// The 3D crane's URDF with the payload 1.3 times as heavy (2.6 kg for 2.0).
+fn heavy_crane() -> TempFile {
+    let urdf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/urdf/gantry_crane.urdf");
+    let text = std::fs::read_to_string(&urdf).expect("the crane's URDF");
+    let payload = "<mass value=\"2.0\"/>";
+    assert_eq!(
+        text.matches(payload).count(),
+        1,
+        "the payload's mass is written once"
+    );
+    let heavy = TempFile::new("heavy-crane", "urdf");
+    std::fs::write(&heavy.0, text.replace(payload, "<mass value=\"2.6\"/>")).expect("temp dir");
+    heavy
 }
 
 fn largest_difference(a: &[f64], b: &[f64]) -> f64 {
@@ -74,10 +69,13 @@ fn both_plants(doc: &ScenarioDocument) -> (LoopRun, LoopRun, f64, f64) {
     let rust = launch(doc, PlantKind::Rust, &rust_csv.0);
     let mujoco = launch(doc, PlantKind::Mujoco, &mujoco_csv.0);
     let sigma = largest_difference(
-        &column(&rust_csv.0, "sigma"),
-        &column(&mujoco_csv.0, "sigma"),
+        &csv_column(&rust_csv.0, "sigma"),
+        &csv_column(&mujoco_csv.0, "sigma"),
     );
-    let q = largest_difference(&column(&rust_csv.0, "q0"), &column(&mujoco_csv.0, "q0"));
+    let q = largest_difference(
+        &csv_column(&rust_csv.0, "q0"),
+        &csv_column(&mujoco_csv.0, "q0"),
+    );
     (rust, mujoco, sigma, q)
 }
 
@@ -100,16 +98,7 @@ fn the_mujoco_plant_gives_the_rust_plants_letter_and_trajectory_in_lockstep() {
 
 #[test]
 fn a_heavier_payload_reaches_the_mujoco_plant_through_plant_model() {
-    let urdf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/urdf/gantry_crane.urdf");
-    let text = std::fs::read_to_string(&urdf).expect("the crane's URDF");
-    let payload = "<mass value=\"2.0\"/>";
-    assert_eq!(
-        text.matches(payload).count(),
-        1,
-        "the payload's mass is written once"
-    );
-    let heavy = TempFile::new("heavy-crane", "urdf");
-    std::fs::write(&heavy.0, text.replace(payload, "<mass value=\"2.6\"/>")).expect("temp dir");
+    let heavy = heavy_crane();
     let doc = machine(
         "gantry-crane-3d",
         &[&format!("plant.model.urdf={}", heavy.0.display())],
@@ -132,8 +121,8 @@ fn a_heavier_payload_reaches_the_mujoco_plant_through_plant_model() {
     let heavy_csv = TempFile::new("heavy", "csv");
     launch(&doc, PlantKind::Mujoco, &heavy_csv.0);
     let moved = largest_difference(
-        &column(&nominal_csv.0, "sigma"),
-        &column(&heavy_csv.0, "sigma"),
+        &csv_column(&nominal_csv.0, "sigma"),
+        &csv_column(&heavy_csv.0, "sigma"),
     );
     assert!(moved > 1e-6, "a 1.3x payload moved sigma by only {moved:e}");
 }
@@ -185,23 +174,30 @@ fn controller(doc: &ScenarioDocument, file: &TempFile, loop_name: &str, extra: &
     command
 }
 
-#[test]
-fn a_mujoco_plant_of_another_robot_is_refused_with_what_differs() {
-    let crane = description(&machine("gantry-crane-3d", &[]));
-    let loop_name = unique("mujoco-other");
-    let plant = mujoco_plant(&crane.0, &loop_name, &["--connect-timeout", "5"])
+/// A MuJoCo plant of `described` waiting for a controller (5 s), then a
+/// controller of `doc` on the same loop; the controller's output and the
+/// plant still running.
+fn controller_beside(
+    described: &TempFile,
+    doc: &ScenarioDocument,
+    tag: &str,
+) -> (std::process::Output, std::process::Child) {
+    let loop_name = unique(tag);
+    let plant = mujoco_plant(&described.0, &loop_name, &["--connect-timeout", "5"])
         .spawn()
         .expect("python starts");
     std::thread::sleep(Duration::from_millis(1500));
-    let file = TempFile::new("acrobot", "toml");
-    let out = controller(
-        &machine("acrobot-urdf", &[]),
-        &file,
-        &loop_name,
-        &["--connect-timeout", "5"],
-    )
-    .output()
-    .expect("controller runs");
+    let file = TempFile::new(tag, "toml");
+    let out = controller(doc, &file, &loop_name, &["--connect-timeout", "5"])
+        .output()
+        .expect("controller runs");
+    (out, plant)
+}
+
+#[test]
+fn a_mujoco_plant_of_another_robot_is_refused_with_what_differs() {
+    let crane = description(&machine("gantry-crane-3d", &[]));
+    let (out, plant) = controller_beside(&crane, &machine("acrobot-urdf", &[]), "mujoco-other");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(3), "{stderr}");
     assert!(stderr.contains("different scenario"), "{stderr}");
@@ -214,32 +210,16 @@ fn a_mujoco_plant_of_another_robot_is_refused_with_what_differs() {
 
     // The same crane with a heavier payload: the same structure, other
     // parameters, refused unless the controller accepts a mismatch.
-    let urdf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/urdf/gantry_crane.urdf");
-    let text = std::fs::read_to_string(&urdf).expect("the crane's URDF");
-    let heavy = TempFile::new("heavy-crane", "urdf");
-    std::fs::write(
-        &heavy.0,
-        text.replace("<mass value=\"2.0\"/>", "<mass value=\"2.6\"/>"),
-    )
-    .expect("temp dir");
+    let heavy = heavy_crane();
     let heavy_crane = description(&machine(
         "gantry-crane-3d",
         &[&format!("model.urdf={}", heavy.0.display())],
     ));
-    let loop_name = unique("mujoco-heavy");
-    let plant = mujoco_plant(&heavy_crane.0, &loop_name, &["--connect-timeout", "5"])
-        .spawn()
-        .expect("python starts");
-    std::thread::sleep(Duration::from_millis(1500));
-    let file = TempFile::new("nominal", "toml");
-    let out = controller(
+    let (out, plant) = controller_beside(
+        &heavy_crane,
         &machine("gantry-crane-3d", &[]),
-        &file,
-        &loop_name,
-        &["--connect-timeout", "5"],
-    )
-    .output()
-    .expect("controller runs");
+        "mujoco-heavy",
+    );
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(3), "{stderr}");
     // The payload's mass is past the first 256 bytes of the listed
@@ -265,7 +245,7 @@ fn realtime_three_seconds_at_1_khz_against_mujoco_ends_a_with_every_period_recor
     assert_eq!(p.steps, 3000);
     // Every period either got its command in time (a round trip) or missed.
     assert_eq!(p.round_trip.count + p.deadline_misses, 3000, "{p:?}");
-    assert_eq!(column(&csv.0, "t").len(), 3001);
+    assert_eq!(csv_column(&csv.0, "t").len(), 3001);
     let wake = p
         .tick_wake_up
         .as_ref()

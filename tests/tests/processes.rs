@@ -7,7 +7,7 @@ use std::time::Duration;
 use ctc::{LaunchBuilder, LoopRun, ScenarioDocument};
 use ctc_shared::scenario::LoopMode;
 use ctc_shared::transport::Wait;
-use ctc_tests::{binaries, document, unique, TempFile};
+use ctc_tests::{binaries, csv_column, document, unique, TempFile};
 
 /// One test at a time: on two cores, spinning lockstep loops beside the
 /// realtime ones made those miss so many deadlines that the plant left the
@@ -230,7 +230,7 @@ fn realtime_at_one_khz_completes_and_records_every_cycle() {
     // the deadline record: one row per period at t = k h and the final
     // state, and a row carries the controller's residual exactly when its
     // command was applied (the final row has none).
-    let (times, residuals) = csv_columns(&csv.0, "t", "residual");
+    let (times, residuals) = (csv_column(&csv.0, "t"), csv_column(&csv.0, "residual"));
     assert_eq!(times.len(), 3001);
     assert!(
         times
@@ -519,22 +519,4 @@ fn lockstep_urdf_robot_is_bit_identical_to_in_process() {
             assert_eq!(run.plant.steps, 2000, "{machine} {method}");
         }
     }
-}
-
-/// Two columns of a trajectory CSV.
-fn csv_columns(path: &std::path::Path, a: &str, b: &str) -> (Vec<f64>, Vec<f64>) {
-    let text = std::fs::read_to_string(path).expect("the plant wrote its CSV");
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().expect("a header").split(',').collect();
-    let at = |name: &str| header.iter().position(|h| *h == name).expect("the column");
-    let (i, j) = (at(a), at(b));
-    lines
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            (
-                f[i].parse::<f64>().expect("a number"),
-                f[j].parse::<f64>().expect("a number"),
-            )
-        })
-        .unzip()
 }
