@@ -57,41 +57,56 @@ mod tests {
     #[test]
     fn a_thread_sharing_its_core_with_a_busy_one_waits_on_the_run_queue_and_a_sleeping_one_does_not(
     ) {
-        let measured = |rival: bool| {
+        // (run-queue wait, CPU time) of a thread on core 0 over 200 ms,
+        // spinning beside `rivals` spinning threads, or asleep.
+        let measured = |rivals: usize| {
             std::thread::spawn(move || {
                 crate::rt::pin_to_core(0).expect("core 0");
                 let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-                let other = rival.then(|| {
-                    let stop = stop.clone();
-                    std::thread::spawn(move || {
-                        crate::rt::pin_to_core(0).expect("core 0");
-                        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-                            std::hint::spin_loop();
-                        }
+                let others: Vec<_> = (0..rivals)
+                    .map(|_| {
+                        let stop = stop.clone();
+                        std::thread::spawn(move || {
+                            crate::rt::pin_to_core(0).expect("core 0");
+                            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                                std::hint::spin_loop();
+                            }
+                        })
                     })
-                });
+                    .collect();
                 let q = RunQueue::of_this_thread();
-                let before = q.waited_ns().expect("schedstat is there");
-                if rival {
+                let (before, cpu_before) = (
+                    q.waited_ns().expect("schedstat is there"),
+                    crate::rt::thread_cpu_ns(),
+                );
+                if rivals > 0 {
                     spin(Duration::from_millis(200));
                 } else {
                     std::thread::sleep(Duration::from_millis(200));
                 }
-                let after = q.waited_ns().expect("schedstat is there");
+                let (after, cpu_after) = (
+                    q.waited_ns().expect("schedstat is there"),
+                    crate::rt::thread_cpu_ns(),
+                );
                 stop.store(true, std::sync::atomic::Ordering::Relaxed);
-                if let Some(o) = other {
+                for o in others {
                     o.join().expect("rival");
                 }
-                after - before
+                (after - before, cpu_after - cpu_before)
             })
             .join()
             .expect("measured thread")
         };
-        // Two busy threads on one core: each waits about half the time.
-        let contended = measured(true);
+        // Four busy threads on one core: each waits about three quarters of
+        // the time, and runs one quarter: the wait is not the CPU time.
+        let (contended, cpu) = measured(3);
         assert!(contended > 20_000_000, "{contended} ns on the run queue");
+        assert!(
+            contended > 2 * cpu,
+            "{contended} ns on the run queue, {cpu} ns on the CPU"
+        );
         // Asleep, the thread is not runnable: it waits only to be woken once.
-        let asleep = measured(false);
+        let (asleep, _) = measured(0);
         assert!(asleep < 20_000_000, "{asleep} ns on the run queue");
     }
 }
