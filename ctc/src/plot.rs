@@ -343,7 +343,10 @@ pub fn parse_trace_csv(text: &str, path: &Path) -> Result<Trace, PlotError> {
             fields[col].parse::<f64>().map_err(|_| {
                 parse_error(
                     line,
-                    format!("`{}` = {:?}: not a number", names[col], fields[col]),
+                    format!(
+                        "`{}` is not a number (column `{}` = {:?})",
+                        fields[col], names[col], fields[col]
+                    ),
                 )
             })
         };
