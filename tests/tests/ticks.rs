@@ -11,6 +11,7 @@ use ctc_controller::AnyController;
 use ctc_plant::driver::{PlantDriver, SimulatedPlant};
 use ctc_plant::serve::{PlantLoop, PlantOptions};
 use ctc_plant::{Measurement, Simulator};
+use ctc_shared::deadline::EVIDENCE_NS;
 use ctc_shared::scenario::LoopMode;
 use ctc_shared::transport::{Endpoint, LinkBuilder, LoopIdentity};
 use ctc_tests::{document, unique};
@@ -107,24 +108,37 @@ fn catch_up_ticks_after_a_stall_are_jitter_but_not_wake_ups() {
         wake_up.count,
         jitter.count
     );
-    // The owed periods woke past their deadlines, all through the plant's
-    // own overrun (its driver's stall), and the record names them so
-    // (all but the last one or two, which it may still answer in time).
+    // The owed periods woke past their deadlines. Most miss them; a few
+    // may still be answered (the woken controller thread can preempt the
+    // plant right after its publish, and the answer is there at the first
+    // look: seen in CI, where 100..105 were answered and 106..129 missed).
+    // Every owed period that missed is named the plant's own overrun, and
+    // the loop's rules call each a machine stall.
     let d = report.deadlines.expect("realtime records the deadlines");
+    assert_eq!(d.misses_not_itemised, 0, "{d:?}");
+    let owed_window = STALL_AT_PERIOD..=STALL_AT_PERIOD + owed;
+    let owed_misses: Vec<_> = d
+        .misses_itemised
+        .iter()
+        .filter(|m| owed_window.contains(&m.seq))
+        .collect();
+    assert!(owed_misses.len() as u64 >= owed / 2, "{owed} owed: {d:?}");
     assert!(
-        d.plant_overrun_misses >= owed - 2 && d.plant_overrun_misses <= d.misses,
-        "{owed} owed: {d:?}"
+        d.plant_overrun_misses >= owed_misses.len() as u64 && d.plant_overrun_misses <= d.misses,
+        "{} owed periods missed: {d:?}",
+        owed_misses.len()
     );
-    // The loop's own rules count most of them as machine stalls (the
-    // plant woke past their deadlines); the kernel does not: a sleeping
-    // driver is not waiting for a CPU, so at most the few misses the
-    // machine itself added show a run-queue wait.
+    assert!(owed_misses.iter().all(|m| m.machine_stall), "{d:?}");
+    // The kernel does not call them so: a sleeping driver is not waiting
+    // for a CPU, so at most a few of them show a run-queue wait.
     assert!(d.run_queue_read, "schedstat was read: {d:?}");
-    assert!(d.machine_stalls >= owed - 2, "{owed} owed: {d:?}");
+    let with_evidence = owed_misses
+        .iter()
+        .filter(|m| m.plant_run_queue_us.is_some_and(|w| w * 1e3 > EVIDENCE_NS as f64))
+        .count();
     assert!(
-        d.plant_run_queue_misses + owed / 2 <= d.machine_stalls,
-        "{} misses with a run-queue wait against {} stalls: {d:?}",
-        d.plant_run_queue_misses,
-        d.machine_stalls
+        2 * with_evidence <= owed_misses.len(),
+        "{with_evidence} of the {} owed misses with a run-queue wait: {d:?}",
+        owed_misses.len()
     );
 }
