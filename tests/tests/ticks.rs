@@ -134,7 +134,10 @@ fn catch_up_ticks_after_a_stall_are_jitter_but_not_wake_ups() {
     assert!(d.run_queue_read, "schedstat was read: {d:?}");
     let with_evidence = owed_misses
         .iter()
-        .filter(|m| m.plant_run_queue_us.is_some_and(|w| w * 1e3 > EVIDENCE_NS as f64))
+        .filter(|m| {
+            m.plant_run_queue_us
+                .is_some_and(|w| w * 1e3 > EVIDENCE_NS as f64)
+        })
         .count();
     assert!(
         2 * with_evidence <= owed_misses.len(),
