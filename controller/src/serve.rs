@@ -12,6 +12,7 @@ use ctc_shared::Sizes;
 
 use crate::command::{Command, Controller, StepError};
 use crate::slow::{SlowCycle, SlowCycles};
+use ctc_shared::schedstat::{RunQueueLog, RunQueueMeter};
 
 /// Why the controller loop ended.
 #[derive(Debug, PartialEq, Eq)]
@@ -44,6 +45,11 @@ pub struct ControllerReport {
     /// Realtime: cycles answered more than a tenth of a period after their state.
     #[serde(default)]
     pub slow_cycles: SlowCycles,
+    /// Realtime: the stretches in which the loop thread waited on a run
+    /// queue for more than 20 us (schedstat), for the plant's misses to be
+    /// judged by the kernel's evidence.
+    #[serde(default)]
+    pub run_queue: RunQueueLog,
 }
 
 pub struct ControllerLoop<'a, C: Controller, L: ControllerEndpoint = ControllerLink> {
@@ -67,6 +73,9 @@ pub struct ControllerLoop<'a, C: Controller, L: ControllerEndpoint = ControllerL
     /// When the next state is due (known once the period is, see `period`).
     arrivals: Option<Arrivals>,
     slow: SlowCycles,
+    /// Realtime: the loop thread's run-queue waits, read before each wait
+    /// and on each state's arrival (opened by `run`, on the loop's thread).
+    run_queue: RunQueueMeter,
     /// When the last answer was published (realtime), by the wall and the
     /// thread CPU clock.
     answered_ns: u64,
@@ -96,6 +105,7 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
             waiter: Waiter::for_endpoint(link, None),
             arrivals: None,
             slow: SlowCycles::new(),
+            run_queue: RunQueueMeter::default(),
             answered_ns: 0,
             answered_cpu_ns: 0,
         }
@@ -118,6 +128,10 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
     /// Serves states until the plant finishes, goes silent, or a signal arrives.
     pub fn run(&mut self) -> Result<Exit, SendError> {
         self.waiter.restart_cpu_meter();
+        let realtime = self.waiter.period_ns().is_some();
+        if realtime {
+            self.run_queue = RunQueueMeter::of_this_thread();
+        }
         let link = self.link;
         // Realtime: the wall and thread CPU clocks when the last answer went
         // out, to measure the bookkeeping from there to the next wait.
@@ -125,6 +139,10 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
         loop {
             let expected = self.arrivals.as_ref().and_then(Arrivals::expected_next);
             let wait_from = monotonic_ns();
+            if realtime {
+                // One pread (about 1 us), not on the answer's path.
+                self.run_queue.mark(wait_from);
+            }
             if let Some((answered, cpu)) = answered_cpu.take() {
                 let cpu_ns = thread_cpu_ns().saturating_sub(cpu);
                 self.waiter.worked(answered, wait_from, cpu_ns);
@@ -146,6 +164,9 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
             self.waiter.received_sample_published_at(state.sent_ns);
             let received = monotonic_ns();
             self.wake_up.record(received.saturating_sub(state.sent_ns));
+            if realtime {
+                self.run_queue.mark(received);
+            }
             let served = self.serve(&state)?;
             // Only with a schedule (realtime): lockstep has no deadlines (a
             // peer on the same core preempts the bookkeeping every cycle
@@ -251,6 +272,7 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
             waiting: self.waiter.summary(),
             refused_samples: self.link.refused_samples(),
             slow_cycles: self.slow.clone(),
+            run_queue: self.run_queue.log().clone(),
         }
     }
 }

@@ -852,24 +852,32 @@ impl std::fmt::Display for LoopRun {
         }
         if let Some(d) = &p.deadlines {
             writeln!(f, "  {d}")?;
-            let peer = d.peer_stalls(&c.waiting);
-            if d.misses > d.machine_stalls {
+            if d.misses > 0 {
+                let e = d.kernel_evidence(&c.run_queue);
+                let peer = d.peer_stalls(&c.waiting);
                 write!(
                     f,
-                    "    of the other {}, {} in periods the controller was held off its CPU across the deadline \
-                     (controller stalls); loop alone {:.4} %",
-                    d.misses - d.machine_stalls,
-                    peer.stalls,
-                    d.loop_alone_percent(peer)
+                    "    the controller waited for a CPU as long as the slack in {} of them; the kernel's \
+                     evidence (the two threads' run-queue waits together) puts {} on the machine, \
+                     and the loop's own are {} ({:.4} %)",
+                    e.controller,
+                    e.machine,
+                    d.misses - e.machine,
+                    d.loop_own_percent(e)
                 )?;
-                if peer.unknown > 0 {
+                if e.unknown > 0 {
                     write!(
                         f,
-                        " ({} not itemised, counted against the loop)",
-                        peer.unknown
+                        " ({} the records cannot tell, counted as the loop's)",
+                        e.unknown
                     )?;
                 }
-                writeln!(f)?;
+                writeln!(
+                    f,
+                    "\n    by the loop's own clocks (a diagnostic): {} in periods the controller was \
+                     off its CPU near the deadline or slept through it",
+                    peer.stalls
+                )?;
             }
         }
         writeln!(

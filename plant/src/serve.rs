@@ -120,7 +120,8 @@ struct Outage {
 #[derive(Clone, Copy, Debug, Default)]
 struct PeriodClock {
     tick_ns: u64,
-    /// The plant thread's run-queue wait before its tick wait (schedstat, ns).
+    /// The plant thread's run-queue wait (schedstat, ns) before its tick
+    /// wait; after the publish, how much it grew from there.
     run_queue_ns: Option<u64>,
     woke_ns: u64,
     woke_cpu_ns: u64,
@@ -383,6 +384,14 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
         if self.options.mode == LoopMode::Realtime {
             let cpu_ns = thread_cpu_ns().saturating_sub(clock.woke_cpu_ns);
             self.waiter.worked(clock.woke_ns, published_ns, cpu_ns);
+            // The run-queue wait that delayed the state: from before the
+            // tick wait (its wake-up included) to the publish's end. One
+            // pread, while the controller works. (A wait after it delays
+            // nothing: an answer there by the plant's look is taken.)
+            clock.run_queue_ns = clock
+                .run_queue_ns
+                .zip(self.run_queue.waited_ns())
+                .map(|(before, now)| now.saturating_sub(before));
         }
         clock.sent_ns = sent_ns;
         clock.published_ns = published_ns;
@@ -414,12 +423,7 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
                     tick_ns + (period_ns(self.scenario) as f64 * DEADLINE_FRACTION) as u64;
                 let answer = self.await_realtime(seq, m.t, sent_ns, deadline);
                 *waited = Some((monotonic_ns(), thread_cpu_ns()));
-                // From before the tick wait (its wake-up included) to now.
-                let run_queue_ns = clock
-                    .run_queue_ns
-                    .zip(self.run_queue.waited_ns())
-                    .map(|(before, now)| now.saturating_sub(before));
-                self.deadlines.run_queue(run_queue_ns);
+                self.deadlines.run_queue(clock.run_queue_ns);
                 period.tick_lateness_ns = Some(woke_ns.saturating_sub(tick_ns));
                 period.deadline_missed = answer.is_none();
                 period.machine_stall = self.deadlines.period(

@@ -31,13 +31,73 @@ pub struct MissRecord {
     pub deadline_ns: u64,
     /// The kernel's word: how long the plant's thread waited on a run
     /// queue (runnable, not running) from before its tick wait to the end
-    /// of its wait for the answer (us; schedstat). None where not read.
+    /// of its state's publish (us; schedstat). None where not read.
     #[serde(default)]
     pub plant_run_queue_us: Option<f64>,
+    /// The period's tick, CLOCK_MONOTONIC ns (0 in reports from before it was kept).
+    #[serde(default)]
+    pub tick_ns: u64,
     /// When the plant had published the period's state (the publish's
     /// end), CLOCK_MONOTONIC ns (0 in reports from before it was kept).
     #[serde(default)]
     pub published_ns: u64,
+}
+
+impl MissRecord {
+    /// The time the period had for a round trip: its tick to its deadline,
+    /// less the run's fastest round trip (no answer takes less). None in
+    /// reports from before the tick was kept.
+    pub fn slack_ns(&self, fastest_round_trip_ns: u64) -> Option<u64> {
+        (self.tick_ns != 0 && self.deadline_ns != 0).then(|| {
+            self.deadline_ns
+                .saturating_sub(self.tick_ns)
+                .saturating_sub(fastest_round_trip_ns)
+        })
+    }
+
+    /// The plant thread's run-queue wait before its state was out (ns).
+    pub fn plant_run_queue_ns(&self) -> Option<u64> {
+        self.plant_run_queue_us.map(|w| (w * 1000.0).round() as u64)
+    }
+
+    /// The plant's wait alone was the period's slack: the machine's on the
+    /// plant's evidence.
+    pub fn plant_evidence(&self, fastest_round_trip_ns: u64) -> bool {
+        self.slack_ns(fastest_round_trip_ns)
+            .zip(self.plant_run_queue_ns())
+            .is_some_and(|(slack, w)| w >= slack)
+    }
+
+    /// The controller thread's run-queue wait in the stretches of its log
+    /// overlapping the state's publication to the deadline (ns; a stretch
+    /// counts whole). 0 for a state published after its deadline: no
+    /// controller could have made that one. None where the log cannot tell.
+    pub fn controller_run_queue_ns(&self, controller: &RunQueueLog) -> Option<u64> {
+        if self.published_ns == 0 || self.deadline_ns == 0 {
+            None
+        } else if self.published_ns > self.deadline_ns {
+            Some(0)
+        } else {
+            controller.waited_within(self.published_ns, self.deadline_ns)
+        }
+    }
+}
+
+/// The itemised misses the kernel's evidence puts on the machine: the
+/// plant's and the controller's loop threads waited on a run queue
+/// (runnable, not running: schedstat) for at least the period's slack
+/// (`MissRecord::slack_ns`), so that no loop could have answered in time.
+/// Every other miss is the loop's, whatever its clocks say.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Evidence {
+    /// The plant's wait alone was the slack; the controller's alone; the two together.
+    pub plant: u64,
+    pub controller: u64,
+    pub machine: u64,
+    /// Misses not on the machine by what is known that the records cannot
+    /// tell (not itemised, from older reports, past the controller's
+    /// list): counted as the loop's.
+    pub unknown: u64,
 }
 
 /// One period of the timeline.
@@ -72,7 +132,10 @@ pub struct DeadlineSummary {
     /// misses / periods, in percent; and misses per second of run.
     pub miss_percent: f64,
     pub misses_per_second: f64,
-    /// The same two without the machine stalls.
+    /// misses without the kernel's evidence against the machine at the
+    /// plant (`plant_run_queue_misses` left out), in percent. (Before
+    /// issue 23: without the machine stalls of the loop's rules.) `ctc run`
+    /// weighs the controller's evidence too (`kernel_evidence`).
     pub loop_miss_percent: f64,
     pub longest_miss_run: u64,
     /// The plant's worst wake-up after its tick (us).
@@ -94,19 +157,19 @@ pub struct DeadlineSummary {
     /// Of those, the ones also counted as machine stalls.
     #[serde(default)]
     pub plant_overrun_stalls: u64,
-    /// Misses in periods whose plant thread waited on a run queue for more
-    /// than `EVIDENCE_NS` (schedstat: the kernel's evidence that the machine
-    /// held the plant up), whatever the stall rules above say; and whether
-    /// the kernel gave that figure at all.
+    /// Itemised misses in periods whose plant thread waited on a run queue
+    /// (schedstat) for at least the period's slack before its state was out
+    /// (`MissRecord::slack_ns`: the kernel's evidence that the machine held
+    /// the plant up past any answer), whatever the stall rules above say;
+    /// and whether the kernel gave that figure at all.
     #[serde(default)]
     pub plant_run_queue_misses: u64,
     #[serde(default)]
     pub run_queue_read: bool,
 }
 
-/// A run-queue wait longer than this in a missed period is the kernel's
-/// evidence against the machine (the off-CPU gaps' threshold).
-pub const EVIDENCE_NS: u64 = crate::offcpu::GAP_NS;
+use crate::schedstat::RunQueueLog;
+pub use crate::schedstat::EVIDENCE_NS;
 
 pub struct DeadlineRecord {
     period_ns: u64,
@@ -128,7 +191,6 @@ pub struct DeadlineRecord {
     overrun_stalls: u64,
     /// The run-queue wait of the period being recorded (`run_queue`).
     run_queue_ns: Option<u64>,
-    run_queue_misses: u64,
     run_queue_read: bool,
 }
 
@@ -151,7 +213,6 @@ impl DeadlineRecord {
             overrun_misses: 0,
             overrun_stalls: 0,
             run_queue_ns: None,
-            run_queue_misses: 0,
             run_queue_read: false,
         }
     }
@@ -230,7 +291,6 @@ impl DeadlineRecord {
             self.stalls += stall as u64;
             self.overrun_misses += self.overrun as u64;
             self.overrun_stalls += (self.overrun && stall) as u64;
-            self.run_queue_misses += self.run_queue_ns.is_some_and(|w| w > EVIDENCE_NS) as u64;
             self.run += 1;
             self.longest_run = self.longest_run.max(self.run);
             let record = MissRecord {
@@ -240,6 +300,7 @@ impl DeadlineRecord {
                 machine_stall: stall,
                 deadline_ns,
                 plant_run_queue_us: self.run_queue_ns.map(|w| w as f64 / 1000.0),
+                tick_ns,
                 published_ns,
             };
             if self.itemised.len() < self.itemised.capacity() {
@@ -292,6 +353,13 @@ impl DeadlineRecord {
                 0.0
             }
         };
+        let fastest_round_trip_ns = self.fastest_round_trip_ns.unwrap_or(0);
+        // The plant's evidence alone (`Evidence::plant`), over the itemised misses.
+        let run_queue_misses = self
+            .itemised
+            .iter()
+            .filter(|m| m.plant_evidence(fastest_round_trip_ns))
+            .count() as u64;
         DeadlineSummary {
             periods: self.periods,
             seconds,
@@ -303,7 +371,7 @@ impl DeadlineRecord {
             } else {
                 0.0
             },
-            loop_miss_percent: percent(self.misses - self.stalls),
+            loop_miss_percent: percent(self.misses - run_queue_misses),
             longest_miss_run: self.longest_run,
             worst_tick_lateness_us: self.worst_tick_ns as f64 / 1000.0,
             misses_itemised: self.itemised.clone(),
@@ -311,7 +379,7 @@ impl DeadlineRecord {
             fastest_round_trip_ns: self.fastest_round_trip_ns.unwrap_or(0),
             plant_overrun_misses: self.overrun_misses,
             plant_overrun_stalls: self.overrun_stalls,
-            plant_run_queue_misses: self.run_queue_misses,
+            plant_run_queue_misses: run_queue_misses,
             run_queue_read: self.run_queue_read,
         }
     }
@@ -424,6 +492,47 @@ pub struct PeerStalls {
 }
 
 impl DeadlineSummary {
+    /// Which misses the kernel's evidence, the plant's (in each miss) and
+    /// the controller's (`controller`, its loop thread's run-queue waits),
+    /// puts on the machine (`Evidence`).
+    pub fn kernel_evidence(&self, controller: &RunQueueLog) -> Evidence {
+        let mut e = Evidence {
+            unknown: self.misses_not_itemised,
+            ..Evidence::default()
+        };
+        for m in &self.misses_itemised {
+            let Some(slack) = m.slack_ns(self.fastest_round_trip_ns) else {
+                e.unknown += 1;
+                continue;
+            };
+            let plant = m.plant_run_queue_ns().unwrap_or(0);
+            let peer = m.controller_run_queue_ns(controller);
+            e.plant += m.plant_evidence(self.fastest_round_trip_ns) as u64;
+            e.controller += peer.is_some_and(|w| w >= slack) as u64;
+            let machine = plant + peer.unwrap_or(0) >= slack;
+            e.machine += machine as u64;
+            e.unknown += (!machine && peer.is_none()) as u64;
+        }
+        e
+    }
+
+    /// Whether the kernel's evidence puts miss `m` on the machine (`kernel_evidence`).
+    pub fn on_the_machine(&self, m: &MissRecord, controller: &RunQueueLog) -> bool {
+        m.slack_ns(self.fastest_round_trip_ns).is_some_and(|slack| {
+            m.plant_run_queue_ns().unwrap_or(0) + m.controller_run_queue_ns(controller).unwrap_or(0)
+                >= slack
+        })
+    }
+
+    /// Misses without the kernel's evidence against the machine (`e`),
+    /// in percent of the periods: the loop's own.
+    pub fn loop_own_percent(&self, e: Evidence) -> f64 {
+        if self.periods == 0 {
+            return 0.0;
+        }
+        100.0 * (self.misses - e.machine) as f64 / self.periods as f64
+    }
+
     /// Classifies the misses that were not machine stalls of the plant by
     /// how `peer` waited: a stall of the peer when it was off its CPU at the
     /// deadline or until less than the run's fastest round trip before it
@@ -494,32 +603,44 @@ impl std::fmt::Display for DeadlineSummary {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "deadlines: {} missed of {} ({:.4} %, {:.2}/s), {} of them machine stalls \
-             (loop alone {:.4} %); longest run {}; worst tick lateness {:.1} us",
+            "deadlines: {} missed of {} ({:.4} %, {:.2}/s); longest run {}; worst tick lateness {:.1} us",
             self.misses,
             self.periods,
             self.miss_percent,
             self.misses_per_second,
-            self.machine_stalls,
-            self.loop_miss_percent,
             self.longest_miss_run,
             self.worst_tick_lateness_us
         )?;
-        if self.run_queue_read && self.misses > 0 {
+        if self.misses > 0 {
+            if self.run_queue_read {
+                write!(
+                    f,
+                    "\n    the kernel's evidence: in {} of them the plant waited for a CPU (schedstat's \
+                     run-queue time) as long as the period's slack (tick to deadline, less the fastest \
+                     round trip); the plant has none for the other {} ({:.4} %)",
+                    self.plant_run_queue_misses,
+                    self.misses - self.plant_run_queue_misses,
+                    self.loop_miss_percent
+                )?;
+            } else {
+                write!(
+                    f,
+                    "\n    no evidence from the kernel (schedstat not readable): every miss is the loop's"
+                )?;
+            }
             write!(
                 f,
-                "\n    {} missed in periods the plant waited more than {} us for a CPU \
-                 (the kernel's run-queue time, schedstat)",
-                self.plant_run_queue_misses,
-                EVIDENCE_NS / 1000
+                "\n    by the loop's own clocks (a diagnostic, not an excuse): {} in periods the plant \
+                 woke or published too late, or was off its CPU across the deadline",
+                self.machine_stalls
             )?;
         }
         if self.plant_overrun_misses > 0 {
             write!(
                 f,
                 "\n    {} missed in periods the plant entered late through its own overrun \
-                 (its previous period's work past the tick), {} of them counted as machine stalls",
-                self.plant_overrun_misses, self.plant_overrun_stalls
+                 (its previous period's work past the tick)",
+                self.plant_overrun_misses
             )?;
         }
         const SHOWN: usize = 8;
@@ -530,7 +651,11 @@ impl std::fmt::Display for DeadlineSummary {
                     f,
                     " t = {:.4} s{}",
                     m.t,
-                    if m.machine_stall { " (stall)" } else { "" }
+                    if m.plant_evidence(self.fastest_round_trip_ns) {
+                        " (plant waited for a CPU)"
+                    } else {
+                        ""
+                    }
                 )?;
             }
             let more =
@@ -655,7 +780,9 @@ mod tests {
         assert_eq!((s.periods, s.misses, s.machine_stalls), (10, 5, 2));
         assert_eq!(s.longest_miss_run, 3);
         assert!((s.miss_percent - 50.0).abs() < 1e-9);
-        assert!((s.loop_miss_percent - 30.0).abs() < 1e-9);
+        // No run-queue wait was read: the kernel gave no evidence, and every
+        // miss is the loop's (the rules' two stalls excuse none).
+        assert!((s.loop_miss_percent - 50.0).abs() < 1e-9);
         assert!((s.misses_per_second - 500.0).abs() < 1e-6);
         assert_eq!(s.worst_tick_lateness_us, 900.0);
         let seqs: Vec<u64> = s.misses_itemised.iter().map(|m| m.seq).collect();
@@ -852,66 +979,88 @@ mod tests {
     }
 
     #[test]
-    fn a_miss_with_a_run_queue_wait_is_the_kernels_evidence_and_is_counted_apart() {
+    fn a_miss_is_the_machines_when_the_threads_waited_for_a_cpu_as_long_as_its_slack() {
         let h = 1_000_000;
         let deadline = |seq: u64| seq * h + 800_000;
         let mut r = DeadlineRecord::new(h);
-        // Answered in time with a long run-queue wait: not a miss, not counted.
+        // Answered in time (a round trip of 80 ns) after a long run-queue
+        // wait: not a miss, not counted. The slack of a period is then
+        // 800 000 - 80 ns.
         r.run_queue(Some(500_000));
         r.period(0, 0.0, 0, 10, 20, 30, deadline(0), Some(100), false);
-        // Missed, with 30 us on the run queue: evidence.
-        r.run_queue(Some(30_000));
-        r.period(
-            1,
-            0.001,
-            h,
-            h + 10,
-            h + 20,
-            h + 30,
-            deadline(1),
-            None,
-            false,
-        );
-        // Missed, 5 us only: the loop's.
-        r.run_queue(Some(5_000));
-        r.period(
-            2,
-            0.002,
-            2 * h,
-            2 * h + 10,
-            2 * h + 20,
-            2 * h + 30,
-            deadline(2),
-            None,
-            false,
-        );
-        // Missed, not read: no evidence.
-        r.run_queue(None);
-        r.period(
-            3,
-            0.003,
-            3 * h,
-            3 * h + 10,
-            3 * h + 20,
-            3 * h + 30,
-            deadline(3),
-            None,
-            false,
-        );
+        let slack = 800_000 - 80;
+        let missed = |r: &mut DeadlineRecord, seq: u64, waited: Option<u64>| {
+            r.run_queue(waited);
+            let tick = seq * h;
+            r.period(
+                seq,
+                seq as f64 * 1e-3,
+                tick,
+                tick + 10,
+                tick + 20,
+                tick + 30,
+                deadline(seq),
+                None,
+                false,
+            );
+        };
+        // The plant waited the whole slack: no answer could have come.
+        missed(&mut r, 1, Some(slack));
+        // A little less: the loop's, on the plant's evidence alone.
+        missed(&mut r, 2, Some(slack - 30_000));
+        // Not read: no evidence.
+        missed(&mut r, 3, None);
         let s = r.summary();
         assert_eq!((s.misses, s.plant_run_queue_misses), (3, 1), "{s:?}");
         assert!(s.run_queue_read);
-        let waits: Vec<Option<f64>> = s
-            .misses_itemised
-            .iter()
-            .map(|m| m.plant_run_queue_us)
-            .collect();
-        assert_eq!(waits, [Some(30.0), Some(5.0), None]);
+        assert_eq!(
+            s.misses_itemised
+                .iter()
+                .map(|m| m.plant_evidence(s.fastest_round_trip_ns))
+                .collect::<Vec<_>>(),
+            [true, false, false]
+        );
         assert!(
             s.to_string()
-                .contains("1 missed in periods the plant waited more than 20 us"),
+                .contains("the kernel's evidence: in 1 of them the plant waited for a CPU"),
             "{s}"
         );
+        // Two of the four periods are the loop's on the plant's evidence.
+        assert!((s.loop_miss_percent - 50.0).abs() < 1e-9, "{s:?}");
+        // The controller waited 40 us in a stretch overlapping period 2's
+        // publication to its deadline: with the plant's wait, the slack.
+        // Its log cannot tell about period 3 (past its list, more counted).
+        let controller = RunQueueLog {
+            read: true,
+            waits: vec![crate::schedstat::RunQueueWait {
+                from_ns: 2 * h + 100,
+                to_ns: 2 * h + 900_000,
+                waited_ns: 40_000,
+            }],
+            not_itemised: 1,
+        };
+        let e = s.kernel_evidence(&controller);
+        assert_eq!(
+            e,
+            Evidence {
+                plant: 1,
+                controller: 0,
+                machine: 2,
+                unknown: 1
+            }
+        );
+        let on: Vec<bool> = s
+            .misses_itemised
+            .iter()
+            .map(|m| s.on_the_machine(m, &controller))
+            .collect();
+        assert_eq!(on, [true, true, false]);
+        assert!((s.loop_own_percent(e) - 25.0).abs() < 1e-9, "{e:?}");
+        // A state published after its deadline is never the controller's:
+        // its waits then do not count.
+        let mut late = s.misses_itemised[1];
+        late.published_ns = late.deadline_ns + 1;
+        assert_eq!(late.controller_run_queue_ns(&controller), Some(0));
     }
 
     #[test]

@@ -11,7 +11,6 @@ use ctc_controller::AnyController;
 use ctc_plant::driver::{PlantDriver, SimulatedPlant};
 use ctc_plant::serve::{PlantLoop, PlantOptions};
 use ctc_plant::{Measurement, Simulator};
-use ctc_shared::deadline::EVIDENCE_NS;
 use ctc_shared::scenario::LoopMode;
 use ctc_shared::transport::{Endpoint, LinkBuilder, LoopIdentity};
 use ctc_tests::{document, unique};
@@ -63,7 +62,7 @@ fn catch_up_ticks_after_a_stall_are_jitter_but_not_wake_ups() {
             PEER_TIMEOUT,
         )
         .period(controller_scenario.h);
-        control_loop.run()
+        (control_loop.run(), control_loop.report())
     });
     let link = LinkBuilder::new(&name, LoopIdentity::of_plant(&scenario))
         .plant()
@@ -80,7 +79,7 @@ fn catch_up_ticks_after_a_stall_are_jitter_but_not_wake_ups() {
     };
     let mut plant_loop = PlantLoop::new(&scenario, driver, &link, options);
     let report = plant_loop.run().expect("plant loop runs");
-    let exit = controller.join().expect("controller thread");
+    let (exit, controller_report) = controller.join().expect("controller thread");
     assert!(matches!(exit, Ok(Exit::Finished)), "{exit:?}");
 
     let jitter = report
@@ -130,18 +129,20 @@ fn catch_up_ticks_after_a_stall_are_jitter_but_not_wake_ups() {
     );
     assert!(owed_misses.iter().all(|m| m.machine_stall), "{d:?}");
     // The kernel does not call them so: a sleeping driver is not waiting
-    // for a CPU, so at most a few of them show a run-queue wait.
+    // for a CPU, and the controller had its state only after the deadline,
+    // so neither thread's run-queue wait puts more than a few of them on
+    // the machine: they are the loop's. (Under the loop's own rules, which
+    // make them machine stalls, this fails.)
     assert!(d.run_queue_read, "schedstat was read: {d:?}");
-    let with_evidence = owed_misses
+    assert!(controller_report.run_queue.read, "{controller_report:?}");
+    let owed_with_evidence = owed_misses
         .iter()
-        .filter(|m| {
-            m.plant_run_queue_us
-                .is_some_and(|w| w * 1e3 > EVIDENCE_NS as f64)
-        })
+        .filter(|m| d.on_the_machine(m, &controller_report.run_queue))
         .count();
     assert!(
-        2 * with_evidence <= owed_misses.len(),
-        "{with_evidence} of the {} owed misses with a run-queue wait: {d:?}",
-        owed_misses.len()
+        2 * owed_with_evidence <= owed_misses.len(),
+        "{owed_with_evidence} of the {} owed misses on the machine: {:?}",
+        owed_misses.len(),
+        controller_report.run_queue
     );
 }

@@ -420,13 +420,16 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
     }
     let _ = writeln!(
         out,
-        "\n## Runs\n\nmisses: periods without a timely command, machine stalls included; stalls: \
-         misses in periods where the plant's own wake-up or publish was already past the deadline \
-         (or closer to it than the run's fastest round trip) or the plant was held off its CPU across it (plant), \
-         or where the controller was held off its CPU across the deadline or until less than the fastest round trip before it, \
+        "\n## Runs\n\nmisses: periods without a timely command, all of them; kernel plant / controller: \
+         misses in periods the plant's loop thread, or the controller's (a stretch of its log overlapping the \
+         state's publication to the deadline), waited more than 20 us on a run queue (schedstat: the kernel's \
+         evidence that the machine held it up); loop %: misses without that evidence over periods (the loop's own); \
+         rules plant / controller (a diagnostic, not an excuse): the loop's own clocks' stall rules, misses in periods where the plant's own wake-up or publish was already past the deadline \
+         (or closer to it than the run's fastest round trip) or the plant was off its CPU across it (plant), \
+         or where the controller was off its CPU across the deadline or until less than the fastest round trip before it, \
          or slept in an event wait from before the state's publication until after the deadline (controller: \
          see `ctc_shared::offcpu` and `DeadlineSummary::peer_stall`); \
-         loop %: misses without either stall over periods; tick p99: the plant's wake-up after its tick, \
+         tick p99: the plant's wake-up after its tick, \
          over all ticks / over the ticks it waited for (cyclictest's count: not the ticks owed after a stall, \
          run back to back and already late); \
          floor p99: the timer floor's p99 on the plant's core, measured right after the run at its period \
@@ -435,7 +438,7 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
     );
     let _ = writeln!(
         out,
-        "| load | rate | wait | rt | misses | stalls plant / controller | miss % | loop % | misses/s | longest run | outages | worst tick us | tick p99 all / waited for us | floor p99 us | round trip p50 / p99 us | CPU plant / controller % | guard | load average before -> after |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "| load | rate | wait | rt | misses | kernel plant / controller | miss % | loop % | rules plant / controller | misses/s | longest run | outages | worst tick us | tick p99 all / waited for us | floor p99 us | round trip p50 / p99 us | CPU plant / controller % | guard | load average before -> after |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
     for r in rows {
         let rt = if r.rt { "yes" } else { "no" };
@@ -457,6 +460,7 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
                     continue;
                 };
                 let peer = d.peer_stalls(&c.waiting);
+                let evidence = d.kernel_evidence(&c.run_queue);
                 // A run that did not reach its horizon says so in its first cell.
                 let ended = if p.ending == "completed" {
                     String::new()
@@ -472,15 +476,17 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
                     .map_or("-".to_string(), |v| format!("{v:.1}"));
                 let _ = writeln!(
                     out,
-                    "| {}{ended} | {} Hz | {} | {rt} | {} | {} / {} | {:.4} | {:.4} | {:.2} | {} | {} | {:.0} | {:.1} / {:.1} | {floor} | {:.2} / {:.1} | {:.1} / {:.1} | {} | {} -> {} |",
+                    "| {}{ended} | {} Hz | {} | {rt} | {} | {} / {} | {:.4} | {:.4} | {} / {} | {:.2} | {} | {} | {:.0} | {:.1} / {:.1} | {floor} | {:.2} / {:.1} | {:.1} / {:.1} | {} | {} -> {} |",
                     r.load,
                     r.rate,
                     r.wait,
                     d.misses,
+                    evidence.plant,
+                    evidence.controller,
+                    d.miss_percent,
+                    d.loop_own_percent(evidence),
                     d.machine_stalls,
                     peer.stalls,
-                    d.miss_percent,
-                    d.loop_alone_percent(peer),
                     d.misses_per_second,
                     d.longest_miss_run,
                     p.outages.len() as u64 + p.outages_not_itemised,
@@ -500,7 +506,7 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
                 let first = e.lines().next().unwrap_or_default();
                 let _ = writeln!(
                     out,
-                    "| {} | {} Hz | {} | {rt} | failed: {first} ||||||||||||| {} -> {} |",
+                    "| {} | {} Hz | {} | {rt} | failed: {first} |||||||||||||| {} -> {} |",
                     r.load, r.rate, r.wait, r.loadavg_before, r.loadavg_after
                 );
             }
