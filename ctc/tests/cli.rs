@@ -52,6 +52,7 @@ fn a_realtime_run_keeps_its_reports_and_a_timeline_with_controller_stalls_marked
     let reports = dir.join("reports");
     let out = ctc()
         .args(["run", "--mode", "realtime", "--set", "timing.horizon=0.5"])
+        .arg("--reference")
         .arg("--timeline")
         .arg(&timeline)
         .arg("--reports")
@@ -89,10 +90,26 @@ fn a_realtime_run_keeps_its_reports_and_a_timeline_with_controller_stalls_marked
         .filter(|p| p.controller_stall == Some(true))
         .count();
     let counted = stdout
-        .split_once(" in periods the controller was held off its CPU")
+        .split_once(" in periods the controller was off its CPU near the deadline")
         .and_then(|(before, _)| before.rsplit(' ').next())
         .map_or(0, |n| n.parse::<usize>().expect("a count"));
     assert_eq!(marked, counted, "{stdout}");
+    // The reference loop ran for as many periods as the run, and its
+    // misses are beside the run's.
+    let reference = stdout
+        .split_once("reference loop (same rate, waits, cores and priority, right after the run): ")
+        .map(|(_, rest)| rest.split_whitespace().collect::<Vec<_>>())
+        .unwrap_or_else(|| panic!("no reference line: {stdout}"));
+    assert_eq!(&reference[1..3], ["missed", "of"], "{stdout}");
+    assert_eq!(
+        reference[3].parse::<u64>().ok(),
+        Some(d.periods),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains(&format!("this run's {} misses are", d.misses)),
+        "{stdout}"
+    );
     // A folder that cannot be made is refused before the run, by name.
     let out = ctc()
         .args(["run", "--mode", "realtime", "--set", "timing.horizon=0.1"])

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use super::{document, fail};
+use crate::doctor::reference::{run_reference, ReferenceOptions, ReferenceRun, ReferenceWait};
 use crate::launch::{Binaries, LaunchBuilder, LaunchTransport, PlantKind};
 use ctc_shared::scenario::LoopMode;
 use ctc_shared::transport::{TransportKind, Wait};
@@ -81,6 +82,12 @@ pub struct Args {
     /// Python that has it).
     #[arg(long, value_enum, default_value = "rust")]
     plant: PlantKind,
+    /// Realtime: right after the run, run the reference loop (the thinnest
+    /// loop of the same shape, no project code in its timing path) for as
+    /// long, at the same rate, waits, cores and priority, and hold the
+    /// run's misses against its.
+    #[arg(long)]
+    reference: bool,
 }
 
 pub fn run(args: Args) -> ExitCode {
@@ -105,6 +112,7 @@ pub fn run(args: Args) -> ExitCode {
         tls_dir,
         insecure,
         plant,
+        reference,
     } = args;
     let transport = match LaunchTransport::from_flags(transport, tls_dir, insecure) {
         Ok(t) => t,
@@ -117,6 +125,7 @@ pub fn run(args: Args) -> ExitCode {
         Ok(d) => d,
         Err(code) => return code,
     };
+    let h = document.scenario().h;
     let binaries = match Binaries::locate() {
         Ok(b) => b,
         Err(e) => return fail(e, 2),
@@ -179,6 +188,33 @@ pub fn run(args: Args) -> ExitCode {
     };
     print!("{run}");
     println!("  machine: {}", grants.notes.join("; "));
+    if reference {
+        match &run.plant.deadlines {
+            Some(d) => {
+                let options = ReferenceOptions {
+                    rate_hz: (1.0 / h).round() as u32,
+                    seconds: d.seconds,
+                    wait: match wait {
+                        Wait::Spin => ReferenceWait::Spin,
+                        Wait::Event => ReferenceWait::Event,
+                        Wait::Hybrid => ReferenceWait::Hybrid,
+                    },
+                    cores: grants.cores.map(|(p, c)| [p, c]),
+                    rt_priority: grants.rt_priority,
+                    margin_ns: 100_000,
+                };
+                eprintln!(
+                    "ctc: the reference loop, {:.1} s at {} Hz",
+                    options.seconds, options.rate_hz
+                );
+                match run_reference(&options) {
+                    Ok(r) => println!("{}", reference_line(d.misses, &r)),
+                    Err(e) => println!("  reference loop: not measured: {e}"),
+                }
+            }
+            None => println!("  reference loop: not run (a lockstep run has no deadlines)"),
+        }
+    }
     if let Some(csv) = csv {
         println!("  trajectory written to {}", csv.display());
     }
@@ -207,4 +243,27 @@ pub fn run(args: Args) -> ExitCode {
         }
     }
     ExitCode::SUCCESS
+}
+
+/// The reference loop's figure beside the run's `misses`.
+fn reference_line(misses: u64, r: &ReferenceRun) -> String {
+    let ratio = if r.misses > 0 {
+        format!("{:.2} x the reference's", misses as f64 / r.misses as f64)
+    } else if misses == 0 {
+        "as many as the reference".to_string()
+    } else {
+        "the reference missed none".to_string()
+    };
+    format!(
+        "  reference loop (same rate, waits, cores and priority, right after the run): {} missed of {} \
+         ({:.4} %){}; this run's {misses} misses are {ratio}",
+        r.misses,
+        r.periods,
+        r.miss_percent(),
+        if r.refused.is_empty() {
+            String::new()
+        } else {
+            format!(", refused: {}", r.refused.join("; "))
+        }
+    )
 }
