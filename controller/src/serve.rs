@@ -73,8 +73,8 @@ pub struct ControllerLoop<'a, C: Controller, L: ControllerEndpoint = ControllerL
     /// When the next state is due (known once the period is, see `period`).
     arrivals: Option<Arrivals>,
     slow: SlowCycles,
-    /// Realtime: the loop thread's run-queue waits, read before each wait
-    /// and on each state's arrival (opened by `run`, on the loop's thread).
+    /// Realtime: the loop thread's run-queue waits, read after each answer
+    /// (opened by `run`, on the loop's thread).
     run_queue: RunQueueMeter,
     /// When the last answer was published (realtime), by the wall and the
     /// thread CPU clock.
@@ -139,10 +139,6 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
         loop {
             let expected = self.arrivals.as_ref().and_then(Arrivals::expected_next);
             let wait_from = monotonic_ns();
-            if realtime {
-                // One pread (about 1 us), not on the answer's path.
-                self.run_queue.mark(wait_from);
-            }
             if let Some((answered, cpu)) = answered_cpu.take() {
                 let cpu_ns = thread_cpu_ns().saturating_sub(cpu);
                 self.waiter.worked(answered, wait_from, cpu_ns);
@@ -164,10 +160,12 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
             self.waiter.received_sample_published_at(state.sent_ns);
             let received = monotonic_ns();
             self.wake_up.record(received.saturating_sub(state.sent_ns));
-            if realtime {
-                self.run_queue.mark(received);
-            }
             let served = self.serve(&state)?;
+            if realtime {
+                // One pread (about 1 us), after the answer, off its path:
+                // a stretch is one cycle, the wait and the step.
+                self.run_queue.mark(monotonic_ns());
+            }
             // Only with a schedule (realtime): lockstep has no deadlines (a
             // peer on the same core preempts the bookkeeping every cycle
             // there), and its report stays small.
