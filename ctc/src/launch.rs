@@ -108,6 +108,8 @@ impl Binaries {
 #[derive(Clone, Debug)]
 pub struct LoopRun {
     pub loop_name: String,
+    /// What sigma is measured in (the scenario's `sigma_unit`).
+    pub sigma_unit: &'static str,
     pub plant: PlantReport,
     pub controller: ControllerReport,
     pub wall_time: Duration,
@@ -586,6 +588,7 @@ impl LaunchBuilder {
         }
         Ok(LoopRun {
             loop_name,
+            sigma_unit: self.document.scenario().sigma_unit(),
             plant: plant_report,
             controller: read_report("controller", &dir.path.join("controller.toml"))?,
             wall_time,
@@ -831,10 +834,11 @@ impl std::fmt::Display for LoopRun {
         )?;
         writeln!(
             f,
-            "  final |sigma| {:.3e} m, tail max |sigma| {:.3e} m, max constraint drift {:.1e}",
+            "  final |sigma| {:.3e}{u}, tail max |sigma| {:.3e}{u}, max constraint drift {:.1e}",
             p.final_sigma.abs(),
             p.tail_max_sigma,
-            p.max_drift
+            p.max_drift,
+            u = ctc_plant::serve::unit_suffix(self.sigma_unit)
         )?;
         writeln!(
             f,

@@ -44,6 +44,9 @@ pub struct PlantOptions {
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct PlantReport {
     pub scenario: String,
+    /// What sigma is measured in (`Scenario::sigma_unit`: m, rad or none).
+    #[serde(default = "metres")]
+    pub sigma_unit: String,
     pub mode: String,
     pub letter: String,
     pub ending: String,
@@ -550,6 +553,7 @@ impl<'a, D: PlantDriver, L: PlantEndpoint> PlantLoop<'a, D, L> {
         );
         PlantReport {
             scenario: self.scenario.name.clone(),
+            sigma_unit: self.scenario.sigma_unit().to_string(),
             mode: self.options.mode.key().into(),
             letter: letter.to_string(),
             ending: describe(ending),
@@ -808,6 +812,19 @@ pub fn describe(ending: Ending) -> String {
     }
 }
 
+fn metres() -> String {
+    "m".into()
+}
+
+/// " m", " rad", or nothing for a unitless sigma.
+pub fn unit_suffix(unit: &str) -> String {
+    if unit.is_empty() {
+        String::new()
+    } else {
+        format!(" {unit}")
+    }
+}
+
 impl std::fmt::Display for PlantReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(
@@ -817,10 +834,11 @@ impl std::fmt::Display for PlantReport {
         )?;
         writeln!(
             f,
-            "  final |sigma| {:.3e} m, tail max |sigma| {:.3e} m, max constraint drift {:.1e}",
+            "  final |sigma| {:.3e}{u}, tail max |sigma| {:.3e}{u}, max constraint drift {:.1e}",
             self.final_sigma.abs(),
             self.tail_max_sigma,
-            self.max_drift
+            self.max_drift,
+            u = unit_suffix(&self.sigma_unit)
         )?;
         writeln!(
             f,

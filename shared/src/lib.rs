@@ -26,6 +26,7 @@ pub mod sample;
 pub mod scenario;
 pub mod schedstat;
 pub mod servo;
+pub mod steal;
 pub mod throttling;
 pub mod trace;
 pub mod trajectory;

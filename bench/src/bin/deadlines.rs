@@ -27,6 +27,7 @@ use ctc::doctor::{measure_floor, Floor, FloorOptions};
 use ctc::launch::{unique_loop_name, Binaries, LaunchBuilder, LoopRun};
 use ctc::ScenarioDocument;
 use ctc_shared::scenario::LoopMode;
+use ctc_shared::steal::StealSnapshot;
 use ctc_shared::transport::Wait;
 
 #[derive(Parser)]
@@ -80,11 +81,18 @@ struct Row {
     rt: bool,
     loadavg_before: String,
     loadavg_after: String,
+    /// The host's steal on the plant's and the controller's core during the run (ms).
+    steal_ms: (Option<f64>, Option<f64>),
     result: Result<LoopRun, String>,
     /// The timer floor right after the run, at the run's period (None: not asked for).
     floor: Option<Result<Vec<Floor>, String>>,
     /// The reference loop right before the run (None: `--no-reference`).
     reference: Option<Result<ReferenceRun, String>>,
+}
+
+/// A steal figure, or `-` where /proc/stat did not give one.
+fn ms(v: Option<f64>) -> String {
+    v.map_or("-".into(), |v| format!("{v:.0}"))
 }
 
 /// Runs the `reference` binary beside this one with a row's settings.
@@ -311,7 +319,13 @@ fn main() -> ExitCode {
                     if rt {
                         launch = launch.rt_priority(args.rt_priority);
                     }
+                    let steal_before = StealSnapshot::now();
                     let result = launch.run().map_err(|e| e.to_string());
+                    let steal_after = StealSnapshot::now();
+                    let steal_ms = (
+                        steal_after.ms_since(&steal_before, plant_core),
+                        steal_after.ms_since(&steal_before, controller_core),
+                    );
                     if let Err(e) = &result {
                         eprintln!("  failed: {e}");
                     }
@@ -331,6 +345,7 @@ fn main() -> ExitCode {
                         rt,
                         loadavg_before,
                         loadavg_after,
+                        steal_ms,
                         result,
                         floor,
                         reference,
@@ -434,11 +449,13 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
          run back to back and already late); \
          floor p99: the timer floor's p99 on the plant's core, measured right after the run at its period \
          (--row-floor-seconds; with 0, the table above at 1 ms) under the same load and scheduling; \
-         CPU: CPU time over wall time per process; guard: the spin guard's sleeps (plant + controller).\n"
+         CPU: CPU time over wall time per process; guard: the spin guard's sleeps (plant + controller); \
+         steal: the host's steal time on the plant's / the controller's core during the run (/proc/stat, 10 ms ticks: \
+         what no run queue shows).\n"
     );
     let _ = writeln!(
         out,
-        "| load | rate | wait | rt | misses | kernel plant / controller | miss % | loop % | rules plant / controller | misses/s | longest run | outages | worst tick us | tick p99 all / waited for us | floor p99 us | round trip p50 / p99 us | CPU plant / controller % | guard | load average before -> after |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "| load | rate | wait | rt | misses | kernel plant / controller | miss % | loop % | rules plant / controller | misses/s | longest run | outages | worst tick us | tick p99 all / waited for us | floor p99 us | round trip p50 / p99 us | CPU plant / controller % | guard | steal ms plant / controller | load average before -> after |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
     for r in rows {
         let rt = if r.rt { "yes" } else { "no" };
@@ -476,7 +493,7 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
                     .map_or("-".to_string(), |v| format!("{v:.1}"));
                 let _ = writeln!(
                     out,
-                    "| {}{ended} | {} Hz | {} | {rt} | {} | {} / {} | {:.4} | {:.4} | {} / {} | {:.2} | {} | {} | {:.0} | {:.1} / {:.1} | {floor} | {:.2} / {:.1} | {:.1} / {:.1} | {} | {} -> {} |",
+                    "| {}{ended} | {} Hz | {} | {rt} | {} | {} / {} | {:.4} | {:.4} | {} / {} | {:.2} | {} | {} | {:.0} | {:.1} / {:.1} | {floor} | {:.2} / {:.1} | {:.1} / {:.1} | {} | {} / {} | {} -> {} |",
                     r.load,
                     r.rate,
                     r.wait,
@@ -498,6 +515,8 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
                     p.waiting.cpu_percent,
                     c.waiting.cpu_percent,
                     p.waiting.guard_sleeps + c.waiting.guard_sleeps,
+                    ms(r.steal_ms.0),
+                    ms(r.steal_ms.1),
                     r.loadavg_before,
                     r.loadavg_after
                 );
@@ -506,7 +525,7 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
                 let first = e.lines().next().unwrap_or_default();
                 let _ = writeln!(
                     out,
-                    "| {} | {} Hz | {} | {rt} | failed: {first} |||||||||||||| {} -> {} |",
+                    "| {} | {} Hz | {} | {rt} | failed: {first} ||||||||||||||| {} -> {} |",
                     r.load, r.rate, r.wait, r.loadavg_before, r.loadavg_after
                 );
             }

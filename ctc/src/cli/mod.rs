@@ -124,7 +124,7 @@ fn fail(e: impl std::fmt::Display, code: u8) -> ExitCode {
 /// An in-process run's one-paragraph summary (`ctc simulate`, `ctc plot`).
 fn summary(s: &Scenario, r: &crate::RunReport) -> String {
     format!(
-        "{}: {} {} {} {} (in-process)\n  letter {}  ({})\n  steps {}  final |sigma| {:.3e} m  max plant drift {:.1e}  max Newton iterations {}",
+        "{}: {} {} {} {} (in-process)\n  letter {}  ({})\n  steps {}  final |sigma| {:.3e}{}  max plant drift {:.1e}  max Newton iterations {}",
         s.name,
         s.model_kind(),
         s.coordinate_set().key(),
@@ -134,6 +134,7 @@ fn summary(s: &Scenario, r: &crate::RunReport) -> String {
         crate::runner::describe(r),
         r.steps,
         r.final_sigma.abs(),
+        ctc_plant::serve::unit_suffix(s.sigma_unit()),
         r.max_drift,
         r.max_iterations
     )

@@ -7,6 +7,7 @@ use super::{document, fail};
 use crate::doctor::reference::{run_reference, ReferenceOptions, ReferenceRun, ReferenceWait};
 use crate::launch::{Binaries, LaunchBuilder, LaunchTransport, PlantKind};
 use ctc_shared::scenario::LoopMode;
+use ctc_shared::steal::StealSnapshot;
 use ctc_shared::transport::{TransportKind, Wait};
 
 #[derive(clap::Args)]
@@ -182,12 +183,17 @@ pub fn run(args: Args) -> ExitCode {
     if let Some(path) = &timeline {
         launch = launch.timeline(path);
     }
+    let steal_before = StealSnapshot::now();
     let run = match launch.run() {
         Ok(run) => run,
         Err(e) => return fail(e, 1),
     };
+    let steal_after = StealSnapshot::now();
     print!("{run}");
     println!("  machine: {}", grants.notes.join("; "));
+    if let Some(line) = steal_line(&steal_before, &steal_after, grants.cores) {
+        println!("{line}");
+    }
     if reference {
         match &run.plant.deadlines {
             Some(d) => {
@@ -266,4 +272,34 @@ fn reference_line(misses: u64, r: &ReferenceRun) -> String {
             format!(", refused: {}", r.refused.join("; "))
         }
     )
+}
+
+/// The steal time of the loop's cores (all of them when not pinned) over the run.
+fn steal_line(
+    before: &StealSnapshot,
+    after: &StealSnapshot,
+    cores: Option<(usize, usize)>,
+) -> Option<String> {
+    let cpus: Vec<usize> = match cores {
+        Some((p, c)) if p == c => vec![p],
+        Some((p, c)) => vec![p, c],
+        None => (0..1024)
+            .filter(|&c| after.ms_since(before, c).is_some())
+            .collect(),
+    };
+    let parts: Vec<String> = cpus
+        .iter()
+        .filter_map(|&c| {
+            after
+                .ms_since(before, c)
+                .map(|ms| format!("{ms:.0} ms on core {c}"))
+        })
+        .collect();
+    (!parts.is_empty()).then(|| {
+        format!(
+            "  steal: the host took {} during the run (/proc/stat, in 10 ms ticks; \
+             a held vCPU is on no run queue, so the kernel's evidence above cannot see it)",
+            parts.join(", ")
+        )
+    })
 }
