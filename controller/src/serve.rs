@@ -76,6 +76,12 @@ pub struct ControllerLoop<'a, C: Controller, L: ControllerEndpoint = ControllerL
     /// Realtime: the loop thread's run-queue waits, read after each answer
     /// (opened by `run`, on the loop's thread).
     run_queue: RunQueueMeter,
+    /// The states come on a schedule (`Arrivals::expected_next`): a realtime
+    /// loop. Only then does a cycle keep its CPU clock and run-queue
+    /// records; in lockstep the next state follows the answer within
+    /// microseconds, and those system calls (about 2 us a cycle) would
+    /// delay it.
+    scheduled: bool,
     /// When the last answer was published (realtime), by the wall and the
     /// thread CPU clock.
     answered_ns: u64,
@@ -106,6 +112,7 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
             arrivals: None,
             slow: SlowCycles::new(),
             run_queue: RunQueueMeter::default(),
+            scheduled: false,
             answered_ns: 0,
             answered_cpu_ns: 0,
         }
@@ -128,8 +135,7 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
     /// Serves states until the plant finishes, goes silent, or a signal arrives.
     pub fn run(&mut self) -> Result<Exit, SendError> {
         self.waiter.restart_cpu_meter();
-        let realtime = self.waiter.period_ns().is_some();
-        if realtime {
+        if self.waiter.period_ns().is_some() {
             self.run_queue = RunQueueMeter::of_this_thread();
         }
         let link = self.link;
@@ -138,6 +144,7 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
         let mut answered_cpu: Option<(u64, u64)> = None;
         loop {
             let expected = self.arrivals.as_ref().and_then(Arrivals::expected_next);
+            self.scheduled = expected.is_some();
             let wait_from = monotonic_ns();
             if let Some((answered, cpu)) = answered_cpu.take() {
                 let cpu_ns = thread_cpu_ns().saturating_sub(cpu);
@@ -161,7 +168,7 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
             let received = monotonic_ns();
             self.wake_up.record(received.saturating_sub(state.sent_ns));
             let served = self.serve(&state)?;
-            if realtime {
+            if self.scheduled {
                 // One pread (about 1 us), after the answer, off its path:
                 // a stretch is one cycle, the wait and the step.
                 self.run_queue.mark(monotonic_ns());
@@ -219,14 +226,14 @@ impl<'a, C: Controller, L: ControllerEndpoint> ControllerLoop<'a, C, L> {
                 c.residual = f64::NAN;
                 c.condition = f64::NAN;
             })?;
-            if self.waiter.period_ns().is_some() {
+            if self.scheduled {
                 self.answered_cpu_ns = thread_cpu_ns();
             }
             self.answered_ns = monotonic_ns();
             return Ok(false);
         }
-        // Realtime only (where deadlines are): a system call, about 0.3 us.
-        let realtime = self.waiter.period_ns().is_some();
+        // On a schedule only (where deadlines are): a system call, about 0.3 us.
+        let realtime = self.scheduled;
         let cpu_start = if realtime { thread_cpu_ns() } else { 0 };
         let start = monotonic_ns();
         let result = step_on(&mut self.controller, self.sizes, state);
