@@ -10,6 +10,65 @@ use ctc::{Binaries, ScenarioDocument};
 
 pub mod reference;
 
+/// What `realtime_pair` gives back: the plant's report, the controller's
+/// exit and its report.
+pub type PairRun = (
+    ctc_plant::serve::PlantReport,
+    Result<ctc_controller::serve::Exit, ctc_shared::transport::SendError>,
+    ctc_controller::serve::ControllerReport,
+);
+
+/// The real plant and controller loops of `scenario` in two threads of
+/// this process over iceoryx2, realtime, on a loop named after `tag`: the
+/// controller `controller` makes (on its own thread), the plant driven by
+/// `driver`. Both wait up to 30 s for each other.
+pub fn realtime_pair<C, D>(
+    scenario: &ctc_shared::scenario::Scenario,
+    tag: &str,
+    controller: impl FnOnce(&ctc_shared::scenario::Scenario) -> C + Send + 'static,
+    driver: D,
+) -> PairRun
+where
+    C: ctc_controller::Controller,
+    D: ctc_plant::driver::PlantDriver,
+{
+    use ctc_controller::serve::ControllerLoop;
+    use ctc_plant::serve::{PlantLoop, PlantOptions};
+    use ctc_shared::transport::{Endpoint, LinkBuilder, LoopIdentity};
+    const PEER_TIMEOUT: Duration = Duration::from_secs(30);
+    let name = unique(tag);
+    let controller_scenario = scenario.clone();
+    let controller_name = name.clone();
+    let controller = std::thread::spawn(move || {
+        let link = LinkBuilder::new(&controller_name, LoopIdentity::of(&controller_scenario))
+            .controller()
+            .expect("controller link");
+        assert!(link.wait_for_peer(PEER_TIMEOUT));
+        let mut control_loop = ControllerLoop::new(
+            controller(&controller_scenario),
+            controller_scenario.sizes(),
+            &link,
+            PEER_TIMEOUT,
+        )
+        .period(controller_scenario.h);
+        (control_loop.run(), control_loop.report())
+    });
+    let link = LinkBuilder::new(&name, LoopIdentity::of_plant(scenario))
+        .plant()
+        .expect("plant link");
+    assert!(link.wait_for_peer(PEER_TIMEOUT));
+    let options = PlantOptions {
+        mode: ctc_shared::scenario::LoopMode::Realtime,
+        command_timeout: PEER_TIMEOUT,
+        record_trace: false,
+    };
+    let report = PlantLoop::new(scenario, driver, &link, options)
+        .run()
+        .expect("plant loop runs");
+    let (exit, controller_report) = controller.join().expect("controller thread");
+    (report, exit, controller_report)
+}
+
 /// A shipped scenario file, e.g. `scenario("canonical.toml")`.
 pub fn scenario(file: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -6,16 +6,13 @@
 
 use std::time::Duration;
 
-use ctc_controller::serve::{ControllerLoop, Exit};
+use ctc_controller::serve::Exit;
 use ctc_controller::{AnyController, Command, Controller, StepError};
 use ctc_plant::driver::SimulatedPlant;
-use ctc_plant::serve::{PlantLoop, PlantOptions};
 use ctc_plant::Simulator;
-use ctc_shared::scenario::LoopMode;
-use ctc_shared::transport::{Endpoint, LinkBuilder, LoopIdentity};
-use ctc_tests::{document, unique};
+use ctc_shared::scenario::Scenario;
+use ctc_tests::{document, realtime_pair};
 
-const PEER_TIMEOUT: Duration = Duration::from_secs(30);
 /// Every `SLOW_EVERY`-th period's step sleeps `SLOW_BY` (the deadline is
 /// 0.8 of the 1 ms period).
 const SLOW_EVERY: u64 = 50;
@@ -53,36 +50,12 @@ fn a_slow_controller_step_misses_and_the_misses_are_the_loops() {
     )
     .scenario()
     .clone();
-    let name = unique("attribution");
-    let controller_scenario = scenario.clone();
-    let controller_name = name.clone();
-    let controller = std::thread::spawn(move || {
-        let link = LinkBuilder::new(&controller_name, LoopIdentity::of(&controller_scenario))
-            .controller()
-            .expect("controller link");
-        assert!(link.wait_for_peer(PEER_TIMEOUT));
-        let slow = SlowController {
-            inner: AnyController::new(&controller_scenario),
-            h: controller_scenario.h,
-        };
-        let mut control_loop =
-            ControllerLoop::new(slow, controller_scenario.sizes(), &link, PEER_TIMEOUT)
-                .period(controller_scenario.h);
-        (control_loop.run(), control_loop.report())
-    });
-    let link = LinkBuilder::new(&name, LoopIdentity::of_plant(&scenario))
-        .plant()
-        .expect("plant link");
-    assert!(link.wait_for_peer(PEER_TIMEOUT));
-    let options = PlantOptions {
-        mode: LoopMode::Realtime,
-        command_timeout: PEER_TIMEOUT,
-        record_trace: false,
+    let slow = |scenario: &Scenario| SlowController {
+        inner: AnyController::new(scenario),
+        h: scenario.h,
     };
     let driver = SimulatedPlant(Simulator::new(&scenario));
-    let mut plant_loop = PlantLoop::new(&scenario, driver, &link, options);
-    let report = plant_loop.run().expect("plant loop runs");
-    let (exit, controller_report) = controller.join().expect("controller thread");
+    let (report, exit, controller_report) = realtime_pair(&scenario, "attribution", slow, driver);
     assert!(matches!(exit, Ok(Exit::Finished)), "{exit:?}");
 
     let d = report.deadlines.expect("realtime records the deadlines");

@@ -6,16 +6,12 @@
 
 use std::time::Duration;
 
-use ctc_controller::serve::{ControllerLoop, Exit};
+use ctc_controller::serve::Exit;
 use ctc_controller::AnyController;
 use ctc_plant::driver::{PlantDriver, SimulatedPlant};
-use ctc_plant::serve::{PlantLoop, PlantOptions};
 use ctc_plant::{Measurement, Simulator};
-use ctc_shared::scenario::LoopMode;
-use ctc_shared::transport::{Endpoint, LinkBuilder, LoopIdentity};
-use ctc_tests::{document, unique};
+use ctc_tests::{document, realtime_pair};
 
-const PEER_TIMEOUT: Duration = Duration::from_secs(30);
 /// The driver stalls this long once (a plant held off its CPU).
 const STALL: Duration = Duration::from_millis(30);
 const STALL_AT_PERIOD: u64 = 100;
@@ -47,39 +43,12 @@ fn catch_up_ticks_after_a_stall_are_jitter_but_not_wake_ups() {
     )
     .scenario()
     .clone();
-    let name = unique("ticks");
-    let controller_scenario = scenario.clone();
-    let controller_name = name.clone();
-    let controller = std::thread::spawn(move || {
-        let link = LinkBuilder::new(&controller_name, LoopIdentity::of(&controller_scenario))
-            .controller()
-            .expect("controller link");
-        assert!(link.wait_for_peer(PEER_TIMEOUT));
-        let mut control_loop = ControllerLoop::new(
-            AnyController::new(&controller_scenario),
-            controller_scenario.sizes(),
-            &link,
-            PEER_TIMEOUT,
-        )
-        .period(controller_scenario.h);
-        (control_loop.run(), control_loop.report())
-    });
-    let link = LinkBuilder::new(&name, LoopIdentity::of_plant(&scenario))
-        .plant()
-        .expect("plant link");
-    assert!(link.wait_for_peer(PEER_TIMEOUT));
-    let options = PlantOptions {
-        mode: LoopMode::Realtime,
-        command_timeout: PEER_TIMEOUT,
-        record_trace: false,
-    };
     let driver = StallingPlant {
         plant: SimulatedPlant(Simulator::new(&scenario)),
         periods: 0,
     };
-    let mut plant_loop = PlantLoop::new(&scenario, driver, &link, options);
-    let report = plant_loop.run().expect("plant loop runs");
-    let (exit, controller_report) = controller.join().expect("controller thread");
+    let (report, exit, controller_report) =
+        realtime_pair(&scenario, "ticks", AnyController::new, driver);
     assert!(matches!(exit, Ok(Exit::Finished)), "{exit:?}");
 
     let jitter = report
