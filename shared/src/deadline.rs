@@ -505,11 +505,10 @@ impl DeadlineSummary {
                 e.unknown += 1;
                 continue;
             };
-            let plant = m.plant_run_queue_ns().unwrap_or(0);
             let peer = m.controller_run_queue_ns(controller);
             e.plant += m.plant_evidence(self.fastest_round_trip_ns) as u64;
             e.controller += peer.is_some_and(|w| w >= slack) as u64;
-            let machine = plant + peer.unwrap_or(0) >= slack;
+            let machine = self.on_the_machine(m, controller);
             e.machine += machine as u64;
             e.unknown += (!machine && peer.is_none()) as u64;
         }

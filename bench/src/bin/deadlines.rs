@@ -565,13 +565,9 @@ fn format_report(args: &Args, load_description: &str, floors: &[FloorRow], rows:
                 run.plant.deadlines.as_ref().map_or((0, f64::NAN, 0), |d| {
                     (d.misses, d.miss_percent, d.plant_overrun_misses)
                 });
-            let ratio = if reference.misses > 0 {
-                format!("{:.2}", misses as f64 / reference.misses as f64)
-            } else if misses == 0 {
-                "1.00".to_string()
-            } else {
-                "- (reference 0)".to_string()
-            };
+            let ratio = reference
+                .ratio_of(misses)
+                .map_or("- (reference 0)".to_string(), |x| format!("{x:.2}"));
             let bound = 1.25 * reference.misses as f64 + args.seconds / 60.0;
             let met = if (misses as f64) <= bound {
                 "met"

@@ -253,13 +253,11 @@ pub fn run(args: Args) -> ExitCode {
 
 /// The reference loop's figure beside the run's `misses`.
 fn reference_line(misses: u64, r: &ReferenceRun) -> String {
-    let ratio = if r.misses > 0 {
-        format!("{:.2} x the reference's", misses as f64 / r.misses as f64)
-    } else if misses == 0 {
-        "as many as the reference".to_string()
-    } else {
-        "the reference missed none".to_string()
-    };
+    let ratio = r
+        .ratio_of(misses)
+        .map_or("the reference missed none".to_string(), |x| {
+            format!("{x:.2} x the reference's")
+        });
     format!(
         "  reference loop (same rate, waits, cores and priority, right after the run): {} missed of {} \
          ({:.4} %){}; this run's {misses} misses are {ratio}",

@@ -104,6 +104,16 @@ impl ReferenceRun {
     pub fn miss_percent(&self) -> f64 {
         100.0 * self.misses as f64 / self.periods.max(1) as f64
     }
+
+    /// Another loop's `misses` over this one's: 1 when neither missed,
+    /// None when only the other did.
+    pub fn ratio_of(&self, misses: u64) -> Option<f64> {
+        match (misses, self.misses) {
+            (0, 0) => Some(1.0),
+            (_, 0) => None,
+            (m, r) => Some(m as f64 / r as f64),
+        }
+    }
 }
 
 #[repr(C)]
